@@ -1,0 +1,253 @@
+"""Plant parameters, loaded from the single parameter tables of the FMUs.
+
+The defaults live only in ``plant_fmu/stewart/model.toml`` and ``plant_fmu/arm/model.toml``
+(``[[parameter]]`` entries).  The dataclasses below have exactly those names as fields, in the
+table's units (SI, except ``theta_b``/``theta_t`` which are in degrees as in Table S-6.1; the
+``*_rad`` properties give them in rad).  Sized parameters are tuples of floats.
+
+    p = StewartParams.defaults()                  # the seed's values
+    p = StewartParams.defaults(payload_mass=50.0)  # with overrides (unknown names: ValueError)
+    q = p.replace(friction_model=3)               # validated copy
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = [
+    "ArmParams",
+    "FlowModel",
+    "FrictionModel",
+    "StewartParams",
+    "ARM_TOML",
+    "STEWART_TOML",
+    "load_parameter_table",
+]
+
+_REPO = Path(__file__).resolve().parents[2]
+STEWART_TOML = _REPO / "plant_fmu" / "stewart" / "model.toml"
+ARM_TOML = _REPO / "plant_fmu" / "arm" / "model.toml"
+
+
+class FlowModel(enum.IntEnum):
+    """Flow-coefficient model of the valve (enumeration ``FlowModel`` of the toml)."""
+
+    VARIABLE = 1  # velocity-dependent c_i (S-6.11 .. S-6.14)
+    CONSTANT = 2  # least-squares constants (Table S-6.5)
+
+
+class FrictionModel(enum.IntEnum):
+    """Rod friction model (enumeration ``FrictionModel`` of the toml)."""
+
+    STRIBECK = 1  # asymmetric Stribeck, regularised with tanh(v / v_stick) (S-6.3)
+    COULOMB = 2  # F_coulomb tanh(v / v_stick) (S-6.4)
+    VISCOUS = 3  # b_viscous v
+
+
+_ENUMS: dict[str, type[enum.IntEnum]] = {"FlowModel": FlowModel, "FrictionModel": FrictionModel}
+
+
+@functools.lru_cache(maxsize=None)
+def _table(path: Path) -> tuple[dict[str, Any], ...]:
+    with open(path, "rb") as fh:
+        doc = tomllib.load(fh)
+    return tuple(dict(entry) for entry in doc.get("parameter", []))
+
+
+def load_parameter_table(path: Path | str) -> list[dict[str, Any]]:
+    """The ``[[parameter]]`` entries of a model.toml, as a list of dicts (fresh copies)."""
+    return [dict(e) for e in _table(Path(path).resolve())]
+
+
+def _coerce(entry: Mapping[str, Any], value: Any) -> Any:
+    """Convert ``value`` to the type the table entry declares; raise ValueError if it cannot."""
+    name = entry["name"]
+    kind = entry.get("type", "Real")
+    size = entry.get("size")
+    if size is not None:
+        try:
+            seq = tuple(float(v) for v in value)
+        except TypeError:
+            raise ValueError(f"parameter {name!r} needs {size} values, got {value!r}") from None
+        if len(seq) != int(size):
+            raise ValueError(f"parameter {name!r} needs {size} values, got {len(seq)}")
+        if not all(math.isfinite(v) for v in seq):
+            raise ValueError(f"parameter {name!r} must be finite, got {seq!r}")
+        return seq
+    if kind == "Boolean":
+        if isinstance(value, (bool, int)) and value in (0, 1):
+            return bool(value)
+        raise ValueError(f"parameter {name!r} is Boolean, got {value!r}")
+    if kind == "Enumeration":
+        cls = _ENUMS[entry["enum"]]
+        try:
+            return cls(int(value))
+        except (ValueError, TypeError):
+            allowed = ", ".join(f"{m.value}={m.name.lower()}" for m in cls)
+            raise ValueError(f"parameter {name!r} must be one of {allowed}; got {value!r}") from None
+    if kind == "Integer":
+        return int(value)
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter {name!r} must be a number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"parameter {name!r} must be finite, got {value!r}")
+    return out
+
+
+class _TableParams:
+    """Shared construction from a model.toml table (mixin for the frozen dataclasses)."""
+
+    _TOML: Path
+
+    @classmethod
+    def _entries(cls) -> dict[str, dict[str, Any]]:
+        entries = {e["name"]: e for e in _table(cls._TOML)}
+        fields = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+        if list(entries) != fields:
+            raise RuntimeError(
+                f"{cls.__name__} fields {fields} do not match the parameters of {cls._TOML}: "
+                f"{list(entries)}"
+            )
+        return entries
+
+    @classmethod
+    def defaults(cls, **overrides: Any):
+        """Parameters from the toml defaults, with ``overrides`` (unknown names: ValueError)."""
+        entries = cls._entries()
+        unknown = [k for k in overrides if k not in entries]
+        if unknown:
+            raise ValueError(
+                f"unknown {cls.__name__} parameter {unknown[0]!r}"
+                + (f" (and {unknown[1:]})" if len(unknown) > 1 else "")
+            )
+        values = {
+            name: _coerce(e, overrides[name] if name in overrides else e["start"])
+            for name, e in entries.items()
+        }
+        return cls(**values)  # type: ignore[call-arg]
+
+    def replace(self, **changes: Any):
+        """A validated copy with ``changes`` applied (unknown names: ValueError)."""
+        current = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+        unknown = [k for k in changes if k not in current]
+        if unknown:
+            raise ValueError(f"unknown {type(self).__name__} parameter {unknown[0]!r}")
+        current.update(changes)
+        return type(self).defaults(**current)
+
+    @classmethod
+    def units(cls) -> dict[str, str]:
+        """Unit string of every parameter, from the toml."""
+        return {n: e.get("unit", "") for n, e in cls._entries().items()}
+
+
+@dataclasses.dataclass(frozen=True)
+class StewartParams(_TableParams):
+    """Parameters of the hydraulic Stewart platform (SPEC 2.1-2.3), names as in model.toml."""
+
+    _TOML = STEWART_TOML
+
+    # geometry (Table S-6.1); theta_b, theta_t in degrees
+    r_b: float
+    r_t: float
+    theta_b: float
+    theta_t: float
+    z_b: float
+    z_t: float
+    l_min: float
+    l_max: float
+    # rigid body (Table S-6.2)
+    m: float
+    payload_mass: float
+    I_x: float
+    I_y: float
+    I_z: float
+    g: float
+    m_p: float
+    # actuator (Tables S-6.3 .. S-6.5)
+    A_1: float
+    A_2: float
+    V_10: float
+    V_20: float
+    P_s: float
+    P_r: float
+    beta_c: float
+    dp_laminar: float
+    zmd: float
+    zme: float
+    md: float
+    me: float
+    flow_model: FlowModel
+    c_const: tuple[float, float, float, float]
+    c_slope: tuple[float, float, float, float]
+    c_vsat: tuple[float, float, float, float]
+    c_zero: tuple[float, float, float, float]
+    valve_dynamics: bool
+    omega_v: float
+    xi_v: float
+    # friction (S-6.3, S-6.4)
+    friction_model: FrictionModel
+    F_c_pos: float
+    F_s_pos: float
+    F_c_neg: float
+    F_s_neg: float
+    v_stribeck: float
+    v_stick: float
+    F_coulomb: float
+    b_viscous: float
+    # end stops
+    k_stop: float
+    d_stop: float
+    # initial state
+    pose_start: tuple[float, float, float, float, float, float]
+    P2_start: float
+    # solver
+    step_size: float
+
+    @property
+    def theta_b_rad(self) -> float:
+        """theta_b in rad."""
+        return math.radians(self.theta_b)
+
+    @property
+    def theta_t_rad(self) -> float:
+        """theta_t in rad."""
+        return math.radians(self.theta_t)
+
+    @property
+    def c(self) -> float:
+        """Piston stroke c = l_max - l_min [m]."""
+        return self.l_max - self.l_min
+
+    stroke = c
+
+    @property
+    def m_total(self) -> float:
+        """Translating mass of the top, m + payload_mass [kg] (payload: point mass at the origin)."""
+        return self.m + self.payload_mass
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmParams(_TableParams):
+    """Parameters of the 2-DOF planar arm (SPEC 3, Table A-1), names as in model.toml."""
+
+    _TOML = ARM_TOML
+
+    l1: float
+    l2: float
+    m1: float
+    m2: float
+    a_g: float
+    c_coulomb: tuple[float, float]
+    v_viscous: tuple[float, float]
+    w_stick: float
+    theta_start: tuple[float, float]
+    step_size: float

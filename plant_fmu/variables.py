@@ -1,0 +1,134 @@
+"""The variable table of a plant FMU, read from its ``model.toml``.
+
+One table per model gives every FMI variable once; ``build.py`` writes both the
+``modelDescription.xml`` and the C header ``model_variables.h`` from it, and the Python
+model reads its parameter defaults from it, so no number is written twice.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+MODEL_DIRS = {"StewartHydraulic": PACKAGE_DIR / "stewart", "PlanarArm2DOF": PACKAGE_DIR / "arm"}
+
+# FMI causality and variability of each section of model.toml
+SECTIONS = {
+    "parameter": ("parameter", "fixed"),
+    "input": ("input", "continuous"),
+    "state": (None, "continuous"),  # causality given per state (output or local)
+    "output": ("output", "continuous"),
+    "local": ("local", "continuous"),
+}
+
+
+@dataclass
+class Variable:
+    """One scalar FMI variable (an element of an array variable is one Variable)."""
+
+    name: str  # FMI name, e.g. "leg_length[3]"
+    base: str  # array name, e.g. "leg_length"
+    element: int  # 0-based index in the array (0 for scalars)
+    type: str  # Real, Integer, Boolean, Enumeration
+    causality: str
+    variability: str
+    start: float | int | bool | None
+    unit: str | None
+    description: str
+    section: str
+    enum: str | None = None  # declared enumeration type of an Enumeration variable
+    vr: int = -1
+    index: int = -1  # 1-based position in ModelVariables
+    derivative_of: str | None = None  # name of the state this is the derivative of
+
+
+@dataclass
+class ModelTable:
+    name: str
+    description: str
+    guid: str
+    variables: list[Variable]
+    enums: dict[str, list[str]] = field(default_factory=dict)
+
+    def by_name(self, name: str) -> Variable:
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+    def states(self) -> list[Variable]:
+        return [v for v in self.variables if v.section == "state"]
+
+    def parameter_defaults(self) -> dict[str, object]:
+        """Parameter start values, arrays as tuples, keyed by parameter name."""
+        out: dict[str, object] = {}
+        for v in self.variables:
+            if v.section != "parameter":
+                continue
+            if v.name == v.base:
+                out[v.base] = v.start
+            else:
+                out[v.base] = out.get(v.base, ()) + (v.start,)
+        return out
+
+
+def _expand(entry: dict, section: str) -> list[Variable]:
+    size = entry.get("size")
+    vtype = entry.get("type", "Real")
+    causality, variability = SECTIONS[section]
+    if section == "state":
+        causality = entry.get("causality", "local")
+    start = entry.get("start")
+    unit = entry.get("unit")
+    if unit and "|" in unit:  # mixed units (pose: m and rad) are named in the description
+        unit = None
+    names = [entry["name"]] if size is None else [f"{entry['name']}[{i + 1}]" for i in range(size)]
+    out = []
+    for i, name in enumerate(names):
+        s = start[i] if isinstance(start, list) else start
+        out.append(
+            Variable(
+                name=name,
+                base=entry["name"],
+                element=i,
+                type=vtype,
+                causality=causality,
+                variability="discrete" if vtype != "Real" and variability == "continuous" else variability,
+                start=s,
+                unit=unit,
+                description=entry.get("description", ""),
+                section=section,
+                enum=entry.get("enum"),
+            )
+        )
+    return out
+
+
+def load(model: str) -> ModelTable:
+    """Read the table of ``model`` ("StewartHydraulic" or "PlanarArm2DOF")."""
+    raw = tomllib.loads((MODEL_DIRS[model] / "model.toml").read_text())
+    variables: list[Variable] = []
+    for section in SECTIONS:
+        for entry in raw.get(section, []):
+            variables.extend(_expand(entry, section))
+    # value references: one numbering per FMI base type (Enumeration shares Integer's)
+    counters: dict[str, int] = {}
+    for i, v in enumerate(variables):
+        kind = "Integer" if v.type == "Enumeration" else v.type
+        v.vr = counters.get(kind, 0)
+        counters[kind] = v.vr + 1
+        v.index = i + 1
+    table = ModelTable(
+        name=raw["model"]["name"],
+        description=raw["model"]["description"],
+        guid=raw["model"]["guid"],
+        variables=variables,
+        enums={e["name"]: e["items"] for e in raw.get("enum", [])},
+    )
+    for entry in raw.get("state", []):
+        for i, _ in enumerate(range(entry.get("size", 1))):
+            suffix = f"[{i + 1}]" if "size" in entry else ""
+            table.by_name(entry["derivative"] + suffix).derivative_of = entry["name"] + suffix
+    return table
