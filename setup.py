@@ -1,4 +1,5 @@
-"""Compile the plant FMUs from C at install time (see plant_fmu/build.py)."""
+"""Install-time builds: the plant FMUs from C (plant_fmu/build.py) and the protobuf
+modules of the wire protocol and the log (io_bridge/protogen.py)."""
 
 import sys
 from pathlib import Path
@@ -11,15 +12,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 class BuildPyWithFMUs(build_py):
     def run(self):
+        from io_bridge.protogen import generate
         from plant_fmu.build import build_all
 
+        root = Path(__file__).parent if getattr(self, "editable_mode", False) else Path(self.build_lib)
+        generate(root / "io_bridge")
         super().run()
-        targets = [Path(self.build_lib) / "plant_fmu" / "build"]
-        if getattr(self, "editable_mode", False):
-            targets = [Path(__file__).parent / "plant_fmu" / "build"]
-        for target in targets:
-            for fmu in build_all(target):
-                print(f"built {fmu}")
+        for fmu in build_all(root / "plant_fmu" / "build"):
+            print(f"built {fmu}")
 
 
 setup(cmdclass={"build_py": BuildPyWithFMUs})

@@ -1,0 +1,225 @@
+"""Zenoh sessions and key expressions of the bridge <-> controller link.
+
+Defaults (every one of them loopback only)
+------------------------------------------
+:func:`zenoh_config` builds a :class:`zenoh.Config` that
+
+- disables multicast scouting (no UDP multicast to 224.0.0.224:7446, no scouting listener),
+- disables gossip scouting, so a session never learns about, nor auto-connects to, a peer
+  it was not told about,
+- listens and connects only on the endpoints given, each of which must be
+  ``tcp/127.0.0.1:<port>``; with none given it listens on nothing (zenoh's own default
+  would be ``tcp/[::]:0``, every interface),
+- keeps the admin space off.
+
+A typical single-host run: the bridge listens on a free loopback port, each controller
+connects to it::
+
+    port = free_tcp_port()
+    bridge = open_session(listen=[loopback_endpoint(port)])
+    ctrl = open_session(connect=[loopback_endpoint(port)])
+
+Multi-host configuration (documented, never a default)
+------------------------------------------------------
+To run a controller on another machine, put a zenoh router (``zenohd``) between the hosts
+and make both ends clients of it::
+
+    cfg = zenoh_config(mode="client", connect=["tcp/ROUTER:7447"], allow_remote=True)
+    session = open_session(config=cfg)
+
+with ``ROUTER`` the router's address, and start ``zenohd`` with multicast scouting disabled
+too (``zenohd --no-multicast-scouting -l tcp/ROUTER:7447``).  ``allow_remote=True`` is the
+explicit opt-in that lets a non-loopback endpoint through; nothing in the project passes it
+by default.  Latency then includes the network and the router's hop, so realtime runs
+across hosts will see more late ticks than a loopback run.
+
+Key expressions
+---------------
+All traffic of one run lives under ``hil/<run_id>/``: see :func:`keys`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping
+
+import zenoh
+
+LOOPBACK = "127.0.0.1"
+_ENDPOINT_RE = re.compile(r"^tcp/(?P<host>[^:/\s]+|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})$")
+_RUN_ID_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+MODES = ("peer", "client", "router")
+
+
+class TransportConfigError(ValueError):
+    """An endpoint, mode or run id that the transport refuses."""
+
+
+# --------------------------------------------------------------------------- key expressions
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one run (see wire.proto for who publishes what)."""
+
+    run_id: str
+    sensors: str   # bridge -> controller, StewartSensors / ArmSensors
+    command: str   # controller -> bridge, StewartCommand / ArmCommand
+    hello: str     # controller -> bridge, ControllerHello
+    status: str    # bridge -> controller, BridgeStatus
+
+
+def validate_run_id(run_id: str) -> str:
+    """Return ``run_id`` if it is letters, digits, '-' and '_' only, else raise."""
+    if not isinstance(run_id, str) or not _RUN_ID_RE.match(run_id):
+        raise TransportConfigError(
+            f"invalid run id {run_id!r}: use letters, digits, '-' and '_' only (non-empty)"
+        )
+    return run_id
+
+
+def keys(run_id: str) -> Keys:
+    """Key expressions ``hil/<run_id>/{sensors,command,hello,status}``."""
+    validate_run_id(run_id)
+    base = f"hil/{run_id}"
+    return Keys(run_id=run_id, sensors=f"{base}/sensors", command=f"{base}/command",
+                hello=f"{base}/hello", status=f"{base}/status")
+
+
+# --------------------------------------------------------------------------- endpoints
+
+def free_tcp_port(host: str = LOOPBACK) -> int:
+    """A TCP port that is free on ``host`` (loopback) right now.
+
+    The port is found by binding to port 0 and closing again, so another process could in
+    principle take it before zenoh binds; on a quiet test machine that does not happen.
+    """
+    if host != LOOPBACK:
+        raise TransportConfigError(f"free_tcp_port only looks on {LOOPBACK}, not {host!r}")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint(port: int) -> str:
+    """``tcp/127.0.0.1:<port>``."""
+    if not (0 < int(port) < 65536):
+        raise TransportConfigError(f"invalid TCP port {port!r}")
+    return f"tcp/{LOOPBACK}:{int(port)}"
+
+
+def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
+    """Validate a zenoh endpoint: ``tcp/127.0.0.1:<port>`` unless ``allow_remote``."""
+    m = _ENDPOINT_RE.match(endpoint) if isinstance(endpoint, str) else None
+    if not m:
+        raise TransportConfigError(
+            f"invalid zenoh endpoint {endpoint!r}: expected tcp/<host>:<port>, "
+            f"e.g. {loopback_endpoint(7447)}"
+        )
+    port = int(m.group("port"))
+    if not (0 < port < 65536):
+        raise TransportConfigError(f"invalid port in zenoh endpoint {endpoint!r}")
+    if m.group("host") != LOOPBACK and not allow_remote:
+        raise TransportConfigError(
+            f"zenoh endpoint {endpoint!r} is not on {LOOPBACK}: only loopback endpoints are "
+            "allowed by default (pass allow_remote=True for a documented multi-host setup)"
+        )
+    return endpoint
+
+
+# --------------------------------------------------------------------------- config / session
+
+def zenoh_config(
+    listen: Iterable[str] | None = None,
+    connect: Iterable[str] | None = None,
+    mode: str = "peer",
+    *,
+    allow_remote: bool = False,
+    extra: Mapping[str, Any] | None = None,
+) -> zenoh.Config:
+    """A zenoh configuration with no scouting and only the given TCP endpoints.
+
+    ``listen``/``connect``: lists of ``tcp/127.0.0.1:<port>`` endpoints (others raise
+    :class:`TransportConfigError` unless ``allow_remote``).  ``mode``: "peer" (default),
+    "client" (needs ``connect``) or "router".  ``extra``: further ``{json_path: value}``
+    settings inserted last (values JSON-encoded), e.g. ``{"connect/timeout_ms": 2000}``;
+    they cannot re-enable scouting.
+    """
+    if mode not in MODES:
+        raise TransportConfigError(f"invalid zenoh mode {mode!r}: one of {', '.join(MODES)}")
+    listen_eps = [check_endpoint(e, allow_remote=allow_remote) for e in (listen or [])]
+    connect_eps = [check_endpoint(e, allow_remote=allow_remote) for e in (connect or [])]
+    if mode == "client" and not connect_eps:
+        raise TransportConfigError("zenoh client mode needs at least one connect endpoint")
+    if mode == "client" and listen_eps:
+        raise TransportConfigError("zenoh client mode does not listen: give connect only")
+
+    cfg = zenoh.Config()
+    settings: dict[str, Any] = {
+        "mode": mode,
+        "listen/endpoints": listen_eps,
+        "connect/endpoints": connect_eps,
+        "scouting/multicast/enabled": False,
+        "scouting/multicast/listen": False,
+        "scouting/multicast/autoconnect": {"router": [], "peer": [], "client": []},
+        "scouting/gossip/enabled": False,
+        "scouting/gossip/multihop": False,
+        "scouting/gossip/autoconnect": {"router": [], "peer": []},
+        "adminspace/enabled": False,
+    }
+    for key, value in (extra or {}).items():
+        if key.startswith("scouting"):
+            raise TransportConfigError(f"refusing to override {key!r}: scouting stays off")
+        if key.startswith(("listen/", "connect/")) and key.endswith("endpoints"):
+            eps = value if isinstance(value, list) else [value]
+            for e in eps:
+                check_endpoint(e, allow_remote=allow_remote)
+        settings[key] = value
+    for key, value in settings.items():
+        cfg.insert_json5(key, json.dumps(value))
+    return cfg
+
+
+def config_value(cfg: zenoh.Config, key: str) -> Any:
+    """Read a setting back from a zenoh.Config, decoded from its JSON."""
+    return json.loads(cfg.get_json(key))
+
+
+def assert_loopback_only(cfg: zenoh.Config) -> None:
+    """Raise :class:`TransportConfigError` unless ``cfg`` has scouting off and only
+    loopback endpoints (checks the config as zenoh itself holds it)."""
+    if config_value(cfg, "scouting/multicast/enabled") is not False:
+        raise TransportConfigError("multicast scouting is not disabled")
+    if config_value(cfg, "scouting/gossip/enabled") is not False:
+        raise TransportConfigError("gossip scouting is not disabled")
+    for section in ("listen", "connect"):
+        eps = config_value(cfg, f"{section}/endpoints")
+        if isinstance(eps, dict):  # zenoh's per-mode default: never what zenoh_config sets
+            raise TransportConfigError(f"{section} endpoints are zenoh's defaults: {eps}")
+        for e in eps:
+            check_endpoint(e)
+
+
+def open_session(
+    listen: Iterable[str] | None = None,
+    connect: Iterable[str] | None = None,
+    mode: str = "peer",
+    *,
+    config: zenoh.Config | None = None,
+) -> zenoh.Session:
+    """Open a zenoh session: ``config`` if given, else :func:`zenoh_config` of the rest.
+
+    A config built here is loopback only; a ``config`` passed in is used as is (that is how
+    the multi-host setup gets through).
+    """
+    cfg = config if config is not None else zenoh_config(listen, connect, mode)
+    return zenoh.open(cfg)
+
+
+__all__ = [
+    "Keys", "TransportConfigError", "LOOPBACK", "keys", "validate_run_id", "free_tcp_port",
+    "loopback_endpoint", "check_endpoint", "zenoh_config", "config_value",
+    "assert_loopback_only", "open_session",
+]
