@@ -19,7 +19,7 @@ from xml.sax.saxutils import quoteattr
 from plant_fmu.variables import MODEL_DIRS, PACKAGE_DIR, ModelTable, Variable, load
 
 COMMON_DIR = PACKAGE_DIR / "common"
-MODELS = tuple(MODEL_DIRS)
+from plant_fmu import BUILD_DIR, MODELS
 
 
 def fmi_headers_dir() -> Path:
@@ -219,6 +219,6 @@ def build_all(out_dir: Path) -> list[Path]:
 
 
 if __name__ == "__main__":
-    target = Path(sys.argv[1]) if len(sys.argv) > 1 else PACKAGE_DIR / "build"
+    target = Path(sys.argv[1]) if len(sys.argv) > 1 else BUILD_DIR
     for path in build_all(target):
         print(path)

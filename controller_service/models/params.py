@@ -17,6 +17,7 @@ import enum
 import functools
 import math
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -109,14 +110,22 @@ class _TableParams:
 
     @classmethod
     def _entries(cls) -> dict[str, dict[str, Any]]:
+        """Table entries in field order.  A field missing from the table is an error; a table
+        parameter the dataclass does not know is warned about and ignored (the tests insist
+        on an exact match, so a drifting table fails CI without breaking a running service)."""
         entries = {e["name"]: e for e in _table(cls._TOML)}
         fields = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
-        if list(entries) != fields:
-            raise RuntimeError(
-                f"{cls.__name__} fields {fields} do not match the parameters of {cls._TOML}: "
-                f"{list(entries)}"
+        missing = [n for n in fields if n not in entries]
+        if missing:
+            raise RuntimeError(f"{cls.__name__}: parameters {missing} are not in {cls._TOML}")
+        extra = [n for n in entries if n not in fields]
+        if extra:
+            warnings.warn(
+                f"{cls.__name__}: {cls._TOML} has parameters {extra} the Python model ignores",
+                RuntimeWarning,
+                stacklevel=3,
             )
-        return entries
+        return {n: entries[n] for n in fields}
 
     @classmethod
     def defaults(cls, **overrides: Any):
@@ -201,6 +210,7 @@ class StewartParams(_TableParams):
     F_s_neg: float
     v_stribeck: float
     v_stick: float
+    tau_friction: float
     F_coulomb: float
     b_viscous: float
     # end stops

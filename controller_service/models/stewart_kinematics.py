@@ -268,14 +268,17 @@ def leg_velocities(X, X_dot, p: StewartParams) -> np.ndarray:
 class FKResult:
     """Result of forward kinematics.
 
-    pose: last Newton iterate [p_x, p_y, p_z, alpha, beta, gamma] (m, rad); only trust it when
-    ``converged`` is True.  max_residual: max_i |L_i(pose) - L_i,measured| [m] at ``pose``.
+    pose: last Newton iterate [p_x, p_y, p_z, alpha, beta, gamma] (m, rad) -- trust it only when
+    ``converged`` is True.  iterations: Newton steps taken.  max_residual: max_i |L_i(pose) -
+    L_i,measured| [m] at ``pose``.  jacobian: J(pose) (6, 6), computed on the way (reuse it).
+    ``bool(result)`` is ``converged``.
     """
 
     pose: np.ndarray
     converged: bool
     iterations: int
     max_residual: float
+    jacobian: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def __bool__(self) -> bool:
         return self.converged
@@ -288,12 +291,12 @@ def forward_kinematics(
     tol: float = 1e-10,
     max_iter: int = 20,
 ) -> FKResult:
-    """Pose from six measured leg lengths by Newton-Raphson on f(X) = L(X) - L_measured (S-3.41).
+    """Pose from six measured leg lengths [m] by Newton-Raphson on f(X) = L(X) - L_measured (S-3.41).
 
-    Warm-start ``X_guess`` from the last pose.  Stops when max |f_i| < ``tol`` [m] (converged)
-    or after ``max_iter`` Newton steps, on a singular/ill-conditioned Jacobian or on a
-    non-finite iterate (not converged).  The result always says which: a pose is never
-    returned as converged unless its residual is below ``tol``.
+    Warm-start ``X_guess`` from the last pose.  Converged when max |f_i| < ``tol`` [m] (pass
+    the position-sensor resolution to stop earlier).  Not converged -- and flagged so -- after
+    ``max_iter`` steps, on a singular Jacobian or on a non-finite iterate (e.g. unreachable leg
+    lengths).  A pose is never reported converged unless its residual is below ``tol``.
     """
     Lm = np.asarray(L_measured, dtype=float)
     if Lm.shape != (6,):
@@ -301,26 +304,26 @@ def forward_kinematics(
     X = np.array(X_guess, dtype=float)
     if X.shape != (6,):
         raise ValueError(f"X_guess must have shape (6,), got {X.shape}")
-    if not (np.all(np.isfinite(Lm)) and np.all(np.isfinite(X))):
+    if not math.isfinite(float(np.abs(Lm).sum() + np.abs(X).sum())):
         return FKResult(X, False, 0, math.inf)
     it = 0
     while True:
         _, L, _, J = _kin(X, p, 1)
         f = L - Lm
-        res = float(np.max(np.abs(f)))
+        res = float(np.abs(f).max())
         if not math.isfinite(res):
-            return FKResult(X, False, it, math.inf)
+            return FKResult(X, False, it, math.inf, J)
         if res < tol:
-            return FKResult(X, True, it, res)
+            return FKResult(X, True, it, res, J)
         if it >= max_iter:
-            return FKResult(X, False, it, res)
+            return FKResult(X, False, it, res, J)
         try:
             dX = np.linalg.solve(J, f)
-        except np.linalg.LinAlgError:
-            return FKResult(X, False, it, res)
-        if not np.all(np.isfinite(dX)):
-            return FKResult(X, False, it, res)
-        X = X - dX  # Newton step, S-3.41
+        except np.linalg.LinAlgError:  # exactly singular J
+            return FKResult(X, False, it, res, J)
+        if not math.isfinite(float(np.abs(dX).sum())):
+            return FKResult(X, False, it, res, J)
+        X = X - dX  # Newton step on S-3.41
         it += 1
 
 

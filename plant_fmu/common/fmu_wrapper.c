@@ -28,13 +28,21 @@ typedef struct {
 } Instance;
 
 static void log_message(Instance *c, fmi2Status status, const char *category, const char *fmt, ...) {
-    char text[MESSAGE_SIZE + 128];
+    char text[MESSAGE_SIZE + 128], escaped[2 * (MESSAGE_SIZE + 128)];
     va_list args;
+    size_t i, j;
     if (!c->callbacks.logger || (!c->logging_on && status < fmi2Error)) return;
     va_start(args, fmt);
     vsnprintf(text, sizeof text, fmt, args);
     va_end(args);
-    c->callbacks.logger(c->callbacks.componentEnvironment, c->name, status, category, "%s", text);
+    /* the message goes out as the format string (importers such as FMPy do not expand
+     * variadic arguments), so a literal '%' is doubled */
+    for (i = j = 0; text[i] && j + 2 < sizeof escaped; i++) {
+        escaped[j++] = text[i];
+        if (text[i] == '%') escaped[j++] = '%';
+    }
+    escaped[j] = '\0';
+    c->callbacks.logger(c->callbacks.componentEnvironment, c->name, status, category, escaped);
 }
 
 static fmi2Status fail(Instance *c, const char *fmt, const char *detail) {

@@ -212,16 +212,21 @@ static double flow_coefficient(const Model *m, int j, double speed) { /* S-6.11.
     return AT(c_slope, j) * fmin(speed, AT(c_vsat, j)) + AT(c_zero, j);
 }
 
-static double friction(const Model *m, double v) { /* S-6.3, S-6.4 */
+/* Friction on rod i at rod velocity v (S-6.3, S-6.4).  The Stribeck level is taken at the
+ * remembered speed friction_speed[i], which lags |v| by tau_friction (frictional memory),
+ * so that the falling branch cannot feed the 80 Hz oil-column mode. */
+static double friction(Model *m, int i, double v) {
+    AT(der_friction_speed, i) = 0.0;
     switch (m->integer[VI_friction_model]) {
     case FRICTION_COULOMB:
         return P(F_coulomb) * tanh(v / P(v_stick));
     case FRICTION_VISCOUS:
         return P(b_viscous) * v;
     default: {
-        const double decay = exp(-fabs(v) / P(v_stribeck));
+        const double decay = exp(-fabs(AT(friction_speed, i)) / P(v_stribeck));
         const double level = v >= 0.0 ? P(F_c_pos) + (P(F_s_pos) - P(F_c_pos)) * decay
                                        : P(F_c_neg) + (P(F_s_neg) - P(F_c_neg)) * decay;
+        AT(der_friction_speed, i) = (fabs(v) - AT(friction_speed, i)) / P(tau_friction);
         return level * tanh(v / P(v_stick));
     }
     }
@@ -277,7 +282,8 @@ int model_check_parameters(Model *m) {
     int i;
     static const unsigned positive[] = {VR_r_b, VR_r_t, VR_l_min, VR_m, VR_I_x, VR_I_y, VR_I_z, VR_A_1, VR_A_2,
                                         VR_V_10, VR_V_20, VR_beta_c, VR_dp_laminar, VR_md, VR_me, VR_omega_v,
-                                        VR_xi_v, VR_v_stribeck, VR_v_stick, VR_k_stop, VR_step_size};
+                                        VR_xi_v, VR_v_stribeck, VR_v_stick, VR_tau_friction, VR_k_stop,
+                                        VR_step_size};
     static const unsigned non_negative[] = {VR_payload_mass, VR_g, VR_m_p, VR_P_r, VR_zmd, VR_zme, VR_F_c_pos,
                                             VR_F_s_pos, VR_F_c_neg, VR_F_s_neg, VR_F_coulomb, VR_b_viscous,
                                             VR_d_stop};
@@ -343,6 +349,7 @@ void model_initialize(Model *m) {
         AT(P1, i) = (f[i] + P(P2_start) * P(A_2)) / P(A_1);
         AT(spool, i) = 0.0;
         AT(spool_rate, i) = 0.0;
+        AT(friction_speed, i) = 0.0;
     }
 }
 
@@ -374,7 +381,7 @@ int model_evaluate(Model *m) {
         if (x < 0.0) stop = -P(k_stop) * x - P(d_stop) * v;
         if (x > c) stop = -P(k_stop) * (x - c) - P(d_stop) * v;
         AT(hydraulic_force, i) = AT(P1, i) * P(A_1) - AT(P2, i) * P(A_2); /* S-4.18 */
-        AT(friction_force, i) = friction(m, v);
+        AT(friction_force, i) = friction(m, i, v);
         AT(end_stop, i) = (x < 0.0 || x > c) ? 1.0 : 0.0;
         AT(leg_length, i) = k.length[i];
         AT(leg_velocity, i) = v;

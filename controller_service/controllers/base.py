@@ -1,0 +1,76 @@
+"""The controller plug-in interface: what a controller sees each tick and what it returns.
+
+A controller is a class with ``kind`` ("stewart" or "arm"), built as
+``Controller(parameters, rig)`` where ``parameters`` is the run config's
+``[controller.parameters]`` table and ``rig`` describes the I/O (period, amplifier gain),
+with ``reset()`` before a run and ``step(measurement) -> Command`` once per tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+FLAG_FK_FAILED = 1  # wire flag bit 0: forward kinematics failed, a safe command is held
+
+
+@dataclass
+class Rig:
+    """What the controller may know of the rig: loop period [s] and the I/O settings."""
+
+    period: float = 1e-3
+    io: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def amplifier_gain(self) -> float:
+        """Arm amplifier, N m per V."""
+        return float(self.io.get("amplifier_gain", 0.5))
+
+
+@dataclass
+class StewartMeasurement:
+    """One tick of the Stewart rig: filtered sensor values (SI) and the reference."""
+
+    seq: int
+    time: float  # s
+    leg_length: np.ndarray  # m
+    leg_velocity: np.ndarray  # m/s
+    p1: np.ndarray  # Pa
+    p2: np.ndarray  # Pa
+    ref_pose: np.ndarray  # [p_x, p_y, p_z, alpha, beta, gamma], m and rad
+    ref_pose_rate: np.ndarray
+    ref_pose_accel: np.ndarray
+    ref_leg: np.ndarray  # q_d, m
+    ref_leg_rate: np.ndarray
+    ref_leg_accel: np.ndarray
+
+
+@dataclass
+class ArmMeasurement:
+    """One tick of the arm: encoder angles, tachometer velocities and the reference."""
+
+    seq: int
+    time: float  # s
+    theta: np.ndarray  # rad
+    omega: np.ndarray  # rad/s
+    ref_theta: np.ndarray
+    ref_omega: np.ndarray
+    ref_alpha: np.ndarray
+
+
+@dataclass
+class Command:
+    """Volts for the rig's DAC (valves or amplifier) and status flags."""
+
+    volts: np.ndarray
+    flags: int = 0
+
+
+def parameter(parameters: dict[str, Any], name: str, default: float) -> float:
+    """A numeric controller parameter, with a clear error for a wrong type."""
+    value = parameters.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"controller.parameters.{name} must be a number, got {value!r}")
+    return float(value)

@@ -1,0 +1,32 @@
+"""Joint-space PI control of the Stewart platform, one loop per leg (SPEC 2.4, Table S-7.4):
+u = K_p e + K_i int(e) dt, e = q_d - q [m], then dead-zone compensation (S-4.30) and +-10 V."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller_service.controllers.base import Command, Rig, StewartMeasurement, parameter
+from controller_service.models.params import StewartParams
+from controller_service.models.stewart_actuator import dead_zone_compensation
+
+
+class StewartPI:
+    kind = "stewart"
+
+    def __init__(self, parameters: dict, rig: Rig):
+        self.kp = parameter(parameters, "kp", 500.0)  # V/m
+        self.ki = parameter(parameters, "ki", 5.0)  # V/(m s)
+        self.l_c = parameter(parameters, "l_c", 0.05)  # V, dead-zone compensation band
+        self.model = StewartParams.defaults(**parameters.get("model", {}))
+        self.dt = rig.period
+        self.integral = np.zeros(6)
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def step(self, m: StewartMeasurement) -> Command:
+        error = m.ref_leg - m.leg_length
+        self.integral += error * self.dt
+        u = self.kp * error + self.ki * self.integral
+        u = dead_zone_compensation(u, self.model, self.l_c)
+        return Command(np.clip(u, -10.0, 10.0))

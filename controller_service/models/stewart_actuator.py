@@ -1,0 +1,230 @@
+"""Hydraulic actuator of each Stewart leg: valve, flows, chambers, friction, end stops (SPEC 2.3),
+dead-zone compensation and the controller's inverse actuator model (SPEC 2.4).
+
+Per leg: piston position x = L - l_min in [0, c] [m] (c = l_max - l_min), rod velocity
+x_d = L_dot [m/s] (positive extending), valve voltage u [V], chamber pressures P1 (cap side,
+area A_1) and P2 (rod side, area A_2) [Pa], forces along the leg axis [N], positive extending.
+All functions are elementwise over legs (arrays of shape (6,) or any broadcastable shape).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import FlowModel, FrictionModel, StewartParams
+
+__all__ = [
+    "piston_position",
+    "dead_zone",
+    "dead_zone_compensation",
+    "signed_root",
+    "flow_coefficients",
+    "flows",
+    "chamber_volumes",
+    "pressure_rates",
+    "hydraulic_force",
+    "friction_force",
+    "friction_speed_rate",
+    "end_stop_force",
+    "u_hat",
+    "h_hat",
+]
+
+
+def piston_position(L, p: StewartParams):
+    """x = L - l_min [m] (0 retracted, c extended)."""
+    return np.asarray(L, dtype=float) - p.l_min
+
+
+# ---------------------------------------------------------------- valve
+
+
+def dead_zone(u, p: StewartParams):
+    """Effective voltage u_e [V] after the valve's dead zone (S-4.3.7, Fig. S-4.13).
+
+    u_e = md (u - zmd) for u > zmd, me (u + zme) for u < -zme, 0 in between.
+    """
+    u = np.asarray(u, dtype=float)
+    return np.where(u > p.zmd, p.md * (u - p.zmd), np.where(u < -p.zme, p.me * (u + p.zme), 0.0))
+
+
+def dead_zone_compensation(u_d, p: StewartParams, l_c: float = 0.05):
+    """Voltage to command so that the dead zone yields u_d (S-4.30, SPEC 2.4), l_c [V] smoothing band.
+
+    u_d <= -l_c: u_d/me - zme; -l_c <= u_d < 0: ((zme + l_c/me)/l_c) u_d;
+    0 <= u_d < l_c: ((zmd + l_c/md)/l_c) u_d; u_d >= l_c: u_d/md + zmd.
+    """
+    u_d = np.asarray(u_d, dtype=float)
+    zmd, zme, md, me = p.zmd, abs(p.zme), p.md, p.me
+    l_c = abs(l_c)
+    return np.where(
+        u_d <= -l_c,
+        u_d / me - zme,
+        np.where(
+            u_d < 0.0,
+            ((zme + l_c / me) / l_c) * u_d,
+            np.where(u_d < l_c, ((zmd + l_c / md) / l_c) * u_d, u_d / md + zmd),
+        ),
+    )
+
+
+def signed_root(dp, dp_laminar):
+    """Orifice root dp / (dp^2 + dp_laminar^2)^(1/4) [Pa^0.5].
+
+    Sign-preserving, smooth (linear) around 0, equal to sgn(dp) sqrt|dp| for |dp| >> dp_laminar;
+    never NaN when a chamber is above P_s or below P_r (SPEC 2.3).
+    """
+    dp = np.asarray(dp, dtype=float)
+    return dp / np.sqrt(np.sqrt(dp * dp + dp_laminar * dp_laminar))
+
+
+def flow_coefficients(x_d, p: StewartParams):
+    """Flow coefficients c1..c4 [m^3/(s V Pa^0.5)], shape x_d.shape + (4,) (e.g. (6, 4)).
+
+    flow_model 1 (variable, S-6.11 .. S-6.14): c_i = c_slope_i min(|x_d|, c_vsat_i) + c_zero_i;
+    flow_model 2 (constant, Table S-6.5): c_i = c_const_i.
+    """
+    x_d = np.asarray(x_d, dtype=float)
+    if p.flow_model == FlowModel.CONSTANT:
+        return np.broadcast_to(np.asarray(p.c_const), x_d.shape + (4,)).copy()
+    v = np.abs(x_d)[..., None]
+    return np.asarray(p.c_slope) * np.minimum(v, np.asarray(p.c_vsat)) + np.asarray(p.c_zero)
+
+
+def flows(u_e, P1, P2, x_d, p: StewartParams):
+    """Valve flows into chamber 1 and chamber 2, (q1, q2) [m^3/s] (S-4.9, S-4.10).
+
+    Branches on the sign of the dead-zoned voltage u_e (SPEC 7):
+    u_e >= 0: q1 = c1 u_e root(P_s - P1), q2 = -c3 u_e root(P2 - P_r);
+    u_e <  0: q1 = c2 u_e root(P1 - P_r), q2 = -c4 u_e root(P_s - P2).
+    """
+    u_e = np.asarray(u_e, dtype=float)
+    P1 = np.asarray(P1, dtype=float)
+    P2 = np.asarray(P2, dtype=float)
+    c = flow_coefficients(x_d, p)
+    c1, c2, c3, c4 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
+    dl = p.dp_laminar
+    pos = u_e >= 0.0
+    q1 = u_e * np.where(pos, c1 * signed_root(p.P_s - P1, dl), c2 * signed_root(P1 - p.P_r, dl))  # S-4.9
+    q2 = -u_e * np.where(pos, c3 * signed_root(P2 - p.P_r, dl), c4 * signed_root(p.P_s - P2, dl))  # S-4.10
+    return q1, q2
+
+
+# ---------------------------------------------------------------- chambers and force
+
+
+def chamber_volumes(x, p: StewartParams):
+    """(V1, V2) [m^3]: V1 = V_10 + x A_1 (S-4.14), V2 = V_20 + (c - x) A_2 (S-4.15)."""
+    x = np.asarray(x, dtype=float)
+    return p.V_10 + x * p.A_1, p.V_20 + (p.c - x) * p.A_2
+
+
+def pressure_rates(u_e, P1, P2, x, x_d, p: StewartParams):
+    """(P1_d, P2_d) [Pa/s] (S-4.12 .. S-4.17).
+
+    P1_d = beta_c / (V_10 + x A_1) (q1 - A_1 x_d), P2_d = beta_c / (V_20 + (c - x) A_2) (q2 + A_2 x_d).
+    """
+    x_d = np.asarray(x_d, dtype=float)
+    q1, q2 = flows(u_e, P1, P2, x_d, p)
+    V1, V2 = chamber_volumes(x, p)
+    P1_d = p.beta_c / V1 * (q1 - p.A_1 * x_d)  # S-4.12, S-4.14, S-4.16
+    P2_d = p.beta_c / V2 * (q2 + p.A_2 * x_d)  # S-4.13, S-4.15, S-4.17
+    return P1_d, P2_d
+
+
+def hydraulic_force(P1, P2, p: StewartParams):
+    """F_h = P1 A_1 - P2 A_2 [N] (S-4.18), positive extending."""
+    return np.asarray(P1, dtype=float) * p.A_1 - np.asarray(P2, dtype=float) * p.A_2
+
+
+# ---------------------------------------------------------------- friction and end stops
+
+
+def friction_force(x_d, p: StewartParams, speed=None):
+    """Rod friction F_a [N], same sign as x_d (it enters the leg balance as -F_a).
+
+    friction_model 1 (Stribeck, S-6.3), regularised by tanh(x_d / v_stick) (no true stiction):
+      x_d >= 0: (F_c_pos + (F_s_pos - F_c_pos) exp(-s/v_stribeck)) tanh(x_d/v_stick)
+      x_d <  0: (F_c_neg + (F_s_neg - F_c_neg) exp(-s/v_stribeck)) tanh(x_d/v_stick)
+    with s = ``speed``, the rod speed remembered by the Stribeck level (plant state
+    friction_speed, a lag of |x_d| by tau_friction); s = |x_d| when ``speed`` is None
+    (memoryless, the steady-state curve).
+    model 2 (Coulomb, S-6.4): F_coulomb tanh(x_d/v_stick); model 3 (viscous): b_viscous x_d.
+    """
+    x_d = np.asarray(x_d, dtype=float)
+    model = p.friction_model
+    if model == FrictionModel.VISCOUS:
+        return p.b_viscous * x_d
+    reg = np.tanh(x_d / p.v_stick)
+    if model == FrictionModel.COULOMB:
+        return p.F_coulomb * reg
+    s = np.abs(x_d) if speed is None else np.asarray(speed, dtype=float)
+    e = np.exp(-np.abs(s) / p.v_stribeck)
+    level = np.where(
+        x_d >= 0.0,
+        p.F_c_pos + (p.F_s_pos - p.F_c_pos) * e,
+        p.F_c_neg + (p.F_s_neg - p.F_c_neg) * e,
+    )
+    return level * reg
+
+
+def friction_speed_rate(x_d, speed, p: StewartParams):
+    """d/dt of the speed s remembered by the Stribeck level [m/s^2]: (|x_d| - s) / tau_friction.
+
+    Zero when there is no memory: friction_model is not Stribeck, or tau_friction <= 0.
+    """
+    x_d = np.asarray(x_d, dtype=float)
+    speed = np.asarray(speed, dtype=float)
+    if p.friction_model != FrictionModel.STRIBECK or p.tau_friction <= 0.0:
+        return np.zeros(np.broadcast(x_d, speed).shape)
+    return (np.abs(x_d) - speed) / p.tau_friction
+
+
+def end_stop_force(x, x_d, p: StewartParams):
+    """(F_stop [N], contact [bool]) of the spring-damper end stops at x = 0 and x = c.
+
+    x < 0: k_stop (-x) - d_stop x_d; x > c: -k_stop (x - c) - d_stop x_d; else 0.
+    """
+    x = np.asarray(x, dtype=float)
+    x_d = np.asarray(x_d, dtype=float)
+    c = p.c
+    below = x < 0.0
+    above = x > c
+    F = np.where(
+        below,
+        -p.k_stop * x - p.d_stop * x_d,
+        np.where(above, -p.k_stop * (x - c) - p.d_stop * x_d, 0.0),
+    )
+    return F, below | above
+
+
+# ---------------------------------------------------------------- inverse actuator model (S-4.20 .. S-4.26)
+
+
+def _f12(P1, P2, x_d, p: StewartParams):
+    """f1, f2 of S-4.21, S-4.22, branches on the sign of the rod velocity x_d (as the seed)."""
+    P1 = np.asarray(P1, dtype=float)
+    P2 = np.asarray(P2, dtype=float)
+    x_d = np.asarray(x_d, dtype=float)
+    c = flow_coefficients(x_d, p)
+    dl = p.dp_laminar
+    pos = x_d >= 0.0
+    f1 = np.where(pos, c[..., 0] * signed_root(p.P_s - P1, dl), c[..., 1] * signed_root(P1 - p.P_r, dl))
+    f2 = -np.where(pos, c[..., 2] * signed_root(P2 - p.P_r, dl), c[..., 3] * signed_root(p.P_s - P2, dl))
+    return f1, f2
+
+
+def u_hat(P1, P2, x, x_d, p: StewartParams):
+    """u_hat [N/(s V)] of F_h_dot = u_hat u + h_hat (S-4.24), velocity-dependent c_i.
+
+    u_hat = beta_c (A_1 f1 / V1 - A_2 f2 / V2), f1, f2 from S-4.21, S-4.22 (sign of x_d).
+    """
+    f1, f2 = _f12(P1, P2, x_d, p)
+    V1, V2 = chamber_volumes(x, p)
+    return p.beta_c * (p.A_1 * f1 / V1 - p.A_2 * f2 / V2)  # S-4.24
+
+
+def h_hat(x, x_d, p: StewartParams):
+    """h_hat [N/s] of F_h_dot = u_hat u + h_hat (S-4.25): -beta_c (A_1^2/V1 + A_2^2/V2) x_d."""
+    V1, V2 = chamber_volumes(x, p)
+    return -p.beta_c * (p.A_1**2 / V1 + p.A_2**2 / V2) * np.asarray(x_d, dtype=float)  # S-4.25

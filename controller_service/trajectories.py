@@ -1,0 +1,91 @@
+"""Reference trajectories of the Stewart platform (SPEC 2.5, seed S-7.1).
+
+Each pose coordinate k of X = [p_x, p_y, p_z, alpha, beta, gamma] (m, rad) follows
+X_k(t) = A_k sin(2 pi f_k t + phi_k) + offset_k; the joint references q_d, q_d_dot, q_d_dd
+follow from inverse kinematics, J and J_dot (q_dd = J X_dd + J_dot X_dot).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .models.params import StewartParams
+from .models.stewart_kinematics import leg_kinematics
+
+__all__ = ["StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2"]
+
+
+def _vec6(name: str, v) -> tuple[float, ...]:
+    a = np.broadcast_to(np.asarray(v, dtype=float), (6,))
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return tuple(float(x) for x in a)
+
+
+@dataclasses.dataclass(frozen=True)
+class StewartSineTrajectory:
+    """One sine per pose coordinate, all in SI: amplitude (m, rad), frequency [Hz],
+    phase [rad], offset (m, rad); each a 6-tuple in the order of X."""
+
+    amplitude: tuple[float, ...]
+    frequency: tuple[float, ...]
+    phase: tuple[float, ...]
+    offset: tuple[float, ...]
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _vec6(f.name, getattr(self, f.name)))
+        if any(f < 0 for f in self.frequency):
+            raise ValueError("frequencies must be >= 0")
+
+    @classmethod
+    def from_table(cls, amplitude, frequency, phase, offset) -> "StewartSineTrajectory":
+        """Build from a SPEC 2.5 table: translations in m, angles (alpha, beta, gamma) in degrees."""
+        scale = np.array([1.0, 1.0, 1.0, math.pi / 180, math.pi / 180, math.pi / 180])
+        return cls(
+            amplitude=np.asarray(amplitude, float) * scale,
+            frequency=frequency,
+            phase=phase,
+            offset=np.asarray(offset, float) * scale,
+        )
+
+    def pose(self, t):
+        """(X, X_dot, X_dd) at time(s) t [s]: shape (6,) for scalar t, (n, 6) for t of shape (n,)."""
+        t = np.asarray(t, dtype=float)
+        A = np.asarray(self.amplitude)
+        w = 2.0 * math.pi * np.asarray(self.frequency)
+        arg = t[..., None] * w + np.asarray(self.phase)
+        s, c = np.sin(arg), np.cos(arg)
+        X = A * s + np.asarray(self.offset)
+        X_dot = A * w * c
+        X_dd = -A * w * w * s
+        return X, X_dot, X_dd
+
+    def legs(self, t, p: StewartParams):
+        """(q_d, q_d_dot, q_d_dd) [m, m/s, m/s^2] at time(s) t: IK, J X_dot, J X_dd + J_dot X_dot."""
+        X, X_dot, X_dd = self.pose(t)
+        q, q_dot, J, J_dot = leg_kinematics(X, X_dot, p)
+        q_dd = (J @ X_dd[..., :, None] + J_dot @ X_dot[..., :, None])[..., 0]
+        return q, q_dot, q_dd
+
+
+_PI = math.pi
+
+#: SPEC 2.5, Trajectory 1 (table angles in degrees, converted to rad).
+TRAJECTORY_1 = StewartSineTrajectory.from_table(
+    amplitude=[0.04, 0.02, 0.08, 6.0, 8.0, 1.0],
+    frequency=[0.1, 0.01, 0.1, 0.12, 0.2, 0.06],
+    phase=[_PI / 1.1, _PI / 3, -_PI / 4, -_PI / 8, -_PI / 5, 0.0],
+    offset=[0.0, 0.0, 0.6074, 0.0, 0.0, 0.0],
+)
+
+#: SPEC 2.5, Trajectory 2 (ship deck; table angles in degrees, converted to rad).
+TRAJECTORY_2 = StewartSineTrajectory.from_table(
+    amplitude=[0.012, 0.055, 0.13, 0.36, 0.16, 0.085],
+    frequency=[0.1576] * 6,
+    phase=[-_PI / 2.5, 2.1 * _PI / 3, _PI / 2, -_PI / 2, -3 * _PI / 4, _PI / 2],
+    offset=[0.0, 0.007, 0.6, 0.0, -1.42, 0.09],
+)
