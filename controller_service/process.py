@@ -22,7 +22,9 @@ VERSION = "0.1.0"
 
 def measurement(msg) -> StewartMeasurement | ArmMeasurement:
     """Wire sensors message -> the controller's view, numpy arrays in SI units."""
-    a = np.array
+    def a(field):  # a protobuf repeated field as an array; slicing first is 5x faster
+        return np.array(field[:])
+
     r = msg.reference
     if isinstance(msg, wire_pb2.StewartSensors):
         return StewartMeasurement(msg.seq, msg.time, a(msg.leg_length), a(msg.leg_velocity), a(msg.p1), a(msg.p2),
@@ -32,6 +34,7 @@ def measurement(msg) -> StewartMeasurement | ArmMeasurement:
 
 
 def command_message(kind: str, seq: int, volts, flags: int, compute: float):
+    volts = np.asarray(volts, dtype=float).tolist()  # protobuf copies a list much faster than an array
     if kind == "stewart":
         return wire_pb2.StewartCommand(seq=seq, valve_voltage=volts, flags=flags, compute_time=compute)
     return wire_pb2.ArmCommand(seq=seq, voltage=volts, flags=flags, compute_time=compute)
@@ -40,6 +43,7 @@ def command_message(kind: str, seq: int, volts, flags: int, compute: float):
 def serve(name: str, run_id: str, connect: str, parameters: dict, rig: Rig, idle_timeout: float = 30.0) -> int:
     """Run controller ``name`` against the bridge at ``connect`` until the run ends.
     Returns the process exit code (0 when the bridge reported the end of the run)."""
+    sys.setswitchinterval(50e-6)  # the zenoh callback thread computes; the main thread only waits
     controller = resolve(name)(parameters, rig)
     controller.reset()
     kind = controller.kind

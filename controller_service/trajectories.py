@@ -15,7 +15,7 @@ import numpy as np
 from .models.params import StewartParams
 from .models.stewart_kinematics import leg_kinematics
 
-__all__ = ["StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2"]
+__all__ = ["StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend", "arm_reference"]
 
 
 def _vec6(name: str, v) -> tuple[float, ...]:
@@ -89,3 +89,31 @@ TRAJECTORY_2 = StewartSineTrajectory.from_table(
     phase=[-_PI / 2.5, 2.1 * _PI / 3, _PI / 2, -_PI / 2, -3 * _PI / 4, _PI / 2],
     offset=[0.0, 0.007, 0.6, 0.0, -1.42, 0.09],
 )
+
+
+def quintic_blend(t, move_time: float):
+    """s(t), s_dot, s_dd of the quintic 10 tau^3 - 15 tau^4 + 6 tau^5, tau = t / move_time
+    clipped to [0, 1]: from 0 to 1 with zero velocity and acceleration at both ends."""
+    tau = np.clip(np.asarray(t, dtype=float) / move_time, 0.0, 1.0)
+    inside = (np.asarray(t) > 0) & (np.asarray(t) < move_time)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    s_dot = np.where(inside, 30 * tau**2 * (1 - tau) ** 2 / move_time, 0.0)
+    s_dd = np.where(inside, 60 * tau * (1 - tau) * (1 - 2 * tau) / move_time**2, 0.0)
+    return s, s_dot, s_dd
+
+
+def arm_reference(reference, t):
+    """(theta_d, omega_d, alpha_d), each (n, 2), of an arm reference table at times t:
+    ``arm_step`` jumps from ``start`` to ``target`` at ``step_time``; ``arm_quintic`` moves
+    between them along a quintic polynomial over ``move_time`` starting at t = 0."""
+    t = np.asarray(t, dtype=float)
+    start, target = np.asarray(reference["start"], float), np.asarray(reference["target"], float)
+    if reference["kind"] == "arm_step":
+        s = (t >= reference["step_time"]).astype(float)
+        s_dot = s_dd = np.zeros_like(t)
+    elif reference["kind"] == "arm_quintic":
+        s, s_dot, s_dd = quintic_blend(t, reference["move_time"])
+    else:
+        raise ValueError(f"not an arm reference: {reference['kind']!r}")
+    span = target - start
+    return start + s[:, None] * span, s_dot[:, None] * span, s_dd[:, None] * span

@@ -78,11 +78,6 @@ class PlantFMU:
 
     # ---- parameters ----
 
-    def parameter_names(self) -> set[str]:
-        """Scalar names (``payload_mass``, ``c_const[2]``) and array names (``pose_start``)."""
-        names = {n for n, v in self.variables.items() if v.causality == "parameter"}
-        return names | {_array_name(n) for n in names}
-
     def set_parameters(self, parameters: Mapping[str, object]) -> None:
         """Set parameters by name before initialization; an array name takes a sequence.
         Enumerations take their item number or item name."""
@@ -168,3 +163,10 @@ class PlantFMU:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def parameter_names(model: str) -> set[str]:
+    """Parameter names of an installed plant FMU: scalars, array elements and array names."""
+    names = {v.name for v in read_model_description(str(installed_fmu(model))).modelVariables
+             if v.causality == "parameter"}
+    return names | {_array_name(n) for n in names}

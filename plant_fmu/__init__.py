@@ -5,7 +5,8 @@
 
 from pathlib import Path
 
-BUILD_DIR = Path(__file__).resolve().parent / "build"
+PACKAGE_DIR = Path(__file__).resolve().parent
+BUILD_DIR = PACKAGE_DIR / "build"
 MODELS = ("StewartHydraulic", "PlanarArm2DOF")
 
 

@@ -1,0 +1,319 @@
+"""The io_bridge loop: owns the clock, steps the plant FMU, publishes sensors, takes
+commands, keeps the watchdog, and logs every tick to MCAP.
+
+Tick k (period h, simulated time t_k = k h):
+  1. sense the plant at t_k, publish sensors(seq = k);
+  2. get a command: lockstep waits for the one answering k; realtime (absolute 1 ms
+     deadlines) takes the newest received, which should answer k - 1 (one period to
+     compute, as on the rig), holds the last one otherwise and counts k - 1 late;
+  3. command -> filter, saturation, DAC -> FMU input, step the FMU from t_k to t_k + h;
+  4. log sensors, command, ground truth and timing of tick k.
+The watchdog trips when no valid command came for ``watchdog_timeout`` seconds (wall
+clock): every output goes to its safe value (valves 0 V, closed centre), the plant keeps
+running for ``HOLD_AFTER_ABORT`` simulated seconds so the log shows what the rig did, and
+the run ends aborted.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from io_bridge import log_pb2, wire, wire_pb2
+from io_bridge.mcap_log import RunLogWriter
+from io_bridge.plant import PlantError, PlantFMU
+from io_bridge.transport import keys
+
+HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
+SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
+GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread in quickly while the loop logs
+Status = wire_pb2.BridgeStatus
+
+
+@dataclass
+class RunResult:
+    status: str  # completed | aborted | failed
+    reason: str
+    ticks: int
+    wall_time: float  # s
+    counters: dict[str, int] = field(default_factory=dict)
+    timing: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+
+class Aborted(Exception):
+    """The run must stop: watchdog, lost controller or Ctrl-C (reason in args[0])."""
+
+
+class Bridge:
+    """One run of one plant against one controller.  ``session`` is an open zenoh session,
+    ``controller_alive`` a callable telling whether the controller process still runs."""
+
+    def __init__(self, config, rig, plant: PlantFMU, log: RunLogWriter, session, run_id: str,
+                 controller_alive=lambda: True, progress=None):
+        self.config, self.rig, self.plant, self.log = config, rig, plant, log
+        self.run_id = run_id
+        self.period = config.run.period
+        self.n_ticks = int(round(config.run.duration / self.period))
+        self.realtime = config.run.mode == "realtime"
+        self.watchdog = config.run.watchdog_timeout
+        self.controller_alive = controller_alive
+        self.progress = progress
+        self.keys = keys(run_id)
+        self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0)
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._hello = threading.Event()
+        self._hello_msg = None
+        self._session = session
+        self._sensor_pub = session.declare_publisher(self.keys.sensors)
+        self._status_pub = session.declare_publisher(self.keys.status)
+        self._subs = [
+            session.declare_subscriber(self.keys.command, self._on_command),
+            session.declare_subscriber(self.keys.hello, self._on_hello),
+        ]
+        n = self.n_ticks
+        self.timing = {name: np.full(n, np.nan) for name in ("jitter", "latency", "step", "compute")}
+        self._answered = np.zeros(n, dtype=bool)
+        self._late = np.zeros(n, dtype=bool)
+        self._flags = np.zeros(n, dtype=np.uint32)  # controller flags of each tick's command
+        self._published = np.full(n, np.nan)  # perf_counter time each tick's sensors went out
+        self._tick = 0  # the tick being worked on
+        self._pending = None  # arguments of _log_tick for the last stepped tick, not yet written
+        self._start = time.perf_counter()
+
+    # ---- zenoh callbacks (zenoh's threads) ----
+
+    def _on_command(self, sample) -> None:
+        self._inbox.put((time.perf_counter(), sample.payload.to_bytes()))
+
+    def _on_hello(self, sample) -> None:
+        try:
+            self._hello_msg = wire.decode(wire_pb2.ControllerHello, sample.payload.to_bytes())
+        except wire.WireError:
+            return
+        self._hello.set()
+
+    # ---- helpers ----
+
+    def _status(self, state, tick: int, reason: str = "") -> None:
+        msg = wire_pb2.BridgeStatus(run_id=self.run_id, state=state, tick=tick, reason=reason, **self.counters)
+        self._status_pub.put(msg.SerializeToString())
+        self.log.write("/status", msg, int(round(tick * self.period * 1e9)))
+
+    def _event(self, seq: int, kind: str, detail: str) -> None:
+        t = seq * self.period
+        self.log.write("/events", log_pb2.RunEvent(time=t, kind=kind, detail=detail, seq=seq), int(round(t * 1e9)))
+
+    def wait_for_controller(self) -> wire_pb2.ControllerHello:
+        deadline = time.monotonic() + self.config.run.start_timeout
+        while not self._hello.wait(0.1):
+            self._status(Status.STARTING, 0)
+            if not self.controller_alive():
+                raise Aborted("the controller process exited before saying hello")
+            if time.monotonic() > deadline:
+                raise Aborted(f"no controller hello within run.start_timeout = {self.config.run.start_timeout} s")
+        return self._hello_msg
+
+    def _accept(self, received: float, payload: bytes, tick: int):
+        """Decode one command payload, counting and logging what is wrong with it.
+        Returns (seq, volts or None if unusable, received) or None when it carries no seq."""
+        result = wire.decode_command(payload, self.rig.kind, self.rig.n_channels)
+        seq = result.seq
+        if seq is None or not 0 <= seq < self.n_ticks:
+            seq = None
+        if result.status == "rejected":
+            self.counters["rejected_commands"] += 1
+            self._event(tick, "rejected_command", result.reason)
+            return None if seq is None else (seq, None, received)
+        if seq is None:
+            return None
+        if result.status == "clamped":
+            self.counters["clamped_commands"] += 1
+            self._event(tick, "clamped_command", result.reason)
+        self._answered[seq] = True
+        self._flags[seq] = result.command.flags
+        self.timing["latency"][seq] = received - self._published[seq]
+        self.timing["compute"][seq] = result.command.compute_time
+        return seq, result.values, received
+
+    def _await_answer(self, k: int):
+        """Lockstep: block until the command answering tick k (None after the watchdog)."""
+        deadline = time.perf_counter() + self.watchdog
+        while True:
+            try:
+                received, payload = self._inbox.get(timeout=max(deadline - time.perf_counter(), 0.0))
+            except queue.Empty:
+                return None
+            answer = self._accept(received, payload, k)
+            if answer is not None and answer[0] == k:
+                return answer
+
+    def _newest_answer(self, k: int):
+        """Realtime: the newest command received so far that answers a tick before k."""
+        newest = None
+        while True:
+            try:
+                received, payload = self._inbox.get_nowait()
+            except queue.Empty:
+                return newest
+            answer = self._accept(received, payload, k)
+            if answer is not None and answer[0] < k and (newest is None or answer[0] > newest[0]):
+                newest = answer
+
+    # ---- the loop ----
+
+    def run(self) -> RunResult:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+        self._start = time.perf_counter()
+        try:
+            hello = self.wait_for_controller()
+            self.log.write_metadata("controller", {"name": hello.controller, "version": hello.version,
+                                                   "pid": str(hello.pid)})
+            self._status(Status.RUNNING, 0)
+            self._loop()
+            status, reason = "completed", f"{self.n_ticks} ticks"
+            self._status(Status.COMPLETED, self._tick, reason)
+        except Aborted as exc:
+            status, reason = "aborted", str(exc.args[0])
+            self._flush_log()
+            self._event(self._tick, "abort", reason)
+            self._hold_safe(self._tick)
+            self._status(Status.ABORTED, self._tick, reason)
+        except KeyboardInterrupt:
+            status, reason = "aborted", "interrupted (Ctrl-C)"
+            self._event(self._tick, "abort", reason)
+            self._status(Status.ABORTED, self._tick, reason)
+        except PlantError as exc:
+            status, reason = "failed", str(exc)
+            self._event(self._tick, "fmu_error", reason)
+            self._status(Status.FAILED, self._tick, reason)
+        self._flush_log()
+        for sub in self._subs:
+            sub.undeclare()
+        self._count_missing()
+        return RunResult(status, reason, self._tick, time.perf_counter() - self._start, dict(self.counters),
+                         {k: v[: self._tick] for k, v in self.timing.items()})
+
+    def _loop(self) -> None:
+        plant, rig, h = self.plant, self.rig, self.period
+        outputs = plant.outputs()
+        rig.start(outputs)
+        hold = rig.safe_input()
+        last_valid = time.perf_counter()
+        t0 = time.perf_counter() + 0.01
+        for k in range(self.n_ticks):
+            self._tick = k
+            t = k * h
+            if self.realtime:
+                deadline = t0 + k * h
+                self._sleep_until(deadline)
+                self.timing["jitter"][k] = time.perf_counter() - deadline
+            sensors = rig.sensors(k, t, outputs)
+            self._published[k] = time.perf_counter()
+            self._sensor_pub.put(sensors.SerializeToString())
+            self._flush_log()  # the previous tick's records, written while the controller computes
+            if self.realtime:  # zero-order hold of the newest command; the answer to k - 1 is due now
+                answer = self._newest_answer(k)
+                if k > 0 and (answer is None or answer[0] != k - 1):
+                    self._late[k - 1] = True
+                    self.counters["late_commands"] += 1
+                if time.perf_counter() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
+                    raise Aborted(self._watchdog_reason(k))
+            else:  # lockstep: wait for the answer to this very tick
+                answer = self._await_answer(k)
+                if answer is None:
+                    raise Aborted(self._watchdog_reason(k))
+            command = None
+            if answer is not None and answer[1] is not None:
+                command = answer[:2]
+                hold = rig.actuate(answer[1])
+                last_valid = answer[2]
+            plant.set_input(rig.input_name, hold)
+            before = time.perf_counter()
+            plant.step(t, h)
+            self.timing["step"][k] = time.perf_counter() - before
+            self._pending = (k, t, sensors, command, outputs, hold)
+            outputs = plant.outputs()
+            for kind, detail in rig.events(outputs):
+                self._event(k + 1, kind, detail)
+            if self.progress and k % 1000 == 0:
+                self.progress(k, self.n_ticks)
+        self._tick = self.n_ticks
+        self._flush_log()
+
+    def _flush_log(self) -> None:
+        if self._pending is not None:
+            self._log_tick(*self._pending)
+            self._pending = None
+
+    def _watchdog_reason(self, k: int) -> str:
+        if not self.controller_alive():
+            return f"watchdog: controller process exited; valves set to 0 V at tick {k}"
+        return f"watchdog: no command for {self.watchdog} s; outputs set to safe values at tick {k}"
+
+    def _log_tick(self, k, t, sensors, command, outputs, applied) -> None:
+        """Records of tick k; ``command`` is (seq, volts) of the command applied in it."""
+        t_ns = int(round(t * 1e9))
+        log = self.log
+        log.write("/sensors", sensors, t_ns)
+        if command is not None:
+            log.write("/command", self._command_msg(*command), int(round(command[0] * self.period * 1e9)))
+        log.write("/truth", self.rig.truth(k, t, outputs, applied), t_ns)
+        log.write("/timing", log_pb2.TickTiming(
+            seq=k, wall_time=time.perf_counter() - self._start, step_duration=self.timing["step"][k],
+            tick_jitter=self.timing["jitter"][k], latency=self.timing["latency"][k], late=bool(self._late[k]),
+            controller_compute=self.timing["compute"][k]), t_ns)
+        if k % SCENE_EVERY == 0 and self.rig.kind == "stewart":
+            log.write_frame_transform(outputs["pose"], t_ns)
+
+    def _command_msg(self, k, volts):
+        """The command as applied (after clamping); its timing goes to /timing, so that
+        lockstep runs log identical /command records."""
+        volts = volts.tolist()
+        flags = int(self._flags[k])
+        if self.rig.kind == "stewart":
+            return wire_pb2.StewartCommand(seq=k, valve_voltage=volts, flags=flags)
+        return wire_pb2.ArmCommand(seq=k, voltage=volts, flags=flags)
+
+    def _hold_safe(self, k0: int) -> None:
+        """After an abort: safe outputs, keep the plant running and logged for a while."""
+        safe = self.rig.safe_input()
+        self.plant.set_input(self.rig.input_name, safe)
+        outputs = self.plant.outputs()
+        for k in range(k0, min(k0 + int(round(HOLD_AFTER_ABORT / self.period)), self.n_ticks)):
+            t = k * self.period
+            self.log.write("/truth", self.rig.truth(k, t, outputs, safe), int(round(t * 1e9)))
+            try:
+                self.plant.step(t, self.period)
+            except PlantError:
+                return
+            outputs = self.plant.outputs()
+
+    def _count_missing(self) -> None:
+        published = min(self._tick, self.n_ticks)
+        self.counters["missing_commands"] = int(published - self._answered[:published].sum())
+
+    @staticmethod
+    def _sleep_until(deadline: float) -> None:
+        """Sleep to an absolute deadline (no spinning: the controller needs the other core)."""
+        remaining = deadline - time.perf_counter()
+        if remaining > 0:
+            time.sleep(remaining)
+
+
+def percentiles(values: np.ndarray) -> dict[str, float]:
+    """p50, p99 and max of the finite values (NaN if none)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}

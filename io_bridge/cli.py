@@ -1,0 +1,116 @@
+"""The ``hil`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+
+def _fmu_export(args) -> int:
+    from plant_fmu import MODELS, fmu_path
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for model in MODELS:
+        target = out / f"{model}.fmu"
+        shutil.copy(fmu_path(model), target)
+        print(target)
+    return 0
+
+
+def _bench(args) -> int:
+    from io_bridge import bench
+
+    if args.what == "fmu":
+        bench.bench_fmu(args.steps)
+    else:
+        bench.bench_runtime(args.duration)
+    return 0
+
+
+def _run(args) -> int:
+    from io_bridge.config import ConfigError
+    from io_bridge.run import RunSetupError, run
+
+    overrides = list(args.set or [])
+    for key, value in (("run.mode", args.mode), ("run.duration", args.duration), ("run.log_dir", args.log_dir)):
+        if value is not None:
+            overrides.append(f"{key}={json.dumps(value)}")
+    try:
+        result = run(args.config, overrides, quiet=args.quiet)
+    except (ConfigError, RunSetupError) as exc:
+        print(f"hil run: {exc}", file=sys.stderr)
+        return 2
+    return 0 if result.ok else 1
+
+
+def _metrics(args) -> int:
+    from io_bridge.logreader import metrics_from_log
+    from io_bridge.metrics import format_table
+
+    m = metrics_from_log(args.log)
+    if args.json:
+        print(json.dumps(m, indent=2))
+    else:
+        print(format_table(Path(args.log).stem, m))
+    return 0
+
+
+def _controller(args) -> int:
+    from controller_service.controllers.base import Rig
+    from controller_service.process import serve
+
+    rig = json.loads(args.rig) if args.rig else {}
+    return serve(args.name, args.run_id, args.connect, json.loads(args.parameters),
+                 Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hil", description="Hardware-in-the-loop co-simulation of robot plants")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    fmu = sub.add_parser("fmu", help="the plant FMUs").add_subparsers(dest="action", required=True)
+    export = fmu.add_parser("export", help="write StewartHydraulic.fmu and PlanarArm2DOF.fmu (with sources/)")
+    export.add_argument("--out", required=True, help="directory to write the .fmu files into")
+    export.set_defaults(func=_fmu_export)
+
+    bench = sub.add_parser("bench", help="benchmarks (print their figures)")
+    bench.add_argument("what", choices=["fmu", "runtime"])
+    bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
+    bench.add_argument("--duration", type=float, default=60.0, help="runtime: realtime run length [s]")
+    bench.set_defaults(func=_bench)
+
+    run = sub.add_parser("run", help="run a co-simulation from a config")
+    run.add_argument("config", help="TOML run configuration (see hil_configs/)")
+    run.add_argument("--mode", choices=["lockstep", "realtime"])
+    run.add_argument("--duration", type=float, help="simulated seconds")
+    run.add_argument("--log-dir", help="directory of the MCAP log")
+    run.add_argument("--set", action="append", metavar="dotted.key=value", help="override a config value")
+    run.add_argument("--quiet", action="store_true", help="no progress line")
+    run.set_defaults(func=_run)
+
+    metrics = sub.add_parser("metrics", help="recompute a run's metrics from its MCAP log")
+    metrics.add_argument("log")
+    metrics.add_argument("--json", action="store_true")
+    metrics.set_defaults(func=_metrics)
+
+    ctrl = sub.add_parser("controller", help="run one controller process against a run")
+    ctrl.add_argument("name", help="registered controller name or module:Class")
+    ctrl.add_argument("--run-id", required=True)
+    ctrl.add_argument("--connect", required=True, help="the bridge's zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    ctrl.add_argument("--parameters", default="{}", help="controller parameters as JSON")
+    ctrl.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
+    ctrl.set_defaults(func=_controller)
+    return p
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

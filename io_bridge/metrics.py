@@ -1,0 +1,84 @@
+"""Tracking metrics in the layout of the Stewart seed's Table 7.6 (SPEC 2.5).
+
+RMSE and maximum absolute error (EMA) of the concatenated translation errors [m],
+rotation errors [deg] and joint errors [m] (the arm: joint errors [rad]) over the window
+2..20 s of a 20 s run, scaled to shorter runs (0.1 D .. D for a run of D seconds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SEED_TABLE_7_6 = {  # SPEC 2.5: translation, rotation, joints as (RMSE, EMA) in mm, deg, mm
+    "PI, Trajectory 1, simulation": ((1.83, 4.96), (0.34, 0.88), (3.57, 9.60)),
+    "PI, Trajectory 1, experiment": ((2.03, 5.63), (0.29, 0.72), (3.65, 7.84)),
+    "CT, Trajectory 1, simulation": ((0.34, 1.23), (0.04, 0.14), (0.23, 1.10)),
+    "CT, Trajectory 1, experiment": ((0.88, 3.11), (0.10, 0.32), (1.01, 4.10)),
+    "CT, Trajectory 2, experiment": ((1.77, 5.32), (0.04, 0.30), (2.07, 6.78)),
+}
+
+
+def window(duration: float) -> tuple[float, float]:
+    """Metric window [s]: 2..20 s of a 20 s run, the same fractions of a shorter one."""
+    return 0.1 * duration, duration
+
+
+def _rmse_max(errors: np.ndarray) -> tuple[float, float]:
+    return float(np.sqrt(np.mean(errors**2))), float(np.max(np.abs(errors)))
+
+
+def stewart_metrics(time, pose, ref_pose, legs, ref_legs, duration: float, command=None) -> dict[str, float]:
+    """Metrics of a Stewart run from per-tick arrays: time (n,), pose and ref_pose (n, 6)
+    [m, rad], legs and ref_legs (n, 6) [m], optional valve command (n, 6) [V]."""
+    t0, t1 = window(duration)
+    inside = (np.asarray(time) >= t0 - 1e-9) & (np.asarray(time) <= t1 + 1e-9)
+    error = (np.asarray(ref_pose) - np.asarray(pose))[inside]
+    joint = (np.asarray(ref_legs) - np.asarray(legs))[inside]
+    out = {}
+    out["translation_rmse_m"], out["translation_max_m"] = _rmse_max(error[:, :3])
+    out["rotation_rmse_deg"], out["rotation_max_deg"] = _rmse_max(np.degrees(error[:, 3:]))
+    out["joint_rmse_m"], out["joint_max_m"] = _rmse_max(joint)
+    if command is not None:
+        volts = np.asarray(command)[inside]
+        out["valve_min_v"], out["valve_max_v"] = float(volts.min()), float(volts.max())
+    out["window_start_s"], out["window_end_s"] = t0, t1
+    return out
+
+
+def arm_metrics(time, theta, ref_theta, duration: float, torque=None) -> dict[str, float]:
+    """Metrics of an arm run: joint errors [rad] over the window; applied torque (n, 2) [N m]."""
+    t0, t1 = window(duration)
+    inside = (np.asarray(time) >= t0 - 1e-9) & (np.asarray(time) <= t1 + 1e-9)
+    joint = (np.asarray(ref_theta) - np.asarray(theta))[inside]
+    out = {}
+    out["joint_rmse_rad"], out["joint_max_rad"] = _rmse_max(joint)
+    if torque is not None:
+        tau = np.asarray(torque)[inside]
+        out["torque_rms_nm"] = float(np.sqrt(np.mean(tau**2)))
+        out["torque_max_nm"] = float(np.abs(tau).max())
+    out["window_start_s"], out["window_end_s"] = t0, t1
+    return out
+
+
+def format_stewart_row(label: str, m: dict[str, float]) -> str:
+    valve = f" | {m['valve_min_v']:.2f} .. {m['valve_max_v']:.2f}" if "valve_min_v" in m else " |"
+    return (f"| {label} | {m['translation_rmse_m'] * 1e3:.2f} / {m['translation_max_m'] * 1e3:.2f} "
+            f"| {m['rotation_rmse_deg']:.3f} / {m['rotation_max_deg']:.3f} "
+            f"| {m['joint_rmse_m'] * 1e3:.2f} / {m['joint_max_m'] * 1e3:.2f}{valve} |")
+
+
+STEWART_HEADER = ("| run | transl. RMSE / EMA [mm] | rot. RMSE / EMA [deg] | joints RMSE / EMA [mm] | valve V |\n"
+                  "|---|---|---|---|---|")
+ARM_HEADER = "| run | joints RMSE / EMA [rad] | torque RMS / max [N m] |\n|---|---|---|"
+
+
+def format_arm_row(label: str, m: dict[str, float]) -> str:
+    effort = f"{m['torque_rms_nm']:.3f} / {m['torque_max_nm']:.3f}" if "torque_rms_nm" in m else ""
+    return f"| {label} | {m['joint_rmse_rad']:.5f} / {m['joint_max_rad']:.5f} | {effort} |"
+
+
+def format_table(label: str, m: dict[str, float]) -> str:
+    """A one-run metrics table in markdown, Stewart or arm by the keys present."""
+    if "translation_rmse_m" in m:
+        return STEWART_HEADER + "\n" + format_stewart_row(label, m)
+    return ARM_HEADER + "\n" + format_arm_row(label, m)

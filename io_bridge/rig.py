@@ -1,0 +1,124 @@
+"""What the MicroLabBox is wired to, per plant: which FMU outputs become which sensor
+message, which command drives which FMU input, the run's reference, and the ground truth
+that goes to the log (never to the controller).
+
+``StewartRig`` (six valves, SPEC 2.6) and ``ArmRig`` (two motors, SPEC 3) share one shape:
+``sensors(seq, t, outputs)``, ``actuate(volts)``, ``safe_input()``, ``truth(...)``,
+``events(outputs)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from controller_service.models.params import ArmParams, StewartParams
+from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
+from io_bridge import log_pb2, wire_pb2
+from io_bridge.sensors import make_io
+
+TRAJECTORIES = {"trajectory1": TRAJECTORY_1, "trajectory2": TRAJECTORY_2}
+
+
+def _model_params(cls, plant_parameters: dict):
+    """The plant's own parameters as the Python model sees them (for the reference geometry)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls.defaults(**{k: v for k, v in plant_parameters.items() if k in names})
+
+
+class StewartRig:
+    kind = "stewart"
+    model = "StewartHydraulic"
+    input_name = "valve_voltage"
+    n_channels = 6
+
+    def __init__(self, config):
+        run = config.run
+        self.params = _model_params(StewartParams, dict(config.plant.parameters))
+        self.io = make_io("stewart", config.io_settings(), params=self.params, seed=config.io.seed, dt=run.period)
+        times = np.arange(int(round(run.duration / run.period)) + 1) * run.period
+        trajectory = TRAJECTORIES[config.reference.trajectory]
+        self.ref_pose, self.ref_pose_rate, self.ref_pose_accel = trajectory.pose(times)
+        self.ref_leg, self.ref_leg_rate, self.ref_leg_accel = trajectory.legs(times, self.params)
+        self._in_stop = np.zeros(6, dtype=bool)
+
+    def start(self, outputs: dict) -> None:
+        """Initialise the filters from the plant at rest (no start-up transient)."""
+        self.io.reset(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
+
+    def sensors(self, seq: int, time: float, outputs: dict) -> wire_pb2.StewartSensors:
+        values, raw = self.io.sense(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
+        ref = wire_pb2.StewartReference(
+            pose=self.ref_pose[seq].tolist(), pose_rate=self.ref_pose_rate[seq].tolist(),
+            pose_accel=self.ref_pose_accel[seq].tolist(), leg=self.ref_leg[seq].tolist(),
+            leg_rate=self.ref_leg_rate[seq].tolist(), leg_accel=self.ref_leg_accel[seq].tolist())
+        return wire_pb2.StewartSensors(seq=seq, time=time, leg_length=values["leg_length"].tolist(),
+                                       leg_velocity=values["leg_velocity"].tolist(), p1=values["p1"].tolist(),
+                                       p2=values["p2"].tolist(), raw_volts=raw.tolist(), reference=ref)
+
+    def actuate(self, volts: np.ndarray) -> np.ndarray:
+        """Command volts -> valve volts at the FMU (filter, saturation, DAC)."""
+        return self.io.actuate(volts)
+
+    def safe_input(self) -> np.ndarray:
+        """Watchdog output: every valve at 0 V, closed centre, the platform holds."""
+        return np.zeros(6)
+
+    def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.StewartTruth:
+        o = {name: value.tolist() for name, value in outputs.items()}  # lists copy fast into protobuf
+        return log_pb2.StewartTruth(
+            seq=seq, time=time, pose=o["pose"], pose_rate=o["pose_rate"], leg_length=o["leg_length"],
+            leg_velocity=o["leg_velocity"], p1=o["P1"], p2=o["P2"], hydraulic_force=o["hydraulic_force"],
+            friction_force=o["friction_force"], end_stop=o["end_stop"], valve_voltage=np.asarray(applied).tolist())
+
+    def events(self, outputs: dict) -> list[tuple[str, str]]:
+        """New end-stop contacts since the last call (SPEC 6: a piston at its stop is flagged)."""
+        now = outputs["end_stop"] > 0.5
+        new = np.nonzero(now & ~self._in_stop)[0]
+        self._in_stop = now
+        return [("end_stop", f"leg {i + 1} at its end stop, L = {outputs['leg_length'][i]:.4f} m") for i in new]
+
+
+class ArmRig:
+    kind = "arm"
+    model = "PlanarArm2DOF"
+    input_name = "torque"
+    n_channels = 2
+
+    def __init__(self, config):
+        run = config.run
+        self.params = _model_params(ArmParams, dict(config.plant.parameters))
+        self.io = make_io("arm", config.io_settings(), seed=config.io.seed, dt=run.period)
+        times = np.arange(int(round(run.duration / run.period)) + 1) * run.period
+        self.ref_theta, self.ref_omega, self.ref_alpha = arm_reference(config.reference, times)
+
+    def start(self, outputs: dict) -> None:
+        self.io.reset(outputs["theta"], outputs["omega"])
+
+    def sensors(self, seq: int, time: float, outputs: dict) -> wire_pb2.ArmSensors:
+        values, raw = self.io.sense(outputs["theta"], outputs["omega"])
+        ref = wire_pb2.ArmReference(theta=self.ref_theta[seq].tolist(), omega=self.ref_omega[seq].tolist(),
+                                    alpha=self.ref_alpha[seq].tolist())
+        return wire_pb2.ArmSensors(seq=seq, time=time, theta=values["theta"].tolist(),
+                                   omega=values["theta_dot"].tolist(), raw_volts=raw.tolist(), reference=ref)
+
+    def actuate(self, volts: np.ndarray) -> np.ndarray:
+        """Command volts -> joint torques [N m] (saturation, DAC, amplifier)."""
+        return self.io.actuate(volts)
+
+    def safe_input(self) -> np.ndarray:
+        """Watchdog output: amplifiers at 0 V, no torque."""
+        return np.zeros(2)
+
+    def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.ArmTruth:
+        return log_pb2.ArmTruth(seq=seq, time=time, theta=outputs["theta"].tolist(),
+                                omega=outputs["omega"].tolist(), tip=outputs["tip"].tolist(),
+                                torque=np.asarray(applied).tolist())
+
+    def events(self, outputs: dict) -> list[tuple[str, str]]:
+        return []
+
+
+def make_rig(config) -> StewartRig | ArmRig:
+    return {"StewartHydraulic": StewartRig, "PlanarArm2DOF": ArmRig}[config.plant.model](config)

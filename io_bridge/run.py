@@ -1,0 +1,167 @@
+"""``hil run``: validate the config, set up plant and log, start the controller process,
+run the bridge, finalise the log and print metrics, timing and ``log: PATH``.
+
+Nothing starts before the config, the controller name and the plant parameters are known
+to be good; once the log is open it is finalised whatever happens (abort, FMU error,
+Ctrl-C)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import platform
+import re
+import subprocess
+import sys
+from importlib import metadata as pkg_metadata
+from pathlib import Path
+
+from controller_service.registry import resolve
+from io_bridge.bridge import Bridge, RunResult, percentiles
+from io_bridge.config import ConfigError, load_config
+from io_bridge.logreader import metrics_from_log
+from io_bridge.mcap_log import RunLogWriter
+from io_bridge.metrics import format_table
+from io_bridge.plant import PlantError, PlantFMU, parameter_names
+from io_bridge.rig import make_rig
+from io_bridge.transport import free_tcp_port, loopback_endpoint, open_session
+
+
+class RunSetupError(RuntimeError):
+    """The run cannot start: the message names the config key at fault."""
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for dist in ("hil-cosim", "fmpy", "eclipse-zenoh", "numpy", "scipy", "mcap", "protobuf"):
+        try:
+            out[dist] = pkg_metadata.version(dist)
+        except pkg_metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def prepare(config_path: str | Path, overrides=()):
+    """Validated config, controller class and an initialised plant; raises ConfigError or
+    RunSetupError (before any process starts)."""
+    config = load_config(config_path, overrides, known_parameters=parameter_names)
+    try:
+        controller = resolve(config.controller.name)
+    except ValueError as exc:
+        raise ConfigError([("controller.name", str(exc))]) from None
+    rig_kind = "stewart" if config.plant.model == "StewartHydraulic" else "arm"
+    if getattr(controller, "kind", None) != rig_kind:
+        raise ConfigError([("controller.name", f"{config.controller.name} controls a {controller.kind} plant, "
+                                               f"not {config.plant.model}")])
+    plant = PlantFMU(config.plant.model)
+    try:
+        plant.set_parameters(dict(config.plant.parameters))
+        plant.initialize()
+    except (ValueError, PlantError) as exc:
+        plant.close()
+        raise RunSetupError(f"plant.parameters: {exc}") from None
+    return config, plant
+
+
+def _listen_endpoint(listen: str) -> str:
+    if listen.endswith(":0"):
+        return loopback_endpoint(free_tcp_port())
+    return listen
+
+
+def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
+    """The command line of the controller process: ``hil controller NAME ...``."""
+    rig_description = {"period": config.run.period, "io": rig.io.settings}
+    return [sys.executable, "-m", "io_bridge.cli", "controller", config.controller.name, "--run-id", run_id,
+            "--connect", endpoint, "--parameters", json.dumps(dict(config.controller.parameters)),
+            "--rig", json.dumps(rig_description, default=list)]
+
+
+def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
+        command=controller_command) -> RunResult:
+    """One run; ``command(config, rig, run_id, endpoint)`` gives the controller's command
+    line (any process that speaks the wire protocol will do)."""
+    config, plant = prepare(config_path, overrides)
+    rig = make_rig(config)
+    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    run_id = re.sub(r"[^A-Za-z0-9_-]", "_", f"{config.name}-{stamp}")
+    log_path = Path(config.run.log_dir) / f"{config.name}-{stamp}.mcap"
+    endpoint = _listen_endpoint(config.zenoh.listen)
+    log = RunLogWriter(log_path, chunk_size=256*1024, compression="lz4")
+    session = controller = None
+    try:
+        log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
+                                      "overrides": json.dumps(list(overrides))})
+        log.write_metadata("versions", versions())
+        log.write_metadata("run", {"run_id": run_id, "endpoint": endpoint, "started_utc": stamp})
+        log.write_metadata("io", {"json": json.dumps(rig.io.describe(), default=str)})
+        session = open_session(listen=[endpoint], connect=list(config.zenoh.connect))
+        controller = subprocess.Popen(command(config, rig, run_id, endpoint),
+                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+        progress = None if quiet else _progress(config.run.period)
+        bridge = Bridge(config, rig, plant, log, session, run_id,
+                        controller_alive=lambda: controller.poll() is None, progress=progress)
+        result = bridge.run()
+        if progress:
+            print(file=sys.stderr)
+    except KeyboardInterrupt:
+        result = RunResult("aborted", "interrupted (Ctrl-C)", 0, 0.0)
+    finally:
+        _stop(controller)
+        if session is not None:
+            session.close()
+        plant.close()
+        status = locals().get("result")
+        log.close(status.status if status else "failed",
+                  reason=status.reason if status else "bridge error",
+                  **(status.counters if status else {}))
+    _report(result, log_path, config, out)
+    return result
+
+
+def _stop(controller) -> None:
+    if controller is None:
+        return
+    try:
+        controller.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        controller.terminate()
+        try:
+            controller.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            controller.kill()
+
+
+def _progress(period: float):
+    def show(tick: int, total: int) -> None:
+        print(f"\r  t = {tick * period:6.1f} / {total * period:.1f} s", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
+    lines = []
+    sim = result.ticks * period
+    if result.wall_time > 0:
+        lines.append(f"simulated {sim:.2f} s in {result.wall_time:.2f} s wall ({sim / result.wall_time:.2f}x real time)")
+    for name, label in (("jitter", "tick jitter"), ("latency", "sensor-to-command latency"),
+                        ("step", "FMU step"), ("compute", "controller compute")):
+        if name in result.timing and (name != "jitter" or mode == "realtime"):
+            p = percentiles(result.timing[name])
+            lines.append(f"{label}: p50 {p['p50'] * 1e6:.0f} us, p99 {p['p99'] * 1e6:.0f} us, max {p['max'] * 1e6:.0f} us")
+    c = result.counters
+    if c:
+        lines.append(f"late {c['late_commands']}, missing {c['missing_commands']}, rejected {c['rejected_commands']}, "
+                     f"clamped {c['clamped_commands']} commands of {result.ticks} ticks")
+    return lines
+
+
+def _report(result: RunResult, log_path: Path, config, out) -> None:
+    out(f"run {result.status}: {result.reason}")
+    try:
+        out(format_table(log_path.stem, metrics_from_log(log_path)))
+    except ValueError as exc:
+        out(f"no metrics: {exc}")
+    for line in timing_summary(result, config.run.mode, config.run.period):
+        out(line)
+    out(f"log: {log_path}")

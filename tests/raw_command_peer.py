@@ -1,0 +1,37 @@
+"""A controller written against the wire protocol alone (as a controller in another
+language would be): answers every sensors message, but every 25th answer is a payload of
+the wrong schema or no protobuf at all.  Usage: raw_command_peer.py RUN_ID ENDPOINT"""
+
+import sys
+import time
+
+from io_bridge import wire_pb2
+from io_bridge.transport import keys, open_session
+
+run_id, endpoint = sys.argv[1], sys.argv[2]
+k = keys(run_id)
+session = open_session(connect=[endpoint])
+publisher = session.declare_publisher(k.command)
+ended = []
+GARBAGE = (b"\xff\xfe not protobuf", wire_pb2.BridgeStatus(run_id="x", state=1, reason="wrong schema").SerializeToString())
+
+
+def on_sensors(sample):
+    msg = wire_pb2.StewartSensors.FromString(sample.payload.to_bytes())
+    if msg.seq % 25 == 24:
+        publisher.put(GARBAGE[(msg.seq // 25) % 2])
+    publisher.put(wire_pb2.StewartCommand(seq=msg.seq, valve_voltage=[0.0] * 6).SerializeToString())
+
+
+def on_status(sample):
+    if wire_pb2.BridgeStatus.FromString(sample.payload.to_bytes()).state >= 2:
+        ended.append(True)
+
+
+subs = [session.declare_subscriber(k.sensors, on_sensors), session.declare_subscriber(k.status, on_status)]
+hello = wire_pb2.ControllerHello(run_id=run_id, controller="raw_command_peer").SerializeToString()
+deadline = time.monotonic() + 60
+while not ended and time.monotonic() < deadline:
+    session.put(k.hello, hello)
+    time.sleep(0.1)
+session.close()

@@ -1,0 +1,172 @@
+"""The co-simulation runtime end to end: real bridge, real controller processes over zenoh
+on loopback, real MCAP logs read back."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from io_bridge.logreader import metrics_from_log, read_run
+from io_bridge.metrics import SEED_TABLE_7_6
+from io_bridge.run import run
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "hil_configs"
+TESTS = Path(__file__).resolve().parent
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(ROOT), os.environ.get("PYTHONPATH", "")])}
+
+
+def hil(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "io_bridge.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=ENV, cwd=ROOT)
+
+
+def log_path(stdout: str) -> Path:
+    return Path(re.search(r"^log: (.+)$", stdout, re.M).group(1))
+
+
+@pytest.fixture(scope="module")
+def pi_run(tmp_path_factory):
+    """The README's main run: PI on Trajectory 1, ideal I/O, 20 s, lockstep."""
+    out = tmp_path_factory.mktemp("pi")
+    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--log-dir", str(out), "--quiet")
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done.stdout, log_path(done.stdout)
+
+
+def test_pi_trajectory1_ideal_stands_beside_the_seed(pi_run):
+    stdout, path = pi_run
+    print(stdout)
+    m = metrics_from_log(path)
+    seed = SEED_TABLE_7_6["PI, Trajectory 1, simulation"]
+    ours = ((m["translation_rmse_m"] * 1e3, m["translation_max_m"] * 1e3), (m["rotation_rmse_deg"], m["rotation_max_deg"]),
+            (m["joint_rmse_m"] * 1e3, m["joint_max_m"] * 1e3))
+    for (rmse, ema), (seed_rmse, seed_ema) in zip(ours, seed):
+        assert rmse == pytest.approx(seed_rmse, rel=0.10)
+        assert ema == pytest.approx(seed_ema, rel=0.15)
+    # SPEC 2.5: PI simulation valve voltages between about -4.9 V and 2.6 V
+    assert m["valve_min_v"] == pytest.approx(-4.9, abs=0.3) and m["valve_max_v"] == pytest.approx(2.6, abs=0.3)
+
+
+def test_hil_metrics_gives_exactly_what_the_run_printed(pi_run):
+    stdout, path = pi_run
+    table = hil("metrics", str(path))
+    assert table.returncode == 0
+    printed = [line for line in stdout.splitlines() if line.startswith(f"| {path.stem} ")]
+    assert printed and printed[0] in table.stdout
+    as_json = json.loads(hil("metrics", str(path), "--json").stdout)
+    for key in ("translation_rmse_m", "translation_max_m", "rotation_rmse_deg", "rotation_max_deg", "joint_rmse_m",
+                "joint_max_m"):
+        assert as_json[key] == metrics_from_log(path)[key]
+
+
+def data_messages(path: Path) -> dict[str, list[bytes]]:
+    with open(path, "rb") as f:
+        out: dict[str, list[bytes]] = {}
+        for _, channel, message in make_reader(f).iter_messages(topics=["/sensors", "/command", "/truth", "/events"]):
+            out.setdefault(channel.topic, []).append((message.log_time, message.data))
+    return out
+
+
+def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
+    args = ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"]
+    for preset in ("ideal", "microlabbox"):
+        first = run(CONFIGS / "stewart_pi_traj1_ideal.toml", args + [f"io.preset={json.dumps(preset)}"], quiet=True,
+                    out=lambda *_: None)
+        logs_before = set(tmp_path.glob("*.mcap"))
+        second = run(CONFIGS / "stewart_pi_traj1_ideal.toml", args + [f"io.preset={json.dumps(preset)}"], quiet=True,
+                     out=lambda *_: None)
+        assert first.ok and second.ok
+        new = sorted(set(tmp_path.glob("*.mcap")) - logs_before)
+        older = sorted(logs_before)[-1]
+        a, b = data_messages(older), data_messages(new[-1])
+        assert set(a) >= {"/sensors", "/command", "/truth"}
+        assert len(a["/truth"]) == 1000
+        assert a == b, f"{preset}: lockstep runs differ"
+
+
+@pytest.mark.parametrize("fault", ["DiesMidRun", "StallsMidRun"])
+def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
+    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "3", "--log-dir", str(tmp_path),
+               "--quiet", "--set", f'controller.name="fault_controllers:{fault}"', "--set", "run.watchdog_timeout=0.3")
+    print(done.stdout)
+    assert done.returncode == 1
+    data = read_run(log_path(done.stdout))
+    assert data.log.complete and data.log.status == "aborted"
+    abort = [e for e in data.log.topics["/events"] if e.kind == "abort"]
+    assert abort and "watchdog" in abort[0].detail
+    fault_tick = int(0.5 / 1e-3)
+    assert abort[0].seq == fault_tick  # lockstep: the tick whose answer never came
+    # after the abort the valves are at 0 V (closed centre) and the platform holds
+    hold = [t for t in data.log.topics["/truth"] if t.seq >= fault_tick]
+    assert len(hold) >= 100
+    assert all(list(t.valve_voltage) == [0.0] * 6 for t in hold)
+    legs = np.array([t.leg_length for t in hold])
+    assert np.abs(legs - legs[0]).max() < 1e-3
+
+
+def test_malformed_command_values_are_rejected_or_clamped_and_counted(tmp_path):
+    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "2", "--log-dir", str(tmp_path),
+               "--quiet", "--set", 'controller.name="fault_controllers:SendsBadValues"')
+    print(done.stdout)
+    assert done.returncode == 0, done.stderr
+    data = read_run(log_path(done.stdout))
+    status = data.log.metadata["run_status"]
+    bad_ticks = [k for k in range(2000) if k % 50 == 49]
+    kinds = [(k // 50) % 4 for k in bad_ticks]  # NaN, inf, 1e9 V, wrong size
+    assert int(status["rejected_commands"]) == sum(1 for c in kinds if c in (0, 1, 3))
+    assert int(status["clamped_commands"]) == sum(1 for c in kinds if c == 2)
+    applied = np.array([t.valve_voltage for t in data.log.topics["/truth"]])
+    assert np.all(np.isfinite(applied)) and np.abs(applied).max() <= 10.0
+    assert len(data.time) == 2000  # the bridge ran on
+
+
+def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
+    peer = TESTS / "raw_command_peer.py"
+    result = run(CONFIGS / "stewart_pi_traj1_ideal.toml", ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"],
+                 quiet=True, out=lambda *_: None,
+                 command=lambda config, rig, run_id, endpoint: [sys.executable, str(peer), run_id, endpoint])
+    assert result.ok
+    assert result.counters["rejected_commands"] == 1000 // 25
+    assert result.counters["missing_commands"] == 0
+
+
+@pytest.mark.parametrize("override,key", [
+    ("run.duration=-1", "run.duration"),
+    ("run.colour=1", "run.colour"),
+    ('io.preset="lab"', "io.preset"),
+    ("plant.parameters.no_such=1", "plant.parameters.no_such"),
+    ("plant.parameters.payload_mass=-5", "payload_mass"),
+    ('controller.name="no-such-controller"', "controller.name"),
+    ('controller.name="arm-pd"', "controller.name"),
+])
+def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, override, key):
+    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--log-dir", str(tmp_path), "--set", override)
+    assert done.returncode == 2
+    assert key in done.stderr
+    assert not list(tmp_path.iterdir())  # no log: nothing was started
+
+
+def test_realtime_run_holds_its_ticks(tmp_path):
+    """CI timing test: 5 s at 1 kHz wall clock on a shared 2-core machine."""
+    result = run(CONFIGS / "stewart_pi_traj1_ideal.toml",
+                 ["run.mode=\"realtime\"", "run.duration=5.0", f"run.log_dir={json.dumps(str(tmp_path))}"], quiet=True)
+    jitter, latency = result.timing["jitter"], result.timing["latency"]
+    late = result.counters["late_commands"] / result.ticks
+    print(f"realtime 5 s: jitter p50 {np.nanpercentile(jitter, 50) * 1e6:.0f} us, p99 "
+          f"{np.nanpercentile(jitter, 99) * 1e6:.0f} us, max {np.nanmax(jitter) * 1e6:.0f} us; latency p50 "
+          f"{np.nanpercentile(latency, 50) * 1e6:.0f} us, p99 {np.nanpercentile(latency, 99) * 1e6:.0f} us, "
+          f"max {np.nanmax(latency) * 1e6:.0f} us; late {late:.2%}")
+    assert result.ok
+    # generous bounds for a shared 2-core machine: most ticks on time, the clock on schedule
+    assert late < 0.30
+    assert np.nanpercentile(jitter, 50) < 0.5e-3
+    assert np.nanpercentile(latency, 50) < 1e-3
