@@ -4,6 +4,7 @@ reports the run's end (``hil controller NAME --run-id ID --connect ENDPOINT``)."
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -40,59 +41,75 @@ def command_message(kind: str, seq: int, volts, flags: int, compute: float):
     return wire_pb2.ArmCommand(seq=seq, voltage=volts, flags=flags, compute_time=compute)
 
 
-def serve(name: str, run_id: str, connect: str, parameters: dict, rig: Rig, idle_timeout: float = 30.0) -> int:
-    """Run controller ``name`` against the bridge at ``connect`` until the run ends.
-    Returns the process exit code (0 when the bridge reported the end of the run)."""
-    sys.setswitchinterval(50e-6)  # the zenoh callback thread computes; the main thread only waits
-    controller = resolve(name)(parameters, rig)
-    controller.reset()
-    kind = controller.kind
-    sensors_type = wire.sensors_type(kind)
-    k = keys(run_id)
-    session = open_session(connect=[connect])
-    publisher = session.declare_publisher(k.command)
-    ended = threading.Event()
-    failure: list[str] = []
-    last_seen = [time.monotonic()]
-    started = threading.Event()
+class ControllerNode:
+    """A controller attached to a run's keys on a zenoh session: answers each sensors
+    message with a command and notes when the bridge reports the end of the run."""
 
-    def on_sensors(sample) -> None:
+    def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session):
+        self.name, self.run_id = name, run_id
+        self.controller = resolve(name)(parameters, rig)
+        self.controller.reset()
+        self.kind = self.controller.kind
+        self._sensors_type = wire.sensors_type(self.kind)
+        self.keys = keys(run_id)
+        self.session = session
+        self.publisher = session.declare_publisher(self.keys.command)
+        self.ended = threading.Event()
+        self.started = threading.Event()
+        self.failure: list[str] = []
+        self.last_seen = time.monotonic()
+        self.subscribers = [session.declare_subscriber(self.keys.sensors, self.on_sensors),
+                            session.declare_subscriber(self.keys.status, self.on_status)]
+
+    def on_sensors(self, sample) -> None:
         began = time.perf_counter()
-        started.set()
-        last_seen[0] = time.monotonic()
+        self.started.set()
+        self.last_seen = time.monotonic()
         try:
-            msg = wire.decode(sensors_type, sample.payload.to_bytes())
-            cmd = controller.step(measurement(msg))
-            out = command_message(kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
-            publisher.put(out.SerializeToString())
+            msg = wire.decode(self._sensors_type, sample.payload.to_bytes())
+            cmd = self.controller.step(measurement(msg))
+            out = command_message(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
+            self.publisher.put(out.SerializeToString())
         except Exception:
-            failure.append(traceback.format_exc())
-            ended.set()
+            self.failure.append(traceback.format_exc())
+            self.ended.set()
 
-    def on_status(sample) -> None:
+    def on_status(self, sample) -> None:
         try:
             status = wire.decode(wire_pb2.BridgeStatus, sample.payload.to_bytes())
         except wire.WireError:
             return
-        last_seen[0] = time.monotonic()
+        self.last_seen = time.monotonic()
         if status.state in FINAL_STATES:
-            ended.set()
+            self.ended.set()
 
-    subscribers = [session.declare_subscriber(k.sensors, on_sensors), session.declare_subscriber(k.status, on_status)]
-    hello = wire_pb2.ControllerHello(run_id=run_id, controller=name, version=VERSION, pid=__import__("os").getpid())
+    def say_hello(self) -> None:
+        hello = wire_pb2.ControllerHello(run_id=self.run_id, controller=self.name, version=VERSION, pid=os.getpid())
+        self.session.put(self.keys.hello, hello.SerializeToString())
+
+    def close(self) -> None:
+        for sub in self.subscribers:
+            sub.undeclare()
+
+
+def serve(name: str, run_id: str, connect: str, parameters: dict, rig: Rig, idle_timeout: float = 30.0) -> int:
+    """Run controller ``name`` against the bridge at ``connect`` until the run ends.
+    Returns the process exit code (0 when the bridge reported the end of the run)."""
+    sys.setswitchinterval(50e-6)  # the zenoh callback thread computes; the main thread only waits
+    session = open_session(connect=[connect])
+    node = ControllerNode(name, run_id, parameters, rig, session)
     try:
-        while not ended.wait(0.2):
-            if not started.is_set():
-                session.put(k.hello, hello.SerializeToString())
-            if time.monotonic() - last_seen[0] > idle_timeout:
-                failure.append(f"no word from the bridge for {idle_timeout} s")
+        while not node.ended.wait(0.2):
+            if not node.started.is_set():
+                node.say_hello()
+            if time.monotonic() - node.last_seen > idle_timeout:
+                node.failure.append(f"no word from the bridge for {idle_timeout} s")
                 break
     except KeyboardInterrupt:
-        failure.append("interrupted")
-    for sub in subscribers:
-        sub.undeclare()
+        node.failure.append("interrupted")
+    node.close()
     session.close()
-    if failure:
-        print(f"controller {name}: {failure[0]}", file=sys.stderr)
+    if node.failure:
+        print(f"controller {name}: {node.failure[0]}", file=sys.stderr)
         return 1
     return 0

@@ -72,3 +72,116 @@ def bench_fmu(steps: int = 5000) -> list[dict]:
         print(f"| {model} | {shown} | {c:.1f} | {py:.1f} |")
         rows.append({"model": model, "case": label, "parameters": params, "c_us": c, "fmpy_us": py})
     return rows
+
+
+class _Payload:
+    def __init__(self, data: bytes):
+        self._data = data
+
+    def to_bytes(self) -> bytes:
+        return self._data
+
+
+class _Sample:
+    def __init__(self, data: bytes):
+        self.payload = _Payload(data)
+
+
+class InProcessSession:
+    """The benchmark's baseline link: a put calls the subscribers of its key at once, in
+    the caller's thread.  It measures what the bridge loop costs without zenoh and a
+    second process; runs and tests always use real zenoh sessions."""
+
+    def __init__(self):
+        self._subscribers: dict[str, list] = {}
+
+    def declare_publisher(self, key: str):
+        session = self
+
+        class Publisher:
+            def put(self, payload: bytes) -> None:
+                session.put(key, payload)
+
+        return Publisher()
+
+    def declare_subscriber(self, key: str, callback):
+        self._subscribers.setdefault(key, []).append(callback)
+
+        class Subscriber:
+            def undeclare(self) -> None:
+                pass
+
+        return Subscriber()
+
+    def put(self, key: str, payload: bytes) -> None:
+        for callback in self._subscribers.get(key, []):
+            callback(_Sample(bytes(payload)))
+
+
+def _in_process_run(config_path: Path, overrides: list[str], log_dir: Path):
+    from controller_service.controllers.base import Rig
+    from controller_service.process import ControllerNode
+    from io_bridge.bridge import Bridge
+    from io_bridge.mcap_log import RunLogWriter
+    from io_bridge.rig import make_rig
+    from io_bridge.run import prepare
+
+    config, plant = prepare(config_path, overrides)
+    rig = make_rig(config)
+    log = RunLogWriter(log_dir / "in_process.mcap")
+    session = InProcessSession()
+    node = ControllerNode(config.controller.name, "bench", dict(config.controller.parameters),
+                          Rig(config.run.period, rig.io.settings), session)
+    bridge = Bridge(config, rig, plant, log, session, "bench")
+    node.say_hello()
+    result = bridge.run()
+    log.close(result.status)
+    plant.close()
+    return result
+
+
+def _rss_mb(who: int) -> float:
+    import resource
+
+    return resource.getrusage(who).ru_maxrss / 1024.0
+
+
+def bench_runtime(duration: float = 60.0) -> dict:
+    """Lockstep speed across processes and in-process, realtime timing over ``duration``
+    seconds, peak RSS and MCAP size; prints a table."""
+    import resource
+
+    from io_bridge.bridge import percentiles
+    from io_bridge.run import run
+
+    config = Path(__file__).resolve().parents[1] / "hil_configs" / "stewart_pi_traj1_ideal.toml"
+    figures: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        lock = run(config, ["run.duration=10.0", f'run.log_dir="{tmp}"'], quiet=True, out=lambda *_: None)
+        figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
+        mcap = sorted(tmp.glob("*.mcap"))[-1]
+        figures["mcap_kB_per_sim_s"] = mcap.stat().st_size / 1e3 / (lock.ticks * 1e-3)
+        base = _in_process_run(config, ["run.duration=10.0"], tmp)
+        figures["lockstep_in_process_x_realtime"] = base.ticks * 1e-3 / base.wall_time
+        rt = run(config, ["run.mode=\"realtime\"", f"run.duration={duration}", f'run.log_dir="{tmp}"'], quiet=True,
+                 out=lambda *_: None)
+    figures["realtime_jitter_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["jitter"]).items()}
+    figures["realtime_latency_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["latency"]).items()}
+    figures["realtime_late_fraction"] = rt.counters["late_commands"] / max(rt.ticks, 1)
+    figures["controller_compute_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
+    figures["peak_rss_bridge_mb"] = _rss_mb(resource.RUSAGE_SELF)
+    figures["peak_rss_controller_mb"] = _rss_mb(resource.RUSAGE_CHILDREN)
+    j, lat = figures["realtime_jitter_us"], figures["realtime_latency_us"]
+    c = figures["controller_compute_us"]
+    print(f"Runtime benchmark, PI controller, Stewart Trajectory 1 ideal ({machine()})")
+    print("| figure | value |\n|---|---|")
+    print(f"| lockstep, controller in its own process over zenoh | {figures['lockstep_processes_x_realtime']:.2f}x real time |")
+    print(f"| lockstep, controller called in-process (baseline) | {figures['lockstep_in_process_x_realtime']:.2f}x real time |")
+    print(f"| realtime {duration:g} s: tick jitter p50 / p99 / max | {j['p50']:.0f} / {j['p99']:.0f} / {j['max']:.0f} us |")
+    print(f"| realtime: sensor-to-command latency p50 / p99 / max | {lat['p50']:.0f} / {lat['p99']:.0f} / {lat['max']:.0f} us |")
+    print(f"| realtime: late ticks | {figures['realtime_late_fraction']:.2%} |")
+    print(f"| controller compute p50 / p99 (in its process) | {c['p50']:.0f} / {c['p99']:.0f} us |")
+    print(f"| peak RSS bridge / controller | {figures['peak_rss_bridge_mb']:.0f} / {figures['peak_rss_controller_mb']:.0f} MB |")
+    print(f"| MCAP size | {figures['mcap_kB_per_sim_s']:.0f} kB per simulated second |")
+    return figures

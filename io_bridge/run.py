@@ -87,7 +87,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
     run_id = re.sub(r"[^A-Za-z0-9_-]", "_", f"{config.name}-{stamp}")
     log_path = Path(config.run.log_dir) / f"{config.name}-{stamp}.mcap"
     endpoint = _listen_endpoint(config.zenoh.listen)
-    log = RunLogWriter(log_path, chunk_size=256*1024, compression="lz4")
+    log = RunLogWriter(log_path)
     session = controller = None
     try:
         log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),

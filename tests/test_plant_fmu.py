@@ -285,3 +285,35 @@ def test_default_step_is_converged_and_stiction_does_not_chatter():
     assert d_leg < 0.02e-3 and d_p < 0.1e5
     np.testing.assert_array_equal(flips, flips2)
     assert burst <= 6  # no chatter: a reversal may bounce a few times (stick-slip), never buzz every tick
+
+
+def test_hil_fmu_export_writes_fmus_that_rebuild_from_their_sources(tmp_path):
+    """The exported FMU carries sources/ from which another tool can rebuild its binary."""
+    import subprocess
+    import sys
+    import zipfile
+
+    done = subprocess.run([sys.executable, "-m", "io_bridge.cli", "fmu", "export", "--out", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    for model in MODELS:
+        fmu = tmp_path / f"{model}.fmu"
+        unpacked = tmp_path / model
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(unpacked)
+        sources = sorted((unpacked / "sources").glob("*.c"))
+        assert {s.name for s in sources} == {"fmu_wrapper.c", "model.c"}
+        library = next((unpacked / "binaries").glob("*/*.so"))
+        library.unlink()
+        subprocess.run(["cc", "-shared", "-fPIC", "-O2", f"-I{unpacked / 'sources'}", *map(str, sources), "-o",
+                        str(library), "-lm"], check=True)
+        rebuilt = tmp_path / f"rebuilt_{model}.fmu"
+        with zipfile.ZipFile(rebuilt, "w") as z:
+            for path in unpacked.rglob("*"):
+                if path.is_file():
+                    z.write(path, path.relative_to(unpacked).as_posix())
+        assert validate_fmu(str(rebuilt)) == []
+        a = simulate_fmu(str(fmu), stop_time=0.05, output_interval=1e-3)
+        b = simulate_fmu(str(rebuilt), stop_time=0.05, output_interval=1e-3)
+        for name in a.dtype.names:
+            np.testing.assert_allclose(a[name], b[name], rtol=1e-12, atol=1e-12)
