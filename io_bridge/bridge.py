@@ -141,6 +141,8 @@ class Bridge:
             self._event(tick, "clamped_command", result.reason)
         self._answered[seq] = True
         self._flags[seq] = result.command.flags
+        if result.command.flags & wire.FLAG_FK_FAILED:
+            self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
         self.timing["latency"][seq] = received - self._published[seq]
         self.timing["compute"][seq] = result.command.compute_time
         return seq, result.values, received

@@ -170,3 +170,23 @@ def test_realtime_run_holds_its_ticks(tmp_path):
     assert late < 0.30
     assert np.nanpercentile(jitter, 50) < 0.5e-3
     assert np.nanpercentile(latency, 50) < 1e-3
+
+
+def test_ctrl_c_finalises_the_log(tmp_path):
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"),
+                             "--log-dir", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=ENV, cwd=ROOT)
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2.0)  # well into the run
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 1, stderr
+    data = read_run(log_path(stdout))
+    assert data.log.complete and data.log.status == "aborted"
+    assert "Ctrl-C" in data.log.metadata["run_status"]["reason"]
+    assert 0 < len(data.time) < 20000
