@@ -34,13 +34,6 @@ def measurement(msg) -> StewartMeasurement | ArmMeasurement:
     return ArmMeasurement(msg.seq, msg.time, a(msg.theta), a(msg.omega), a(r.theta), a(r.omega), a(r.alpha))
 
 
-def command_message(kind: str, seq: int, volts, flags: int, compute: float):
-    volts = np.asarray(volts, dtype=float).tolist()  # protobuf copies a list much faster than an array
-    if kind == "stewart":
-        return wire_pb2.StewartCommand(seq=seq, valve_voltage=volts, flags=flags, compute_time=compute)
-    return wire_pb2.ArmCommand(seq=seq, voltage=volts, flags=flags, compute_time=compute)
-
-
 class ControllerNode:
     """A controller attached to a run's keys on a zenoh session: answers each sensors
     message with a command and notes when the bridge reports the end of the run."""
@@ -68,7 +61,7 @@ class ControllerNode:
         try:
             msg = wire.decode(self._sensors_type, sample.payload.to_bytes())
             cmd = self.controller.step(measurement(msg))
-            out = command_message(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
+            out = wire.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
             self.publisher.put(out.SerializeToString())
         except Exception:
             self.failure.append(traceback.format_exc())
@@ -84,7 +77,7 @@ class ControllerNode:
             self.ended.set()
 
     def say_hello(self) -> None:
-        hello = wire_pb2.ControllerHello(run_id=self.run_id, controller=self.name, version=VERSION, pid=os.getpid())
+        hello = wire.controller_hello(self.run_id, self.name, VERSION, os.getpid())
         self.session.put(self.keys.hello, hello.SerializeToString())
 
     def close(self) -> None:

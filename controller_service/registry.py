@@ -5,10 +5,12 @@ from __future__ import annotations
 import importlib
 
 from controller_service.controllers.arm_pd import ArmPD
+from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.controllers.stewart_pi import StewartPI
 
 CONTROLLERS = {
     "stewart-pi": StewartPI,
+    "stewart-ct": StewartCT,
     "arm-pd": ArmPD,
 }
 

@@ -105,7 +105,7 @@ class Bridge:
     # ---- helpers ----
 
     def _status(self, state, tick: int, reason: str = "") -> None:
-        msg = wire_pb2.BridgeStatus(run_id=self.run_id, state=state, tick=tick, reason=reason, **self.counters)
+        msg = wire.bridge_status(self.run_id, state, tick, reason, **self.counters)
         self._status_pub.put(msg.SerializeToString())
         self.log.write("/status", msg, int(round(tick * self.period * 1e9)))
 
@@ -280,11 +280,7 @@ class Bridge:
     def _command_msg(self, k, volts):
         """The command as applied (after clamping); its timing goes to /timing, so that
         lockstep runs log identical /command records."""
-        volts = volts.tolist()
-        flags = int(self._flags[k])
-        if self.rig.kind == "stewart":
-            return wire_pb2.StewartCommand(seq=k, valve_voltage=volts, flags=flags)
-        return wire_pb2.ArmCommand(seq=k, voltage=volts, flags=flags)
+        return wire.command(self.rig.kind, k, volts, int(self._flags[k]))
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""

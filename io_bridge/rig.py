@@ -15,7 +15,7 @@ import numpy as np
 
 from controller_service.models.params import ArmParams, StewartParams
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
-from io_bridge import log_pb2, wire_pb2
+from io_bridge import log_pb2, wire, wire_pb2
 from io_bridge.sensors import make_io
 
 TRAJECTORIES = {"trajectory1": TRAJECTORY_1, "trajectory2": TRAJECTORY_2}
@@ -49,13 +49,11 @@ class StewartRig:
 
     def sensors(self, seq: int, time: float, outputs: dict) -> wire_pb2.StewartSensors:
         values, raw = self.io.sense(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
-        ref = wire_pb2.StewartReference(
-            pose=self.ref_pose[seq].tolist(), pose_rate=self.ref_pose_rate[seq].tolist(),
-            pose_accel=self.ref_pose_accel[seq].tolist(), leg=self.ref_leg[seq].tolist(),
-            leg_rate=self.ref_leg_rate[seq].tolist(), leg_accel=self.ref_leg_accel[seq].tolist())
-        return wire_pb2.StewartSensors(seq=seq, time=time, leg_length=values["leg_length"].tolist(),
-                                       leg_velocity=values["leg_velocity"].tolist(), p1=values["p1"].tolist(),
-                                       p2=values["p2"].tolist(), raw_volts=raw.tolist(), reference=ref)
+        reference = dict(pose=self.ref_pose[seq], pose_rate=self.ref_pose_rate[seq],
+                         pose_accel=self.ref_pose_accel[seq], leg=self.ref_leg[seq], leg_rate=self.ref_leg_rate[seq],
+                         leg_accel=self.ref_leg_accel[seq])
+        return wire.stewart_sensors(seq, time, values["leg_length"], values["leg_velocity"], values["p1"],
+                                    values["p2"], raw, reference)
 
     def actuate(self, volts: np.ndarray) -> np.ndarray:
         """Command volts -> valve volts at the FMU (filter, saturation, DAC)."""
@@ -98,10 +96,8 @@ class ArmRig:
 
     def sensors(self, seq: int, time: float, outputs: dict) -> wire_pb2.ArmSensors:
         values, raw = self.io.sense(outputs["theta"], outputs["omega"])
-        ref = wire_pb2.ArmReference(theta=self.ref_theta[seq].tolist(), omega=self.ref_omega[seq].tolist(),
-                                    alpha=self.ref_alpha[seq].tolist())
-        return wire_pb2.ArmSensors(seq=seq, time=time, theta=values["theta"].tolist(),
-                                   omega=values["theta_dot"].tolist(), raw_volts=raw.tolist(), reference=ref)
+        reference = dict(theta=self.ref_theta[seq], omega=self.ref_omega[seq], alpha=self.ref_alpha[seq])
+        return wire.arm_sensors(seq, time, values["theta"], values["theta_dot"], raw, reference)
 
     def actuate(self, volts: np.ndarray) -> np.ndarray:
         """Command volts -> joint torques [N m] (saturation, DAC, amplifier)."""

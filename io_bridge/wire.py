@@ -142,12 +142,18 @@ def decode(message_type: type, payload: bytes | bytearray | memoryview) -> Any:
     return msg
 
 
+def _floats(values) -> list[float]:
+    """A sequence (list, tuple, numpy array) as a list of floats: protobuf copies a list of
+    Python floats several times faster than a numpy array."""
+    return np.asarray(values, dtype=float).tolist()
+
+
 def _reference(cls, values: dict[str, Any] | Message | None):
     if values is None:
         return None
     if isinstance(values, Message):
         return values
-    return cls(**{k: list(v) for k, v in values.items()})
+    return cls(**{k: _floats(v) for k, v in values.items()})
 
 
 def stewart_sensors(seq: int, time: float, leg_length: Sequence[float],
@@ -155,35 +161,27 @@ def stewart_sensors(seq: int, time: float, leg_length: Sequence[float],
                     raw_volts: Sequence[float] = (), reference: dict | Message | None = None,
                     ) -> StewartSensors:
     """Build a StewartSensors; ``reference`` a StewartReference or a dict of its fields."""
-    msg = StewartSensors(seq=seq, time=time, leg_length=list(leg_length),
-                         leg_velocity=list(leg_velocity), p1=list(p1), p2=list(p2),
-                         raw_volts=list(raw_volts))
-    ref = _reference(StewartReference, reference)
-    if ref is not None:
-        msg.reference.CopyFrom(ref)
-    return msg
+    return StewartSensors(seq=seq, time=time, leg_length=_floats(leg_length),
+                          leg_velocity=_floats(leg_velocity), p1=_floats(p1), p2=_floats(p2),
+                          raw_volts=_floats(raw_volts), reference=_reference(StewartReference, reference))
 
 
 def stewart_command(seq: int, valve_voltage: Sequence[float], flags: int = 0,
                     compute_time: float = 0.0) -> StewartCommand:
-    return StewartCommand(seq=seq, valve_voltage=list(valve_voltage), flags=flags,
+    return StewartCommand(seq=seq, valve_voltage=_floats(valve_voltage), flags=flags,
                           compute_time=compute_time)
 
 
 def arm_sensors(seq: int, time: float, theta: Sequence[float], omega: Sequence[float],
                 raw_volts: Sequence[float] = (), reference: dict | Message | None = None,
                 ) -> ArmSensors:
-    msg = ArmSensors(seq=seq, time=time, theta=list(theta), omega=list(omega),
-                     raw_volts=list(raw_volts))
-    ref = _reference(ArmReference, reference)
-    if ref is not None:
-        msg.reference.CopyFrom(ref)
-    return msg
+    return ArmSensors(seq=seq, time=time, theta=_floats(theta), omega=_floats(omega),
+                      raw_volts=_floats(raw_volts), reference=_reference(ArmReference, reference))
 
 
 def arm_command(seq: int, voltage: Sequence[float], flags: int = 0,
                 compute_time: float = 0.0) -> ArmCommand:
-    return ArmCommand(seq=seq, voltage=list(voltage), flags=flags, compute_time=compute_time)
+    return ArmCommand(seq=seq, voltage=_floats(voltage), flags=flags, compute_time=compute_time)
 
 
 def controller_hello(run_id: str, controller: str, version: str = "", pid: int = 0
@@ -207,6 +205,12 @@ def decode_sensors(payload: bytes, kind: Kind) -> StewartSensors | ArmSensors:
 
 def command_type(kind: Kind) -> type:
     return _kind(kind)[1]
+
+
+def command(kind: Kind, seq: int, volts: Sequence[float], flags: int = 0, compute_time: float = 0.0):
+    """The command message of plant ``kind`` ("stewart": valve volts, "arm": amplifier volts)."""
+    build = stewart_command if kind == "stewart" else arm_command
+    return build(seq, volts, flags, compute_time)
 
 
 def sensors_type(kind: Kind) -> type:
