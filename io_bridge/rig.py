@@ -27,7 +27,25 @@ def _model_params(cls, plant_parameters: dict):
     return cls.defaults(**{k: v for k, v in plant_parameters.items() if k in names})
 
 
-class StewartRig:
+class _Rig:
+    """What both rigs share: commands go out through the I/O chain, and the watchdog's
+    safe output is 0 V on every channel (valves closed centre, amplifiers off)."""
+
+    n_channels: int
+    io: object
+
+    def actuate(self, volts: np.ndarray) -> np.ndarray:
+        """Command volts -> FMU input (filter, saturation, DAC; the arm's amplifier gain)."""
+        return self.io.actuate(volts)
+
+    def safe_input(self) -> np.ndarray:
+        return np.zeros(self.n_channels)
+
+    def events(self, outputs: dict) -> list[tuple[str, str]]:
+        return []
+
+
+class StewartRig(_Rig):
     kind = "stewart"
     model = "StewartHydraulic"
     input_name = "valve_voltage"
@@ -55,14 +73,6 @@ class StewartRig:
         return wire.stewart_sensors(seq, time, values["leg_length"], values["leg_velocity"], values["p1"],
                                     values["p2"], raw, reference)
 
-    def actuate(self, volts: np.ndarray) -> np.ndarray:
-        """Command volts -> valve volts at the FMU (filter, saturation, DAC)."""
-        return self.io.actuate(volts)
-
-    def safe_input(self) -> np.ndarray:
-        """Watchdog output: every valve at 0 V, closed centre, the platform holds."""
-        return np.zeros(6)
-
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.StewartTruth:
         o = {name: value.tolist() for name, value in outputs.items()}  # lists copy fast into protobuf
         return log_pb2.StewartTruth(
@@ -78,7 +88,7 @@ class StewartRig:
         return [("end_stop", f"leg {i + 1} at its end stop, L = {outputs['leg_length'][i]:.4f} m") for i in new]
 
 
-class ArmRig:
+class ArmRig(_Rig):
     kind = "arm"
     model = "PlanarArm2DOF"
     input_name = "torque"
@@ -99,21 +109,10 @@ class ArmRig:
         reference = dict(theta=self.ref_theta[seq], omega=self.ref_omega[seq], alpha=self.ref_alpha[seq])
         return wire.arm_sensors(seq, time, values["theta"], values["theta_dot"], raw, reference)
 
-    def actuate(self, volts: np.ndarray) -> np.ndarray:
-        """Command volts -> joint torques [N m] (saturation, DAC, amplifier)."""
-        return self.io.actuate(volts)
-
-    def safe_input(self) -> np.ndarray:
-        """Watchdog output: amplifiers at 0 V, no torque."""
-        return np.zeros(2)
-
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.ArmTruth:
         return log_pb2.ArmTruth(seq=seq, time=time, theta=outputs["theta"].tolist(),
                                 omega=outputs["omega"].tolist(), tip=outputs["tip"].tolist(),
                                 torque=np.asarray(applied).tolist())
-
-    def events(self, outputs: dict) -> list[tuple[str, str]]:
-        return []
 
 
 def make_rig(config) -> StewartRig | ArmRig:

@@ -1,0 +1,158 @@
+"""What ``hil review`` and ``hil report`` both need from a run read back by
+:func:`io_bridge.logreader.read_run`: the plant geometry of the run, its status (complete or
+not), its timing and events, its metrics when there are any, and its config as TOML.
+
+A truncated log (a run that was killed) is a normal input here: every function works on
+whatever ticks the log holds, including none.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from io_bridge.logreader import RunData, metrics_of
+from io_bridge.metrics import format_arm_row, format_stewart_row, format_table
+
+STEWART_COORDS = ("p_x", "p_y", "p_z", "alpha", "beta", "gamma")
+ARM_JOINTS = ("theta_1", "theta_2")
+
+
+def plant_params(run: RunData):
+    """StewartParams or ArmParams of the run: the model defaults with the plant parameter
+    overrides of the run's config (parameters the Python model does not know are ignored)."""
+    from controller_service.models.params import ArmParams, StewartParams
+
+    cls = StewartParams if run.kind == "stewart" else ArmParams
+    overrides = dict(run.config.get("plant", {}).get("parameters", {}) or {})
+    known = cls._entries()
+    return cls.defaults(**{k: v for k, v in overrides.items() if k in known})
+
+
+@dataclass
+class Status:
+    complete: bool  # footer and run_status record read
+    status: str  # completed | aborted | failed | incomplete
+    reason: str
+    simulated: float  # s of simulated time the log covers
+    duration: float  # configured duration, s
+    ticks: int  # ticks with sensors and truth
+
+    @property
+    def incomplete(self) -> bool:
+        return not self.complete
+
+    @property
+    def headline(self) -> str:
+        """One line: ``completed: 20000 ticks`` or ``INCOMPLETE LOG: ...``."""
+        if self.complete:
+            return f"{self.status}: {self.reason}" if self.reason else self.status
+        return (f"INCOMPLETE LOG: it ends at {self.simulated:.3f} s of the configured {self.duration:g} s "
+                f"({self.ticks} whole ticks; {self.reason}); the run was killed or is still running, "
+                f"and everything below covers only what was logged")
+
+
+def status_of(run: RunData) -> Status:
+    log = run.log
+    duration = float(run.config["run"]["duration"])
+    if log.complete:
+        meta = log.metadata.get("run_status", {})
+        return Status(True, meta.get("status", "?"), meta.get("reason", ""), run.duration, duration, len(run.time))
+    reason = log.error or ("no run_status record" if log.has_footer else "no footer")
+    return Status(False, "incomplete", reason, run.duration, duration, len(run.time))
+
+
+def label_of(run: RunData) -> str:
+    """The run's label in tables: the log's file stem, marked when the log is incomplete."""
+    return run.log.path.stem + ("" if run.log.complete else " (INCOMPLETE)")
+
+
+def safe_metrics(run: RunData) -> tuple[dict[str, float] | None, str]:
+    """(metrics, markdown table) of the run, or (None, why not)."""
+    try:
+        m = metrics_of(run)
+    except ValueError as exc:
+        return None, f"no metrics: {exc}"
+    return m, format_table(label_of(run), m)
+
+
+def metrics_row(run: RunData, m: dict[str, float]) -> str:
+    return (format_stewart_row if run.kind == "stewart" else format_arm_row)(label_of(run), m)
+
+
+def timing_of(run: RunData) -> dict[str, np.ndarray]:
+    """/timing as arrays: time [s] (seq x period), compute, latency, jitter, step [s]; empty
+    arrays when the log has no timing."""
+    msgs = run.log.topics.get("/timing", [])
+    period = float(run.config["run"]["period"])
+    if not msgs:
+        return {k: np.zeros(0) for k in ("time", "compute", "latency", "jitter", "step")}
+    a = run.log.arrays("/timing", ["seq", "controller_compute", "latency", "tick_jitter", "step_duration"])
+    return {"time": a["seq"].astype(float) * period, "compute": a["controller_compute"], "latency": a["latency"],
+            "jitter": a["tick_jitter"], "step": a["step_duration"]}
+
+
+def events_of(run: RunData) -> list[tuple[float, str, str]]:
+    """(time [s], kind, detail) of every /events record and /status change, in time order."""
+    out = [(float(e.time), e.kind, e.detail) for e in run.log.topics.get("/events", [])]
+    period = float(run.config["run"]["period"])
+    for s in run.log.topics.get("/status", []):
+        state = type(s).State.Name(s.state) if hasattr(type(s), "State") else str(s.state)
+        out.append((s.tick * period, f"status {state}", s.reason))
+    out.sort(key=lambda e: e[0])
+    return out
+
+
+def timing_percentiles(values: np.ndarray) -> str:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return "n/a"
+    return (f"p50 {np.percentile(v, 50) * 1e6:.0f} us, p99 {np.percentile(v, 99) * 1e6:.0f} us, "
+            f"max {v.max() * 1e6:.0f} us")
+
+
+# --------------------------------------------------------------------------- TOML
+
+def _toml_key(key: str) -> str:
+    return key if key and all(c.isalnum() or c in "_-" for c in key) else json.dumps(key)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if v is None:
+        return '""'
+    return json.dumps(str(v))
+
+
+def to_toml(data: dict, _prefix: str = "") -> str:
+    """A nested dict of scalars, lists and dicts as TOML (a table per nested dict)."""
+    scalars = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    parts = []
+    if _prefix:
+        parts.append("\n".join([f"[{_prefix}]"] + scalars))
+    elif scalars:
+        parts.append("\n".join(scalars))
+    for k, v in data.items():
+        if isinstance(v, dict):
+            parts.append(to_toml(v, f"{_prefix}.{_toml_key(k)}" if _prefix else _toml_key(k)))
+    return "\n\n".join(parts)
