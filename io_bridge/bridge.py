@@ -32,6 +32,7 @@ from io_bridge.transport import keys
 
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
+LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
 GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread in quickly while the loop logs
 Status = wire_pb2.BridgeStatus
 
@@ -276,6 +277,8 @@ class Bridge:
             controller_compute=self.timing["compute"][k]), t_ns)
         if k % SCENE_EVERY == 0 and self.rig.kind == "stewart":
             log.write_frame_transform(outputs["pose"], t_ns)
+            base, top, force = self.rig.legs(outputs)
+            log.write_legs(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE)
 
     def _command_msg(self, k, volts):
         """The command as applied (after clamping); its timing goes to /timing, so that

@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 
 from controller_service.models.params import ArmParams, StewartParams
+from controller_service.models.stewart_kinematics import base_joints, leg_vectors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
 from io_bridge import log_pb2, wire, wire_pb2
 from io_bridge.sensors import make_io
@@ -60,6 +61,7 @@ class StewartRig(_Rig):
         self.ref_pose, self.ref_pose_rate, self.ref_pose_accel = trajectory.pose(times)
         self.ref_leg, self.ref_leg_rate, self.ref_leg_accel = trajectory.legs(times, self.params)
         self._in_stop = np.zeros(6, dtype=bool)
+        self.base = base_joints(self.params)
 
     def start(self, outputs: dict) -> None:
         """Initialise the filters from the plant at rest (no start-up transient)."""
@@ -79,6 +81,12 @@ class StewartRig(_Rig):
             seq=seq, time=time, pose=o["pose"], pose_rate=o["pose_rate"], leg_length=o["leg_length"],
             leg_velocity=o["leg_velocity"], p1=o["P1"], p2=o["P2"], hydraulic_force=o["hydraulic_force"],
             friction_force=o["friction_force"], end_stop=o["end_stop"], valve_voltage=np.asarray(applied).tolist())
+
+    def legs(self, outputs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Base joints, top joints (both (6, 3), base frame, m) and hydraulic forces [N] of
+        the true pose, for the 3D scene."""
+        S, _ = leg_vectors(outputs["pose"], self.params)
+        return self.base, self.base + S, outputs["hydraulic_force"]
 
     def events(self, outputs: dict) -> list[tuple[str, str]]:
         """New end-stop contacts since the last call (SPEC 6: a piston at its stop is flagged)."""

@@ -52,8 +52,7 @@ class Status:
         if self.complete:
             return f"{self.status}: {self.reason}" if self.reason else self.status
         return (f"INCOMPLETE LOG: it ends at {self.simulated:.3f} s of the configured {self.duration:g} s "
-                f"({self.ticks} whole ticks; {self.reason}); the run was killed or is still running, "
-                f"and everything below covers only what was logged")
+                f"({self.ticks} whole ticks): {self.reason}. Everything here covers only what was logged")
 
 
 def status_of(run: RunData) -> Status:
@@ -100,9 +99,12 @@ def events_of(run: RunData) -> list[tuple[float, str, str]]:
     """(time [s], kind, detail) of every /events record and /status change, in time order."""
     out = [(float(e.time), e.kind, e.detail) for e in run.log.topics.get("/events", [])]
     period = float(run.config["run"]["period"])
-    for s in run.log.topics.get("/status", []):
+    previous = None
+    for s in run.log.topics.get("/status", []):  # STARTING repeats until the controller answers
         state = type(s).State.Name(s.state) if hasattr(type(s), "State") else str(s.state)
-        out.append((s.tick * period, f"status {state}", s.reason))
+        if (state, s.reason) != previous:
+            out.append((s.tick * period, f"status {state}", s.reason))
+        previous = (state, s.reason)
     out.sort(key=lambda e: e[0])
     return out
 

@@ -1,0 +1,370 @@
+"""``hil review``: a rerun recording (.rrd) of a run, from its MCAP log alone.
+
+The timeline is ``sim_time``, the simulated time of each tick.  Every time series is sent
+column-wise with ``rr.send_columns``: one row per logged tick, so a 20 s run (20,000 ticks)
+takes a few seconds.  The 3D scene is decimated to :data:`SCENE_RATE` (50 Hz, every 20th
+tick at 1 ms, the rate of the log's own /tf channel).
+
+Entities, Stewart platform (lengths in mm and angles in deg in the plots, as in the
+Stewart seed's chapter 7; errors are desired - actual, as in the metrics):
+
+- ``world/base``: base plate and joints B_i (static); ``world/top``: the top's pose as a
+  Transform3D, with its plate and joints T_i (static, in the top frame) under it;
+  ``world/legs``: six line strips base joint -> top joint in the world frame, coloured by
+  hydraulic force (blue pulling, grey 0, red pushing); ``world/desired``: the reference pose,
+  with a translucent ghost of the top plate under it.
+- ``pose/<coord>``: [desired, actual]; ``legs/leg_<i>``: [desired, actual] leg length;
+  ``errors/translation``, ``errors/rotation``, ``errors/joint``; ``valves/voltage`` (applied,
+  after the DAC); ``hydraulics/p1``, ``hydraulics/p2`` [bar], ``hydraulics/force`` [N].
+
+Arm: ``world/arm`` (links from forward kinematics of the true angles), ``world/reference``
+(the same at the reference angles, pale), ``world/joints``; ``angles/theta_<i>`` and
+``velocities/omega_<i>``: [desired, actual]; ``errors/joint``; ``torque``.
+
+Both: ``timing/*`` (controller compute, sensor-to-command latency, tick jitter, FMU step, in
+us, from /timing), ``events`` (TextLog: /events records and /status changes), and
+``run/summary`` (TextDocument: status, metrics table, timing, notes, config).  A truncated
+log is reviewed as far as it goes and marked INCOMPLETE in the summary and the event log.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from io_bridge import runinfo
+from io_bridge.logreader import RunData, read_run
+
+APP_ID = "hil_review"
+TIMELINE = "sim_time"
+SCENE_RATE = 50.0  # Hz of the 3D scene
+REVIEW_TOPICS = ("/truth", "/sensors", "/timing", "/events", "/status")
+
+LEG_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
+DESIRED = (110, 110, 110)
+ACTUAL = (31, 119, 180)
+GHOST = (60, 200, 90)
+
+_GREY = np.array([0.75, 0.75, 0.75])
+_RED = np.array([0.85, 0.10, 0.10])
+_BLUE = np.array([0.10, 0.30, 0.90])
+
+
+def force_colors(forces: np.ndarray, scale: float) -> np.ndarray:
+    """RGBA uint8 (..., 4) of forces on the diverging scale of io_bridge.mcap_log.force_color:
+    -scale blue, 0 grey, +scale red (clipped); non-finite magenta."""
+    f = np.asarray(forces, dtype=float)
+    t = np.clip(np.nan_to_num(f / scale if scale > 0 else 0.0 * f), -1.0, 1.0)[..., None]
+    rgb = _GREY + np.abs(t) * (np.where(t >= 0, _RED, _BLUE) - _GREY)
+    rgb[~np.isfinite(f)] = (1.0, 0.0, 1.0)
+    rgba = np.concatenate([rgb, np.ones(rgb.shape[:-1] + (1,))], axis=-1)
+    return np.round(rgba * 255).astype(np.uint8)
+
+
+def nice_ceiling(x: float) -> float:
+    """The smallest of 1, 2, 5 x 10^k that is >= x (x > 0), else 1."""
+    if not np.isfinite(x) or x <= 0:
+        return 1.0
+    e = 10.0 ** np.floor(np.log10(x))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * e >= x * (1 - 1e-12):
+            return float(m * e)
+    return float(10 * e)
+
+
+def _hexagon_mesh(points: np.ndarray):
+    """Vertices and triangles of the (convex, ordered by angle) hexagon through six joints."""
+    order = np.argsort(np.arctan2(points[:, 1], points[:, 0]))
+    ring = points[order]
+    centre = ring.mean(axis=0)
+    vertices = np.vstack([centre, ring])
+    triangles = np.array([[0, 1 + i, 1 + (i + 1) % 6] for i in range(6)], dtype=np.uint32)
+    return vertices, triangles, np.vstack([ring, ring[:1]])
+
+
+class _Sender:
+    def __init__(self, rr, rec, time: np.ndarray):
+        self.rr, self.rec = rr, rec
+        self.time = np.asarray(time, dtype=float)
+        self.n = len(self.time)
+
+    def series(self, path: str, values: np.ndarray, names, colors=None, time=None) -> None:
+        """One entity with k scalars per row (k lines), one row per tick."""
+        rr = self.rr
+        t = self.time if time is None else np.asarray(time, dtype=float)
+        v = np.asarray(values, dtype=float).reshape(len(t), -1)
+        k = v.shape[1]
+        colors = colors or [LEG_COLORS[i % len(LEG_COLORS)] for i in range(k)]
+        self.rec.log(path, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
+        if len(t) == 0:
+            return
+        rr.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                        columns=rr.Scalars.columns(scalars=v.reshape(-1)).partition([k] * len(t)),
+                        recording=self.rec)
+
+
+def _decimation(run: RunData) -> int:
+    return max(1, int(round(1.0 / (SCENE_RATE * float(run.config["run"]["period"])))))
+
+
+def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from controller_service.models.stewart_kinematics import base_joints, leg_vectors, top_joints
+
+    p = runinfo.plant_params(run)
+    B, T = np.asarray(base_joints(p)), np.asarray(top_joints(p))
+    send = _Sender(rr, rec, run.time)
+    tr, ref = run.truth, run.reference
+
+    # ---- 3D
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    v, tri, ring = _hexagon_mesh(B)
+    rec.log("world/base/plate", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
+                                          albedo_factor=(150, 150, 150, 255)), static=True)
+    rec.log("world/base/joints", rr.Points3D(B, radii=0.015, colors=(60, 60, 60),
+                                             labels=[f"B{i + 1}" for i in range(6)]), static=True)
+    v, tri, ring = _hexagon_mesh(T)
+    rec.log("world/top/plate", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
+                                         albedo_factor=(70, 110, 160, 255)), static=True)
+    rec.log("world/top/joints", rr.Points3D(T, radii=0.015, colors=(30, 50, 90),
+                                            labels=[f"T{i + 1}" for i in range(6)]), static=True)
+    rec.log("world/desired/ghost", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
+                                             albedo_factor=(*GHOST, 70)), static=True)
+    rec.log("world/desired/outline", rr.LineStrips3D([ring], radii=0.004, colors=GHOST), static=True)
+
+    every = _decimation(run)
+    idx = np.arange(0, send.n, every)
+    force_scale = nice_ceiling(float(np.nanmax(np.abs(tr["hydraulic_force"]))) if send.n else 1.0)
+    if len(idx):
+        t3 = run.time[idx]
+        pose, pose_d = tr["pose"][idx], ref["pose"][idx]
+        index = [rr.TimeColumn(TIMELINE, duration=t3)]
+        for path, X in (("world/top", pose), ("world/desired", pose_d)):
+            quat = Rotation.from_euler("XYZ", X[:, 3:]).as_quat()  # R = Rx Ry Rz (SPEC 2.1)
+            rr.send_columns(path, indexes=index,
+                            columns=rr.Transform3D.columns(translation=X[:, :3], quaternion=quat), recording=rec)
+        S, _ = leg_vectors(pose, p)  # (m, 6, 3) top joint - base joint
+        strips = np.stack([np.broadcast_to(B, S.shape), B + S], axis=2).reshape(-1, 2, 3)
+        colors = force_colors(tr["hydraulic_force"][idx], force_scale).reshape(-1, 4)
+        rr.send_columns("world/legs", indexes=index,
+                        columns=rr.LineStrips3D.columns(strips=strips, colors=colors, radii=np.full(len(strips), 0.012))
+                        .partition([6] * len(idx)), recording=rec)
+    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {len(idx)} frames); "
+                 f"every time series has one row per logged tick ({send.n} rows).")
+    notes.append(f"Leg colour = hydraulic force on a diverging scale: blue = -{force_scale:g} N (pulling), "
+                 f"grey = 0 N, red = +{force_scale:g} N (pushing), clipped beyond.")
+    notes.append("The translucent green hexagon (world/desired) is the top plate at the reference pose.")
+
+    # ---- time series
+    if send.n == 0:
+        return
+    scale = np.array([1e3, 1e3, 1e3, *(3 * [np.degrees(1.0)])])
+    units = ["mm"] * 3 + ["deg"] * 3
+    for j, c in enumerate(runinfo.STEWART_COORDS):
+        send.series(f"pose/{c}", np.stack([ref["pose"][:, j], tr["pose"][:, j]], axis=1) * scale[j],
+                    [f"{c} desired [{units[j]}]", f"{c} actual [{units[j]}]"], [DESIRED, ACTUAL])
+    for i in range(6):
+        send.series(f"legs/leg_{i + 1}", np.stack([ref["leg"][:, i], tr["leg_length"][:, i]], axis=1) * 1e3,
+                    [f"L{i + 1} desired [mm]", f"L{i + 1} actual [mm]"], [DESIRED, ACTUAL])
+    err = (ref["pose"] - tr["pose"]) * scale
+    send.series("errors/translation", err[:, :3], [f"e_{c} [mm]" for c in ("x", "y", "z")])
+    send.series("errors/rotation", err[:, 3:], [f"e_{c} [deg]" for c in ("alpha", "beta", "gamma")])
+    send.series("errors/joint", (ref["leg"] - tr["leg_length"]) * 1e3, [f"e_L{i + 1} [mm]" for i in range(6)])
+    send.series("valves/voltage", tr["valve_voltage"], [f"u{i + 1} [V]" for i in range(6)])
+    send.series("hydraulics/p1", tr["p1"] / 1e5, [f"p1 leg {i + 1} [bar]" for i in range(6)])
+    send.series("hydraulics/p2", tr["p2"] / 1e5, [f"p2 leg {i + 1} [bar]" for i in range(6)])
+    send.series("hydraulics/force", tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
+
+
+def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
+    from controller_service.models.arm import tip_position
+
+    p = runinfo.plant_params(run)
+    send = _Sender(rr, rec, run.time)
+    tr, ref = run.truth, run.reference
+
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)  # the arm's plane is x-y, gravity -y
+    reach = p.l1 + p.l2
+    rec.log("world/workspace", rr.LineStrips3D(
+        [np.stack([reach * np.cos(a := np.linspace(0, 2 * np.pi, 73)), reach * np.sin(a), 0 * a], axis=1)],
+        radii=0.001, colors=(200, 200, 200)), static=True)
+    rec.log("world/base", rr.Points3D([[0.0, 0.0, 0.0]], radii=0.02, colors=(60, 60, 60), labels=["base"]),
+            static=True)
+    every = _decimation(run)
+    idx = np.arange(0, send.n, every)
+    if len(idx):
+        index = [rr.TimeColumn(TIMELINE, duration=run.time[idx])]
+        for path, theta, color, radius in (("world/reference", ref["theta"][idx], GHOST, 0.006),
+                                           ("world/arm", tr["theta"][idx], ACTUAL, 0.012)):
+            elbow = np.stack([p.l1 * np.cos(theta[:, 0]), p.l1 * np.sin(theta[:, 0])], axis=1)
+            tip = tip_position(theta, p)
+            pts = np.zeros((len(idx), 3, 3))
+            pts[:, 1, :2], pts[:, 2, :2] = elbow, tip
+            rr.send_columns(path, indexes=index,
+                            columns=rr.LineStrips3D.columns(strips=pts, colors=np.tile([*color, 255], (len(idx), 1)),
+                                                            radii=np.full(len(idx), radius)), recording=rec)
+            if path == "world/arm":
+                rr.send_columns("world/joints", indexes=index,
+                                columns=rr.Points3D.columns(positions=pts.reshape(-1, 3))
+                                .partition([3] * len(idx)), recording=rec)
+    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {len(idx)} frames); "
+                 f"every time series has one row per logged tick ({send.n} rows).")
+    notes.append("world/arm: the links at the true angles (blue); world/reference: at the reference angles "
+                 "(pale green ghost).")
+    if send.n == 0:
+        return
+    for j in range(2):
+        send.series(f"angles/theta_{j + 1}", np.stack([ref["theta"][:, j], tr["theta"][:, j]], axis=1),
+                    [f"theta_{j + 1} reference [rad]", f"theta_{j + 1} actual [rad]"], [DESIRED, ACTUAL])
+        send.series(f"velocities/omega_{j + 1}", np.stack([ref["omega"][:, j], tr["omega"][:, j]], axis=1),
+                    [f"omega_{j + 1} reference [rad/s]", f"omega_{j + 1} actual [rad/s]"], [DESIRED, ACTUAL])
+    send.series("errors/joint", ref["theta"] - tr["theta"], ["e_1 [rad]", "e_2 [rad]"])
+    send.series("torque", tr["torque"], ["tau_1 [N m]", "tau_2 [N m]"])
+
+
+def _log_timing(rr, rec, run: RunData) -> dict[str, np.ndarray]:
+    timing = runinfo.timing_of(run)
+    send = _Sender(rr, rec, timing["time"])
+    if send.n == 0:
+        return timing
+    for key, path, name in (("compute", "timing/controller_compute", "controller compute [us]"),
+                            ("latency", "timing/latency", "sensor-to-command latency [us]"),
+                            ("jitter", "timing/tick_jitter", "tick jitter [us]"),
+                            ("step", "timing/fmu_step", "FMU step [us]")):
+        values = timing[key]
+        if np.isfinite(values).any():  # tick jitter is NaN throughout a lockstep run
+            send.series(path, values * 1e6, [name], [ACTUAL])
+    return timing
+
+
+def _log_events(rr, rec, run: RunData, status: runinfo.Status) -> None:
+    events = runinfo.events_of(run)
+    errors = {"watchdog", "fmu_error", "fk_failure"}
+    texts, levels, times = [], [], []
+    for t, kind, detail in events:
+        times.append(t)
+        texts.append(f"{kind}: {detail}" if detail else kind)
+        levels.append("ERROR" if kind in errors or kind.endswith(("ABORTED", "FAILED")) else
+                      "INFO" if kind.startswith("status") else "WARN")
+    if status.incomplete:
+        times.append(float(run.time[-1]) if len(run.time) else 0.0)
+        texts.append(status.headline)
+        levels.append("ERROR")
+    if texts:
+        order = np.argsort(np.asarray(times), kind="stable")
+        rr.send_columns("events", indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times)[order])],
+                        columns=rr.TextLog.columns(text=[texts[i] for i in order], level=[levels[i] for i in order]),
+                        recording=rec)
+
+
+def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: list[str]) -> str:
+    """The run/summary document: status, metrics, timing, notes and config."""
+    cfg = run.config
+    c = cfg.get("controller", {})
+    metrics, table = runinfo.safe_metrics(run)
+    lines = [f"# {run.log.path.stem}", ""]
+    lines += [f"**{'INCOMPLETE' if status.incomplete else 'Status'}**: {status.headline}", ""]
+    lines += [f"- config: `{cfg.get('name')}`: {cfg.get('description', '')}",
+              f"- plant `{cfg['plant']['model']}`, controller `{c.get('name')}` {c.get('parameters', {})}, "
+              f"reference `{cfg.get('reference', {}).get('kind')}`, I/O preset `{cfg.get('io', {}).get('preset')}`",
+              f"- mode `{cfg['run']['mode']}`, duration {cfg['run']['duration']:g} s, period "
+              f"{cfg['run']['period'] * 1e3:g} ms; logged {status.ticks} ticks ({status.simulated:.3f} s)", ""]
+    lines += ["## Metrics", ""]
+    if metrics:
+        lines += [f"Window {metrics['window_start_s']:g} .. {metrics['window_end_s']:g} s"
+                  + (" (of the logged part only)" if status.incomplete else "") + ".", "", table, ""]
+    else:
+        lines += [table, ""]
+    lines += ["## Timing (from /timing)", ""]
+    for key, label in (("compute", "controller compute"), ("latency", "sensor-to-command latency"),
+                       ("jitter", "tick jitter"), ("step", "FMU step")):
+        lines.append(f"- {label}: {runinfo.timing_percentiles(timing[key])}")
+    lines += ["", "## This recording", "", f"- Timeline `{TIMELINE}` = simulated time.",
+              "- Errors are desired - actual."]
+    lines += [f"- {n}" for n in notes]
+    lines += ["", "## Config", "", "```toml", runinfo.to_toml(cfg), "```", ""]
+    return "\n".join(lines)
+
+
+def blueprint(kind: str):
+    import rerun.blueprint as rrb
+
+    def ts(origin, name):
+        return rrb.TimeSeriesView(origin=origin, name=name)
+
+    timing = rrb.Vertical(ts("timing/controller_compute", "controller compute [us]"),
+                          ts("timing/latency", "latency [us]"), ts("timing/tick_jitter", "tick jitter [us]"),
+                          ts("timing/fmu_step", "FMU step [us]"), name="timing")
+    run_tab = rrb.Horizontal(rrb.TextDocumentView(origin="run/summary", name="summary"),
+                             rrb.TextLogView(origin="events", name="events"), name="run")
+    if kind == "stewart":
+        units = ["mm"] * 3 + ["deg"] * 3
+        pose = rrb.Grid(*[ts(f"pose/{c}", f"{c} [{u}]") for c, u in zip(runinfo.STEWART_COORDS, units)], name="pose")
+        overview = rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="Stewart platform"),
+            rrb.Vertical(ts("errors/translation", "translation error [mm]"),
+                         ts("errors/joint", "joint error [mm]"), ts("valves/voltage", "valve voltage [V]")),
+            column_shares=[3, 2], name="overview")
+        tabs = [overview, pose,
+                rrb.Grid(*[ts(f"legs/leg_{i}", f"leg {i} [mm]") for i in range(1, 7)], name="legs"),
+                rrb.Vertical(ts("errors/translation", "translation error [mm]"),
+                             ts("errors/rotation", "rotation error [deg]"),
+                             ts("errors/joint", "joint error [mm]"), name="errors"),
+                rrb.Vertical(ts("valves/voltage", "valve voltage [V]"), ts("hydraulics/p1", "p1 [bar]"),
+                             ts("hydraulics/p2", "p2 [bar]"), ts("hydraulics/force", "hydraulic force [N]"),
+                             name="hydraulics"),
+                timing, run_tab]
+    else:
+        overview = rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="arm"),
+            rrb.Vertical(ts("angles/theta_1", "theta_1 [rad]"), ts("angles/theta_2", "theta_2 [rad]"),
+                         ts("errors/joint", "joint error [rad]"), ts("torque", "torque [N m]")),
+            column_shares=[3, 2], name="overview")
+        tabs = [overview, rrb.Grid(ts("velocities/omega_1", "omega_1 [rad/s]"),
+                                   ts("velocities/omega_2", "omega_2 [rad/s]"), name="velocities"),
+                timing, run_tab]
+    return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=False)
+
+
+def record(run: RunData, rec) -> runinfo.Status:
+    """Log the whole run into the recording stream ``rec``."""
+    import rerun as rr
+
+    status = runinfo.status_of(run)
+    notes: list[str] = []
+    (_log_stewart if run.kind == "stewart" else _log_arm)(rr, rec, run, notes)
+    timing = _log_timing(rr, rec, run)
+    _log_events(rr, rec, run, status)
+    rec.log("run/summary", rr.TextDocument(summary_markdown(run, status, timing, notes),
+                                           media_type=rr.MediaType.MARKDOWN), static=True)
+    return status
+
+
+def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False) -> Path:
+    """Write the rerun recording of the run logged at ``log_path`` to ``rrd_path`` (default:
+    the log path with .rrd) and return its path; ``spawn`` then opens it in the viewer."""
+    import rerun as rr
+
+    log_path = Path(log_path)
+    out = Path(rrd_path) if rrd_path is not None else log_path.with_suffix(".rrd")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    run = read_run(log_path, topics=REVIEW_TOPICS)
+    recording_id = run.log.metadata.get("run", {}).get("run_id") or log_path.stem
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id, send_properties=True)
+    rec.save(out, default_blueprint=blueprint(run.kind))
+    rec.send_recording_name(log_path.stem)
+    record(run, rec)
+    rec.flush()
+    rec.disconnect()
+    if spawn:
+        viewer = Path(sys.executable).with_name("rerun")
+        exe = str(viewer) if viewer.exists() else shutil.which("rerun")
+        if exe is None:
+            raise RuntimeError("no rerun viewer found (pip install rerun-sdk)")
+        subprocess.Popen([exe, str(out)], stdin=subprocess.DEVNULL, start_new_session=True)
+    return out
