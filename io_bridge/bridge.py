@@ -223,15 +223,16 @@ class Bridge:
             sensors = rig.sensors(k, t, outputs)
             self._published[k] = time.perf_counter()
             self._sensor_pub.put(sensors.SerializeToString())
-            self._flush_log()  # the previous tick's records, written while the controller computes
             if self.realtime:  # zero-order hold of the newest command; the answer to k - 1 is due now
                 answer = self._newest_answer(k)
+                self._flush_log()  # tick k - 1, now with its answer's timing if it came in time
                 if k > 0 and (answer is None or answer[0] != k - 1):
                     self._late[k - 1] = True
                     self.counters["late_commands"] += 1
                 if time.perf_counter() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
                     raise Aborted(self._watchdog_reason(k))
             else:  # lockstep: wait for the answer to this very tick
+                self._flush_log()  # the previous tick's records, written while the controller computes
                 answer = self._await_answer(k)
                 if answer is None:
                     raise Aborted(self._watchdog_reason(k))

@@ -39,7 +39,12 @@ def _plt():
 
 
 class _Figures:
-    """Figure helpers bound to one run: its time axis, metric window and output folder."""
+    """Figure helpers bound to one run: its time axis, metric window and output folder.
+
+    Every figure: a title with the log's name (and INCOMPLETE LOG when cut short), one
+    legend for the figure above the panels (never over the data), units on every axis,
+    simulated time on x over the whole run, and the part before the metric window shaded.
+    """
 
     def __init__(self, run: RunData, folder: Path, metrics: dict | None, status: runinfo.Status):
         self.run, self.folder, self.status = run, folder, status
@@ -47,114 +52,167 @@ class _Figures:
         self.window = (metrics["window_start_s"], metrics["window_end_s"]) if metrics else None
         self.written: list[tuple[str, Path]] = []
         self.plt = _plt()
+        self.t_end = max(status.duration, status.simulated, 1e-3)  # an incomplete log: the missing part shows
 
-    def grid(self, rows: int, cols: int, title: str, height: float = 2.3):
-        fig, axes = self.plt.subplots(rows, cols, figsize=(5.2 * cols, height * rows + 0.8), sharex=True,
-                                      squeeze=False)
-        suffix = "  [INCOMPLETE LOG]" if self.status.incomplete else ""
+    def grid(self, rows: int, cols: int, title: str, height: float = 2.2, width: float = 5.4, sharey=False):
+        fig, axes = self.plt.subplots(rows, cols, figsize=(width * cols if cols > 1 else 2 * width, height * rows + 1.2),
+                                      sharex=True, sharey=sharey, squeeze=False, layout="constrained")
+        suffix = (f"   [INCOMPLETE LOG: it ends at {self.status.simulated:.2f} s of {self.status.duration:g} s]"
+                  if self.status.incomplete else "")
         fig.suptitle(f"{title}\n{self.run.log.path.stem}{suffix}", fontsize=10)
         for ax in axes[-1]:
             ax.set_xlabel("simulated time [s]")
         for ax in axes.flat:
             ax.grid(True, alpha=0.3)
-            ax.set_xlim(0.0, max(self.status.duration if not self.status.incomplete else self.status.simulated,
-                                 1e-3))
+            ax.set_xlim(0.0, self.t_end)
+        fig._hil_clipped = False  # set by fit_to_window
         return fig, axes
 
-    def mark_window(self, ax, values=None) -> None:
-        """Shade the start-up part before the metric window; with ``values`` (the plotted
-        errors), fit the y range to the window so the transient does not flatten it."""
+    def shade(self, ax) -> None:
+        """Shade the part before the metric window (start-up) and, for an incomplete log,
+        hatch the part of the configured duration that is not in the log."""
+        if self.window:
+            ax.axvspan(0.0, self.window[0], color="0.85", alpha=0.6, linewidth=0, zorder=0)
+            ax.axvline(self.window[0], color="0.4", linestyle=":", linewidth=1.0)
+        self.hatch_missing(ax)
+
+    def hatch_missing(self, ax) -> None:
+        if self.status.incomplete and self.status.simulated < self.t_end:
+            ax.axvspan(self.status.simulated, self.t_end, facecolor="none", edgecolor="#d62728", hatch="//",
+                       linewidth=0, alpha=0.5, zorder=0)
+
+    def fit_to_window(self, fig, ax, values) -> None:
+        """Fit the y range to the values inside the metric window, so that the start-up
+        transient does not flatten the tracking errors (the figure legend says so)."""
         if not self.window:
             return
-        t0 = self.window[0]
-        ax.axvspan(0.0, t0, color="0.85", alpha=0.5, linewidth=0, zorder=0)
-        ax.axvline(t0, color="0.4", linestyle=":", linewidth=1.0)
-        if values is not None:
-            inside = self.t >= t0 - 1e-9
-            v = np.asarray(values)[inside]
-            full = np.asarray(values)
-            if v.size and np.isfinite(v).any():
-                lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
-                pad = 0.15 * max(hi - lo, 1e-12)
-                lo, hi = lo - pad, hi + pad
-                if np.nanmin(full) < lo or np.nanmax(full) > hi:
-                    ax.set_ylim(lo, hi)
-                    ax.text(0.5 * t0, hi, "start-up transient\n(clipped)", ha="center", va="top", fontsize=7,
-                            color="0.3")
+        full = np.asarray(values, dtype=float)
+        v = full[self.t >= self.window[0] - 1e-9]
+        if not v.size or not np.isfinite(v).any():
+            return
+        lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
+        pad = 0.12 * max(hi - lo, 1e-12)
+        lo, hi = min(lo - pad, 0.0) if lo <= 0 else lo - pad, hi + pad
+        if np.nanmin(full) < lo or np.nanmax(full) > hi:
+            ax.set_ylim(lo, hi)
+            fig._hil_clipped = True
+
+    def legend(self, fig, handles, labels, shaded: bool = True) -> None:
+        handles, labels = list(handles), list(labels)
+        if shaded and self.window:
+            from matplotlib.patches import Patch
+
+            handles.append(Patch(facecolor="0.85", edgecolor="0.4", linestyle=":"))
+            labels.append(f"before the metric window (0 .. {self.window[0]:g} s"
+                          + ("; y range fits the window, start-up clipped)" if fig._hil_clipped else ")"))
+        if self.status.incomplete:
+            from matplotlib.patches import Patch
+
+            handles.append(Patch(facecolor="none", edgecolor="#d62728", hatch="//"))
+            labels.append(f"not in the log (cut short at {self.status.simulated:.2f} s)")
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 7), fontsize=8, frameon=False)
 
     def save(self, fig, name: str, caption: str) -> None:
-        fig.tight_layout()
         path = self.folder / f"{name}.png"
         fig.savefig(path, dpi=DPI)
         self.plt.close(fig)
         self.written.append((caption, path))
 
     def desired_actual(self, name, caption, title, desired, actual, labels, units, scale, cols=2,
-                       dlabel="desired", alabel="actual", order="F"):
+                       dlabel="desired", alabel="actual", limits=None):
+        """One panel per coordinate; ``limits``: (low, high, label) drawn in every panel,
+        which then share that y range."""
         k = actual.shape[1]
         rows = (k + cols - 1) // cols
-        fig, axes = self.grid(rows, cols, title)
-        flat = axes.flatten(order=order)
+        fig, axes = self.grid(rows, cols, title, sharey=limits is not None)
+        flat = axes.flatten(order="F")
         for j in range(k):
             ax = flat[j]
-            ax.plot(self.t, actual[:, j] * scale[j], label=alabel, **ACTUAL)
-            ax.plot(self.t, desired[:, j] * scale[j], label=dlabel, **DESIRED)
+            ha = ax.plot(self.t, actual[:, j] * scale[j], **ACTUAL)[0]
+            hd = ax.plot(self.t, desired[:, j] * scale[j], **DESIRED)[0]
             ax.set_ylabel(f"{labels[j]} [{units[j]}]")
-            ax.legend(loc="upper right", fontsize=7)
+            self.shade(ax)
+            if limits is not None:
+                ax.tick_params(labelleft=True)
+                hl = [ax.axhline(v, color="#d62728", linestyle="-.", linewidth=0.8) for v in limits[:2]][0]
+                span = limits[1] - limits[0]
+                ax.set_ylim(limits[0] - 0.05 * span, limits[1] + 0.05 * span)
+        handles, names = [hd, ha], [dlabel, alabel]
+        if limits is not None:
+            handles.append(hl)
+            names.append(limits[2])
+        self.legend(fig, handles, names)
         self.save(fig, name, caption)
 
-    def per_leg(self, name, caption, title, values, ylabel, legend=None, second=None, second_label=None,
-                window=False, symmetric=False):
-        fig, axes = self.grid(3, 2, title)
+    def per_leg(self, name, caption, title, values, ylabel, label=None, second=None, second_label=None,
+                fit=False, zero=False):
+        """A 3 x 2 grid, leg 1..3 left and 4..6 right, one y range for all six legs."""
+        fig, axes = self.grid(3, 2, title, sharey=True)
+        handles = []
         for i, ax in enumerate(axes.flatten(order="F")):
-            ax.plot(self.t, values[:, i], color=LEG_COLORS[i], linewidth=1.0, label=legend or f"leg {i + 1}")
+            h = ax.plot(self.t, values[:, i], color=LEG_COLORS[i], linewidth=1.0)[0]
             if second is not None:
-                ax.plot(self.t, second[:, i], color="0.35", linewidth=1.0, linestyle="--", label=second_label)
+                h2 = ax.plot(self.t, second[:, i], color="0.35", linewidth=1.0, linestyle="--")[0]
             ax.set_ylabel(f"leg {i + 1}: {ylabel}")
-            if symmetric:
+            if zero:
                 ax.axhline(0.0, color="0.5", linewidth=0.6)
-            if window:
-                self.mark_window(ax, values[:, i])
-            if second is not None or legend:
-                ax.legend(loc="upper right", fontsize=7)
+            ax.tick_params(labelleft=True)
+            self.shade(ax)
+            if i == 0 and label:
+                handles = [(h, label)] + ([(h2, second_label)] if second is not None else [])
+        if fit:
+            self.fit_to_window(fig, axes[0, 0], values)
+        self.legend(fig, [h for h, _ in handles], [lab for _, lab in handles])
         self.save(fig, name, caption)
 
-    def errors(self, name, caption, title, panels):
-        """panels: (values (n, k), labels, ylabel) per subplot, one row each."""
+    def errors(self, name, caption, title, panels, fit=True, offsets=None):
+        """panels: (values (n, k), labels, ylabel) per subplot, one row each; the colours
+        run on across the panels (``offsets``: first colour of each panel)."""
         fig, axes = self.grid(len(panels), 1, title, height=2.6)
-        for ax, (values, labels, ylabel) in zip(axes[:, 0], panels):
+        handles, labels = [], []
+        first = 0
+        for p, (ax, (values, names, ylabel)) in enumerate(zip(axes[:, 0], panels)):
+            first = offsets[p] if offsets else first
             for j in range(values.shape[1]):
-                ax.plot(self.t, values[:, j], color=LEG_COLORS[j % 6], linewidth=1.0, label=labels[j])
+                handles.append(ax.plot(self.t, values[:, j], color=LEG_COLORS[(first + j) % 6], linewidth=1.0)[0])
+                labels.append(names[j])
+            first += values.shape[1]
             ax.axhline(0.0, color="0.5", linewidth=0.6)
             ax.set_ylabel(ylabel)
-            ax.legend(loc="upper right", fontsize=7, ncol=min(values.shape[1], 6))
-            self.mark_window(ax, values)
+            self.shade(ax)
+            if fit:
+                self.fit_to_window(fig, ax, values)
+        self.legend(fig, handles, labels)
         self.save(fig, name, caption)
 
 
 def _stewart_figures(f: _Figures) -> None:
     tr, ref = f.run.truth, f.run.reference
+    p = runinfo.plant_params(f.run)
     deg = np.degrees(1.0)
     coords = ["p_x", "p_y", "p_z", "alpha", "beta", "gamma"]
     units = ["mm"] * 3 + ["deg"] * 3
     f.desired_actual("pose", "Pose: desired vs actual per coordinate", "Top pose: desired vs actual",
                      ref["pose"], tr["pose"], coords, units, [1e3] * 3 + [deg] * 3)
     f.desired_actual("legs", "Leg lengths: desired vs actual", "Leg lengths: desired vs actual",
-                     ref["leg"], tr["leg_length"], [f"L{i + 1}" for i in range(6)], ["mm"] * 6, [1e3] * 6)
+                     ref["leg"], tr["leg_length"], [f"L{i + 1}" for i in range(6)], ["mm"] * 6, [1e3] * 6,
+                     limits=(p.l_min * 1e3, p.l_max * 1e3,
+                             f"stroke limits l_min = {p.l_min * 1e3:g} mm, l_max = {p.l_max * 1e3:g} mm"))
     err = ref["pose"] - tr["pose"]
     f.errors("task_errors", "Errors in task space (desired - actual)", "Task-space errors (desired - actual)",
              [(err[:, :3] * 1e3, ["e_x", "e_y", "e_z"], "translation error [mm]"),
               (err[:, 3:] * deg, ["e_alpha", "e_beta", "e_gamma"], "rotation error [deg]")])
     f.per_leg("joint_errors", "Errors in joint space (desired - actual leg length)",
               "Joint-space errors (desired - actual leg length)", (ref["leg"] - tr["leg_length"]) * 1e3,
-              "error [mm]", window=True, symmetric=True)
+              "error [mm]", fit=True, zero=True)
     f.per_leg("valves", "Control signals: valve voltages applied (after the DAC)",
-              "Valve voltages applied (after the DAC)", tr["valve_voltage"], "voltage [V]", symmetric=True)
-    f.per_leg("forces", "Hydraulic forces (p1 A1 - p2 A2; positive pushes the top up)",
-              "Hydraulic forces (p1 A1 - p2 A2, positive = pushing)", tr["hydraulic_force"], "force [N]",
-              symmetric=True)
+              "Control signals: valve voltages applied (after the DAC)", tr["valve_voltage"], "voltage [V]",
+              zero=True, fit=True)
+    f.per_leg("forces", "Hydraulic forces p1 A1 - p2 A2 (positive pushes the leg out)",
+              "Hydraulic forces p1 A1 - p2 A2 (positive pushes the leg out)", tr["hydraulic_force"], "force [N]",
+              zero=True)
     f.per_leg("pressures", "Chamber pressures", "Chamber pressures", tr["p1"] / 1e5, "pressure [bar]",
-              legend="p1 (chamber 1)", second=tr["p2"] / 1e5, second_label="p2 (chamber 2)")
+              label="p1 (chamber 1)", second=tr["p2"] / 1e5, second_label="p2 (chamber 2)")
 
 
 def _arm_figures(f: _Figures) -> None:
@@ -164,15 +222,14 @@ def _arm_figures(f: _Figures) -> None:
     f.desired_actual("velocities", "Joint velocities vs references", "Joint velocities vs references",
                      ref["omega"], tr["omega"], ["omega_1", "omega_2"], ["rad/s"] * 2, [1.0, 1.0], cols=1,
                      dlabel="reference")
+    # a step response is all transient: the error plots keep their full range
     f.errors("errors", "Joint errors (reference - actual)", "Joint errors (reference - actual)",
-             [((ref["theta"] - tr["theta"])[:, [j]], [f"e_{j + 1}"], f"e_{j + 1} [rad]") for j in range(2)])
-    fig, axes = f.grid(2, 1, "Joint torques applied (after DAC and amplifier)", height=2.6)
-    for j, ax in enumerate(axes[:, 0]):
-        ax.plot(f.t, tr["torque"][:, j], color=LEG_COLORS[j], linewidth=1.0, label=f"tau_{j + 1}")
-        ax.axhline(0.0, color="0.5", linewidth=0.6)
-        ax.set_ylabel(f"tau_{j + 1} [N m]")
-        ax.legend(loc="upper right", fontsize=7)
-    f.save(fig, "torques", "Joint torques applied")
+             [((ref["theta"] - tr["theta"])[:, [j]], [f"e_{j + 1}"], f"e_{j + 1} [rad]") for j in range(2)],
+             fit=False, offsets=(0, 1))
+    f.errors("torques", "Joint torques applied (after the DAC and the amplifier)",
+             "Joint torques applied (after the DAC and the amplifier)",
+             [(tr["torque"][:, [j]], [f"tau_{j + 1}"], f"tau_{j + 1} [N m]") for j in range(2)],
+             fit=False, offsets=(0, 1))
 
 
 def _timing_figure(f: _Figures, timing: dict) -> None:
@@ -180,20 +237,29 @@ def _timing_figure(f: _Figures, timing: dict) -> None:
         return
     series = [(k, lab) for k, lab in (("compute", "controller compute"), ("latency", "sensor-to-command latency"),
                                       ("jitter", "tick jitter"), ("step", "FMU step"))
-              if np.isfinite(timing[k]).any()]
+              if np.isfinite(timing[k]).any()]  # tick jitter: NaN throughout a lockstep run
     fig, axes = f.grid(len(series), 1, "Timing per tick (wall clock, from /timing)", height=2.0)
+    h = None
     for ax, (k, lab) in zip(axes[:, 0], series):
         v = timing[k] * 1e6
-        ax.plot(timing["time"], v, color="#1f77b4", linewidth=0.6, label=lab)
         finite = v[np.isfinite(v)]
-        p99 = float(np.percentile(finite, 99))
-        ax.axhline(p99, color="#d62728", linestyle="--", linewidth=0.8, label=f"p99 = {p99:.0f} us")
+        if finite.size < 0.9 * v.size:  # NaN = not known when the tick was logged: a line would break up
+            ax.plot(timing["time"], v, ".", color="#1f77b4", markersize=2)
+        else:
+            ax.plot(timing["time"], v, color="#1f77b4", linewidth=0.6)
+        p50, p99 = float(np.percentile(finite, 50)), float(np.percentile(finite, 99))
+        h = ax.axhline(p99, color="#d62728", linestyle="--", linewidth=0.8)
+        note = f"p50 {p50:.0f} us, p99 {p99:.0f} us, max {finite.max():.0f} us"
+        if finite.size < v.size:
+            note += f"; in the log for {finite.size} of {v.size} ticks"
         if finite.max() > 4 * p99 > 0:  # a few outliers would flatten the plot
             ax.set_ylim(min(0.0, float(finite.min())), 2 * p99)
-            ax.text(0.99, 0.95, f"clipped, max {finite.max():.0f} us", transform=ax.transAxes, ha="right",
-                    va="top", fontsize=7, color="0.3")
+            note += " (y clipped at 2 x p99)"
+        ax.text(0.99, 0.95, note, transform=ax.transAxes, ha="right", va="top", fontsize=7,
+                bbox=dict(facecolor="white", edgecolor="none", alpha=0.8))
         ax.set_ylabel(f"{lab} [us]", fontsize=8)
-        ax.legend(loc="upper left", fontsize=7)
+        f.hatch_missing(ax)
+    f.legend(fig, [h], ["p99"], shaded=False)
     f.save(fig, "timing", "Timing per tick")
 
 
@@ -215,7 +281,7 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict |
     c = cfg.get("controller", {})
     lines = [f"## {run.log.path.stem}", ""]
     if status.incomplete:
-        lines += [f"**Status: {status.headline}.**", ""]
+        lines += [f"**{status.headline}.**", ""]
     else:
         lines += [f"**Status**: {status.headline}", ""]
     lines += [f"- log: `{run.log.path}`",
@@ -235,9 +301,7 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict |
     else:
         lines += [table, ""]
     lines += ["### Timing", ""]
-    for key, label in (("compute", "controller compute"), ("latency", "sensor-to-command latency"),
-                       ("jitter", "tick jitter"), ("step", "FMU step")):
-        lines.append(f"- {label}: {runinfo.timing_percentiles(timing[key])}")
+    lines += runinfo.timing_lines(run, timing)
     events = [e for e in runinfo.events_of(run) if not e[1].startswith("status")]
     lines += ["", "### Events", ""]
     if events:

@@ -102,9 +102,15 @@ class _Sender:
         self.rec.log(path, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
         if len(t) == 0:
             return
-        rr.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+        rr.send_columns(path, indexes=[_time_column(rr, t)],
                         columns=rr.Scalars.columns(scalars=v.reshape(-1)).partition([k] * len(t)),
                         recording=self.rec)
+
+
+def _time_column(rr, seconds):
+    """The sim_time index in exact nanoseconds (as the MCAP log times: round(t * 1e9))."""
+    ns = np.round(np.asarray(seconds, dtype=float) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
 
 
 def _decimation(run: RunData) -> int:
@@ -143,7 +149,7 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
     if len(idx):
         t3 = run.time[idx]
         pose, pose_d = tr["pose"][idx], ref["pose"][idx]
-        index = [rr.TimeColumn(TIMELINE, duration=t3)]
+        index = [_time_column(rr, t3)]
         for path, X in (("world/top", pose), ("world/desired", pose_d)):
             quat = Rotation.from_euler("XYZ", X[:, 3:]).as_quat()  # R = Rx Ry Rz (SPEC 2.1)
             rr.send_columns(path, indexes=index,
@@ -154,6 +160,9 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
         rr.send_columns("world/legs", indexes=index,
                         columns=rr.LineStrips3D.columns(strips=strips, colors=colors, radii=np.full(len(strips), 0.012))
                         .partition([6] * len(idx)), recording=rec)
+    if send.n == 0:
+        notes.append("The log holds no complete tick: no 3D frames and no time series.")
+        return
     notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {len(idx)} frames); "
                  f"every time series has one row per logged tick ({send.n} rows).")
     notes.append(f"Leg colour = hydraulic force on a diverging scale: blue = -{force_scale:g} N (pulling), "
@@ -161,8 +170,6 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
     notes.append("The translucent green hexagon (world/desired) is the top plate at the reference pose.")
 
     # ---- time series
-    if send.n == 0:
-        return
     scale = np.array([1e3, 1e3, 1e3, *(3 * [np.degrees(1.0)])])
     units = ["mm"] * 3 + ["deg"] * 3
     for j, c in enumerate(runinfo.STEWART_COORDS):
@@ -198,7 +205,7 @@ def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
     every = _decimation(run)
     idx = np.arange(0, send.n, every)
     if len(idx):
-        index = [rr.TimeColumn(TIMELINE, duration=run.time[idx])]
+        index = [_time_column(rr, run.time[idx])]
         for path, theta, color, radius in (("world/reference", ref["theta"][idx], GHOST, 0.006),
                                            ("world/arm", tr["theta"][idx], ACTUAL, 0.012)):
             elbow = np.stack([p.l1 * np.cos(theta[:, 0]), p.l1 * np.sin(theta[:, 0])], axis=1)
@@ -212,12 +219,13 @@ def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
                 rr.send_columns("world/joints", indexes=index,
                                 columns=rr.Points3D.columns(positions=pts.reshape(-1, 3))
                                 .partition([3] * len(idx)), recording=rec)
+    if send.n == 0:
+        notes.append("The log holds no complete tick: no 3D frames and no time series.")
+        return
     notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {len(idx)} frames); "
                  f"every time series has one row per logged tick ({send.n} rows).")
     notes.append("world/arm: the links at the true angles (blue); world/reference: at the reference angles "
                  "(pale green ghost).")
-    if send.n == 0:
-        return
     for j in range(2):
         send.series(f"angles/theta_{j + 1}", np.stack([ref["theta"][:, j], tr["theta"][:, j]], axis=1),
                     [f"theta_{j + 1} reference [rad]", f"theta_{j + 1} actual [rad]"], [DESIRED, ACTUAL])
@@ -257,7 +265,7 @@ def _log_events(rr, rec, run: RunData, status: runinfo.Status) -> None:
         levels.append("ERROR")
     if texts:
         order = np.argsort(np.asarray(times), kind="stable")
-        rr.send_columns("events", indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times)[order])],
+        rr.send_columns("events", indexes=[_time_column(rr, np.asarray(times)[order])],
                         columns=rr.TextLog.columns(text=[texts[i] for i in order], level=[levels[i] for i in order]),
                         recording=rec)
 
@@ -268,7 +276,7 @@ def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: 
     c = cfg.get("controller", {})
     metrics, table = runinfo.safe_metrics(run)
     lines = [f"# {run.log.path.stem}", ""]
-    lines += [f"**{'INCOMPLETE' if status.incomplete else 'Status'}**: {status.headline}", ""]
+    lines += [f"**{status.headline}**" if status.incomplete else f"**Status**: {status.headline}", ""]
     lines += [f"- config: `{cfg.get('name')}`: {cfg.get('description', '')}",
               f"- plant `{cfg['plant']['model']}`, controller `{c.get('name')}` {c.get('parameters', {})}, "
               f"reference `{cfg.get('reference', {}).get('kind')}`, I/O preset `{cfg.get('io', {}).get('preset')}`",
@@ -281,9 +289,7 @@ def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: 
     else:
         lines += [table, ""]
     lines += ["## Timing (from /timing)", ""]
-    for key, label in (("compute", "controller compute"), ("latency", "sensor-to-command latency"),
-                       ("jitter", "tick jitter"), ("step", "FMU step")):
-        lines.append(f"- {label}: {runinfo.timing_percentiles(timing[key])}")
+    lines += runinfo.timing_lines(run, timing)
     lines += ["", "## This recording", "", f"- Timeline `{TIMELINE}` = simulated time.",
               "- Errors are desired - actual."]
     lines += [f"- {n}" for n in notes]
@@ -291,14 +297,17 @@ def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: 
     return "\n".join(lines)
 
 
-def blueprint(kind: str):
+def blueprint(kind: str, realtime: bool = False):
+    """The default layout: tabs overview (3D and key plots), pose/legs or velocities,
+    errors, hydraulics, timing, run (summary document and event log)."""
     import rerun.blueprint as rrb
 
     def ts(origin, name):
         return rrb.TimeSeriesView(origin=origin, name=name)
 
     timing = rrb.Vertical(ts("timing/controller_compute", "controller compute [us]"),
-                          ts("timing/latency", "latency [us]"), ts("timing/tick_jitter", "tick jitter [us]"),
+                          ts("timing/latency", "sensor-to-command latency [us]"),
+                          *([ts("timing/tick_jitter", "tick jitter [us]")] if realtime else []),
                           ts("timing/fmu_step", "FMU step [us]"), name="timing")
     run_tab = rrb.Horizontal(rrb.TextDocumentView(origin="run/summary", name="summary"),
                              rrb.TextLogView(origin="events", name="events"), name="run")
@@ -356,7 +365,7 @@ def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool
     run = read_run(log_path, topics=REVIEW_TOPICS)
     recording_id = run.log.metadata.get("run", {}).get("run_id") or log_path.stem
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id, send_properties=True)
-    rec.save(out, default_blueprint=blueprint(run.kind))
+    rec.save(out, default_blueprint=blueprint(run.kind, run.config["run"]["mode"] == "realtime"))
     rec.send_recording_name(log_path.stem)
     record(run, rec)
     rec.flush()

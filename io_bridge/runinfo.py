@@ -75,7 +75,7 @@ def safe_metrics(run: RunData) -> tuple[dict[str, float] | None, str]:
     try:
         m = metrics_of(run)
     except ValueError as exc:
-        return None, f"no metrics: {exc}"
+        return None, f"No metrics: {str(exc).removesuffix(': no metrics')}."
     return m, format_table(label_of(run), m)
 
 
@@ -109,13 +109,26 @@ def events_of(run: RunData) -> list[tuple[float, str, str]]:
     return out
 
 
-def timing_percentiles(values: np.ndarray) -> str:
+def timing_percentiles(values: np.ndarray, missing: str = "n/a") -> str:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if v.size == 0:
-        return "n/a"
+        return missing
+    n = np.asarray(values).size
     return (f"p50 {np.percentile(v, 50) * 1e6:.0f} us, p99 {np.percentile(v, 99) * 1e6:.0f} us, "
-            f"max {v.max() * 1e6:.0f} us")
+            f"max {v.max() * 1e6:.0f} us" + (f" (logged for {v.size} of {n} ticks)" if v.size < n else ""))
+
+
+def timing_lines(run: RunData, timing: dict[str, np.ndarray]) -> list[str]:
+    """Markdown list items: p50 / p99 / max of each /timing series."""
+    lockstep = run.config["run"]["mode"] == "lockstep"
+    out = []
+    for key, label in (("compute", "controller compute"), ("latency", "sensor-to-command latency"),
+                       ("jitter", "tick jitter"), ("step", "FMU step")):
+        missing = "not measured (lockstep: ticks are not scheduled on the wall clock)" if (
+            key == "jitter" and lockstep) else "n/a"
+        out.append(f"- {label}: {timing_percentiles(timing[key], missing)}")
+    return out
 
 
 # --------------------------------------------------------------------------- TOML
