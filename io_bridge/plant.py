@@ -114,14 +114,6 @@ class PlantFMU:
                 raise ValueError(f"parameter {v.name} is an integer, got {value!r}")
             self._call(f"setting {v.name}", self._fmu.setInteger, vr, [value])
 
-    def get_parameter(self, name: str):
-        v = self.variables[name]
-        if v.type == "Real":
-            return self._fmu.getReal([v.valueReference])[0]
-        if v.type == "Boolean":
-            return bool(self._fmu.getBoolean([v.valueReference])[0])
-        return self._fmu.getInteger([v.valueReference])[0]
-
     # ---- simulation ----
 
     def initialize(self, start_time: float = 0.0) -> None:

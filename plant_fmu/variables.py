@@ -61,18 +61,6 @@ class ModelTable:
     def states(self) -> list[Variable]:
         return [v for v in self.variables if v.section == "state"]
 
-    def parameter_defaults(self) -> dict[str, object]:
-        """Parameter start values, arrays as tuples, keyed by parameter name."""
-        out: dict[str, object] = {}
-        for v in self.variables:
-            if v.section != "parameter":
-                continue
-            if v.name == v.base:
-                out[v.base] = v.start
-            else:
-                out[v.base] = out.get(v.base, ()) + (v.start,)
-        return out
-
 
 def _expand(entry: dict, section: str) -> list[Variable]:
     size = entry.get("size")
