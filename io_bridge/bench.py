@@ -185,3 +185,72 @@ def bench_runtime(duration: float = 60.0) -> dict:
     print(f"| peak RSS bridge / controller | {figures['peak_rss_bridge_mb']:.0f} / {figures['peak_rss_controller_mb']:.0f} MB |")
     print(f"| MCAP size | {figures['mcap_kB_per_sim_s']:.0f} kB per simulated second |")
     return figures
+
+
+def _fixed_workload_us(n: int) -> np.ndarray:
+    """Per-iteration time [us] of a fixed numpy workload of about the controller's size (25
+    inverses of a 6x6): what this machine's scheduling noise alone does to a p99."""
+    a = np.eye(6) * 6.0 + np.arange(36.0).reshape(6, 6) / 36.0
+    out = np.empty(n)
+    for k in range(n):
+        began = time.perf_counter()
+        for _ in range(25):
+            np.linalg.inv(a)
+        out[k] = time.perf_counter() - began
+    return out * 1e6
+
+
+def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
+    """The computed-torque controller (``stewart-ct``): its compute per tick in isolation,
+    replaying the /sensors messages of a CT run on Trajectory 1 (ideal I/O) through a fresh
+    controller and timing ``step()`` alone, ``passes`` times; and the lockstep speed of that
+    run (controller in its own process over zenoh).  Prints a table."""
+    from controller_service.controllers.base import Rig
+    from controller_service.controllers.stewart_ct import StewartCT
+    from controller_service.process import measurement
+    from io_bridge import wire_pb2
+    from io_bridge.bridge import percentiles
+    from io_bridge.config import load_config
+    from io_bridge.mcap_log import read_run_log
+    from io_bridge.run import run
+
+    config = Path(__file__).resolve().parents[1] / "hil_configs" / "stewart_ct_traj1_ideal.toml"
+    parameters = dict(load_config(config).controller.parameters)
+    figures: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        lock = run(config, [f"run.duration={float(duration)}", f'run.log_dir="{tmp}"'], quiet=True, out=lambda *_: None)
+        if not lock.ok:
+            raise RuntimeError(f"the CT run did not complete: {lock.status}, {lock.reason}")
+        log = read_run_log(sorted(tmp.glob("*.mcap"))[-1], topics=["/sensors"])
+    figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
+    figures["compute_in_process_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
+    # the logged messages are decoded with the log's own schema: re-parse them as the wire type
+    measurements = [measurement(wire_pb2.StewartSensors.FromString(m.SerializeToString()))
+                    for m in log.topics["/sensors"]]
+    rows = []
+    for _ in range(passes):
+        controller = StewartCT(parameters, Rig())
+        controller.reset()
+        ts = np.empty(len(measurements))
+        for k, m in enumerate(measurements):
+            began = time.perf_counter()
+            controller.step(m)
+            ts[k] = time.perf_counter() - began
+        rows.append({"p50": float(np.percentile(ts, 50) * 1e6), "p99": float(np.percentile(ts, 99) * 1e6),
+                     "max": float(ts.max() * 1e6)})
+    figures["step_isolated_us"] = rows
+    noise = _fixed_workload_us(len(measurements))
+    figures["fixed_workload_us"] = {"p50": float(np.percentile(noise, 50)), "p99": float(np.percentile(noise, 99))}
+    c, n = figures["compute_in_process_us"], figures["fixed_workload_us"]
+    print(f"Controller benchmark, stewart-ct, Stewart Trajectory 1 ideal, {duration:g} s ({machine()})")
+    print("| figure | value |\n|---|---|")
+    for i, r in enumerate(rows, 1):
+        print(f"| step() in isolation, pass {i} of {len(measurements)} ticks: p50 / p99 / max "
+              f"| {r['p50']:.0f} / {r['p99']:.0f} / {r['max']:.0f} us |")
+    print(f"| same machine, a fixed numpy workload: p50 / p99 (its p99/p50 is scheduling noise) "
+          f"| {n['p50']:.0f} / {n['p99']:.0f} us |")
+    print(f"| controller compute in its process (decode + step + encode): p50 / p99 "
+          f"| {c['p50']:.0f} / {c['p99']:.0f} us |")
+    print(f"| lockstep, controller in its own process over zenoh | {figures['lockstep_processes_x_realtime']:.2f}x real time |")
+    return figures

@@ -26,8 +26,10 @@ def _bench(args) -> int:
 
     if args.what == "fmu":
         bench.bench_fmu(args.steps)
+    elif args.what == "controller":
+        bench.bench_controller(args.duration or 20.0)
     else:
-        bench.bench_runtime(args.duration)
+        bench.bench_runtime(args.duration or 60.0)
     return 0
 
 
@@ -68,6 +70,45 @@ def _controller(args) -> int:
                  Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
 
 
+def _review(args) -> int:
+    from mcap.exceptions import McapError
+
+    from io_bridge.review import review
+
+    try:
+        out = review(args.log, args.rrd, spawn=args.spawn)
+    except (OSError, ValueError, RuntimeError, McapError) as exc:
+        print(f"hil review: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+def _report(args) -> int:
+    from mcap.exceptions import McapError
+
+    from io_bridge.report import report
+
+    try:
+        out = report(args.logs, args.out)
+    except (OSError, ValueError, McapError) as exc:
+        print(f"hil report: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+def _compare(args) -> int:
+    from io_bridge.compare import CompareError, compare
+
+    try:
+        print(compare(args.logs))
+    except CompareError as exc:
+        print(f"hil compare: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hil", description="Hardware-in-the-loop co-simulation of robot plants")
     sub = p.add_subparsers(dest="command", required=True)
@@ -78,9 +119,10 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller"])
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
-    bench.add_argument("--duration", type=float, default=60.0, help="runtime: realtime run length [s]")
+    bench.add_argument("--duration", type=float, help="runtime: realtime run length [s] (default 60); "
+                                                       "controller: lockstep CT run length [s] (default 20)")
     bench.set_defaults(func=_bench)
 
     run = sub.add_parser("run", help="run a co-simulation from a config")
@@ -104,6 +146,21 @@ def parser() -> argparse.ArgumentParser:
     ctrl.add_argument("--parameters", default="{}", help="controller parameters as JSON")
     ctrl.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
     ctrl.set_defaults(func=_controller)
+
+    review = sub.add_parser("review", help="a rerun recording (.rrd) of a run, from its MCAP log")
+    review.add_argument("log", help="the run's MCAP log")
+    review.add_argument("--rrd", help="output .rrd (default: the log path with .rrd)")
+    review.add_argument("--spawn", action="store_true", help="then open it in the rerun viewer")
+    review.set_defaults(func=_review)
+
+    rep = sub.add_parser("report", help="PNG figures and report.md of one or more runs, from their MCAP logs")
+    rep.add_argument("logs", nargs="+", metavar="LOG.mcap")
+    rep.add_argument("--out", required=True, help="directory to write report.md and the figures into")
+    rep.set_defaults(func=_report)
+
+    compare = sub.add_parser("compare", help="Stewart runs side by side with the seed's Table 7.6 (from their logs)")
+    compare.add_argument("logs", nargs="+", metavar="LOG.mcap", help="run logs, shown in this order")
+    compare.set_defaults(func=_compare)
     return p
 
 

@@ -116,7 +116,7 @@ def load(model: str) -> ModelTable:
         enums={e["name"]: e["items"] for e in raw.get("enum", [])},
     )
     for entry in raw.get("state", []):
-        for i, _ in enumerate(range(entry.get("size", 1))):
+        for i in range(entry.get("size", 1)):
             suffix = f"[{i + 1}]" if "size" in entry else ""
             table.by_name(entry["derivative"] + suffix).derivative_of = entry["name"] + suffix
     return table

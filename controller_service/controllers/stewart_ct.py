@@ -1,68 +1,85 @@
 """Computed-torque control of the hydraulic Stewart platform in joint space (SPEC 2.4, seed
-chapter 5, gains of Table S-7.5): Slotine-Li law for the mechanical subsystem, McDonell's law
-for the hydraulic one.
+chapter 5, gains of Table S-7.5): the Slotine-Li law for the mechanical subsystem and
+McDonell's law for the hydraulic one.  Registered as ``stewart-ct``.
 
-Each tick, from the measured legs q, leg velocities q_dot and chamber pressures P1, P2 only
-(never the plant's ground truth):
+Each tick uses the measured legs q, leg velocities q_dot and chamber pressures P1, P2, and
+the reference; it never reads the plant's ground truth:
 
-  pose         X = FK(q), Newton-Raphson (S-3.41) warm-started from the last pose advanced by
-               one period of its rate; X_dot = J^-1 q_dot (a solve, J from the FK result)
-  dynamics     Mbar, Cbar, Gbar of the controller's own model (S-5.11 .. S-5.13), with J_dot
+  pose         X = FK(q): Newton-Raphson on S-3.41 (``forward_kinematics``), warm-started
+               from the last pose moved by J_last^-1 (q - q_last), so it usually converges at
+               its first evaluation; X_dot = J^-1 q_dot with J from the FK result
   errors       e = q - q_d, nu = q_d_dot - Lambda e, nu_dot = q_d_dd - Lambda (q_dot - q_d_dot),
-               s = q_dot - nu
+               s = q_dot - nu                                                (S-5.15 .. S-5.20)
   mechanical   tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s,  F_a_hat = B q_dot  (S-5.19)
+               Mbar, Cbar, Gbar of the controller's own model (S-5.11 .. S-5.13), with J_dot
   hydraulic    F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d),  F_h = P1 A_1 - P2 A_2 (S-5.23)
-  valve        u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min)                         (S-5.26)
-               u_hat, h_hat of S-4.24, S-4.25: flow branch by the sign of the rod velocity and
-               velocity-dependent c_i (as the seed, SPEC 7); then dead-zone compensation
-               (S-4.30, l_c) and saturation at +-u_limit.
+  valve        u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min)                      (S-5.26)
+               u_hat, h_hat of S-4.24, S-4.25: the flow branch is chosen by the sign of the
+               rod velocity, with the velocity-dependent c_i (as the seed, SPEC 7); then the
+               dead-zone compensation (S-4.30, l_c) and the saturation at +-u_limit.
 
 **tau_d_dot** is a filtered backward difference: d_k = (tau_d[k] - tau_d[k-1]) / h, then a
-first-order low-pass discretised with the bilinear (Tustin) rule at ``tau_d_dot_cutoff``
-rad/s (default 1000 rad/s, about 160 Hz: it removes the tick-to-tick jitter of the
-difference, mostly from stick-slip and sensor quantization, at about 1 ms of extra lag; set
-it to 0 for the plain backward difference of SPEC 8).  On the first tick and the first tick
-after a forward-kinematics failure there is no previous tau_d and tau_d_dot is 0.  The
-analytic derivative would need q_ddd_d and the measured joint acceleration, which the rig
-does not give.
+first-order low-pass at ``tau_d_dot_cutoff`` rad/s, discretised with the bilinear (Tustin)
+rule. The default is 1000 rad/s, about 0.5 ms of lag. It cuts by three the single-tick spikes
+that a quantized position step puts into the difference (36 um through K_D Lambda gives a
+5 kN/s spike). Set the cutoff to 0 for the plain backward difference of SPEC 8. Measured on
+Trajectory 1, any cutoff from 30 rad/s to unfiltered gives the same metrics within 4 % (ideal
+I/O) and 1 % (MicroLabBox I/O). On the first tick, and on the first tick after a failure,
+there is no previous tau_d, so tau_d_dot is 0. An analytic derivative would need the measured
+joint acceleration, which the rig does not give.
 
-**Forward-kinematics failure** (no convergence within ``fk_max_iter`` Newton steps to
-``fk_tol``, a pose outside the workspace, a singular J), a **non-finite input** or a leg
-reading outside the stroke by more than ``leg_margin``: the command is the safe one, all
-valves at 0 V (closed centre, the platform holds), with ``flags = FLAG_FK_FAILED``; the bridge
-logs an "fk_failure" event for it.  The next ticks keep trying to re-acquire the pose: from the
-last good pose, then from the reference pose of the tick (the reference, not ground truth),
-then from the home pose ``pose_start`` of the controller's model.  The controller never
-returns NaN.
+**The rod velocity of the inverse actuator model** (``actuator_velocity``): "measured", the
+default and the seed's law, uses q_dot. "reference" uses q_d_dot instead: the branch, the c_i
+and h_hat then follow the desired motion, in the spirit of the desired compensation of Sadegh
+and Horowitz. It is not the seed's law. With the MicroLabBox velocity estimator, whose
+10 rad/s stage lags about 0.1 s, it cuts the Trajectory 1 joint error by about four (see the
+README).
 
-Parameters (``[controller.parameters]``): ``k_d`` [N s/m] = 500, ``k_t`` [N/m] = 200, ``k_a``
-[1/s] = 50, ``lam`` [1/s] = 300 (each a number, i.e. times identity, or 6 numbers for a
-diagonal), ``b_friction`` [N s/m] = 1500, ``l_c`` [V] = 0.05, ``u_limit`` [V] = 10,
-``u_hat_min`` [N/(s V)] = 1000, ``tau_d_dot_cutoff`` [rad/s] = 1000, ``fk_tol`` [m] = 1e-6,
-``fk_max_iter`` = 10, ``leg_margin`` [m] = 0.01, and ``model``: overrides of the
-controller's model parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``);
-the controller's model never comes from the plant.
+**Failure**: FK does not converge within ``fk_max_iter`` Newton steps to ``fk_tol``, or it
+converges to a pose that is not one of this machine (top below the base, |alpha| or |beta|
+at or beyond 1.5 rad), or J is (near) singular (|J^-1| > 100 or |X_dot| > 50), or an input is
+non-finite, or a leg reading is outside the stroke by more than ``leg_margin``. The command
+is then the safe one, every valve at 0 V (closed centre, the platform holds), with
+``flags = FLAG_FK_FAILED``, and the bridge logs an "fk_failure" event for it. The next ticks
+keep trying to re-acquire the pose: from the last good pose, then from the reference pose of
+the tick (the reference, not ground truth), then from the home pose ``pose_start`` of the
+controller's model. The controller never returns NaN.
 
-The hot path is written for a 1 ms tick: the inverse actuator model is evaluated here from
-constants precomputed at construction (``u_hat``/``h_hat`` of
-``controller_service.models.stewart_actuator`` give the same numbers, a test checks it),
-the dead-zone compensation likewise.
+**Parameters** (``[controller.parameters]``; unknown names are an error):
+``k_d`` [N s/m] = 500, ``k_t`` [N/m] = 200, ``k_a`` [1/s] = 50, ``lam`` [1/s] = 300 (each a
+number, i.e. times identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500;
+``l_c`` [V] = 0.05; ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat
+at rest at mid-stroke, 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` =
+"measured"; ``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter``
+= 10; ``leg_margin`` [m] = 0.01; and ``model``, a table of overrides of the controller's model
+parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``). The controller's
+model never comes from the plant.
+
+**Cost.** The tick runs inside a zenoh callback every 1 ms. Kinematics and J_dot come from
+``controller_service.models``. Mbar nu_dot + Cbar nu + Gbar is formed with matrix-vector
+products (``inverse_dynamics``), never as the matrices. One J^-1 is formed and used four
+times; on 6x6 that is cheaper than four solves. The per-leg part (McDonell, u_hat, h_hat,
+dead zone, saturation) runs on Python floats, because numpy's per-call overhead dominates on
+six numbers. Tests check each against the model functions (``joint_space_dynamics``,
+``u_hat``, ``h_hat``, ``dead_zone_compensation``). ``hil bench controller`` measures the tick.
 """
 
 from __future__ import annotations
 
 import math
+from math import sqrt
 
 import numpy as np
 
 from controller_service.controllers.base import FLAG_FK_FAILED, Command, Rig, StewartMeasurement, parameter
 from controller_service.models.params import FlowModel, StewartParams
-from controller_service.models.stewart_dynamics import joint_space_dynamics
+from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
 from controller_service.models.stewart_kinematics import forward_kinematics, jacobian_dot
 
 __all__ = ["StewartCT"]
 
 _MAX_POSE_RATE = 50.0  # m/s or rad/s: beyond this X_dot = J^-1 q_dot means J is (near) singular
+_MAX_JINV = 100.0  # max |(J^-1)_ij| [1/1, rad/m]: at most 1.35 on Trajectories 1 and 2; beyond, near singular
 
 
 def _diagonal(parameters: dict, name: str, default: float) -> np.ndarray:
@@ -84,7 +101,14 @@ class StewartCT:
 
     kind = "stewart"
 
+    PARAMETERS = ("k_d", "k_t", "k_a", "lam", "b_friction", "l_c", "u_limit", "u_hat_min", "tau_d_dot_cutoff",
+                  "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model")
+
     def __init__(self, parameters: dict, rig: Rig):
+        unknown = sorted(set(parameters) - set(self.PARAMETERS))
+        if unknown:
+            raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of stewart-ct; "
+                             f"known: {', '.join(self.PARAMETERS)}")
         self.k_d = _diagonal(parameters, "k_d", 500.0)  # N s/m
         self.k_t = _diagonal(parameters, "k_t", 200.0)  # N/m
         self.k_a = _diagonal(parameters, "k_a", 50.0)  # 1/s
@@ -97,15 +121,24 @@ class StewartCT:
         self.fk_tol = parameter(parameters, "fk_tol", 1e-6)  # m
         self.fk_max_iter = int(parameter(parameters, "fk_max_iter", 10))
         self.leg_margin = parameter(parameters, "leg_margin", 0.01)  # m
-        if self.u_limit <= 0 or self.u_hat_min <= 0 or self.fk_tol <= 0 or self.fk_max_iter < 1:
-            raise ValueError("controller.parameters: u_limit, u_hat_min, fk_tol must be > 0 and fk_max_iter >= 1")
+        for name in ("l_c", "u_limit", "u_hat_min", "fk_tol"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"controller.parameters.{name} must be > 0")
+        if self.fk_max_iter < 1 or self.tau_d_dot_cutoff < 0 or self.leg_margin < 0:
+            raise ValueError("controller.parameters: fk_max_iter must be >= 1, tau_d_dot_cutoff and leg_margin >= 0")
+        velocity = parameters.get("actuator_velocity", "measured")
+        if velocity not in ("measured", "reference"):
+            raise ValueError(f"controller.parameters.actuator_velocity must be 'measured' or 'reference', got {velocity!r}")
+        self._reference_velocity = velocity == "reference"
         model = parameters.get("model", {})
         if not isinstance(model, dict):
             raise ValueError("controller.parameters.model must be a table of model parameter overrides")
         self.model = p = StewartParams.defaults(**model)
         self.dt = rig.period
+        self._inv_dt = 1.0 / self.dt
         self._safe_volts = np.zeros(6)
         self._home = np.array(p.pose_start, dtype=float)
+        self._G, self._m_p, self._m_p_g = gravity_vector(p), p.m_p, p.m_p * p.g
         self._leg_lo, self._leg_hi = p.l_min - self.leg_margin, p.l_max + self.leg_margin
         # tau_d_dot filter: Tustin discretisation of w / (s + w) on the backward difference
         if self.tau_d_dot_cutoff > 0:
@@ -121,13 +154,11 @@ class StewartCT:
         self._bA11, self._bA22 = p.beta_c * p.A_1**2, p.beta_c * p.A_2**2
         self._V10_lmin = p.V_10 - p.l_min * p.A_1  # V1 = V_10 + (q - l_min) A_1
         self._V20_lmax = p.V_20 + p.l_max * p.A_2  # V2 = V_20 + (c - (q - l_min)) A_2
-        if p.flow_model == FlowModel.CONSTANT:
-            self._c_slope, self._c_vsat = np.zeros((4, 1)), np.zeros((4, 1))
-            self._c_zero = np.array(p.c_const, dtype=float)[:, None]
+        if p.flow_model == FlowModel.CONSTANT:  # c_i = c_slope_i min(|x_d|, c_vsat_i) + c_zero_i
+            self._c_slope, self._c_vsat, self._c_zero = (0.0,) * 4, (0.0,) * 4, tuple(p.c_const)
         else:
-            self._c_slope = np.array(p.c_slope, dtype=float)[:, None]
-            self._c_vsat = np.array(p.c_vsat, dtype=float)[:, None]
-            self._c_zero = np.array(p.c_zero, dtype=float)[:, None]
+            self._c_slope, self._c_vsat, self._c_zero = tuple(p.c_slope), tuple(p.c_vsat), tuple(p.c_zero)
+        self._k_t, self._k_a = self.k_t.tolist(), self.k_a.tolist()
         # dead-zone compensation (S-4.30)
         zmd, zme, md, me = p.zmd, abs(p.zme), p.md, p.me
         self._dz = (1.0 / me, zme, (zme + self.l_c / me) / self.l_c, (zmd + self.l_c / md) / self.l_c, 1.0 / md, zmd)
@@ -137,11 +168,12 @@ class StewartCT:
 
     def reset(self) -> None:
         self._pose = self._home.copy()  # last good pose
-        self._pose_rate = np.zeros(6)
+        self._J = None  # its Jacobian
+        self._q = None  # its legs
         self._locked = False  # the last tick had a good pose
         self._tau_prev = None  # tau_d of the last good tick
-        self._diff_prev = np.zeros(6)  # backward difference of the last good tick
-        self._tau_dot = np.zeros(6)  # filtered tau_d_dot
+        self._diff_prev = [0.0] * 6  # backward difference of the last good tick
+        self._tau_dot = [0.0] * 6  # filtered tau_d_dot
         self.fk_failures = 0
         self.last = {}  # intermediate values of the last tick (tau_d, tau_d_dot, F_h, u_hat, ...), for tests
 
@@ -154,94 +186,122 @@ class StewartCT:
     # ------------------------------------------------------------------ pieces
 
     def estimate_pose(self, q: np.ndarray, ref_pose: np.ndarray | None = None):
-        """FK result of the measured legs, or None: warm start from the last pose (advanced by
-        one period of its rate while locked), then the reference pose, then the home pose."""
+        """FK result of the measured legs, or None.
+
+        Starts, in turn: the last pose moved by the change of the legs through the last J
+        (one quasi-Newton step, X + J^-1 (q - q_last), so that the Newton iteration usually
+        converges at its first evaluation), the last pose itself, the reference pose of the
+        tick and the home pose.  A converged pose must be one of this machine: top above the
+        base, |alpha|, |beta| < 1.5 rad."""
         p = self.model
+        starts = [self._pose, ref_pose, self._home]
         if self._locked:
-            starts = (self._pose + self.dt * self._pose_rate, ref_pose, self._home)
-        else:
-            starts = (self._pose, ref_pose, self._home)
+            try:
+                starts.insert(0, self._pose + np.linalg.solve(self._J, q - self._q))
+            except np.linalg.LinAlgError:
+                pass
         for start in starts:
             if start is None:
                 continue
             fk = forward_kinematics(q, start, p, tol=self.fk_tol, max_iter=self.fk_max_iter)
             X = fk.pose
-            # a converged pose must be a pose of this machine: top above the base, tilt below 90 deg
-            if fk.converged and X[2] > 0.0 and abs(X[3]) < 1.5 and abs(X[4]) < 1.5 and abs(X[5]) < 3.2:
+            if fk.converged and X[2] > 0.0 and abs(X[3]) < 1.5 and abs(X[4]) < 1.5:
                 return fk
         return None
 
-    def inverse_actuator(self, P1, P2, q, x_d):
-        """(u_hat [N/(s V)], h_hat [N/s]) of F_h_dot = u_hat u + h_hat (S-4.24, S-4.25), per leg,
-        branches by the sign of the rod velocity x_d, velocity-dependent c_i."""
-        c = self._c_slope * np.minimum(np.abs(x_d), self._c_vsat) + self._c_zero  # (4, 6): c1..c4
-        pos = x_d >= 0.0
-        d1 = np.where(pos, self._Ps - P1, P1 - self._Pr)
-        d2 = np.where(pos, P2 - self._Pr, self._Ps - P2)
-        r1 = d1 / np.sqrt(np.sqrt(d1 * d1 + self._dl2))  # signed orifice root
-        r2 = d2 / np.sqrt(np.sqrt(d2 * d2 + self._dl2))
-        f1 = np.where(pos, c[0], c[1]) * r1  # S-4.21
-        f2 = -np.where(pos, c[2], c[3]) * r2  # S-4.22
-        V1 = self._V10_lmin + self._A1 * q
-        V2 = self._V20_lmax - self._A2 * q
-        u_hat = self._bA1 * f1 / V1 - self._bA2 * f2 / V2  # S-4.24
-        h_hat = -(self._bA11 / V1 + self._bA22 / V2) * x_d  # S-4.25
-        return u_hat, h_hat
-
-    def dead_zone_compensation(self, u_d):
-        """S-4.30 with l_c (same as stewart_actuator.dead_zone_compensation)."""
-        inv_me, zme, slope_neg, slope_pos, inv_md, zmd = self._dz
-        l_c = self.l_c
-        return np.where(u_d <= -l_c, u_d * inv_me - zme,
-                        np.where(u_d < 0.0, slope_neg * u_d, np.where(u_d < l_c, slope_pos * u_d, u_d * inv_md + zmd)))
+    def inverse_dynamics(self, X, X_dot, J, Ji, J_dot, q_dd, q_d):
+        """Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] without forming Mbar, Cbar:
+        J^-T (M J^-1 (q_dd - J_dot J^-1 q_d) + C J^-1 q_d + G) + M_p q_dd + F_g, F_g = m_p g u_z
+        (u_z = J[:, 2]).  Same numbers as ``joint_space_dynamics`` (a test checks it), at half
+        its cost: six matrix-vector products instead of seven matrix products and a second
+        leg-vector evaluation."""
+        p = self.model
+        b = Ji @ q_d
+        w = mass_matrix(X, p) @ (Ji @ (q_dd - J_dot @ b)) + coriolis_matrix(X, X_dot, p) @ b + self._G
+        return w @ Ji + self._m_p * q_dd + self._m_p_g * J[:, 2]
 
     # ------------------------------------------------------------------ the tick
 
     def step(self, m: StewartMeasurement) -> Command:
         q, q_dot, P1, P2 = m.leg_length, m.leg_velocity, m.p1, m.p2
-        q_d, qd_d, qdd_d = m.ref_leg, m.ref_leg_rate, m.ref_leg_accel
-        total = (q.sum() + q_dot.sum() + P1.sum() + P2.sum() + q_d.sum() + qd_d.sum() + qdd_d.sum())
-        if not math.isfinite(total) or q.min() < self._leg_lo or q.max() > self._leg_hi:
+        # a NaN/inf in q fails FK; in anything else it reaches u, which is checked at the end
+        if not (q.min() >= self._leg_lo and q.max() <= self._leg_hi):
             return self._safe()
         fk = self.estimate_pose(q, m.ref_pose)
         if fk is None:
             return self._safe()
         X, J = fk.pose, fk.jacobian
-        X_dot = np.linalg.solve(J, q_dot)  # X_dot = J^-1 q_dot
-        if not np.abs(X_dot).max() < _MAX_POSE_RATE:
+        try:
+            Ji = np.linalg.inv(J)  # used four times below: one inverse is cheaper than the solves
+        except np.linalg.LinAlgError:
             return self._safe()
-        p = self.model
-        J_dot = jacobian_dot(X, X_dot, p)
-        Mbar, Cbar, Gbar = joint_space_dynamics(X, X_dot, p, J=J, J_dot=J_dot)
+        if not np.abs(Ji).max() < _MAX_JINV:  # near a singularity (also catches NaN)
+            return self._safe()
+        X_dot = Ji @ q_dot  # X_dot = J^-1 q_dot
+        if not np.abs(X_dot).max() < _MAX_POSE_RATE:  # also catches NaN
+            return self._safe()
+        J_dot = jacobian_dot(X, X_dot, self.model)
 
         # Slotine-Li (S-5.15 .. S-5.20)
-        e = q - q_d
-        nu = qd_d - self.lam * e
-        nu_dot = qdd_d - self.lam * (q_dot - qd_d)
+        qd_d = m.ref_leg_rate
+        nu = qd_d - self.lam * (q - m.ref_leg)  # e = q - q_d
+        nu_dot = m.ref_leg_accel - self.lam * (q_dot - qd_d)
         s = q_dot - nu
-        tau_d = Mbar @ nu_dot + Cbar @ nu + Gbar + self.b_friction * q_dot - self.k_d * s  # S-5.19
+        tau_d = self.inverse_dynamics(X, X_dot, J, Ji, J_dot, nu_dot, nu) + self.b_friction * q_dot - self.k_d * s
 
-        # tau_d_dot: filtered backward difference (module docstring)
-        if self._tau_prev is None:
-            diff = np.zeros(6)
-            self._tau_dot = np.zeros(6)
-        else:
-            diff = (tau_d - self._tau_prev) * (1.0 / self.dt)
-            if self._fb is None:
-                self._tau_dot = diff
+        # From here on per leg, in plain Python floats: for six numbers that is several times
+        # faster than numpy's per-call overhead.
+        tau_l, s_l = tau_d.tolist(), s.tolist()
+        v = qd_d if self._reference_velocity else q_dot  # rod velocity of the inverse actuator model
+        q_l, v_l, P1_l, P2_l = q.tolist(), v.tolist(), P1.tolist(), P2.tolist()
+        prev, dprev, yprev = self._tau_prev, self._diff_prev, self._tau_dot
+        fa, fb, inv_dt = self._fa, self._fb, self._inv_dt
+        k_t, k_a, A1, A2, Ps, Pr, dl2 = self._k_t, self._k_a, self._A1, self._A2, self._Ps, self._Pr, self._dl2
+        bA1, bA2, bA11, bA22, V10, V20 = self._bA1, self._bA2, self._bA11, self._bA22, self._V10_lmin, self._V20_lmax
+        (s1, s2, s3, s4), (w1, w2, w3, w4), (z1, z2, z3, z4) = self._c_slope, self._c_vsat, self._c_zero
+        inv_me, zme, slope_neg, slope_pos, inv_md, zmd = self._dz
+        l_c, lim, uh_min = self.l_c, self.u_limit, self.u_hat_min
+        diff_l, tdot_l, fh_l, uh_l, hh_l, ud_l, u_l = ([0.0] * 6 for _ in range(7))
+        for i in range(6):
+            # tau_d_dot: filtered backward difference (module docstring)
+            if prev is not None:
+                d = (tau_l[i] - prev[i]) * inv_dt
+                diff_l[i] = d
+                tdot_l[i] = d if fb is None else fa * yprev[i] + fb * (d + dprev[i])
+            # McDonell (S-5.23): F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d)
+            p1, p2, x_d, qi = P1_l[i], P2_l[i], v_l[i], q_l[i]
+            F_h = p1 * A1 - p2 * A2
+            F_h_dot_des = tdot_l[i] - k_t[i] * s_l[i] - k_a[i] * (F_h - tau_l[i])
+            # inverse actuator (S-4.21 .. S-4.25): branch by the sign of the rod velocity,
+            # velocity-dependent c_i, signed orifice root dp / (dp^2 + dp_laminar^2)^(1/4)
+            speed = -x_d if x_d < 0.0 else x_d
+            if x_d >= 0.0:
+                c_a, c_b, d1, d2 = s1 * min(speed, w1) + z1, s3 * min(speed, w3) + z3, Ps - p1, p2 - Pr
             else:
-                self._tau_dot = self._fa * self._tau_dot + self._fb * (diff + self._diff_prev)
-        self._tau_prev, self._diff_prev = tau_d, diff
+                c_a, c_b, d1, d2 = s2 * min(speed, w2) + z2, s4 * min(speed, w4) + z4, p1 - Pr, Ps - p2
+            f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + dl2))  # S-4.21
+            f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + dl2))  # S-4.22
+            V1 = V10 + A1 * qi  # V_10 + x A_1
+            V2 = V20 - A2 * qi  # V_20 + (c - x) A_2
+            uh = bA1 * f1 / V1 - bA2 * f2 / V2  # S-4.24
+            hh = -(bA11 / V1 + bA22 / V2) * x_d  # S-4.25
+            u_d = (F_h_dot_des - hh) / (uh if uh > uh_min else uh_min)  # S-5.26, u_hat guarded
+            # dead-zone compensation (S-4.30), then saturation
+            if u_d <= -l_c:
+                u = u_d * inv_me - zme
+            elif u_d < 0.0:
+                u = slope_neg * u_d
+            elif u_d < l_c:
+                u = slope_pos * u_d
+            else:
+                u = u_d * inv_md + zmd
+            fh_l[i], uh_l[i], hh_l[i], ud_l[i] = F_h, uh, hh, u_d
+            u_l[i] = lim if u > lim else (-lim if u < -lim else u)
+        if not math.isfinite(sum(u_l) + sum(fh_l)):  # a non-finite input got this far
+            return self._safe()
 
-        # McDonell (S-5.23 .. S-5.26)
-        F_h = P1 * self._A1 - P2 * self._A2
-        F_h_dot_des = self._tau_dot - self.k_t * s - self.k_a * (F_h - tau_d)
-        u_hat, h_hat = self.inverse_actuator(P1, P2, q, q_dot)
-        u_d = (F_h_dot_des - h_hat) / np.maximum(u_hat, self.u_hat_min)
-        u = self.dead_zone_compensation(u_d)
-        np.clip(u, -self.u_limit, self.u_limit, out=u)
-
-        self._pose, self._pose_rate, self._locked = X, X_dot, True
-        self.last = {"pose": X, "pose_rate": X_dot, "tau_d": tau_d, "tau_d_dot": self._tau_dot, "F_h": F_h,
-                     "u_hat": u_hat, "h_hat": h_hat, "u_d": u_d, "fk_iterations": fk.iterations}
-        return Command(u)
+        self._pose, self._J, self._q, self._locked = X, J, q, True
+        self._tau_prev, self._diff_prev, self._tau_dot = tau_l, diff_l, tdot_l
+        self.last = {"pose": X, "pose_rate": X_dot, "tau_d": tau_d, "tau_d_dot": tdot_l, "F_h": fh_l,
+                     "u_hat": uh_l, "h_hat": hh_l, "u_d": ud_l, "fk_iterations": fk.iterations}
+        return Command(np.array(u_l))
