@@ -5,9 +5,8 @@ McDonell's law for the hydraulic one.  Registered as ``stewart-ct``.
 Each tick uses the measured legs q, leg velocities q_dot and chamber pressures P1, P2, and
 the reference; it never reads the plant's ground truth:
 
-  pose         X = FK(q): Newton-Raphson on S-3.41 (``forward_kinematics``), warm-started
-               from the last pose moved by J_last^-1 (q - q_last), so it usually converges at
-               its first evaluation; X_dot = J^-1 q_dot with J from the FK result
+  pose         X = FK(q): Newton-Raphson on S-3.41 warm-started from the last pose (it usually
+               converges in one step); X_dot = J^-1 q_dot; J_dot (``StewartCT._kinematics``)
   errors       e = q - q_d, nu = q_d_dot - Lambda e, nu_dot = q_d_dd - Lambda (q_dot - q_d_dot),
                s = q_dot - nu                                                (S-5.15 .. S-5.20)
   mechanical   tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s,  F_a_hat = B q_dot  (S-5.19)
@@ -20,20 +19,23 @@ the reference; it never reads the plant's ground truth:
 
 **tau_d_dot** is a filtered backward difference: d_k = (tau_d[k] - tau_d[k-1]) / h, then a
 first-order low-pass at ``tau_d_dot_cutoff`` rad/s, discretised with the bilinear (Tustin)
-rule. The default is 1000 rad/s, about 0.5 ms of lag. It cuts by three the single-tick spikes
-that a quantized position step puts into the difference (36 um through K_D Lambda gives a
-5 kN/s spike). Set the cutoff to 0 for the plain backward difference of SPEC 8. Measured on
-Trajectory 1, any cutoff from 30 rad/s to unfiltered gives the same metrics within 4 % (ideal
-I/O) and 1 % (MicroLabBox I/O). On the first tick, and on the first tick after a failure,
-there is no previous tau_d, so tau_d_dot is 0. An analytic derivative would need the measured
-joint acceleration, which the rig does not give.
+rule. The default is 1000 rad/s, about 1 ms of lag. With the MicroLabBox I/O it takes a third
+off the tick-to-tick jitter of the difference (measured by replaying the sensors of a
+Trajectory 1 run: 454 -> 293 N/s rms, from the velocity dead band and the sensor noise). Set
+the cutoff to 0 for the plain backward difference of SPEC 8. Measured on Trajectory 1, any
+cutoff from 30 rad/s to unfiltered gives the same metrics within 4 % (ideal I/O) and 1 %
+(MicroLabBox I/O): the reference moves at 0.01 to 0.2 Hz, far below every cutoff tried, so the
+filter only removes the tick-to-tick part. On the first tick, and on the first tick after a
+failure, there is no previous tau_d, so tau_d_dot is 0. An analytic derivative would need the
+measured joint acceleration, which the rig does not give.
 
 **The rod velocity of the inverse actuator model** (``actuator_velocity``): "measured", the
 default and the seed's law, uses q_dot. "reference" uses q_d_dot instead: the branch, the c_i
 and h_hat then follow the desired motion, in the spirit of the desired compensation of Sadegh
-and Horowitz. It is not the seed's law. With the MicroLabBox velocity estimator, whose
-10 rad/s stage lags about 0.1 s, it cuts the Trajectory 1 joint error by about four (see the
-README).
+and Horowitz. It is not the seed's law. The MicroLabBox velocity estimator has a 10 rad/s stage
+that lags about 0.1 s, and there "reference" cuts the joint RMSE by about four on both
+trajectories. On Trajectory 2 with ideal I/O it raises the EMA instead (1.41 -> 3.01 mm: a leg
+touches its stop at l_min). See the README.
 
 **Failure**: FK does not converge within ``fk_max_iter`` Newton steps to ``fk_tol``, or it
 converges to a pose that is not one of this machine (top below the base, |alpha| or |beta|
@@ -45,23 +47,25 @@ keep trying to re-acquire the pose: from the last good pose, then from the refer
 the tick (the reference, not ground truth), then from the home pose ``pose_start`` of the
 controller's model. The controller never returns NaN.
 
-**Parameters** (``[controller.parameters]``; unknown names are an error):
-``k_d`` [N s/m] = 500, ``k_t`` [N/m] = 200, ``k_a`` [1/s] = 50, ``lam`` [1/s] = 300 (each a
-number, i.e. times identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500;
-``l_c`` [V] = 0.05; ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat
-at rest at mid-stroke, 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` =
-"measured"; ``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter``
-= 10; ``leg_margin`` [m] = 0.01; and ``model``, a table of overrides of the controller's model
-parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``). The controller's
-model never comes from the plant.
+**Parameters** (``[controller.parameters]``; unknown names are an error): ``k_d`` [N s/m] =
+500, ``k_t`` [N/m] = 200, ``k_a`` [1/s] = 50, ``lam`` [1/s] = 300 (each a number, i.e. times
+identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500; ``l_c`` [V] = 0.05;
+``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
+38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
+``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter`` = 10;
+``leg_margin`` [m] = 0.01; and ``model``, a table of overrides of the controller's model
+parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``). The controller's model
+never comes from the plant.
 
 **Cost.** The tick runs inside a zenoh callback every 1 ms. Kinematics and J_dot come from
-``controller_service.models``. Mbar nu_dot + Cbar nu + Gbar is formed with matrix-vector
-products (``inverse_dynamics``), never as the matrices. One J^-1 is formed and used four
-times; on 6x6 that is cheaper than four solves. The per-leg part (McDonell, u_hat, h_hat,
-dead zone, saturation) runs on Python floats, because numpy's per-call overhead dominates on
-six numbers. Tests check each against the model functions (``joint_space_dynamics``,
-``u_hat``, ``h_hat``, ``dead_zone_compensation``). ``hil bench controller`` measures the tick.
+``controller_service.models``. While tracking, one pass of ``leg_kinematics`` gives the FK
+residual, J and J_dot together (``_kinematics``). Mbar nu_dot + Cbar nu + Gbar is formed with
+matrix-vector products (``inverse_dynamics``), never as the matrices. One J^-1 is formed per
+tick, for X_dot, the dynamics and the next tick's first Newton step; on 6x6 that is cheaper
+than the solves. The per-leg part (McDonell, u_hat, h_hat, dead zone, saturation) runs on
+Python floats, because numpy's per-call overhead dominates on six numbers. Tests check each
+against the model functions (``forward_kinematics``, ``joint_space_dynamics``, ``u_hat``,
+``h_hat``, ``dead_zone_compensation``). ``hil bench controller`` measures the tick.
 """
 
 from __future__ import annotations
@@ -74,7 +78,7 @@ import numpy as np
 from controller_service.controllers.base import FLAG_FK_FAILED, Command, Rig, StewartMeasurement, parameter
 from controller_service.models.params import FlowModel, StewartParams
 from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from controller_service.models.stewart_kinematics import forward_kinematics, jacobian_dot
+from controller_service.models.stewart_kinematics import forward_kinematics, jacobian_dot, leg_kinematics
 
 __all__ = ["StewartCT"]
 
@@ -128,7 +132,8 @@ class StewartCT:
             raise ValueError("controller.parameters: fk_max_iter must be >= 1, tau_d_dot_cutoff and leg_margin >= 0")
         velocity = parameters.get("actuator_velocity", "measured")
         if velocity not in ("measured", "reference"):
-            raise ValueError(f"controller.parameters.actuator_velocity must be 'measured' or 'reference', got {velocity!r}")
+            raise ValueError(f"controller.parameters.actuator_velocity must be 'measured' or 'reference', "
+                             f"got {velocity!r}")
         self._reference_velocity = velocity == "reference"
         model = parameters.get("model", {})
         if not isinstance(model, dict):
@@ -143,7 +148,8 @@ class StewartCT:
         # tau_d_dot filter: Tustin discretisation of w / (s + w) on the backward difference
         if self.tau_d_dot_cutoff > 0:
             k = 2.0 / self.dt
-            self._fa = (k - self.tau_d_dot_cutoff) / (k + self.tau_d_dot_cutoff)  # y_k = fa y_{k-1} + fb (d_k + d_{k-1})
+            # y_k = fa y_{k-1} + fb (d_k + d_{k-1})
+            self._fa = (k - self.tau_d_dot_cutoff) / (k + self.tau_d_dot_cutoff)
             self._fb = self.tau_d_dot_cutoff / (k + self.tau_d_dot_cutoff)
         else:
             self._fa, self._fb = 0.0, None
@@ -168,7 +174,7 @@ class StewartCT:
 
     def reset(self) -> None:
         self._pose = self._home.copy()  # last good pose
-        self._J = None  # its Jacobian
+        self._Ji = None  # the inverse of its Jacobian
         self._q = None  # its legs
         self._locked = False  # the last tick had a good pose
         self._tau_prev = None  # tau_d of the last good tick
@@ -186,28 +192,63 @@ class StewartCT:
     # ------------------------------------------------------------------ pieces
 
     def estimate_pose(self, q: np.ndarray, ref_pose: np.ndarray | None = None):
-        """FK result of the measured legs, or None.
+        """FK result of the measured legs by Newton-Raphson (``forward_kinematics``), or None.
 
-        Starts, in turn: the last pose moved by the change of the legs through the last J
-        (one quasi-Newton step, X + J^-1 (q - q_last), so that the Newton iteration usually
-        converges at its first evaluation), the last pose itself, the reference pose of the
-        tick and the home pose.  A converged pose must be one of this machine: top above the
-        base, |alpha|, |beta| < 1.5 rad."""
-        p = self.model
-        starts = [self._pose, ref_pose, self._home]
-        if self._locked:
-            try:
-                starts.insert(0, self._pose + np.linalg.solve(self._J, q - self._q))
-            except np.linalg.LinAlgError:
-                pass
-        for start in starts:
+        Starts, in turn: the last pose, the reference pose of the tick and the home pose.  A
+        converged pose must be one of this machine: top above the base, |alpha|, |beta| < 1.5
+        rad."""
+        for start in (self._pose, ref_pose, self._home):
             if start is None:
                 continue
-            fk = forward_kinematics(q, start, p, tol=self.fk_tol, max_iter=self.fk_max_iter)
-            X = fk.pose
-            if fk.converged and X[2] > 0.0 and abs(X[3]) < 1.5 and abs(X[4]) < 1.5:
+            fk = forward_kinematics(q, start, self.model, tol=self.fk_tol, max_iter=self.fk_max_iter)
+            if fk.converged and self._plausible(fk.pose):
                 return fk
         return None
+
+    @staticmethod
+    def _plausible(X) -> bool:
+        return X[2] > 0.0 and abs(X[3]) < 1.5 and abs(X[4]) < 1.5
+
+    def _kinematics(self, q, q_dot, ref_pose):
+        """(X, X_dot, J, J^-1, J_dot, Newton steps) of the measured legs, or None on failure.
+
+        Newton-Raphson on S-3.41 warm-started from the last pose.  While tracking, its first
+        evaluation (L and J at the last pose) is the last tick's, so the first step is X =
+        X_last + J_last^-1 (q - q_last), and one pass of ``leg_kinematics`` at X gives the
+        residual, J and J_dot together.  When max |L - q| < fk_tol it has converged (the usual
+        case: the legs move about 0.1 mm per tick and the residual after the step is ~1e-8 m).
+        J_dot is then taken along X_dot = J_last^-1 q_dot, which differs from J^-1 q_dot by
+        O(h |J_dot| / |J|), about 1e-4 relative.  Otherwise, and when re-acquiring,
+        ``forward_kinematics`` iterates to convergence and J_dot is taken along J^-1 q_dot."""
+        p = self.model
+        if self._locked:
+            Ji_last = self._Ji
+            X = self._pose + Ji_last @ (q - self._q)
+            X_dot_guess = Ji_last @ q_dot
+            L, _, J, J_dot = leg_kinematics(X, X_dot_guess, p)
+            if np.abs(L - q).max() < self.fk_tol and self._plausible(X):
+                steps, J_dot_known = 1, True
+            else:
+                J_dot_known = False
+        else:
+            J_dot_known = False
+        if not J_dot_known:
+            fk = self.estimate_pose(q, ref_pose)
+            if fk is None:
+                return None
+            X, J, steps = fk.pose, fk.jacobian, fk.iterations
+        try:
+            Ji = np.linalg.inv(J)  # for X_dot, inverse_dynamics and the next tick: cheaper than the solves
+        except np.linalg.LinAlgError:
+            return None
+        if not np.abs(Ji).max() < _MAX_JINV:  # near a singularity (also catches NaN)
+            return None
+        X_dot = Ji @ q_dot  # X_dot = J^-1 q_dot
+        if not np.abs(X_dot).max() < _MAX_POSE_RATE:  # also catches NaN
+            return None
+        if not J_dot_known:
+            J_dot = jacobian_dot(X, X_dot, p)
+        return X, X_dot, J, Ji, J_dot, steps
 
     def inverse_dynamics(self, X, X_dot, J, Ji, J_dot, q_dd, q_d):
         """Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] without forming Mbar, Cbar:
@@ -224,23 +265,15 @@ class StewartCT:
 
     def step(self, m: StewartMeasurement) -> Command:
         q, q_dot, P1, P2 = m.leg_length, m.leg_velocity, m.p1, m.p2
-        # a NaN/inf in q fails FK; in anything else it reaches u, which is checked at the end
-        if not (q.min() >= self._leg_lo and q.max() <= self._leg_hi):
+        q_l, qd_l, P1_l, P2_l = q.tolist(), q_dot.tolist(), P1.tolist(), P2.tolist()
+        # NaN fails the range check; a non-finite reference reaches u, which is checked at the end
+        if not (q.min() >= self._leg_lo and q.max() <= self._leg_hi
+                and math.isfinite(sum(qd_l) + sum(P1_l) + sum(P2_l))):
             return self._safe()
-        fk = self.estimate_pose(q, m.ref_pose)
-        if fk is None:
+        kinematics = self._kinematics(q, q_dot, m.ref_pose)
+        if kinematics is None:
             return self._safe()
-        X, J = fk.pose, fk.jacobian
-        try:
-            Ji = np.linalg.inv(J)  # used four times below: one inverse is cheaper than the solves
-        except np.linalg.LinAlgError:
-            return self._safe()
-        if not np.abs(Ji).max() < _MAX_JINV:  # near a singularity (also catches NaN)
-            return self._safe()
-        X_dot = Ji @ q_dot  # X_dot = J^-1 q_dot
-        if not np.abs(X_dot).max() < _MAX_POSE_RATE:  # also catches NaN
-            return self._safe()
-        J_dot = jacobian_dot(X, X_dot, self.model)
+        X, X_dot, J, Ji, J_dot, steps = kinematics
 
         # Slotine-Li (S-5.15 .. S-5.20)
         qd_d = m.ref_leg_rate
@@ -252,8 +285,7 @@ class StewartCT:
         # From here on per leg, in plain Python floats: for six numbers that is several times
         # faster than numpy's per-call overhead.
         tau_l, s_l = tau_d.tolist(), s.tolist()
-        v = qd_d if self._reference_velocity else q_dot  # rod velocity of the inverse actuator model
-        q_l, v_l, P1_l, P2_l = q.tolist(), v.tolist(), P1.tolist(), P2.tolist()
+        v_l = qd_d.tolist() if self._reference_velocity else qd_l  # rod velocity of the inverse actuator model
         prev, dprev, yprev = self._tau_prev, self._diff_prev, self._tau_dot
         fa, fb, inv_dt = self._fa, self._fb, self._inv_dt
         k_t, k_a, A1, A2, Ps, Pr, dl2 = self._k_t, self._k_a, self._A1, self._A2, self._Ps, self._Pr, self._dl2
@@ -297,11 +329,12 @@ class StewartCT:
                 u = u_d * inv_md + zmd
             fh_l[i], uh_l[i], hh_l[i], ud_l[i] = F_h, uh, hh, u_d
             u_l[i] = lim if u > lim else (-lim if u < -lim else u)
-        if not math.isfinite(sum(u_l) + sum(fh_l)):  # a non-finite input got this far
+        if not math.isfinite(sum(u_l) + sum(fh_l)):  # a non-finite reference got this far
             return self._safe()
 
-        self._pose, self._J, self._q, self._locked = X, J, q, True
+        self._pose, self._Ji, self._q, self._locked = X, Ji, q, True
         self._tau_prev, self._diff_prev, self._tau_dot = tau_l, diff_l, tdot_l
         self.last = {"pose": X, "pose_rate": X_dot, "tau_d": tau_d, "tau_d_dot": tdot_l, "F_h": fh_l,
-                     "u_hat": uh_l, "h_hat": hh_l, "u_d": ud_l, "fk_iterations": fk.iterations}
+                     "u_hat": uh_l, "h_hat": hh_l, "u_d": ud_l, "fk_iterations": steps,
+                     "J_dot": J_dot}
         return Command(np.array(u_l))

@@ -1,0 +1,114 @@
+"""``hil compare LOG.mcap [LOG.mcap ...]``: Stewart runs side by side in the layout of the
+seed's Table 7.6 (SPEC 2.5), one row per run, each preceded by the seed's row it
+reproduces.
+
+The seed row of a run is chosen from the run's own config metadata: the controller
+(``stewart-pi`` -> PI, ``stewart-ct`` -> CT), the trajectory, and the I/O preset (``ideal`` ->
+the seed's simulation, ``microlabbox`` -> its experiment).  A run with no such seed row (a
+user's controller, or a combination the seed did not report, such as CT on Trajectory 2 in
+simulation) is listed without one.  Every row is labelled with its config name,
+controller, trajectory and preset, plus any ``--set`` overrides the run had (except
+``run.log_dir``) and its duration when it is not the seed's 20 s.  The metrics are
+recomputed from each log (``io_bridge.logreader``), over 2..20 s of a 20 s run.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.exceptions import McapError
+
+from io_bridge.logreader import metrics_of, read_run
+from io_bridge.metrics import SEED_TABLE_7_6, STEWART_HEADER, format_stewart_row
+
+SEED_CONTROLLER = {"stewart-pi": "PI", "stewart-ct": "CT"}
+SEED_TRAJECTORY = {"trajectory1": "Trajectory 1", "trajectory2": "Trajectory 2"}
+SEED_COLUMN = {"ideal": "simulation", "microlabbox": "experiment"}
+SEED_DURATION = 20.0  # s
+
+
+class CompareError(ValueError):
+    """A log that cannot be compared (not a run log, not a Stewart run, no complete tick)."""
+
+
+@dataclass
+class ComparedRun:
+    path: Path
+    name: str  # config name
+    controller: str
+    trajectory: str
+    preset: str
+    overrides: list[str]
+    duration: float  # s, the span the log covers
+    metrics: dict[str, float]
+
+    @property
+    def seed_key(self) -> str | None:
+        """The key of SEED_TABLE_7_6 this run stands beside, or None."""
+        key = (f"{SEED_CONTROLLER.get(self.controller)}, {SEED_TRAJECTORY.get(self.trajectory)}, "
+               f"{SEED_COLUMN.get(self.preset)}")
+        return key if key in SEED_TABLE_7_6 else None
+
+    @property
+    def label(self) -> str:
+        text = f"{self.name} ({self.controller}, {self.trajectory}, {self.preset}"
+        if abs(self.duration - SEED_DURATION) > 1e-6:
+            text += f", {self.duration:g} s"
+        if self.overrides:
+            text += ", " + ", ".join(self.overrides)
+        return text + ")"
+
+
+def load(path: str | Path) -> ComparedRun:
+    """One log's labels and metrics; raises CompareError for a log that cannot be compared."""
+    path = Path(path)
+    if not path.is_file():
+        raise CompareError(f"{path}: no such file")
+    try:
+        run = read_run(path, topics=("/truth", "/sensors"))
+    except (ValueError, OSError, McapError) as exc:
+        raise CompareError(f"{path}: not a readable run log ({exc})") from None
+    if run.kind != "stewart":
+        raise CompareError(f"{path}: an arm run; hil compare compares Stewart runs (Table 7.6)")
+    try:
+        metrics = metrics_of(run)
+    except ValueError as exc:
+        raise CompareError(f"{path}: {exc}") from None
+    config = run.config
+    raw = run.log.metadata["config"].get("overrides", "[]")
+    overrides = [o for o in json.loads(raw) if not o.startswith("run.log_dir=")]
+    return ComparedRun(path, config.get("name", path.stem), config["controller"]["name"],
+                       config.get("reference", {}).get("trajectory", "?"), config.get("io", {}).get("preset", "?"),
+                       overrides, run.duration, metrics)
+
+
+def seed_row(key: str) -> str:
+    (t_rmse, t_ema), (r_rmse, r_ema), (j_rmse, j_ema) = SEED_TABLE_7_6[key]
+    return (f"| seed: {key} | {t_rmse:.2f} / {t_ema:.2f} | {r_rmse:.2f} / {r_ema:.2f} "
+            f"| {j_rmse:.2f} / {j_ema:.2f} | |")
+
+
+def table(runs: list[ComparedRun]) -> str:
+    """The markdown table: for each run in the given order, the seed's row first (once),
+    then ours."""
+    lines = [STEWART_HEADER]
+    shown: set[str] = set()
+    for run in runs:
+        key = run.seed_key
+        if key is not None and key not in shown:
+            lines.append(seed_row(key))
+            shown.add(key)
+        lines.append(format_stewart_row(run.label, run.metrics))
+    alone = [run.name for run in runs if run.seed_key is None]
+    if alone:
+        lines.append("")
+        lines.append("no seed row for: " + ", ".join(alone) + " (the seed's Table 7.6 has PI and CT on Trajectory 1, "
+                     "simulation and experiment, and CT on Trajectory 2, experiment)")
+    return "\n".join(lines)
+
+
+def compare(paths) -> str:
+    """``hil compare``: the table of the logs at ``paths``."""
+    return table([load(p) for p in paths])
