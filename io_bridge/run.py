@@ -16,6 +16,7 @@ import sys
 from importlib import metadata as pkg_metadata
 from pathlib import Path
 
+from controller_service.controllers.base import Rig
 from controller_service.registry import resolve
 from io_bridge.bridge import Bridge, RunResult, percentiles
 from io_bridge.config import ConfigError, load_config
@@ -83,6 +84,11 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
     line (any process that speaks the wire protocol will do)."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
+    try:  # the controller's own parameter checks, before its process starts
+        resolve(config.controller.name)(dict(config.controller.parameters), Rig(config.run.period, rig.io.settings))
+    except (ValueError, TypeError, KeyError) as exc:
+        plant.close()
+        raise ConfigError([("controller.parameters", str(exc))]) from None
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     run_id = re.sub(r"[^A-Za-z0-9_-]", "_", f"{config.name}-{stamp}")
     log_path = Path(config.run.log_dir) / f"{config.name}-{stamp}.mcap"

@@ -147,6 +147,7 @@ def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
     ("plant.parameters.payload_mass=-5", "payload_mass"),
     ('controller.name="no-such-controller"', "controller.name"),
     ('controller.name="arm-pd"', "controller.name"),
+    ("controller.parameters.kp=\"fast\"", "controller.parameters"),
 ])
 def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, override, key):
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--log-dir", str(tmp_path), "--set", override)
