@@ -70,32 +70,30 @@ def _controller(args) -> int:
                  Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
 
 
-def _review(args) -> int:
+def _from_logs(command: str, make) -> int:
+    """Run ``make()`` (which reads run logs), print what it returns; a log that cannot be
+    read is a one-line error and exit code 2."""
     from mcap.exceptions import McapError
 
-    from io_bridge.review import review
-
     try:
-        out = review(args.log, args.rrd, spawn=args.spawn)
+        out = make()
     except (OSError, ValueError, RuntimeError, McapError) as exc:
-        print(f"hil review: {exc}", file=sys.stderr)
+        print(f"hil {command}: {exc}", file=sys.stderr)
         return 2
     print(out)
     return 0
+
+
+def _review(args) -> int:
+    from io_bridge.review import review
+
+    return _from_logs("review", lambda: review(args.log, args.rrd, spawn=args.spawn))
 
 
 def _report(args) -> int:
-    from mcap.exceptions import McapError
-
     from io_bridge.report import report
 
-    try:
-        out = report(args.logs, args.out)
-    except (OSError, ValueError, McapError) as exc:
-        print(f"hil report: {exc}", file=sys.stderr)
-        return 2
-    print(out)
-    return 0
+    return _from_logs("report", lambda: report(args.logs, args.out))
 
 
 def _compare(args) -> int:
