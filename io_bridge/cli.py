@@ -6,6 +6,7 @@ import argparse
 import json
 import shutil
 import sys
+import time
 from pathlib import Path
 
 
@@ -107,6 +108,47 @@ def _compare(args) -> int:
     return 0
 
 
+def _design(args) -> int:
+    import numpy as np
+
+    from controller_service.robust import DesignInfeasible, design, eta_bounds
+
+    t0 = time.perf_counter()
+    bounds = eta_bounds(args.samples, args.seed)
+    mc_time = time.perf_counter() - t0
+    try:
+        r = design(args.method, bounds.vertices, alpha=args.alpha, rho=args.rho, eps=args.eps,
+                   gamma_factor=args.gamma_factor)
+    except DesignInfeasible as exc:
+        print(f"hil design: {exc}", file=sys.stderr)
+        return 2
+    c = r.certificate
+    with np.printoptions(precision=4, suppress=True):
+        print(f"design arm --method {r.method}  (u = -K x, x = [e1, e2, e1_dot, e2_dot])")
+        print(f"eta bounds ({bounds.samples} samples, seed {bounds.seed}, {bounds.n_sigma:g} sigma, "
+              f"{len(bounds.vertices)} vertices, {mc_time:.3f} s):")
+        for name, b in (("lower", bounds.lower), ("upper", bounds.upper)):
+            print(f"  {name} [[{b[0, 0]:.4f}, {b[0, 1]:.4f}], [{b[1, 0]:.4f}, {b[1, 1]:.4f}]]")
+        print(f"K =\n{r.K}")
+        print("gamma = " + ("n/a" if r.gamma is None else f"{r.gamma:.6g} (gamma* = {r.gamma_star:.6g})"))
+        print("weights: " + ", ".join(f"{k}={v:g}" for k, v in r.weights.items()))
+        print(f"solve time: {r.solve_time:.3f} s ({r.solver})")
+        print(f"certificate ok = {c['ok']}: " + ", ".join(f"{k}={v}" for k, v in c["checks"].items()))
+        print(f"  X min eigenvalue {c['X_min_eigenvalue']:.4g}; max vertex-LMI eigenvalue "
+              f"{max(c['vertex_lmi_max_eigenvalue']):.4g}")
+        print(f"  spectral abscissa (max over vertices) {max(c['spectral_abscissa']):.4f} "
+              f"(bound {c['spectral_abscissa_bound']:g})")
+        print(f"  H-inf norm w -> z=[x; rho u] by frequency sweep (max over vertices) "
+              f"{max(c['hinf_norm_w_to_z']):.6g}")
+    if args.json:
+        out = r.as_dict()
+        out["eta_bounds"] = bounds.as_dict()
+        out["monte_carlo_time_s"] = mc_time
+        Path(args.json).write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.json}")
+    return 0 if c["ok"] else 1
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hil", description="Hardware-in-the-loop co-simulation of robot plants")
     sub = p.add_subparsers(dest="command", required=True)
@@ -159,6 +201,17 @@ def parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="Stewart runs side by side with the seed's Table 7.6 (from their logs)")
     compare.add_argument("logs", nargs="+", metavar="LOG.mcap", help="run logs, shown in this order")
     compare.set_defaults(func=_compare)
+    design = sub.add_parser("design", help="robust LMI designs (arm: SPEC 3, A-84 .. A-105)")
+    design.add_argument("plant", choices=["arm"])
+    design.add_argument("--method", required=True, choices=["polytopic", "hinf-polytopic", "hinf-decay"])
+    design.add_argument("--alpha", type=float, default=0.4, help="decay rate (hinf-decay) [1/s]")
+    design.add_argument("--rho", type=float, default=1.0, help="weight of u in z = [x; rho u]")
+    design.add_argument("--eps", type=float, default=0.05, help="X >= eps I (and polytopic LMI margin)")
+    design.add_argument("--gamma-factor", type=float, default=1.2, help="step 2: gamma = factor * gamma*")
+    design.add_argument("--samples", type=int, default=100_000, help="Monte Carlo samples of eta")
+    design.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
+    design.add_argument("--json", metavar="OUT", help="write K, gamma, weights, certificate as JSON")
+    design.set_defaults(func=_design)
     return p
 
 

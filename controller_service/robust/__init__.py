@@ -1,0 +1,19 @@
+"""Robust control of the 2-DOF arm (SPEC 3; arm seed A-67 .. A-105, errata SPEC 7).
+
+- :mod:`.uncertainty`: Monte Carlo bounds of eta = (M_hat^-1 M)^-1 and the polytope vertices.
+- :mod:`.lmi`: the three LMI designs (cvxpy) and their solver-independent certificate.
+"""
+
+from .lmi import DesignInfeasible, DesignResult, certify, design
+from .uncertainty import EtaBounds, eta_bounds, eta_matrix, polytope_vertices
+
+__all__ = [
+    "DesignInfeasible",
+    "DesignResult",
+    "EtaBounds",
+    "certify",
+    "design",
+    "eta_bounds",
+    "eta_matrix",
+    "polytope_vertices",
+]
