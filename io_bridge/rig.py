@@ -32,8 +32,15 @@ class _Rig:
     """What both rigs share: commands go out through the I/O chain, and the watchdog's
     safe output is 0 V on every channel (valves closed centre, amplifiers off)."""
 
+    kind: str
     n_channels: int
-    io: object
+    params_type: type
+
+    def __init__(self, config):
+        run = config.run
+        self.params = _model_params(self.params_type, dict(config.plant.parameters))
+        self.io = make_io(self.kind, config.io_settings(), params=self.params, seed=config.io.seed, dt=run.period)
+        self.times = np.arange(int(round(run.duration / run.period)) + 1) * run.period  # s, one per tick
 
     def actuate(self, volts: np.ndarray) -> np.ndarray:
         """Command volts -> FMU input (filter, saturation, DAC; the arm's amplifier gain)."""
@@ -51,15 +58,13 @@ class StewartRig(_Rig):
     model = "StewartHydraulic"
     input_name = "valve_voltage"
     n_channels = 6
+    params_type = StewartParams
 
     def __init__(self, config):
-        run = config.run
-        self.params = _model_params(StewartParams, dict(config.plant.parameters))
-        self.io = make_io("stewart", config.io_settings(), params=self.params, seed=config.io.seed, dt=run.period)
-        times = np.arange(int(round(run.duration / run.period)) + 1) * run.period
+        super().__init__(config)
         trajectory = TRAJECTORIES[config.reference.trajectory]
-        self.ref_pose, self.ref_pose_rate, self.ref_pose_accel = trajectory.pose(times)
-        self.ref_leg, self.ref_leg_rate, self.ref_leg_accel = trajectory.legs(times, self.params)
+        self.ref_pose, self.ref_pose_rate, self.ref_pose_accel = trajectory.pose(self.times)
+        self.ref_leg, self.ref_leg_rate, self.ref_leg_accel = trajectory.legs(self.times, self.params)
         self._in_stop = np.zeros(6, dtype=bool)
         self.base = base_joints(self.params)
 
@@ -101,13 +106,11 @@ class ArmRig(_Rig):
     model = "PlanarArm2DOF"
     input_name = "torque"
     n_channels = 2
+    params_type = ArmParams
 
     def __init__(self, config):
-        run = config.run
-        self.params = _model_params(ArmParams, dict(config.plant.parameters))
-        self.io = make_io("arm", config.io_settings(), seed=config.io.seed, dt=run.period)
-        times = np.arange(int(round(run.duration / run.period)) + 1) * run.period
-        self.ref_theta, self.ref_omega, self.ref_alpha = arm_reference(config.reference, times)
+        super().__init__(config)
+        self.ref_theta, self.ref_omega, self.ref_alpha = arm_reference(config.reference, self.times)
 
     def start(self, outputs: dict) -> None:
         self.io.reset(outputs["theta"], outputs["omega"])
