@@ -43,7 +43,6 @@ Foxglove well-known schemas
 
 from __future__ import annotations
 
-import math
 import os
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -151,21 +150,24 @@ def frame_transform(pose: Sequence[float], time_ns: int, parent: str = "base",
         rotation=Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
-_GREY = (0.75, 0.75, 0.75)
-_RED = (0.85, 0.10, 0.10)
-_BLUE = (0.10, 0.30, 0.90)
+_GREY = np.array([0.75, 0.75, 0.75])
+_RED = np.array([0.85, 0.10, 0.10])
+_BLUE = np.array([0.10, 0.30, 0.90])
+
+
+def force_colors(forces, scale: float) -> np.ndarray:
+    """RGBA in [0, 1], shape (..., 4), of forces on a diverging scale: -scale blue, 0 grey,
+    +scale red (clipped); a non-finite force is magenta."""
+    f = np.asarray(forces, dtype=float)
+    t = np.clip(np.nan_to_num(f / scale if scale > 0 else 0.0 * f), -1.0, 1.0)[..., None]
+    rgb = _GREY + np.abs(t) * (np.where(t >= 0, _RED, _BLUE) - _GREY)
+    rgb[~np.isfinite(f)] = (1.0, 0.0, 1.0)
+    return np.concatenate([rgb, np.ones(rgb.shape[:-1] + (1,))], axis=-1)
 
 
 def force_color(force: float, scale: float) -> tuple[float, float, float, float]:
-    """RGBA of a force on a diverging scale: -scale blue, 0 grey, +scale red (clipped);
-    a non-finite force is magenta."""
-    if not math.isfinite(force):
-        return (1.0, 0.0, 1.0, 1.0)
-    t = max(-1.0, min(1.0, force / scale)) if scale > 0 else 0.0
-    end = _RED if t >= 0 else _BLUE
-    a = abs(t)
-    return (_GREY[0] + a * (end[0] - _GREY[0]), _GREY[1] + a * (end[1] - _GREY[1]),
-            _GREY[2] + a * (end[2] - _GREY[2]), 1.0)
+    """RGBA of one force on the scale of :func:`force_colors`."""
+    return tuple(force_colors(force, scale).tolist())
 
 
 def legs_scene_update(base_points: Sequence[Sequence[float]],
@@ -175,7 +177,7 @@ def legs_scene_update(base_points: Sequence[Sequence[float]],
     """foxglove.SceneUpdate: one entity with a line per leg, base joint -> top joint.
 
     ``base_points``/``top_points``: n x 3 joint positions in ``frame_id`` (the base = world
-    frame), ``forces``: n values coloured by :func:`force_color` on ``force_scale``.
+    frame), ``forces``: n values coloured by :func:`force_colors` on ``force_scale``.
     """
     base = np.asarray(base_points, dtype=float)
     top = np.asarray(top_points, dtype=float)
@@ -184,8 +186,7 @@ def legs_scene_update(base_points: Sequence[Sequence[float]],
         raise ValueError(f"legs_scene_update needs n x 3 base and top points and n forces, "
                          f"got {base.shape}, {top.shape}, {f.shape}")
     lines = []
-    for b, t, fi in zip(base.tolist(), top.tolist(), f.tolist()):
-        r, g, bl, a = force_color(fi, force_scale)
+    for b, t, (r, g, bl, a) in zip(base.tolist(), top.tolist(), force_colors(f, force_scale).tolist()):
         lines.append(LinePrimitive(
             type=LinePrimitive.LINE_LIST, thickness=thickness, scale_invariant=False,
             points=[Point3(x=b[0], y=b[1], z=b[2]), Point3(x=t[0], y=t[1], z=t[2])],
@@ -492,5 +493,5 @@ def read_run_log(path: str | os.PathLike, *, topics: Iterable[str] | None = None
 __all__ = [
     "DEFAULT_CHUNK_SIZE", "TF_TOPIC", "SCENE_TOPIC", "RUN_STATUS", "RunLogWriter", "RunLog",
     "RunLogAttachment", "read_run_log", "frame_transform", "pose_quaternion",
-    "legs_scene_update", "force_color",
+    "legs_scene_update", "force_color", "force_colors",
 ]

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from io_bridge import runinfo
+from io_bridge import mcap_log, runinfo
 from io_bridge.logreader import RunData, read_run
 
 APP_ID = "hil_review"
@@ -49,20 +49,9 @@ DESIRED = (110, 110, 110)
 ACTUAL = (31, 119, 180)
 GHOST = (60, 200, 90)
 
-_GREY = np.array([0.75, 0.75, 0.75])
-_RED = np.array([0.85, 0.10, 0.10])
-_BLUE = np.array([0.10, 0.30, 0.90])
-
-
 def force_colors(forces: np.ndarray, scale: float) -> np.ndarray:
-    """RGBA uint8 (..., 4) of forces on the diverging scale of io_bridge.mcap_log.force_color:
-    -scale blue, 0 grey, +scale red (clipped); non-finite magenta."""
-    f = np.asarray(forces, dtype=float)
-    t = np.clip(np.nan_to_num(f / scale if scale > 0 else 0.0 * f), -1.0, 1.0)[..., None]
-    rgb = _GREY + np.abs(t) * (np.where(t >= 0, _RED, _BLUE) - _GREY)
-    rgb[~np.isfinite(f)] = (1.0, 0.0, 1.0)
-    rgba = np.concatenate([rgb, np.ones(rgb.shape[:-1] + (1,))], axis=-1)
-    return np.round(rgba * 255).astype(np.uint8)
+    """RGBA uint8 (..., 4) of forces on the scale the MCAP scene uses (mcap_log.force_colors)."""
+    return np.round(mcap_log.force_colors(forces, scale) * 255).astype(np.uint8)
 
 
 def nice_ceiling(x: float) -> float:
