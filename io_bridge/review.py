@@ -149,11 +149,8 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
         rr.send_columns("world/legs", indexes=index,
                         columns=rr.LineStrips3D.columns(strips=strips, colors=colors, radii=np.full(len(strips), 0.012))
                         .partition([6] * len(idx)), recording=rec)
-    if send.n == 0:
-        notes.append("The log holds no complete tick: no 3D frames and no time series.")
+    if not _note_scene(notes, every, len(idx), send.n):
         return
-    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {len(idx)} frames); "
-                 f"every time series has one row per logged tick ({send.n} rows).")
     notes.append(f"Leg colour = hydraulic force on a diverging scale: blue = -{force_scale:g} N (pulling), "
                  f"grey = 0 N, red = +{force_scale:g} N (pushing), clipped beyond.")
     notes.append("The translucent green hexagon (world/desired) is the top plate at the reference pose.")
@@ -175,6 +172,16 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
     send.series("hydraulics/p1", tr["p1"] / 1e5, [f"p1 leg {i + 1} [bar]" for i in range(6)])
     send.series("hydraulics/p2", tr["p2"] / 1e5, [f"p2 leg {i + 1} [bar]" for i in range(6)])
     send.series("hydraulics/force", tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
+
+
+def _note_scene(notes: list[str], every: int, frames: int, rows: int) -> bool:
+    """Say how the scene was decimated; False (and say so) when no tick was logged."""
+    if rows == 0:
+        notes.append("The log holds no complete tick: no 3D frames and no time series.")
+        return False
+    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {frames} frames); "
+                 f"every time series has one row per logged tick ({rows} rows).")
+    return True
 
 
 def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
@@ -208,11 +215,8 @@ def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
                 rr.send_columns("world/joints", indexes=index,
                                 columns=rr.Points3D.columns(positions=pts.reshape(-1, 3))
                                 .partition([3] * len(idx)), recording=rec)
-    if send.n == 0:
-        notes.append("The log holds no complete tick: no 3D frames and no time series.")
+    if not _note_scene(notes, every, len(idx), send.n):
         return
-    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {len(idx)} frames); "
-                 f"every time series has one row per logged tick ({send.n} rows).")
     notes.append("world/arm: the links at the true angles (blue); world/reference: at the reference angles "
                  "(pale green ghost).")
     for j in range(2):
