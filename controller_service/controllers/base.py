@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-FLAG_FK_FAILED = 1  # wire flag bit 0: forward kinematics failed, a safe command is held
+from io_bridge.wire import FLAG_FK_FAILED  # noqa: F401  (re-exported for controllers: bit 0 of Command.flags)
 
 
 @dataclass
@@ -26,7 +26,7 @@ class Rig:
     @property
     def amplifier_gain(self) -> float:
         """Arm amplifier, N m per V."""
-        return float(self.io.get("amplifier_gain", 0.5))
+        return float(self.io["amplifier_gain"])  # the resolved I/O settings always carry it
 
 
 @dataclass
