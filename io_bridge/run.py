@@ -94,7 +94,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
     log_path = Path(config.run.log_dir) / f"{config.name}-{stamp}.mcap"
     endpoint = _listen_endpoint(config.zenoh.listen)
     log = RunLogWriter(log_path)
-    session = controller = None
+    session = controller = result = None
     try:
         log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
                                       "overrides": json.dumps(list(overrides))})
@@ -117,10 +117,10 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
         if session is not None:
             session.close()
         plant.close()
-        status = locals().get("result")
-        log.close(status.status if status else "failed",
-                  reason=status.reason if status else "bridge error",
-                  **(status.counters if status else {}))
+        if result is None:  # the bridge itself failed: the exception goes on after the log is closed
+            log.close("failed", reason="bridge error")
+        else:
+            log.close(result.status, reason=result.reason, **result.counters)
     _report(result, log_path, config, out)
     return result
 
