@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 
 from controller_service.controllers.arm_pd import ArmPD
+from controller_service.controllers.arm_robust import ArmRobust
 from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.controllers.stewart_pi import StewartPI
 
@@ -12,6 +13,7 @@ CONTROLLERS = {
     "stewart-pi": StewartPI,
     "stewart-ct": StewartCT,
     "arm-pd": ArmPD,
+    "arm-robust": ArmRobust,
 }
 
 

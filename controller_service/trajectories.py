@@ -1,4 +1,5 @@
-"""Reference trajectories of the Stewart platform (SPEC 2.5, seed S-7.1).
+"""Reference trajectories: the Stewart platform's sines (SPEC 2.5, seed S-7.1) and the arm's
+step, quintic move and identification excitation (SPEC 3, arm seed A-101, A-102).
 
 Each pose coordinate k of X = [p_x, p_y, p_z, alpha, beta, gamma] (m, rad) follows
 X_k(t) = A_k sin(2 pi f_k t + phi_k) + offset_k; the joint references q_d, q_d_dot, q_d_dd
@@ -15,7 +16,8 @@ import numpy as np
 from .models.params import StewartParams
 from .models.stewart_kinematics import leg_kinematics
 
-__all__ = ["StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend", "arm_reference"]
+__all__ = ["StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend", "arm_excitation",
+           "arm_reference"]
 
 
 def _vec6(name: str, v) -> tuple[float, ...]:
@@ -102,11 +104,32 @@ def quintic_blend(t, move_time: float):
     return s, s_dot, s_dd
 
 
+#: Table A-2: w1, w2 [rad/s]; per joint the amplitudes (A1, A2 | B1, B2) and the frequency
+#: factors (a1, a2 | b1, b2) of its two cosines.
+EXCITATION_W = (25.0, 15.0)
+EXCITATION_AMPLITUDE = ((0.2, 1.7), (0.6, 1.3))
+EXCITATION_FACTOR = ((1.0, 0.019), (0.4, 0.01))
+
+
+def arm_excitation(t, theta_max: float):
+    """(theta, theta_dot, theta_dd), each (n, 2) [rad, rad/s, rad/s^2], of the identification
+    excitation (A-101, A-102, Table A-2): joint j follows
+    sum_k amplitude_jk theta_max / 2 cos(factor_jk w_k t)."""
+    t = np.asarray(t, dtype=float)[:, None, None]  # (n, joint, component)
+    amp = np.asarray(EXCITATION_AMPLITUDE) * theta_max / 2.0
+    rate = np.asarray(EXCITATION_FACTOR) * np.asarray(EXCITATION_W)
+    c, s = np.cos(rate * t), np.sin(rate * t)
+    return (amp * c).sum(-1), (-amp * rate * s).sum(-1), (-amp * rate**2 * c).sum(-1)
+
+
 def arm_reference(reference, t):
     """(theta_d, omega_d, alpha_d), each (n, 2), of an arm reference table at times t:
     ``arm_step`` jumps from ``start`` to ``target`` at ``step_time``; ``arm_quintic`` moves
-    between them along a quintic polynomial over ``move_time`` starting at t = 0."""
+    between them along a quintic polynomial over ``move_time`` starting at t = 0;
+    ``arm_excitation`` is :func:`arm_excitation` with ``theta_max``."""
     t = np.asarray(t, dtype=float)
+    if reference["kind"] == "arm_excitation":
+        return arm_excitation(t, reference["theta_max"])
     start, target = np.asarray(reference["start"], float), np.asarray(reference["target"], float)
     if reference["kind"] == "arm_step":
         s = (t >= reference["step_time"]).astype(float)

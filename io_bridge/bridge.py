@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -45,6 +46,7 @@ class RunResult:
     wall_time: float  # s
     counters: dict[str, int] = field(default_factory=dict)
     timing: dict[str, np.ndarray] = field(default_factory=dict)
+    log: Path | None = None  # the run's MCAP log (set by io_bridge.run)
 
     @property
     def ok(self) -> bool:

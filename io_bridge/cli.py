@@ -108,6 +108,21 @@ def _compare(args) -> int:
     return 0
 
 
+def _identify(args) -> int:
+    from io_bridge.config import ConfigError
+    from io_bridge.run import RunSetupError
+
+    if args.plant == "arm":
+        from io_bridge.identify_arm import main
+    else:
+        from io_bridge.identify_stewart import main
+    try:
+        return main(args)
+    except (ConfigError, RunSetupError, RuntimeError, ValueError) as exc:
+        print(f"hil identify {args.plant}: {exc}", file=sys.stderr)
+        return 2
+
+
 def _design(args) -> int:
     import numpy as np
 
@@ -201,6 +216,24 @@ def parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="Stewart runs side by side with the seed's Table 7.6 (from their logs)")
     compare.add_argument("logs", nargs="+", metavar="LOG.mcap", help="run logs, shown in this order")
     compare.set_defaults(func=_compare)
+    identify = sub.add_parser("identify", help="identification experiments through the bridge "
+                                                "(arm: SPEC 3, A-34 .. A-45; Stewart: SPEC 2.7)")
+    plants = identify.add_subparsers(dest="plant", required=True)
+    arm = plants.add_parser("arm", help="least squares of [m1, m2, c1, v1, c2, v2] from the excitation A-101, A-102")
+    arm.add_argument("--config", default=None, help="experiment run config (default hil_configs/arm_identification.toml)")
+    arm.add_argument("--runs", type=int, default=1, help="repeat with noise seeds 0..N-1 and report the scatter")
+    stewart = plants.add_parser("stewart", help="dead zone, flow coefficients and beta_c, friction (S-6)")
+    stewart.add_argument("--experiment", required=True, choices=["deadzone", "flow", "friction"])
+    stewart.add_argument("--leg", type=int, default=1, choices=range(1, 7), metavar="N", help="leg 1..6")
+    stewart.add_argument("--write-parameters", metavar="FILE",
+                         help="write the identified set as plant.parameters overrides and controller model parameters")
+    for plant in (arm, stewart):
+        plant.add_argument("--preset", choices=["ideal", "microlabbox"], help="I/O preset (default: the config's)")
+        plant.add_argument("--duration", type=float, help="simulated seconds of each run")
+        plant.add_argument("--log-dir", help="directory of the runs' MCAP logs")
+        plant.add_argument("--json", metavar="OUT", help="write the result as JSON")
+        plant.set_defaults(func=_identify)
+
     design = sub.add_parser("design", help="robust LMI designs (arm: SPEC 3, A-84 .. A-105)")
     design.add_argument("plant", choices=["arm"])
     design.add_argument("--method", required=True, choices=["polytopic", "hinf-polytopic", "hinf-decay"])

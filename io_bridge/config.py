@@ -44,7 +44,8 @@ __all__ = [
 ]
 
 PLANT_MODELS = ("StewartHydraulic", "PlanarArm2DOF")
-REFERENCE_PLANT = {"stewart_sine": "StewartHydraulic", "arm_step": "PlanarArm2DOF", "arm_quintic": "PlanarArm2DOF"}
+REFERENCE_PLANT = {"stewart_sine": "StewartHydraulic", "arm_step": "PlanarArm2DOF", "arm_quintic": "PlanarArm2DOF",
+                   "arm_excitation": "PlanarArm2DOF"}
 
 
 class ConfigError(ValueError):
@@ -144,7 +145,8 @@ SCHEMA = Table({
     }, "the MicroLabBox stand-in; any key of the plant's I/O settings (below) overrides the preset",
         extra="io"),
     "reference": Table({
-        "kind": Field("str", "reference: stewart_sine (Stewart, SPEC 2.5), arm_step or arm_quintic (arm)",
+        "kind": Field("str", "reference: stewart_sine (Stewart, SPEC 2.5), arm_step, arm_quintic or "
+                              "arm_excitation (arm; the last is the identification trajectory A-101, A-102)",
                       _default_reference, choices=tuple(REFERENCE_PLANT),
                       default_doc="stewart_sine for StewartHydraulic, arm_step for PlanarArm2DOF"),
         "trajectory": Field("str", "which sine table of SPEC 2.5", "trajectory1",
@@ -158,6 +160,9 @@ SCHEMA = Table({
                            when=("reference.kind", ("arm_step",))),
         "move_time": Field("float", "duration of the quintic move, which starts at t = 0", 2.0, gt=0,
                            unit="s", when=("reference.kind", ("arm_quintic",))),
+        "theta_max": Field("float", "theta_max of the excitation A-101, A-102 (the seed does not give it): "
+                                    "each joint swings over +-0.95 theta_max", math.pi / 2, gt=0, le=math.pi,
+                           unit="rad", when=("reference.kind", ("arm_excitation",))),
     }, "the reference trajectory"),
     "controller": Table({
         "name": Field("str", "a registered controller name (e.g. 'stewart-pi') or 'module:Class'",

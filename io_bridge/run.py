@@ -121,6 +121,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
             log.close("failed", reason="bridge error")
         else:
             log.close(result.status, reason=result.reason, **result.counters)
+    result.log = log_path
     _report(result, log_path, config, out)
     return result
 

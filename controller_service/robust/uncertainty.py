@@ -34,14 +34,15 @@ import itertools
 
 import numpy as np
 
+from controller_service.identification.arm import SEED_ESTIMATE
 from controller_service.models.arm import mass_matrix
 from controller_service.models.params import ArmParams
 
 __all__ = ["EtaBounds", "SEED_M_HAT", "SEED_SIGMA_PERCENT", "eta_bounds", "eta_matrix",
            "polytope_vertices"]
 
-SEED_M_HAT = (0.2504, 0.2498)  # Tables A-3, A-4 [kg]
-SEED_SIGMA_PERCENT = (0.065, 0.029)  # relative standard deviations [%]
+SEED_M_HAT = (SEED_ESTIMATE["m1"][0], SEED_ESTIMATE["m2"][0])  # Tables A-3, A-4 [kg]
+SEED_SIGMA_PERCENT = (SEED_ESTIMATE["m1"][1], SEED_ESTIMATE["m2"][1])  # relative standard deviations [%]
 
 
 def _mass_matrix(m1, m2, theta2, p: ArmParams) -> np.ndarray:
