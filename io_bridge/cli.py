@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+DEFAULT_IDENTIFICATION = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.json"
+
 
 def _fmu_export(args) -> int:
     from plant_fmu import MODELS, fmu_path
@@ -29,6 +31,8 @@ def _bench(args) -> int:
         bench.bench_fmu(args.steps)
     elif args.what == "controller":
         bench.bench_controller(args.duration or 20.0)
+    elif args.what == "design":
+        bench.bench_design(args.samples)
     else:
         bench.bench_runtime(args.duration or 60.0)
     return 0
@@ -126,10 +130,15 @@ def _identify(args) -> int:
 def _design(args) -> int:
     import numpy as np
 
-    from controller_service.robust import DesignInfeasible, design, eta_bounds
+    from controller_service.robust import DesignInfeasible, design, eta_bounds, identified_masses
 
+    try:
+        masses = identified_masses(args.identification)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"hil design: --identification {args.identification}: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
-    bounds = eta_bounds(args.samples, args.seed)
+    bounds = eta_bounds(args.samples, args.seed, **masses)
     mc_time = time.perf_counter() - t0
     try:
         r = design(args.method, bounds.vertices, alpha=args.alpha, rho=args.rho, eps=args.eps,
@@ -140,6 +149,8 @@ def _design(args) -> int:
     c = r.certificate
     with np.printoptions(precision=4, suppress=True):
         print(f"design arm --method {r.method}  (u = -K x, x = [e1, e2, e1_dot, e2_dot])")
+        print(f"masses m_hat = {bounds.m_hat}, sigma % = {bounds.sigma_percent} ({args.identification}), "
+              f"plant {bounds.m_true}")
         print(f"eta bounds ({bounds.samples} samples, seed {bounds.seed}, {bounds.n_sigma:g} sigma, "
               f"{len(bounds.vertices)} vertices, {mc_time:.3f} s):")
         for name, b in (("lower", bounds.lower), ("upper", bounds.upper)):
@@ -174,7 +185,8 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime", "controller"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design"])
+    bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
     bench.add_argument("--duration", type=float, help="runtime: realtime run length [s] (default 60); "
                                                        "controller: lockstep CT run length [s] (default 20)")
@@ -222,6 +234,7 @@ def parser() -> argparse.ArgumentParser:
     arm = plants.add_parser("arm", help="least squares of [m1, m2, c1, v1, c2, v2] from the excitation A-101, A-102")
     arm.add_argument("--config", default=None, help="experiment run config (default hil_configs/arm_identification.toml)")
     arm.add_argument("--runs", type=int, default=1, help="repeat with noise seeds 0..N-1 and report the scatter")
+    arm.add_argument("--log-dir", help="directory of the runs' MCAP logs")
     stewart = plants.add_parser("stewart", help="dead zone, flow coefficients and beta_c, friction (S-6)")
     stewart.add_argument("--experiment", required=True, choices=["deadzone", "flow", "friction"])
     stewart.add_argument("--leg", type=int, default=1, choices=range(1, 7), metavar="N", help="leg 1..6")
@@ -230,17 +243,20 @@ def parser() -> argparse.ArgumentParser:
     for plant in (arm, stewart):
         plant.add_argument("--preset", choices=["ideal", "microlabbox"], help="I/O preset (default: the config's)")
         plant.add_argument("--duration", type=float, help="simulated seconds of each run")
-        plant.add_argument("--log-dir", help="directory of the runs' MCAP logs")
         plant.add_argument("--json", metavar="OUT", help="write the result as JSON")
         plant.set_defaults(func=_identify)
 
     design = sub.add_parser("design", help="robust LMI designs (arm: SPEC 3, A-84 .. A-105)")
     design.add_argument("plant", choices=["arm"])
     design.add_argument("--method", required=True, choices=["polytopic", "hinf-polytopic", "hinf-decay"])
-    design.add_argument("--alpha", type=float, default=0.4, help="decay rate (hinf-decay) [1/s]")
+    design.add_argument("--alpha", type=float, help="decay rate [1/s] (default 0.4 for hinf-decay, 0 for polytopic; "
+                                                    "not for hinf-polytopic)")
     design.add_argument("--rho", type=float, default=1.0, help="weight of u in z = [x; rho u]")
     design.add_argument("--eps", type=float, default=0.05, help="X >= eps I (and polytopic LMI margin)")
     design.add_argument("--gamma-factor", type=float, default=1.2, help="step 2: gamma = factor * gamma*")
+    design.add_argument("--identification", default=str(DEFAULT_IDENTIFICATION),
+                        help="`hil identify arm --json` output giving m_hat and sigma %% of the masses, or 'seed' "
+                             "for the seed's Tables A-3, A-4 (default: the bundled hil_configs/arm_identification.json)")
     design.add_argument("--samples", type=int, default=100_000, help="Monte Carlo samples of eta")
     design.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
     design.add_argument("--json", metavar="OUT", help="write K, gamma, weights, certificate as JSON")

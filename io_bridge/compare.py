@@ -1,6 +1,7 @@
 """``hil compare LOG.mcap [LOG.mcap ...]``: Stewart runs side by side in the layout of the
 seed's Table 7.6 (SPEC 2.5), one row per run, each preceded by the seed's row it
-reproduces.
+reproduces; arm runs in a table of their own (joint errors, settling, torque), ranked by
+joint RMSE per reference beside the arm seed's ranking of its three designs.
 
 The seed row of a run is chosen from the run's own config metadata: the controller
 (``stewart-pi`` -> PI, ``stewart-ct`` -> CT), the trajectory, and the I/O preset (``ideal`` ->
@@ -21,24 +22,26 @@ from pathlib import Path
 from mcap.exceptions import McapError
 
 from io_bridge.logreader import metrics_of, read_run
-from io_bridge.metrics import SEED_TABLE_7_6, STEWART_HEADER, format_stewart_row
+from io_bridge.metrics import ARM_HEADER, SEED_TABLE_7_6, STEWART_HEADER, format_arm_row, format_stewart_row
 
 SEED_CONTROLLER = {"stewart-pi": "PI", "stewart-ct": "CT"}
 SEED_TRAJECTORY = {"trajectory1": "Trajectory 1", "trajectory2": "Trajectory 2"}
 SEED_COLUMN = {"ideal": "simulation", "microlabbox": "experiment"}
 SEED_DURATION = 20.0  # s
+SEED_ARM_RANKING = "the arm seed ranks its designs hinf-decay (A-100) best, then hinf-polytopic (A-99), then polytopic (A-84)"
 
 
 class CompareError(ValueError):
-    """A log that cannot be compared (not a run log, not a Stewart run, no complete tick)."""
+    """A log that cannot be compared (not a run log, no complete tick)."""
 
 
 @dataclass
 class ComparedRun:
     path: Path
+    kind: str  # stewart | arm
     name: str  # config name
     controller: str
-    trajectory: str
+    trajectory: str  # Stewart: the sine table; arm: the reference kind
     preset: str
     overrides: list[str]
     duration: float  # s, the span the log covers
@@ -70,8 +73,6 @@ def load(path: str | Path) -> ComparedRun:
         run = read_run(path, topics=("/truth", "/sensors"))
     except (ValueError, OSError, McapError) as exc:
         raise CompareError(f"{path}: not a readable run log ({exc})") from None
-    if run.kind != "stewart":
-        raise CompareError(f"{path}: an arm run; hil compare compares Stewart runs (Table 7.6)")
     try:
         metrics = metrics_of(run)
     except ValueError as exc:
@@ -79,9 +80,10 @@ def load(path: str | Path) -> ComparedRun:
     config = run.config
     raw = run.log.metadata["config"].get("overrides", "[]")
     overrides = [o for o in json.loads(raw) if not o.startswith("run.log_dir=")]
-    return ComparedRun(path, config.get("name", path.stem), config["controller"]["name"],
-                       config.get("reference", {}).get("trajectory", "?"), config.get("io", {}).get("preset", "?"),
-                       overrides, run.duration, metrics)
+    reference = config.get("reference", {})
+    trajectory = reference.get("trajectory", "?") if run.kind == "stewart" else reference.get("kind", "?")
+    return ComparedRun(path, run.kind, config.get("name", path.stem), config["controller"]["name"], trajectory,
+                       config.get("io", {}).get("preset", "?"), overrides, run.duration, metrics)
 
 
 def seed_row(key: str) -> str:
@@ -91,21 +93,34 @@ def seed_row(key: str) -> str:
 
 
 def table(runs: list[ComparedRun]) -> str:
-    """The markdown table: for each run in the given order, the seed's row first (once),
-    then ours."""
-    lines = [STEWART_HEADER]
-    shown: set[str] = set()
-    for run in runs:
-        key = run.seed_key
-        if key is not None and key not in shown:
-            lines.append(seed_row(key))
-            shown.add(key)
-        lines.append(format_stewart_row(run.label, run.metrics))
-    alone = [run.name for run in runs if run.seed_key is None]
-    if alone:
+    """The markdown table(s): Stewart runs, each after the seed's row (once), then arm runs."""
+    lines = []
+    stewart = [run for run in runs if run.kind == "stewart"]
+    if stewart:
+        lines.append(STEWART_HEADER)
+        shown: set[str] = set()
+        for run in stewart:
+            key = run.seed_key
+            if key is not None and key not in shown:
+                lines.append(seed_row(key))
+                shown.add(key)
+            lines.append(format_stewart_row(run.label, run.metrics))
+        alone = [run.name for run in stewart if run.seed_key is None]
+        if alone:
+            lines.append("")
+            lines.append("no seed row for: " + ", ".join(alone) + " (the seed's Table 7.6 has PI and CT on Trajectory 1, "
+                         "simulation and experiment, and CT on Trajectory 2, experiment)")
+    arm = [run for run in runs if run.kind == "arm"]
+    if arm:
+        if lines:
+            lines.append("")
+        lines.append(ARM_HEADER)
+        lines.extend(format_arm_row(run.label, run.metrics) for run in arm)
         lines.append("")
-        lines.append("no seed row for: " + ", ".join(alone) + " (the seed's Table 7.6 has PI and CT on Trajectory 1, "
-                     "simulation and experiment, and CT on Trajectory 2, experiment)")
+        for reference in dict.fromkeys(run.trajectory for run in arm):
+            ranked = sorted((run for run in arm if run.trajectory == reference), key=lambda r: r.metrics["joint_rmse_rad"])
+            lines.append(f"ranked by joint RMSE, {reference}: " + " < ".join(run.name for run in ranked))
+        lines.append(SEED_ARM_RANKING)
     return "\n".join(lines)
 
 

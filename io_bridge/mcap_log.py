@@ -91,7 +91,7 @@ class _WriteThroughFile:
     """
 
     def __init__(self, path: Path):
-        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)  # never over an existing log
         self._pos = 0
 
     def write(self, data) -> int:
@@ -199,7 +199,8 @@ def legs_scene_update(base_points: Sequence[Sequence[float]],
 # --------------------------------------------------------------------------- writer
 
 class RunLogWriter:
-    """Writes one run's MCAP log (see the module docstring)."""
+    """Writes one run's MCAP log (see the module docstring); an existing file at ``path`` is
+    never overwritten (FileExistsError)."""
 
     def __init__(self, path: str | os.PathLike, *, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  compression: str = "zstd"):

@@ -45,17 +45,35 @@ def stewart_metrics(time, pose, ref_pose, legs, ref_legs, duration: float, comma
     return out
 
 
-def arm_metrics(time, theta, ref_theta, duration: float, torque=None) -> dict[str, float]:
-    """Metrics of an arm run: joint errors [rad] over the window; applied torque (n, 2) [N m]."""
+SETTLE_BAND = 0.02  # of the reference's largest move: the settling band of an arm run
+
+
+def arm_metrics(time, theta, ref_theta, duration: float, torque=None) -> dict[str, float | None]:
+    """Metrics of an arm run: joint errors [rad] over the window; applied torque (n, 2) [N m].
+
+    Also: ``final_error_rad``, the largest joint error over the last 10 % of the run, and
+    ``settling_time_s``, when the error last leaves the band of SETTLE_BAND times the
+    reference's largest distance from the arm's initial angles (None if it is outside at the end)."""
+    time, theta, ref_theta = np.asarray(time), np.asarray(theta), np.asarray(ref_theta)
     t0, t1 = window(duration)
-    inside = (np.asarray(time) >= t0 - 1e-9) & (np.asarray(time) <= t1 + 1e-9)
-    joint = (np.asarray(ref_theta) - np.asarray(theta))[inside]
+    inside = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
+    error = np.abs(ref_theta - theta).max(axis=1)
     out = {}
-    out["joint_rmse_rad"], out["joint_max_rad"] = _rmse_max(joint)
+    out["joint_rmse_rad"], out["joint_max_rad"] = _rmse_max((ref_theta - theta)[inside])
     if torque is not None:
         tau = np.asarray(torque)[inside]
         out["torque_rms_nm"] = float(np.sqrt(np.mean(tau**2)))
         out["torque_max_nm"] = float(np.abs(tau).max())
+    out["final_error_rad"] = float(error[time >= 0.9 * duration - 1e-9].max())
+    band = SETTLE_BAND * float(np.abs(ref_theta - theta[0]).max())
+    outside = np.nonzero(error > band)[0]
+    period = float(time[1] - time[0]) if len(time) > 1 else 0.0
+    if len(outside) == 0:
+        out["settling_time_s"] = float(time[0])
+    elif outside[-1] == len(time) - 1:
+        out["settling_time_s"] = None
+    else:
+        out["settling_time_s"] = float(time[outside[-1]] + period)
     out["window_start_s"], out["window_end_s"] = t0, t1
     return out
 
@@ -69,12 +87,15 @@ def format_stewart_row(label: str, m: dict[str, float]) -> str:
 
 STEWART_HEADER = ("| run | transl. RMSE / EMA [mm] | rot. RMSE / EMA [deg] | joints RMSE / EMA [mm] | valve V |\n"
                   "|---|---|---|---|---|")
-ARM_HEADER = "| run | joints RMSE / EMA [rad] | torque RMS / max [N m] |\n|---|---|---|"
+ARM_HEADER = ("| run | joints RMSE / EMA [rad] | final error [rad] | settling [s] | torque RMS / max [N m] |\n"
+              "|---|---|---|---|---|")
 
 
 def format_arm_row(label: str, m: dict[str, float]) -> str:
     effort = f"{m['torque_rms_nm']:.3f} / {m['torque_max_nm']:.3f}" if "torque_rms_nm" in m else ""
-    return f"| {label} | {m['joint_rmse_rad']:.5f} / {m['joint_max_rad']:.5f} | {effort} |"
+    settle = "not settled" if m["settling_time_s"] is None else f"{m['settling_time_s']:.2f}"
+    return (f"| {label} | {m['joint_rmse_rad']:.5f} / {m['joint_max_rad']:.5f} | {m['final_error_rad']:.2e} "
+            f"| {settle} | {effort} |")
 
 
 def format_table(label: str, m: dict[str, float]) -> str:

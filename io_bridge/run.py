@@ -74,7 +74,7 @@ def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
     """The command line of the controller process: ``hil controller NAME ...``."""
     rig_description = {"period": config.run.period, "io": rig.io.settings}
     return [sys.executable, "-m", "io_bridge.cli", "controller", config.controller.name, "--run-id", run_id,
-            "--connect", endpoint, "--parameters", json.dumps(dict(config.controller.parameters)),
+            "--connect", endpoint, "--parameters", json.dumps(config.controller.parameters.to_dict()),
             "--rig", json.dumps(rig_description, default=list)]
 
 
@@ -85,15 +85,15 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
     try:  # the controller's own parameter checks, before its process starts
-        resolve(config.controller.name)(dict(config.controller.parameters), Rig(config.run.period, rig.io.settings))
+        resolve(config.controller.name)(config.controller.parameters.to_dict(), Rig(config.run.period, rig.io.settings))
     except (ValueError, TypeError, KeyError) as exc:
         plant.close()
         raise ConfigError([("controller.parameters", str(exc))]) from None
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    run_id = re.sub(r"[^A-Za-z0-9_-]", "_", f"{config.name}-{stamp}")
-    log_path = Path(config.run.log_dir) / f"{config.name}-{stamp}.mcap"
+    log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}")
+    log_path = log.path
+    run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log_path.stem)
     endpoint = _listen_endpoint(config.zenoh.listen)
-    log = RunLogWriter(log_path)
     session = controller = result = None
     try:
         log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
@@ -124,6 +124,17 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
     result.log = log_path
     _report(result, log_path, config, out)
     return result
+
+
+def _new_log(log_dir: Path, stem: str) -> RunLogWriter:
+    """A new log STEM.mcap, or STEM-2.mcap, ... if that exists (two runs started in the same
+    second never write into one file)."""
+    for n in range(1, 1000):
+        try:
+            return RunLogWriter(log_dir / (f"{stem}.mcap" if n == 1 else f"{stem}-{n}.mcap"))
+        except FileExistsError:
+            continue
+    raise RunSetupError(f"{log_dir}: 999 logs named {stem}*.mcap exist")
 
 
 def _stop(controller) -> None:

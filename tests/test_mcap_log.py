@@ -311,3 +311,17 @@ def test_writer_context_and_errors(tmp_path):
         w.write("hil/command", wire.stewart_command(0, [0] * 6), 0)
         with pytest.raises(ValueError):  # one type per topic
             w.write("hil/command", wire.arm_command(0, [0, 0]), 1)
+
+
+def test_an_existing_log_is_never_overwritten(tmp_path):
+    from io_bridge.run import _new_log
+
+    first = _new_log(tmp_path, "run-20260101T000000Z")
+    first.close("completed")
+    size = first.path.stat().st_size
+    with pytest.raises(FileExistsError):
+        RunLogWriter(first.path)
+    second = _new_log(tmp_path, "run-20260101T000000Z")  # a second run started in the same second
+    second.close("completed")
+    assert second.path.name == "run-20260101T000000Z-2.mcap"
+    assert first.path.stat().st_size == size and read_run_log(first.path).status == "completed"

@@ -41,7 +41,7 @@ class ArmRobust:
         if "K" not in parameters:
             raise ValueError("controller.parameters.K is required (2 x 4, e.g. from `hil design arm --json`)")
         self.K = gain_matrix(parameters["K"])
-        self.friction_speed = parameter(parameters, "friction_speed", 0.05)  # rad/s
+        self.friction_speed = parameter(parameters, "friction_speed", 0.02)  # rad/s
         if self.friction_speed <= 0:
             raise ValueError("controller.parameters.friction_speed must be > 0 [rad/s]")
         self.model = ArmParams.defaults(**parameters.get("model", {}), w_stick=self.friction_speed)

@@ -143,7 +143,7 @@ def identify(time, theta, omega, torque, p: ArmParams, *, cutoff_hz: float = 15.
     Newey-West bandwidth of three periods of the filter's cutoff."""
     W, tau, keep = equations(time, theta, omega, torque, p, cutoff_hz=cutoff_hz, omega_min=omega_min, skip=skip)
     dt = float(np.median(np.diff(np.asarray(time, float))))
-    return least_squares(W, tau, keep, lags=int(np.ceil(3.0 / (cutoff_hz * dt))))
+    return least_squares(W, tau, keep, lags=round(3.0 / (cutoff_hz * dt)))
 
 
 def true_values(p: ArmParams) -> np.ndarray:

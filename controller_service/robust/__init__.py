@@ -5,7 +5,7 @@
 """
 
 from .lmi import DesignInfeasible, DesignResult, certify, design
-from .uncertainty import EtaBounds, eta_bounds, eta_matrix, polytope_vertices
+from .uncertainty import EtaBounds, eta_bounds, eta_matrix, identified_masses, polytope_vertices
 
 __all__ = [
     "DesignInfeasible",
@@ -15,5 +15,6 @@ __all__ = [
     "design",
     "eta_bounds",
     "eta_matrix",
+    "identified_masses",
     "polytope_vertices",
 ]

@@ -8,10 +8,12 @@ G = K X (so K = G X^-1).
 Designs (``method``):
 
 - ``"polytopic"``: quadratic stabilisation (A-84, A-85): A X + X A^T - B2_i G - G^T B2_i^T
-  <= -eps I at every vertex, eps I <= X <= I (normalisation and conditioning: the strict LMI
-  alone is homogeneous in (X, G)), minimise a bound t on |G| (G G^T <= t I) so that the gain
-  stays finite.  (With X >= I alone the minimal-gain stabiliser has position gains ~1e-4 and
-  a spectral abscissa of -0.003: feasible but useless.)
+  (+ 2 alpha X) <= -eps I at every vertex, eps I <= X <= I (normalisation and conditioning: the
+  strict LMI alone is homogeneous in (X, G)), minimise a bound t on |G| (G G^T <= t I) so that
+  the gain stays finite.  alpha = 0 (the default) is the seed's A-84; alpha > 0 adds the decay
+  rate of A-100, because the minimal-gain stabiliser is otherwise far too soft for the arm's
+  friction (position gain 0.1 rad/s^2 per rad; see hil_configs/README.md).  (With X >= I alone
+  the minimal-gain stabiliser has position gains ~1e-4 and a spectral abscissa of -0.003.)
 - ``"hinf-polytopic"``: bounded-real lemma from w to z = [x; rho u] at every vertex.  The
   seed's A-99 (z = x) is ill-posed (gamma -> 0 as |K| -> inf, SPEC 7); with rho > 0 the
   infimum gamma* (-> rho) is not attained either, hence the two-step recipe: (1) minimise
@@ -23,7 +25,7 @@ Designs (``method``):
 
 Every design comes with a certificate computed from K and X alone (numpy/scipy, no solver
 status): X > 0, every vertex LMI < 0 by eigenvalues, closed-loop spectral abscissa at every
-vertex (< 0, <= -alpha for hinf-decay) and, for the H-infinity designs, the H-infinity norm
+vertex (< 0, <= -alpha with a decay rate) and, for the H-infinity designs, the H-infinity norm
 w -> z at every vertex by a frequency sweep (dense log grid + bounded local refinement)
 <= gamma.  ``certificate["ok"]`` is the conjunction.
 """
@@ -94,7 +96,7 @@ def _vertex_lmi(X, G, eta, method, gamma, rho, alpha):
     """The vertex LMI (numpy or cvxpy expression, same algebra).  X and G numpy or cvxpy."""
     A, B2, B1 = error_dynamics(eta)
     lyap = A @ X + X @ A.T - B2 @ G - G.T @ B2.T
-    if method == "hinf-decay":
+    if alpha:
         lyap = lyap + 2.0 * alpha * X
     if method == "polytopic":
         return lyap
@@ -145,7 +147,10 @@ def _solve(prob: cp.Problem, solver: str, what: str):
         raise DesignInfeasible(f"{what}: the LMIs are infeasible (solver {solver}: {prob.status})")
 
 
-def design(method: str, vertices=None, *, alpha: float = 0.4, rho: float = 1.0,
+DEFAULT_ALPHA = {"polytopic": 0.0, "hinf-polytopic": 0.0, "hinf-decay": 0.4}  # 1/s
+
+
+def design(method: str, vertices=None, *, alpha: float | None = None, rho: float = 1.0,
            eps: float = 0.05, gamma_factor: float = 1.2, margin: float = 1e-6,
            samples: int = 20_000, seed: int = 0, solver: str = "CLARABEL") -> DesignResult:
     """Solve one design over the eta polytope ``vertices`` (n, 2, 2); default: the vertices of
@@ -153,11 +158,15 @@ def design(method: str, vertices=None, *, alpha: float = 0.4, rho: float = 1.0,
 
     Weights: ``rho`` (control-effort output z = [x; rho u]), ``eps`` (X >= eps I in step 2 of
     the H-infinity designs; eps I <= X <= I and LMI <= -eps I in the polytopic design),
-    ``gamma_factor`` (gamma = gamma_factor * gamma*), ``alpha`` (decay rate, hinf-decay only),
+    ``gamma_factor`` (gamma = gamma_factor * gamma*), ``alpha`` (decay rate [1/s]: default
+    DEFAULT_ALPHA; not for hinf-polytopic),
     ``margin`` (strictness of the LMIs: <= -margin I).  Infeasible: :class:`DesignInfeasible`.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    alpha = DEFAULT_ALPHA[method] if alpha is None else float(alpha)
+    if method == "hinf-polytopic" and alpha:
+        raise ValueError("hinf-polytopic has no decay rate (use hinf-decay)")
     if rho <= 0 or eps <= 0 or gamma_factor < 1.0 or alpha < 0:
         raise ValueError("need rho > 0, eps > 0, gamma_factor >= 1, alpha >= 0")
     if vertices is None:
@@ -180,7 +189,7 @@ def design(method: str, vertices=None, *, alpha: float = 0.4, rho: float = 1.0,
         return out
 
     if method == "polytopic":
-        weights = {"eps": eps, "margin": margin}
+        weights = {"eps": eps, "margin": margin, "alpha": alpha}
         cons = [X >> eps * np.eye(4), X << np.eye(4)] + [
             0.5 * (L + L.T) << -eps * np.eye(4)
             for L in (_vertex_lmi(X, G, eta, method, None, rho, alpha) for eta in V)
@@ -206,7 +215,7 @@ def design(method: str, vertices=None, *, alpha: float = 0.4, rho: float = 1.0,
                         solver=solver)
 
 
-def certify(method, K, X, vertices, *, gamma=None, rho=1.0, alpha=0.4, rtol=1e-6) -> dict:
+def certify(method, K, X, vertices, *, gamma=None, rho=1.0, alpha=0.0, rtol=1e-6) -> dict:
     """Independent check of a design from K and X alone (see the module docstring).
 
     The vertex LMIs are re-evaluated with G = K X (the same algebra as the design, in numpy);
@@ -230,7 +239,7 @@ def certify(method, K, X, vertices, *, gamma=None, rho=1.0, alpha=0.4, rtol=1e-6
             h, w = float("inf"), float("nan")
         hinf.append(h)
         peak_w.append(w)
-    bound = -alpha if method == "hinf-decay" else 0.0
+    bound = -alpha
     checks = {
         "X_positive_definite": x_min_eig > 0,
         "vertex_lmis_negative_definite": max(lmi_max) < 0,

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 
@@ -38,7 +40,7 @@ from controller_service.identification.arm import SEED_ESTIMATE
 from controller_service.models.arm import mass_matrix
 from controller_service.models.params import ArmParams
 
-__all__ = ["EtaBounds", "SEED_M_HAT", "SEED_SIGMA_PERCENT", "eta_bounds", "eta_matrix",
+__all__ = ["EtaBounds", "SEED_M_HAT", "SEED_SIGMA_PERCENT", "eta_bounds", "eta_matrix", "identified_masses",
            "polytope_vertices"]
 
 SEED_M_HAT = (SEED_ESTIMATE["m1"][0], SEED_ESTIMATE["m2"][0])  # Tables A-3, A-4 [kg]
@@ -108,6 +110,17 @@ def polytope_vertices(lower, upper, tol: float = 1e-9) -> np.ndarray:
             v[idx] = hi[idx] if c else lo[idx]
         out.append(v)
     return np.array(out)
+
+
+def identified_masses(source) -> dict:
+    """``eta_bounds`` keywords (m_hat, sigma_percent, p with the plant's true masses) from a
+    ``hil identify arm --json`` file, or from the seed's Tables A-3, A-4 for ``"seed"``."""
+    if str(source) == "seed":
+        return {"m_hat": SEED_M_HAT, "sigma_percent": SEED_SIGMA_PERCENT}
+    doc = json.loads(Path(source).read_text())
+    return {"m_hat": (doc["m1"]["value"], doc["m2"]["value"]),
+            "sigma_percent": (doc["m1"]["sigma_percent"], doc["m2"]["sigma_percent"]),
+            "p": ArmParams.defaults(m1=doc["m1"]["true"], m2=doc["m2"]["true"])}
 
 
 def eta_bounds(samples: int = 100_000, seed: int | None = 0, *, m_hat=SEED_M_HAT,
