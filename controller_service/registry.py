@@ -7,11 +7,13 @@ import importlib
 from controller_service.controllers.arm_pd import ArmPD
 from controller_service.controllers.arm_robust import ArmRobust
 from controller_service.controllers.stewart_ct import StewartCT
+from controller_service.controllers.stewart_openloop import StewartOpenLoop
 from controller_service.controllers.stewart_pi import StewartPI
 
 CONTROLLERS = {
     "stewart-pi": StewartPI,
     "stewart-ct": StewartCT,
+    "stewart-openloop": StewartOpenLoop,
     "arm-pd": ArmPD,
     "arm-robust": ArmRobust,
 }

@@ -221,6 +221,8 @@ class StewartParams(_TableParams):
     P2_start: float
     # solver
     step_size: float
+    # single-actuator test bench (0: the platform)
+    test_bench_leg: int
 
     @property
     def theta_b_rad(self) -> float:

@@ -7,7 +7,12 @@
  *   (M + m_p J^T J) X_dd = J^T (F_h - F_a - F_g + F_stop) - C X_d - m_p J^T (J_dot X_d) - G
  * Each leg adds two chamber pressures (S-4.12..S-4.17) and, with valve_dynamics, a
  * second-order spool (S-4.1).  Friction: Stribeck with a regularised stick region,
- * F = F_stribeck(v) tanh(v / v_stick) (S-6.3; see plant_fmu/README.md for the choice). */
+ * F = F_stribeck(v) tanh(v / v_stick) (S-6.3; see plant_fmu/README.md for the choice).
+ *
+ * Test bench (test_bench_leg = N > 0, S-6.2.4, S-6.3): leg N alone is an unloaded vertical
+ * piston, m_p x_dd = F_h - F_a - m_p g + F_stop; the other legs are held at rest (their valve
+ * inputs are ignored, so their chambers stay sealed).  The top carries no load and follows
+ * the legs kinematically: J X_dd = q_dd - J_dot X_d. */
 #include <math.h>
 #include <stdio.h>
 
@@ -232,6 +237,23 @@ static double friction(Model *m, int i, double v) {
     }
 }
 
+/* ---- single-actuator test bench ---- */
+
+static int bench_leg(const Model *m) { return m->integer[VI_test_bench_leg]; }
+
+/* Leg accelerations of the bench: leg N moves under its leg force (gravity already along
+ * the rod), every other leg is held; X_dd then follows from J X_dd = q_dd - J_dot X_d. */
+static int bench_acceleration(Model *m, const Kinematics *k, const double leg_force[LEGS]) {
+    double jac[6][6], rhs[6];
+    int i, j;
+    for (i = 0; i < LEGS; i++) {
+        const double q_dd = (i == bench_leg(m) - 1) ? leg_force[i] / P(m_p) : 0.0;
+        for (j = 0; j < 6; j++) jac[i][j] = k->jac[i][j];
+        rhs[i] = q_dd - k->jdot_xdot[i];
+    }
+    return solve6(jac, rhs, &AT(pose_acceleration, 0));
+}
+
 /* ---- FMI model interface ---- */
 
 static int reject(Model *m, unsigned vr, const char *rule) {
@@ -266,6 +288,10 @@ static int static_leg_forces(Model *m, const double X[6], double f[LEGS]) {
     Kinematics k;
     int i, j;
     kinematics(d, X, zero, &k);
+    if (bench_leg(m) > 0) { /* every piston holds its own rod, vertical */
+        for (i = 0; i < LEGS; i++) f[i] = P(m_p) * P(g);
+        return 0;
+    }
     for (i = 0; i < 6; i++)
         for (j = 0; j < 6; j++) jt[i][j] = k.jac[j][i];
     rhs[2] = d->mass * P(g);
@@ -307,6 +333,11 @@ int model_check_parameters(Model *m) {
     if (m->integer[VI_friction_model] < FRICTION_STRIBECK || m->integer[VI_friction_model] > FRICTION_VISCOUS) {
         snprintf(m->message, MESSAGE_SIZE, "friction_model = %d must be 1 (stribeck), 2 (coulomb) or 3 (viscous)",
                  m->integer[VI_friction_model]);
+        return 1;
+    }
+    if (bench_leg(m) < 0 || bench_leg(m) > LEGS) {
+        snprintf(m->message, MESSAGE_SIZE, "test_bench_leg = %d must be 0 (the platform) or a leg 1..6",
+                 bench_leg(m));
         return 1;
     }
     if (!(P(P2_start) >= P(P_r) && P(P2_start) <= P(P_s)))
@@ -353,6 +384,18 @@ void model_initialize(Model *m) {
     }
 }
 
+static int finite_derivatives(Model *m) {
+    int i;
+    for (i = 0; i < 6; i++) {
+        if (!isfinite(AT(pose_acceleration, i)) || !isfinite(AT(der_P1, i)) || !isfinite(AT(der_P2, i))) {
+            snprintf(m->message, MESSAGE_SIZE, "the state derivative of leg %d is not finite at t = %g s", i + 1,
+                     m->time);
+            return 1;
+        }
+    }
+    return 0;
+}
+
 int model_evaluate(Model *m) {
     const ModelData *d = m->data;
     const double *X = &AT(pose, 0), *Xd = &AT(pose_rate, 0);
@@ -365,7 +408,8 @@ int model_evaluate(Model *m) {
     kinematics(d, X, Xd, &k);
     for (i = 0; i < LEGS; i++) {
         const double x = k.length[i] - P(l_min), v = k.rate[i], speed = fabs(v);
-        const double u = m->boolean[VB_valve_dynamics] ? AT(spool, i) : AT(valve_voltage, i);
+        const int held = bench_leg(m) > 0 && i != bench_leg(m) - 1; /* a held bench leg: valve ignored */
+        const double u = held ? 0.0 : m->boolean[VB_valve_dynamics] ? AT(spool, i) : AT(valve_voltage, i);
         const double ue = dead_zone(m, u);
         const double v1 = P(V_10) + x * P(A_1), v2 = P(V_20) + (c - x) * P(A_2); /* S-4.14, S-4.15 */
         double q1, q2, stop = 0.0;
@@ -385,13 +429,22 @@ int model_evaluate(Model *m) {
         AT(end_stop, i) = (x < 0.0 || x > c) ? 1.0 : 0.0;
         AT(leg_length, i) = k.length[i];
         AT(leg_velocity, i) = v;
-        leg_force[i] = AT(hydraulic_force, i) - AT(friction_force, i) - P(m_p) * P(g) * k.up[i] + stop;
-        if (m->boolean[VB_valve_dynamics]) { /* S-4.1 with K_v = 1 V/V */
+        leg_force[i] = AT(hydraulic_force, i) - AT(friction_force, i) -
+                       P(m_p) * P(g) * (bench_leg(m) > 0 ? 1.0 : k.up[i]) + stop;
+        if (m->boolean[VB_valve_dynamics] && !held) { /* S-4.1 with K_v = 1 V/V */
             AT(spool_acceleration, i) = P(omega_v) * P(omega_v) * (AT(valve_voltage, i) - AT(spool, i)) -
                                         2.0 * P(xi_v) * P(omega_v) * AT(spool_rate, i);
         } else {
             AT(spool_acceleration, i) = 0.0;
         }
+    }
+
+    if (bench_leg(m) > 0) {
+        if (bench_acceleration(m, &k, leg_force)) {
+            snprintf(m->message, MESSAGE_SIZE, "singular Jacobian on the test bench at t = %g s", m->time);
+            return 1;
+        }
+        return finite_derivatives(m);
     }
 
     /* a = M + m_p J^T J;  rhs = J^T (leg force - m_p J_dot X_d) - C X_d - G */
@@ -423,12 +476,5 @@ int model_evaluate(Model *m) {
         snprintf(m->message, MESSAGE_SIZE, "singular mass matrix at t = %g s", m->time);
         return 1;
     }
-    for (i = 0; i < 6; i++) {
-        if (!isfinite(AT(pose_acceleration, i)) || !isfinite(AT(der_P1, i)) || !isfinite(AT(der_P2, i))) {
-            snprintf(m->message, MESSAGE_SIZE, "the state derivative of leg %d is not finite at t = %g s", i + 1,
-                     m->time);
-            return 1;
-        }
-    }
-    return 0;
+    return finite_derivatives(m);
 }

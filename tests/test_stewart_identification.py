@@ -1,0 +1,206 @@
+"""Identification on the Stewart plant (issue 7, SPEC 2.7, seed S-6.2): the test-bench
+configuration of the FMU, the open-loop signal generator, and the three experiments run
+through the bridge (real controller processes over zenoh) and identified from the logged
+sensors and commands only.  True values come from plant_fmu/stewart/model.toml.
+
+Spans are shortened for CI (each shortening is stated where it is made); the full
+experiments are the configs in hil_configs/stewart_ident_*.toml.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller_service.controllers.base import Rig, StewartMeasurement
+from controller_service.controllers.stewart_openloop import StewartOpenLoop
+from controller_service.identification import stewart as ident
+from controller_service.models.params import StewartParams
+from io_bridge import identify_stewart as ids
+from io_bridge.logreader import metrics_from_log
+from io_bridge.plant import PlantError, PlantFMU
+from io_bridge.run import run
+
+TRUE = StewartParams.defaults()  # the FMU's parameters, from model.toml
+DAC_STEP = 20.0 / 2**16  # V, one step of the 16-bit DAC over +-10 V
+
+# CI spans.  Dead zone: a 10 s period instead of 100 s (one period plus 0.5 s).  Measured with
+# ideal I/O: the full 100 s run gives zmd 0.09951 (its one zmd edge is the start, rod free at
+# mid-stroke) / zme 0.09988 V; this one zmd 0.09974 / 0.09989 (two edges) and zme 0.09989 V.
+DEADZONE_FAST = ["controller.parameters.omega=0.6283185307179586", "run.duration=10.5"]
+FLOW_SHORT = ["run.duration=8.0"]  # 1.3 periods of the 1 rad/s sine
+FRICTION_SHORT = ["controller.parameters.volts=[0.5, 1.0, 1.7, 3.0, 5.5]", "controller.parameters.segment_time=1.0",
+                  "run.duration=10.0"]
+
+
+def experiment(name: str, preset: str, overrides=()) -> ids.Experiment:
+    return ids.Experiment(ids.run_experiment(name, 1, preset, overrides=overrides), 1)
+
+
+# ---------------------------------------------------------------- the FMU's test bench
+
+
+def _bench(parameters: dict, volts, ticks: int):
+    with PlantFMU("StewartHydraulic") as plant:
+        plant.set_parameters({"test_bench_leg": 2, "friction_model": 2, "step_size": 2.5e-5, **parameters})
+        plant.initialize()
+        first = plant.outputs()
+        for k in range(ticks):
+            plant.set_input("valve_voltage", volts)
+            plant.step(k * 1e-3, 1e-3)
+        return first, plant.outputs()
+
+
+def test_bench_leg_moves_alone_and_the_others_hold():
+    first, last = _bench({}, [3.0, 1.0, 3.0, -3.0, 3.0, 3.0], 300)
+    np.testing.assert_allclose(first["leg_length"], TRUE.l_min + TRUE.stroke / 2, atol=5e-5)  # mid-stroke (home pose)
+    # at rest the rod's weight is held: P1 A_1 - P2 A_2 = m_p g
+    np.testing.assert_allclose(first["hydraulic_force"], TRUE.m_p * TRUE.g, rtol=1e-9)
+    assert last["leg_length"][1] - first["leg_length"][1] > 0.005  # leg 2 extends at 1 V
+    others = np.delete(np.arange(6), 1)
+    np.testing.assert_allclose(last["leg_length"][others], first["leg_length"][others], atol=1e-9)
+    np.testing.assert_allclose(last["P1"][others], first["P1"][others], rtol=1e-9)  # valves ignored: sealed
+    assert abs(last["friction_force"][1]) == pytest.approx(TRUE.F_coulomb, rel=1e-3)  # Coulomb, sliding
+
+
+def test_bench_leg_out_of_range_is_refused():
+    with pytest.raises(PlantError, match="test_bench_leg = 7"):
+        _bench({"test_bench_leg": 7}, np.zeros(6), 1)
+
+
+# ---------------------------------------------------------------- the signal generator
+
+
+def _measurement(t: float, leg_length) -> StewartMeasurement:
+    z = np.zeros(6)
+    return StewartMeasurement(0, t, np.asarray(leg_length, float), z, z, z, z, z, z, z, z, z)
+
+
+def test_openloop_sine_on_one_leg():
+    c = StewartOpenLoop({"leg": 3, "amplitude": 1.5, "omega": 1.0}, Rig())
+    u = c.step(_measurement(0.5, np.full(6, 0.684))).volts
+    assert u[2] == pytest.approx(1.5 * math.sin(0.5)) and np.count_nonzero(u) == 1
+
+
+def test_openloop_shuttle_reverses_at_the_band_and_ends_closed():
+    c = StewartOpenLoop({"waveform": "shuttle", "volts": [1.0, 2.0], "band": [0.1, 0.2], "segment_time": 5.0}, Rig())
+    mid, high, low = 0.534 + 0.15, 0.534 + 0.21, 0.534 + 0.09
+    assert c.step(_measurement(0.0, np.full(6, mid))).volts[0] == 1.0
+    assert c.step(_measurement(0.1, np.full(6, high))).volts[0] == -1.0  # beyond x_hi: retract
+    assert c.step(_measurement(0.2, np.full(6, low))).volts[0] == 2.0  # beyond x_lo: next opening
+    assert c.step(_measurement(5.3, np.full(6, mid))).volts[0] == -2.0  # segment_time
+    assert c.step(_measurement(10.4, np.full(6, mid))).volts[0] == 0.0  # done
+
+
+@pytest.mark.parametrize("parameters, message", [
+    ({"leg": 0}, "leg must be an integer 1..6"),
+    ({"waveform": "square"}, "waveform must be one of"),
+    ({"amplitude": 11.0}, "amplitude must be a number of volts"),
+    ({"omega": -1.0}, "omega must be > 0"),
+    ({"volts": 1.0}, "volts is only for"),
+    ({"waveform": "constant", "omega": 1.0}, "omega is only for waveform = 'sine'"),
+    ({"waveform": "shuttle"}, "non-empty list"),
+    ({"waveform": "shuttle", "volts": [1.0], "band": [0.2, 0.1]}, "x_lo < x_hi"),
+    ({"gain": 1.0}, "unknown parameter of stewart-openloop"),
+])
+def test_openloop_parameters_are_checked(parameters, message):
+    with pytest.raises(ValueError, match=message):
+        StewartOpenLoop(parameters, Rig())
+
+
+# ---------------------------------------------------------------- experiments through the bridge
+
+
+@pytest.fixture(scope="module")
+def deadzone_ideal():
+    return ids.identify_deadzone(experiment("deadzone", "ideal", DEADZONE_FAST))
+
+
+@pytest.fixture(scope="module")
+def deadzone_microlabbox():
+    return ids.identify_deadzone(experiment("deadzone", "microlabbox", DEADZONE_FAST))
+
+
+@pytest.fixture(scope="module")
+def flow_ideal():
+    return ids.identify_flow(experiment("flow", "ideal", FLOW_SHORT))
+
+
+@pytest.fixture(scope="module")
+def friction_ideal():
+    return ids.identify_friction(experiment("friction", "ideal", FRICTION_SHORT))
+
+
+def test_dead_zone_ideal_within_one_dac_step(deadzone_ideal):
+    assert abs(deadzone_ideal["parameters"]["zmd"] - TRUE.zmd) < DAC_STEP
+    assert abs(deadzone_ideal["parameters"]["zme"] - TRUE.zme) < DAC_STEP
+
+
+def test_dead_zone_microlabbox_within_stated_bound(deadzone_microlabbox):
+    # measured on this 10 s sine: errors 1.6 .. 4.6 mV per edge (README); bound 10 mV, 10 % of the dead zone
+    assert abs(deadzone_microlabbox["parameters"]["zmd"] - TRUE.zmd) < 0.010
+    assert abs(deadzone_microlabbox["parameters"]["zme"] - TRUE.zme) < 0.010
+
+
+def test_least_squares_recovers_constant_coefficients_and_beta():
+    """On a plant with constant coefficients (flow_model = constant) the Sohl-Bobrow least
+    squares of S-6.5 .. S-6.10 recovers c1..c4 within 2 % and beta_c, well conditioned."""
+    e = experiment("flow", "ideal", [*FLOW_SHORT, "plant.parameters.flow_model=2"])
+    data = ident.flow_data(e.x, e.p1, e.p2, e.u, e.dt, e.p, TRUE.zmd, TRUE.zme)
+    (ls1, ls2) = ident.flow_least_squares(data, e.p)
+    np.testing.assert_allclose([*ls1.c, *ls2.c], TRUE.c_const, rtol=0.02)
+    for ls in (ls1, ls2):
+        assert ls.beta_c == pytest.approx(TRUE.beta_c, rel=0.05)
+        assert ls.condition_scaled < 10 and max(ls.rel_std) < 0.05
+
+
+def test_velocity_law_recovers_the_flow_coefficients(flow_ideal):
+    """c_i(|x_d|) within 2 % of the FMU's law over the speeds the experiment reaches."""
+    for i, law in enumerate(flow_ideal["velocity_law"]):
+        speeds = np.linspace(0.0, law["v_max"], 50)
+        true = TRUE.c_slope[i] * np.minimum(speeds, TRUE.c_vsat[i]) + TRUE.c_zero[i]
+        fitted = law["slope"] * np.minimum(speeds, law["v_sat"]) + law["c0"]
+        np.testing.assert_allclose(fitted, true, rtol=0.02)
+
+
+def test_velocity_law_explains_the_flows_better_than_constants(flow_ideal):
+    for chamber, r in flow_ideal["residuals"].items():
+        assert r["velocity_law"] < 0.5 * r["constant"], chamber
+
+
+def test_least_squares_beta_is_ill_posed_on_the_velocity_dependent_plant(flow_ideal):
+    """The seed's finding (S-6.2.5): with constant coefficients fitted to a valve whose
+    coefficients vary with the speed, beta_c comes out wrong (the seed's was negative)."""
+    betas = [r["beta_c"] for r in flow_ideal["least_squares"]]
+    assert any(b < 0 or abs(b / TRUE.beta_c - 1) > 0.3 for b in betas)
+    assert flow_ideal["parameters"]["beta_c"] == ids.SEED["beta_c"]  # then the seed's 8e8 Pa is kept
+
+
+def test_friction_levels_ideal_within_5_percent(friction_ideal):
+    for name in ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg", "v_stribeck"):
+        assert friction_ideal["parameters"][name] == pytest.approx(getattr(TRUE, name), rel=0.05), name
+
+
+# ---------------------------------------------------------------- identify, then control
+
+
+def test_ct_with_identified_parameters_tracks_like_the_true_model(tmp_path, deadzone_ideal, flow_ideal,
+                                                                   friction_ideal):
+    """CT (Trajectory 1, ideal I/O, 10 s) with the identified set in its model against CT with
+    the true model.  The seed's CT simulation (joints 0.23 mm RMSE) is out of reach of both
+    (the plant's stiction, README); the identified run must stay within 10 % of the true one."""
+    path = tmp_path / "identified.toml"
+    for result in (deadzone_ideal, flow_ideal, friction_ideal):
+        ids.write_parameters(path, result, "test")
+    config = ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml"
+    common = ["run.duration=10.0", f"run.log_dir={tmp_path}"]
+    logs = []
+    for overrides in ([], ids.parameter_overrides(path)):
+        lines = []
+        assert run(config, [*common, *overrides], quiet=True, out=lines.append).ok
+        logs.append(next(line[5:] for line in lines if line.startswith("log: ")))
+    true_rmse, ident_rmse = (metrics_from_log(log)["joint_rmse_m"] for log in logs)
+    print(f"CT joint RMSE: true model {true_rmse * 1e3:.3f} mm, identified model {ident_rmse * 1e3:.3f} mm")
+    assert ident_rmse < 1.10 * true_rmse
