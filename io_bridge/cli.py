@@ -39,10 +39,14 @@ def _bench(args) -> int:
 
 
 def _run(args) -> int:
-    from io_bridge.config import ConfigError
+    from io_bridge.config import ConfigError, overlay_overrides
     from io_bridge.run import RunSetupError, run
 
-    overrides = list(args.set or [])
+    try:
+        overrides = [o for path in args.overlay or [] for o in overlay_overrides(path)] + list(args.set or [])
+    except ConfigError as exc:
+        print(f"hil run: {exc}", file=sys.stderr)
+        return 2
     for key, value in (("run.mode", args.mode), ("run.duration", args.duration), ("run.log_dir", args.log_dir)):
         if value is not None:
             overrides.append(f"{key}={json.dumps(value)}")
@@ -197,7 +201,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", choices=["lockstep", "realtime"])
     run.add_argument("--duration", type=float, help="simulated seconds")
     run.add_argument("--log-dir", help="directory of the MCAP log")
-    run.add_argument("--set", action="append", metavar="dotted.key=value", help="override a config value")
+    run.add_argument("--overlay", action="append", metavar="FILE.toml",
+                     help="a partial config whose values override the config's (e.g. identified parameters)")
+    run.add_argument("--set", action="append", metavar="dotted.key=value", help="override a config value (after --overlay)")
     run.add_argument("--quiet", action="store_true", help="no progress line")
     run.set_defaults(func=_run)
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import json
 import math
 import re
 import tomllib
@@ -501,6 +502,26 @@ def loads_config(text: str, overrides: Iterable[str] = (), known_parameters: Kno
     return validate_config(apply_overrides(raw, overrides), known_parameters, source=source, overrides=overrides)
 
 
+def overlay_overrides(path) -> list[str]:
+    """The ``dotted.key=value`` overrides that set every value of the TOML file at ``path``
+    (a partial config, e.g. the parameter file of ``hil identify stewart --write-parameters``);
+    ``hil run --overlay FILE`` applies them before any ``--set``."""
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError(f"{p}: cannot read the overlay: {e}") from None
+
+    def leaves(table: dict, prefix: str):
+        for key, value in table.items():
+            if isinstance(value, dict):
+                yield from leaves(value, f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}={toml_literal(value)}"
+
+    return list(leaves(doc, ""))
+
+
 def load_config(path, overrides: Iterable[str] = (), known_parameters: KnownParameters = None) -> RunConfig:
     """Read, override (``["run.duration=5", ...]``) and validate a TOML run configuration."""
     p = Path(path)
@@ -522,19 +543,19 @@ def iter_fields(table: Table = SCHEMA, prefix: str = ""):
             yield key, spec
 
 
-def _literal(v) -> str:
-    """A value as a TOML literal."""
+def toml_literal(v, exact: bool = True) -> str:
+    """A value as a TOML literal; floats in full (``repr``), or short (``%g``) for the docs."""
     if isinstance(v, str):
-        return f'"{v}"'
+        return json.dumps(v)
     if isinstance(v, bool):
         return str(v).lower()
     if isinstance(v, float):
-        t = f"{v:g}"
+        t = repr(float(v)) if exact else f"{v:g}"  # float(): numpy scalars too
         return t if any(c in t for c in ".einf") else t + ".0"
-    if isinstance(v, list):
-        return "[" + ", ".join(_literal(x) for x in v) + "]"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_literal(x, exact) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {_literal(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{k} = {toml_literal(x, exact)}" for k, x in v.items()) + "}"
     return str(v)
 
 
@@ -547,7 +568,7 @@ def _doc_default(f: Field) -> str:
         return "**required**"
     if f.default_doc:
         return f.default_doc
-    return f"`{_literal(f.default)}`"
+    return f"`{toml_literal(f.default, exact=False)}`"
 
 
 def _doc_allowed(f: Field) -> str:
@@ -576,7 +597,7 @@ def schema_markdown() -> str:
         lines += ["", f"### `[io]` settings for {title}", "",
                   "| key | ideal | microlabbox | unit | meaning |", "|---|---|---|---|---|"]
         for key, st in sensors.SETTINGS[kind].items():
-            vals = [f"`{_literal(sensors.PRESETS[kind][preset][key])}`" for preset in ("ideal", "microlabbox")]
+            vals = [f"`{toml_literal(sensors.PRESETS[kind][preset][key], exact=False)}`" for preset in ("ideal", "microlabbox")]
             lines.append(f"| `io.{key}` | {vals[0]} | {vals[1]} | {st.unit} | {_cell(st.doc)} |")
     return "\n".join(lines) + "\n"
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from controller_service.identification import stewart as ident
 from controller_service.models.params import FlowModel, StewartParams
+from io_bridge.config import toml_literal
 from io_bridge.logreader import read_run
 from io_bridge.run import run
 from io_bridge.sensors import make_io
@@ -194,18 +195,11 @@ IDENTIFY = {"deadzone": identify_deadzone, "flow": identify_flow, "friction": id
 # ---------------------------------------------------------------- output
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return repr(float(v)) if isinstance(v, float) else str(v)
-
-
 def write_parameters(path: str | Path, result: dict, note: str) -> None:
     """Write (or update) ``path``: the identified parameters as ``[plant.parameters]`` and as
-    the controller's model, ``[controller.parameters.model]`` (plus ``b_friction`` of
-    stewart-ct in ``[controller.parameters]`` from the friction experiment). An existing file
+    the controller's model, ``[controller.parameters.model]`` (plus, from the friction
+    experiment, stewart-ct's ``friction_compensation = "stribeck"`` and the seed's viscous
+    ``b_friction`` in ``[controller.parameters]``). An existing file
     of this kind keeps the parameters the new run does not identify, so the three
     experiments build one set."""
     path = Path(path)
@@ -213,30 +207,17 @@ def write_parameters(path: str | Path, result: dict, note: str) -> None:
     plant = dict(old.get("plant", {}).get("parameters", {}))
     controller = {k: v for k, v in old.get("controller", {}).get("parameters", {}).items() if k != "model"}
     plant.update(result["parameters"])
-    if "b_friction" in result:
+    if "b_friction" in result:  # the friction experiment: compensate the identified Stribeck curve
         controller["b_friction"] = result["b_friction"]
+        controller["friction_compensation"] = "stribeck"
     lines = [f"# Identified Stewart actuator parameters ({note}).",
-             "# Use as a plant.parameters override and as the stewart-ct model:",
-             "#   hil run CONFIG $(python -c 'from io_bridge.identify_stewart import parameter_overrides as p; "
-             f"print(\" \".join(\"--set \" + s for s in p(\"{path}\")))')", "", "[plant.parameters]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in plant.items()]
-    lines += ["", "[controller.parameters]"] + [f"{k} = {_toml_value(v)}" for k, v in controller.items()]
-    lines += ["", "[controller.parameters.model]"] + [f"{k} = {_toml_value(v)}" for k, v in plant.items()]
+             "# As the stewart-ct model (and the plant's values): hil run CONFIG --overlay THIS_FILE;",
+             "# delete [plant.parameters] to keep the plant's own.", "", "[plant.parameters]"]
+    lines += [f"{k} = {toml_literal(v)}" for k, v in plant.items()]
+    lines += ["", "[controller.parameters]"] + [f"{k} = {toml_literal(v)}" for k, v in controller.items()]
+    lines += ["", "[controller.parameters.model]"] + [f"{k} = {toml_literal(v)}" for k, v in plant.items()]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
-
-
-def parameter_overrides(path: str | Path, plant: bool = False) -> list[str]:
-    """``--set`` overrides from a parameter file: the controller's model table and
-    ``controller.parameters`` entries, and with ``plant`` also ``plant.parameters``."""
-    doc = tomllib.loads(Path(path).read_text())
-    params = doc.get("controller", {}).get("parameters", {})
-    model = params.get("model", {})
-    out = [f"controller.parameters.{k}={_toml_value(v)}" for k, v in params.items() if k != "model"]
-    out.append("controller.parameters.model={" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in model.items()) + "}")
-    if plant:
-        out += [f"plant.parameters.{k}={_toml_value(v)}" for k, v in doc.get("plant", {}).get("parameters", {}).items()]
-    return out
 
 
 def _fmt(v) -> str:

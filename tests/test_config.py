@@ -21,7 +21,8 @@ from io_bridge.config import (
     validate_config,
 )
 
-README = Path(__file__).resolve().parents[1] / "hil_configs" / "README.md"
+CONFIGS = Path(__file__).resolve().parents[1] / "hil_configs"
+README = CONFIGS / "README.md"
 
 MINIMAL = """
 name = "t"
@@ -288,3 +289,26 @@ def test_readme_documents_every_key_and_its_examples_load():
 
 def test_schema_tables_are_the_documented_ones():
     assert list(SCHEMA.fields) == ["name", "description", "plant", "io", "reference", "controller", "run", "zenoh"]
+
+
+def test_overlay_file_becomes_exact_overrides(tmp_path):
+    from io_bridge.config import load_config, overlay_overrides
+
+    path = tmp_path / "identified.toml"
+    path.write_text('[controller.parameters]\nfriction_compensation = "stribeck"\n'
+                    '[controller.parameters.model]\nzmd = 0.09974123456789\nc_slope = [1.5e-7, 2.7e-7, 4e-8, 9e-8]\n')
+    overrides = overlay_overrides(path)
+    cfg = load_config(CONFIGS / "stewart_ct_traj1_ideal.toml", overrides)
+    params = cfg.controller.parameters.to_dict()
+    assert params["friction_compensation"] == "stribeck"
+    assert params["model"]["zmd"] == 0.09974123456789  # not rounded on the way
+    assert params["model"]["c_slope"] == [1.5e-7, 2.7e-7, 4e-8, 9e-8]
+
+
+def test_hil_run_overlay_that_cannot_be_read_fails_cleanly(tmp_path, capsys):
+    from io_bridge.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controller.parameters\n")
+    assert main(["run", str(CONFIGS / "stewart_ct_traj1_ideal.toml"), "--overlay", str(bad)]) == 2
+    assert "cannot read the overlay" in capsys.readouterr().err

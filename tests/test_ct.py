@@ -367,9 +367,26 @@ def test_tracking_pose_is_the_converged_newton_pose():
 
 
 def test_unknown_or_bad_parameters_are_refused():
-    for bad in ({"kd": 500.0}, {"k_d": "x"}, {"lam": [1, 2]}, {"actuator_velocity": "true"}, {"u_hat_min": 0},
+    for bad in ({"kd": 500.0}, {"k_d": "x"}, {"lam": [1, 2]}, {"actuator_velocity": "true"}, {"friction_compensation": "lugre"}, {"u_hat_min": 0},
                 {"model": {"no_such": 1}}):
         with pytest.raises(ValueError):
             StewartCT(bad, Rig())
     ct = StewartCT({"k_d": [500.0] * 6, "model": {"payload_mass": 50.0}}, Rig())
     assert ct.model.payload_mass == 50.0
+
+
+def test_stribeck_compensation_is_the_models_friction_curve():
+    """friction_compensation = "stribeck": tau_d carries F_a(q_dot) of the model's Stribeck law
+    (S-6.3) in place of B q_dot; the difference of the two controllers' tau_d is exactly that."""
+    from controller_service.models.stewart_actuator import friction_force
+
+    p = StewartParams.defaults()
+    q_dot = np.array([0.02, -0.01, 0.004, -0.05, 0.0, 0.1])
+    m = measurement_at(3.0, p, leg_velocity=q_dot)
+    taus = []
+    for compensation in ("viscous", "stribeck"):
+        ct = StewartCT({"friction_compensation": compensation}, Rig())
+        ct.step(m)
+        taus.append(ct.last["tau_d"])
+    expected = friction_force(q_dot, p.replace(friction_model=1)) - 1500.0 * q_dot
+    np.testing.assert_allclose(taus[1] - taus[0], expected, rtol=1e-9, atol=1e-6)

@@ -19,7 +19,9 @@ from controller_service.controllers.stewart_openloop import StewartOpenLoop
 from controller_service.identification import stewart as ident
 from controller_service.models.params import StewartParams
 from io_bridge import identify_stewart as ids
+from io_bridge.config import overlay_overrides
 from io_bridge.logreader import metrics_from_log
+from io_bridge.metrics import SEED_TABLE_7_6, format_table
 from io_bridge.plant import PlantError, PlantFMU
 from io_bridge.run import run
 
@@ -186,21 +188,22 @@ def test_friction_levels_ideal_within_5_percent(friction_ideal):
 # ---------------------------------------------------------------- identify, then control
 
 
-def test_ct_with_identified_parameters_tracks_like_the_true_model(tmp_path, deadzone_ideal, flow_ideal,
-                                                                   friction_ideal):
-    """CT (Trajectory 1, ideal I/O, 10 s) with the identified set in its model against CT with
-    the true model.  The seed's CT simulation (joints 0.23 mm RMSE) is out of reach of both
-    (the plant's stiction, README); the identified run must stay within 10 % of the true one."""
+def test_ct_with_identified_parameters_tracks_at_least_as_well_as_the_seeds_ct_simulation(
+        tmp_path, deadzone_ideal, flow_ideal, friction_ideal):
+    """CT (Trajectory 1, ideal I/O, the seed's 20 s) with the identified set in its model,
+    compensating the identified Stribeck curve (``hil run --overlay FILE``), against the
+    seed's CT simulation column of Table 7.6 (translation, rotation, joints: RMSE and EMA)."""
     path = tmp_path / "identified.toml"
     for result in (deadzone_ideal, flow_ideal, friction_ideal):
         ids.write_parameters(path, result, "test")
-    config = ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml"
-    common = ["run.duration=10.0", f"run.log_dir={tmp_path}"]
-    logs = []
-    for overrides in ([], ids.parameter_overrides(path)):
-        lines = []
-        assert run(config, [*common, *overrides], quiet=True, out=lines.append).ok
-        logs.append(next(line[5:] for line in lines if line.startswith("log: ")))
-    true_rmse, ident_rmse = (metrics_from_log(log)["joint_rmse_m"] for log in logs)
-    print(f"CT joint RMSE: true model {true_rmse * 1e3:.3f} mm, identified model {ident_rmse * 1e3:.3f} mm")
-    assert ident_rmse < 1.10 * true_rmse
+    overlay = [o for o in overlay_overrides(path) if o.startswith("controller.")]  # the plant keeps its truth
+    assert 'controller.parameters.friction_compensation="stribeck"' in overlay
+    lines = []
+    assert run(ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml", [f'run.log_dir="{tmp_path}"', *overlay],
+               quiet=True, out=lines.append).ok
+    m = metrics_from_log(next(line[5:] for line in lines if line.startswith("log: ")))
+    (t_rmse, t_ema), (r_rmse, r_ema), (j_rmse, j_ema) = SEED_TABLE_7_6["CT, Trajectory 1, simulation"]
+    print(format_table("CT, identified model, Stribeck compensation", m))
+    assert m["translation_rmse_m"] * 1e3 <= t_rmse and m["translation_max_m"] * 1e3 <= t_ema
+    assert m["rotation_rmse_deg"] <= r_rmse and m["rotation_max_deg"] <= r_ema
+    assert m["joint_rmse_m"] * 1e3 <= j_rmse and m["joint_max_m"] * 1e3 <= j_ema

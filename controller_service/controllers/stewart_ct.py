@@ -9,7 +9,9 @@ the reference; it never reads the plant's ground truth:
                converges in one step); X_dot = J^-1 q_dot; J_dot (``StewartCT._kinematics``)
   errors       e = q - q_d, nu = q_d_dot - Lambda e, nu_dot = q_d_dd - Lambda (q_dot - q_d_dot),
                s = q_dot - nu                                                (S-5.15 .. S-5.20)
-  mechanical   tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s,  F_a_hat = B q_dot  (S-5.19)
+  mechanical   tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s,  F_a_hat = B q_dot  (S-5.19),
+               or with ``friction_compensation = "stribeck"`` the Stribeck curve of S-6.3 with
+               the model's levels (e.g. identified by ``hil identify stewart``)
                Mbar, Cbar, Gbar of the controller's own model (S-5.11 .. S-5.13), with J_dot
   hydraulic    F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d),  F_h = P1 A_1 - P2 A_2 (S-5.23)
   valve        u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min)                      (S-5.26)
@@ -49,7 +51,9 @@ controller's model. The controller never returns NaN.
 
 **Parameters** (``[controller.parameters]``; unknown names are an error): ``k_d`` [N s/m] =
 500, ``k_t`` [N/m] = 200, ``k_a`` [1/s] = 50, ``lam`` [1/s] = 300 (each a number, i.e. times
-identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500; ``l_c`` [V] = 0.05;
+identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500;
+``friction_compensation`` = "viscous" (the seed's B q_dot) or "stribeck" (the model's F_c_pos,
+F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot); ``l_c`` [V] = 0.05;
 ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
 ``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter`` = 10;
@@ -76,7 +80,8 @@ from math import sqrt
 import numpy as np
 
 from controller_service.controllers.base import FLAG_FK_FAILED, Command, Rig, StewartMeasurement, parameter
-from controller_service.models.params import FlowModel, StewartParams
+from controller_service.models.params import FlowModel, FrictionModel, StewartParams
+from controller_service.models.stewart_actuator import friction_force
 from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
 from controller_service.models.stewart_kinematics import forward_kinematics, jacobian_dot, leg_kinematics
 
@@ -105,8 +110,8 @@ class StewartCT:
 
     kind = "stewart"
 
-    PARAMETERS = ("k_d", "k_t", "k_a", "lam", "b_friction", "l_c", "u_limit", "u_hat_min", "tau_d_dot_cutoff",
-                  "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model")
+    PARAMETERS = ("k_d", "k_t", "k_a", "lam", "b_friction", "friction_compensation", "l_c", "u_limit", "u_hat_min",
+                  "tau_d_dot_cutoff", "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model")
 
     def __init__(self, parameters: dict, rig: Rig):
         unknown = sorted(set(parameters) - set(self.PARAMETERS))
@@ -135,10 +140,16 @@ class StewartCT:
             raise ValueError(f"controller.parameters.actuator_velocity must be 'measured' or 'reference', "
                              f"got {velocity!r}")
         self._reference_velocity = velocity == "reference"
+        compensation = parameters.get("friction_compensation", "viscous")
+        if compensation not in ("viscous", "stribeck"):
+            raise ValueError(f"controller.parameters.friction_compensation must be 'viscous' or 'stribeck', "
+                             f"got {compensation!r}")
+        self._stribeck = compensation == "stribeck"
         model = parameters.get("model", {})
         if not isinstance(model, dict):
             raise ValueError("controller.parameters.model must be a table of model parameter overrides")
         self.model = p = StewartParams.defaults(**model)
+        self._friction_model = p.replace(friction_model=FrictionModel.STRIBECK)
         self.dt = rig.period
         self._inv_dt = 1.0 / self.dt
         self._safe_volts = np.zeros(6)
@@ -280,7 +291,11 @@ class StewartCT:
         nu = qd_d - self.lam * (q - m.ref_leg)  # e = q - q_d
         nu_dot = m.ref_leg_accel - self.lam * (q_dot - qd_d)
         s = q_dot - nu
-        tau_d = self.inverse_dynamics(X, X_dot, J, Ji, J_dot, nu_dot, nu) + self.b_friction * q_dot - self.k_d * s
+        if self._stribeck:  # the model's steady Stribeck curve (S-6.3)
+            f_a = friction_force(q_dot, self._friction_model)
+        else:
+            f_a = self.b_friction * q_dot
+        tau_d = self.inverse_dynamics(X, X_dot, J, Ji, J_dot, nu_dot, nu) + f_a - self.k_d * s
 
         # From here on per leg, in plain Python floats: for six numbers that is several times
         # faster than numpy's per-call overhead.
