@@ -131,6 +131,16 @@ def flow_ideal():
 
 
 @pytest.fixture(scope="module")
+def flow_microlabbox():
+    return ids.identify_flow(experiment("flow", "microlabbox", FLOW_SHORT))
+
+
+@pytest.fixture(scope="module")
+def friction_microlabbox():
+    return ids.identify_friction(experiment("friction", "microlabbox", FRICTION_SHORT))
+
+
+@pytest.fixture(scope="module")
 def friction_ideal():
     return ids.identify_friction(experiment("friction", "ideal", FRICTION_SHORT))
 
@@ -167,8 +177,22 @@ def test_velocity_law_recovers_the_flow_coefficients(flow_ideal):
         np.testing.assert_allclose(fitted, true, rtol=0.02)
 
 
-def test_velocity_law_explains_the_flows_better_than_constants(flow_ideal):
-    for chamber, r in flow_ideal["residuals"].items():
+def test_velocity_law_microlabbox_within_stated_bound(flow_microlabbox):
+    """MicroLabBox I/O: c_i(|x_d|) within 3 % of the FMU's law (measured on this 8 s run: 0.3,
+    0.9, 1.1 and 2.2 % for c1..c4; the ADC, noise and filters of the pressures and positions)."""
+    for i, law in enumerate(flow_microlabbox["velocity_law"]):
+        speeds = np.linspace(0.0, law["v_max"], 50)
+        true = TRUE.c_slope[i] * np.minimum(speeds, TRUE.c_vsat[i]) + TRUE.c_zero[i]
+        fitted = law["slope"] * np.minimum(speeds, law["v_sat"]) + law["c0"]
+        np.testing.assert_allclose(fitted, true, rtol=0.03)
+
+
+@pytest.mark.parametrize("preset", ["ideal", "microlabbox"])
+def test_velocity_law_explains_the_flows_better_than_constants(preset, flow_ideal, flow_microlabbox):
+    result = flow_ideal if preset == "ideal" else flow_microlabbox
+    for chamber, r in result["residuals"].items():
+        print(f"{preset}, {chamber}: rms flow residual, constant c_i {r['constant'] * 1e6:.3f} cm^3/s, "
+              f"velocity law {r['velocity_law'] * 1e6:.3f} cm^3/s")
         assert r["velocity_law"] < 0.5 * r["constant"], chamber
 
 
@@ -183,6 +207,18 @@ def test_least_squares_beta_is_ill_posed_on_the_velocity_dependent_plant(flow_id
 def test_friction_levels_ideal_within_5_percent(friction_ideal):
     for name in ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg", "v_stribeck"):
         assert friction_ideal["parameters"][name] == pytest.approx(getattr(TRUE, name), rel=0.05), name
+
+
+def test_friction_levels_microlabbox_within_the_pressure_offset_bound(friction_microlabbox):
+    """MicroLabBox I/O: every level within 5 % plus the force the pressure-sensor offsets can
+    fake, 0.5 bar (A_1 + A_2) = 36 N (measured: +18, +16, -18, -23 N, one common force offset);
+    the Stribeck speed, which no offset moves, within 5 %."""
+    offset = 0.5e5 * (TRUE.A_1 + TRUE.A_2)
+    for name in ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg"):
+        got, true = friction_microlabbox["parameters"][name], getattr(TRUE, name)
+        print(f"{name}: identified {got:.1f} N, true {true:.1f} N")
+        assert abs(got - true) < 0.05 * true + offset, name
+    assert friction_microlabbox["parameters"]["v_stribeck"] == pytest.approx(TRUE.v_stribeck, rel=0.05)
 
 
 # ---------------------------------------------------------------- identify, then control
