@@ -9,6 +9,7 @@ experiments are the configs in hil_configs/stewart_ident_*.toml.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -243,3 +244,18 @@ def test_ct_with_identified_parameters_tracks_at_least_as_well_as_the_seeds_ct_s
     assert m["translation_rmse_m"] * 1e3 <= t_rmse and m["translation_max_m"] * 1e3 <= t_ema
     assert m["rotation_rmse_deg"] <= r_rmse and m["rotation_max_deg"] <= r_ema
     assert m["joint_rmse_m"] * 1e3 <= j_rmse and m["joint_max_m"] * 1e3 <= j_ema
+
+
+def test_hil_identify_stewart_writes_json_and_a_parameter_overlay(tmp_path, capsys):
+    from io_bridge.cli import main
+
+    out, params = tmp_path / "flow.json", tmp_path / "identified.toml"
+    assert main(["identify", "stewart", "--experiment", "flow", "--preset", "ideal", "--duration", "4",
+                 "--json", str(out), "--write-parameters", str(params)]) == 0
+    printed = capsys.readouterr().out
+    assert "c_slope" in printed or "c1" in printed
+    doc = json.loads(out.read_text())
+    assert doc["experiment"] == "flow" and doc["preset"] == "ideal"
+    overlay = overlay_overrides(params)
+    assert any(o.startswith("controller.parameters.model.c_slope=") for o in overlay)
+    assert any(o.startswith("plant.parameters.c_slope=") for o in overlay)
