@@ -684,3 +684,12 @@ def test_run_into_end_stop_stays_finite_and_is_flagged():
     assert L_max_seen < P.l_max + 0.002
     assert out["end_stop"].all()  # pressed against the stop at the end, P1 near supply
     np.testing.assert_allclose(s[12:18], P.P_s, rtol=0.05)
+
+
+def test_enumeration_parameters_take_item_names_as_the_fmu_does():
+    from controller_service.models.params import FrictionModel
+
+    assert StewartParams.defaults(friction_model="coulomb").friction_model == FrictionModel.COULOMB
+    assert StewartParams.defaults(friction_model=3).friction_model == FrictionModel.VISCOUS
+    with pytest.raises(ValueError, match="1=stribeck, 2=coulomb, 3=viscous"):
+        StewartParams.defaults(friction_model="lugre")

@@ -88,8 +88,10 @@ def _coerce(entry: Mapping[str, Any], value: Any) -> Any:
     if kind == "Enumeration":
         cls = _ENUMS[entry["enum"]]
         try:
+            if isinstance(value, str):  # an item name, as the FMU accepts it
+                return cls[value.upper()]
             return cls(int(value))
-        except (ValueError, TypeError):
+        except (ValueError, TypeError, KeyError):
             allowed = ", ".join(f"{m.value}={m.name.lower()}" for m in cls)
             raise ValueError(f"parameter {name!r} must be one of {allowed}; got {value!r}") from None
     if kind == "Integer":
