@@ -160,7 +160,7 @@ def test_dead_zone_microlabbox_within_stated_bound(deadzone_microlabbox):
 def test_least_squares_recovers_constant_coefficients_and_beta():
     """On a plant with constant coefficients (flow_model = constant) the Sohl-Bobrow least
     squares of S-6.5 .. S-6.10 recovers c1..c4 within 2 % and beta_c, well conditioned."""
-    e = experiment("flow", "ideal", [*FLOW_SHORT, "plant.parameters.flow_model=2"])
+    e = experiment("flow", "ideal", [*FLOW_SHORT, 'plant.parameters.flow_model="constant"'])
     data = ident.flow_data(e.x, e.p1, e.p2, e.u, e.dt, e.p, TRUE.zmd, TRUE.zme)
     (ls1, ls2) = ident.flow_least_squares(data, e.p)
     np.testing.assert_allclose([*ls1.c, *ls2.c], TRUE.c_const, rtol=0.02)
