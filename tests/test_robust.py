@@ -170,3 +170,12 @@ def test_table_a5_reproduced_at_one_sigma():
     np.testing.assert_allclose(b.upper, table_hi, atol=2.5e-4)
     b3 = eta_bounds(N, seed=0, n_sigma=3.0)  # the default, 3 sigma: wider than the table
     assert np.all(b3.lower <= table_lo + 1e-12) and np.all(b3.upper >= table_hi - 1e-12)
+
+
+def test_the_decay_rate_is_limited_by_eps_not_by_the_method(bounds):
+    """alpha = 5 needs a condition number of X near 25, beyond the 1/eps = 20 that X >= eps I
+    with eps = 0.05 allows: refused there, certified with eps = 1e-4."""
+    with pytest.raises(DesignInfeasible, match="a smaller eps may help"):
+        design("hinf-decay", bounds.vertices, alpha=5.0)
+    r = design("hinf-decay", bounds.vertices, alpha=5.0, eps=1e-4)
+    assert r.certificate["ok"] and max(r.certificate["spectral_abscissa"]) <= -5.0

@@ -205,7 +205,9 @@ def design(method: str, vertices=None, *, alpha: float | None = None, rho: float
         gamma_star = float(g.value)
         gamma = gamma_factor * gamma_star
         _solve(cp.Problem(cp.Minimize(t), [X >> eps * np.eye(4), gbound] + lmis(gamma)),
-               solver, f"{method} {_w(weights)} step 2 (gamma = {gamma_factor} gamma* = {gamma:.4g})")
+               solver, f"{method} {_w(weights)} step 2 (gamma = {gamma_factor} gamma* = {gamma:.4g}; X >= eps I caps "
+                       f"the condition number of X at 1/eps, and a decay rate alpha needs about alpha^2: "
+                       f"a smaller eps may help)")
     Xv = 0.5 * (X.value + X.value.T)
     K = np.linalg.solve(Xv, G.value.T).T  # K = G X^-1 (X symmetric)
     solve_time = time.perf_counter() - t0
