@@ -176,7 +176,26 @@ def _design(args) -> int:
         out["monte_carlo_time_s"] = mc_time
         Path(args.json).write_text(json.dumps(out, indent=2))
         print(f"wrote {args.json}")
+    if args.write_overlay:
+        _write_design_overlay(args, r)
     return 0 if c["ok"] else 1
+
+
+def _write_design_overlay(args, r) -> None:
+    """``--write-overlay FILE``: K and (from an identification file) the model for arm-robust,
+    as a partial config for ``hil run CONFIG --overlay FILE``."""
+    from io_bridge.config import toml_literal
+    from io_bridge.identify_arm import arm_model
+
+    weights = " ".join(f"{k}={v:g}" for k, v in r.weights.items())
+    lines = [f"# hil design arm --method {r.method} ({weights}) over {args.identification}",
+             "# for arm-robust: hil run hil_configs/arm_*.toml --overlay THIS_FILE", "",
+             "[controller.parameters]", f"K = {toml_literal(r.K.tolist())}"]
+    if args.identification != "seed":
+        model = arm_model(json.loads(Path(args.identification).read_text()))
+        lines += ["", "[controller.parameters.model]"] + [f"{k} = {toml_literal(v)}" for k, v in model.items()]
+    Path(args.write_overlay).write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.write_overlay}")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -266,6 +285,8 @@ def parser() -> argparse.ArgumentParser:
     design.add_argument("--samples", type=int, default=100_000, help="Monte Carlo samples of eta")
     design.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
     design.add_argument("--json", metavar="OUT", help="write K, gamma, weights, certificate as JSON")
+    design.add_argument("--write-overlay", metavar="FILE.toml",
+                        help="write K and the identified model for arm-robust, for hil run --overlay")
     design.set_defaults(func=_design)
     return p
 

@@ -71,6 +71,14 @@ def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1, **options) -> d
     return doc
 
 
+def arm_model(doc: dict) -> dict:
+    """The identified parameters of a ``hil identify arm --json`` document as ArmParams
+    overrides (arm-robust's ``model``)."""
+    value = {name: doc[name]["value"] for name in PARAMETERS}
+    return {"m1": value["m1"], "m2": value["m2"], "c_coulomb": [value["c1"], value["c2"]],
+            "v_viscous": [value["v1"], value["v2"]]}
+
+
 def format_table(doc: dict) -> str:
     """The seed's Tables A-3, A-4 side by side with ours (run 0) and the FMU's true values."""
     scatter = doc["runs"] > 1

@@ -26,7 +26,7 @@ from controller_service.robust.lmi import closed_loop
 from controller_service.trajectories import arm_excitation
 from io_bridge.cli import DEFAULT_IDENTIFICATION, main
 from io_bridge.compare import compare
-from io_bridge.identify_arm import estimate_from_log, identify
+from io_bridge.identify_arm import arm_model, estimate_from_log, identify
 from io_bridge.logreader import metrics_from_log, read_run
 from io_bridge.run import run
 
@@ -183,11 +183,25 @@ def test_shipped_configs_carry_the_bundled_identification_and_a_fresh_design():
             cfg = tomllib.loads((CONFIGS / f"arm_{method.replace('-', '_')}_{reference}.toml").read_text())
             params = cfg["controller"]["parameters"]
             np.testing.assert_allclose(params["K"], r.K, rtol=2e-3, atol=2e-3 * np.abs(r.K).max())
-            model = params["model"]
-            got = [model["m1"], model["m2"], model["c_coulomb"][0], model["v_viscous"][0],
-                   model["c_coulomb"][1], model["v_viscous"][1]]
-            want = [ident[n]["value"] for n in ("m1", "m2", "c1", "v1", "c2", "v2")]
-            np.testing.assert_allclose(got, want, rtol=1e-5)
+            for name, want in arm_model(ident).items():
+                np.testing.assert_allclose(params["model"][name], want, rtol=1e-5)
+
+
+def test_design_overlay_runs_arm_robust_with_the_designed_gain(tmp_path):
+    """identify -> design -> run without copying numbers: --write-overlay then --overlay."""
+    overlay = tmp_path / "design.toml"
+    assert main(["design", "arm", "--method", "hinf-decay", "--rho", "0.03", "--eps", "0.01", "--samples", "20000",
+                 "--write-overlay", str(overlay)]) == 0
+    doc = tomllib.loads(overlay.read_text())
+    bounds = eta_bounds(20_000, 0, **identified_masses(DEFAULT_IDENTIFICATION))
+    np.testing.assert_allclose(doc["controller"]["parameters"]["K"],
+                               design("hinf-decay", bounds.vertices, rho=0.03, eps=0.01).K, rtol=1e-9)
+    assert doc["controller"]["parameters"]["model"] == arm_model(json.loads(DEFAULT_IDENTIFICATION.read_text()))
+    assert main(["run", str(CONFIGS / "arm_polytopic_quintic.toml"), "--overlay", str(overlay), "--duration", "3",
+                 "--log-dir", str(tmp_path), "--quiet"]) == 0
+    (log,) = tmp_path.glob("*.mcap")
+    config = read_run(log, topics=("/sensors",)).config
+    np.testing.assert_allclose(config["controller"]["parameters"]["K"], doc["controller"]["parameters"]["K"])
 
 
 def test_default_weights_are_too_soft_for_the_friction_but_certified():
