@@ -158,14 +158,14 @@ def bench_runtime(duration: float = 60.0) -> dict:
     figures: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        lock = run(config, ["run.duration=10.0", f'run.log_dir="{tmp}"'], quiet=True, out=lambda *_: None)
+        lock = run(config, ["run.duration=10.0", f'run.log_dir="{tmp}"'], quiet=True, out=None)
         figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
-        mcap = sorted(tmp.glob("*.mcap"))[-1]
+        mcap = lock.log
         figures["mcap_kB_per_sim_s"] = mcap.stat().st_size / 1e3 / (lock.ticks * 1e-3)
         base = _in_process_run(config, ["run.duration=10.0"], tmp)
         figures["lockstep_in_process_x_realtime"] = base.ticks * 1e-3 / base.wall_time
         rt = run(config, ["run.mode=\"realtime\"", f"run.duration={duration}", f'run.log_dir="{tmp}"'], quiet=True,
-                 out=lambda *_: None)
+                 out=None)
     figures["realtime_jitter_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["jitter"]).items()}
     figures["realtime_latency_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["latency"]).items()}
     figures["realtime_late_fraction"] = rt.counters["late_commands"] / max(rt.ticks, 1)
@@ -219,10 +219,10 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     figures: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        lock = run(config, [f"run.duration={float(duration)}", f'run.log_dir="{tmp}"'], quiet=True, out=lambda *_: None)
+        lock = run(config, [f"run.duration={float(duration)}", f'run.log_dir="{tmp}"'], quiet=True, out=None)
         if not lock.ok:
             raise RuntimeError(f"the CT run did not complete: {lock.status}, {lock.reason}")
-        log = read_run_log(sorted(tmp.glob("*.mcap"))[-1], topics=["/sensors"])
+        log = read_run_log(lock.log, topics=["/sensors"])
     figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
     figures["compute_in_process_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
     # the logged messages are decoded with the log's own schema: re-parse them as the wire type

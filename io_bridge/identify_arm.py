@@ -19,6 +19,7 @@ from controller_service.identification import arm as arm_id
 from controller_service.identification.arm import PARAMETERS, SEED_ESTIMATE, ArmEstimate
 from controller_service.models.params import ArmParams
 from io_bridge.logreader import read_run
+from io_bridge.rig import model_params
 from io_bridge.run import run
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.toml"
@@ -38,8 +39,7 @@ def estimate_from_log(path, **options) -> tuple[ArmEstimate, np.ndarray]:
     if n < 1000 or not np.array_equal(sensors["seq"][:n], command["seq"][:n]):
         raise ValueError(f"{path}: needs an unbroken run of at least 1000 ticks with one command per tick")
     gain = json.loads(data.log.metadata["io"]["json"])["settings"]["amplifier_gain"]  # N m per V
-    params = ArmParams.defaults(**{k: v for k, v in data.config["plant"]["parameters"].items()
-                                   if k in ArmParams.__dataclass_fields__})
+    params = model_params(ArmParams, data.config["plant"]["parameters"])
     estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n],
                                gain * command["voltage"][:n], params, **options)
     return estimate, arm_id.true_values(params)
@@ -51,7 +51,7 @@ def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1, **options) -> d
     estimates, logs = [], []
     truth = None
     for seed in range(runs):
-        result = run(config, [*overrides, f"io.seed={seed}"], quiet=True, out=lambda *_: None)
+        result = run(config, [*overrides, f"io.seed={seed}"], quiet=True, out=None)
         if not result.ok:
             raise RuntimeError(f"identification run {seed} did not complete: {result.reason} (log {result.log})")
         estimate, truth = estimate_from_log(result.log, **options)

@@ -33,6 +33,7 @@ from controller_service.identification import stewart as ident
 from controller_service.models.params import FlowModel, StewartParams
 from io_bridge.config import toml_literal
 from io_bridge.logreader import read_run
+from io_bridge.rig import model_params
 from io_bridge.run import run
 from io_bridge.sensors import make_io
 from io_bridge.signals import butter1
@@ -59,10 +60,8 @@ class Experiment:
 
     def __init__(self, log_path: Path, leg: int):
         data = read_run(log_path, topics=("/sensors", "/command"))
-        self.log_path = Path(log_path)
         self.config = data.config
-        plant_parameters = self.config["plant"]["parameters"]
-        self.truth = StewartParams.defaults(**plant_parameters)  # the FMU's values: printed, never used
+        self.truth = model_params(StewartParams, self.config["plant"]["parameters"])  # printed, never used
         self.dt = self.config["run"]["period"]
         io = {k: v for k, v in self.config["io"].items() if k != "seed"}
         sensors = data.log.arrays("/sensors", ["time", "leg_length", "p1", "p2"])
@@ -87,11 +86,10 @@ def run_experiment(experiment: str, leg: int = 1, preset: str = "microlabbox", d
     """Run one experiment through the bridge (as ``hil run``) and return its log path."""
     overrides = [f"io.preset={preset}", f"plant.parameters.test_bench_leg={leg}", f"controller.parameters.leg={leg}",
                  *([f"run.duration={duration}"] if duration else []), *overrides]
-    lines: list[str] = []
-    result = run(CONFIG_DIR / f"stewart_ident_{experiment}.toml", overrides, quiet=True, out=lines.append)
+    result = run(CONFIG_DIR / f"stewart_ident_{experiment}.toml", overrides, quiet=True, out=None)
     if not result.ok:
         raise RuntimeError(f"the {experiment} run did not complete: {result.reason}")
-    return Path(next(line[5:] for line in lines if line.startswith("log: ")))
+    return result.log
 
 
 # ---------------------------------------------------------------- the three identifications

@@ -57,7 +57,7 @@ def read_run(path: str | Path, topics=("/truth", "/sensors", "/command", "/timin
 
 def metrics_of(run: RunData) -> dict[str, float]:
     if len(run.time) == 0:
-        raise ValueError("the log holds no complete tick: no metrics")
+        raise ValueError("the log holds no complete tick")
     if run.kind == "stewart":
         return stewart_metrics(run.time, run.truth["pose"], run.reference["pose"], run.truth["leg_length"],
                                run.reference["leg"], run.duration, command=run.truth["valve_voltage"])

@@ -22,8 +22,9 @@ from io_bridge.sensors import make_io
 TRAJECTORIES = {"trajectory1": TRAJECTORY_1, "trajectory2": TRAJECTORY_2}
 
 
-def _model_params(cls, plant_parameters: dict):
-    """The plant's own parameters as the Python model sees them (for the reference geometry)."""
+def model_params(cls, plant_parameters: dict):
+    """The plant's own parameters as the Python model ``cls`` sees them: its ``plant.parameters``
+    over the defaults (element names such as ``c_const[1]`` are left to the FMU)."""
     names = {f.name for f in dataclasses.fields(cls)}
     return cls.defaults(**{k: v for k, v in plant_parameters.items() if k in names})
 
@@ -38,7 +39,7 @@ class _Rig:
 
     def __init__(self, config):
         run = config.run
-        self.params = _model_params(self.params_type, dict(config.plant.parameters))
+        self.params = model_params(self.params_type, dict(config.plant.parameters))
         self.io = make_io(self.kind, config.io_settings(), params=self.params, seed=config.io.seed, dt=run.period)
         self.times = np.arange(int(round(run.duration / run.period)) + 1) * run.period  # s, one per tick
 

@@ -81,7 +81,9 @@ def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
 def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
         command=controller_command) -> RunResult:
     """One run; ``command(config, rig, run_id, endpoint)`` gives the controller's command
-    line (any process that speaks the wire protocol will do)."""
+    line (any process that speaks the wire protocol will do).  ``out`` receives the report
+    (metrics read back from the log, timing, log path); ``out=None``: no report, the log is
+    not read back."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
     try:  # the controller's own parameter checks, before its process starts
@@ -122,7 +124,8 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
         else:
             log.close(result.status, reason=result.reason, **result.counters)
     result.log = log_path
-    _report(result, log_path, config, out)
+    if out is not None:
+        _report(result, log_path, config, out)
     return result
 
 

@@ -75,7 +75,7 @@ def safe_metrics(run: RunData) -> tuple[dict[str, float] | None, str]:
     try:
         m = metrics_of(run)
     except ValueError as exc:
-        return None, f"No metrics: {str(exc).removesuffix(': no metrics')}."
+        return None, f"No metrics: {exc}."
     return m, format_table(label_of(run), m)
 
 

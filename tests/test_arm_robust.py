@@ -140,7 +140,7 @@ def test_hil_identify_arm_json(tmp_path):
 
 def test_identify_refuses_a_realtime_log(tmp_path):
     result = run(CONFIGS / "arm_identification.toml", ['run.mode="realtime"', "run.duration=1.5",
-                                                       f'run.log_dir="{tmp_path}"'], quiet=True, out=lambda *_: None)
+                                                       f'run.log_dir="{tmp_path}"'], quiet=True, out=None)
     with pytest.raises(ValueError, match="lockstep"):
         estimate_from_log(result.log)
 
@@ -152,7 +152,7 @@ def test_arm_robust_with_the_true_model_gives_the_designed_error_dynamics():
     """tau = M (theta_d_dd - u) + n with u = -K x makes e_dd = u exactly (A-49 .. A-53)."""
     p = ArmParams.defaults()
     K = np.array([[5.0, 0.3, 9.0, 0.1], [0.2, 4.0, 0.4, 8.0]])
-    ctrl = ArmRobust({"K": K.tolist(), "friction_speed": p.w_stick}, Rig(io={"amplifier_gain": 2.0}))
+    ctrl = ArmRobust({"K": K.tolist()}, Rig(io={"amplifier_gain": 2.0}))
     rng = np.random.default_rng(4)
     for _ in range(20):
         th, w, thd, wd, ad = rng.normal(size=(5, 2))
@@ -168,7 +168,8 @@ def test_arm_robust_with_the_true_model_gives_the_designed_error_dynamics():
 def test_arm_robust_rejects_bad_parameters():
     rig = Rig(io={"amplifier_gain": 2.0})
     for bad, match in (({}, "K is required"), ({"K": [[1, 2], [3, 4]]}, "2 x 4"), ({"K": [[1, 2, 3, "x"]] * 2}, "2 x 4"),
-                       ({"K": [[1, 0, 1, 0]] * 2, "friction_speed": 0}, "friction_speed")):
+                       ({"K": [[1, 0, 1, 0]] * 2, "model": {"w_stick": 0}}, "w_stick"),
+                       ({"K": [[1, 0, 1, 0]] * 2, "friction_speed": 0.02}, "unknown parameter")):
         with pytest.raises(ValueError, match=match):
             ArmRobust(bad, rig)
 

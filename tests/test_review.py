@@ -53,7 +53,7 @@ def logs(tmp_path_factory):
     for kind, config in CONFIG_OF.items():
         folder = tmp_path_factory.mktemp(f"log_{kind}")
         result = run(CONFIGS / config, ["run.duration=2.0", f"run.log_dir={json.dumps(str(folder))}"], quiet=True,
-                     out=lambda *_: None)
+                     out=None)
         assert result.ok, result.reason
         (out[kind],) = folder.glob("*.mcap")
     return out

@@ -80,10 +80,10 @@ def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
     args = ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"]
     for preset in ("ideal", "microlabbox"):
         first = run(CONFIGS / "stewart_pi_traj1_ideal.toml", args + [f"io.preset={json.dumps(preset)}"], quiet=True,
-                    out=lambda *_: None)
+                    out=None)
         logs_before = set(tmp_path.glob("*.mcap"))
         second = run(CONFIGS / "stewart_pi_traj1_ideal.toml", args + [f"io.preset={json.dumps(preset)}"], quiet=True,
-                     out=lambda *_: None)
+                     out=None)
         assert first.ok and second.ok
         new = sorted(set(tmp_path.glob("*.mcap")) - logs_before)
         older = sorted(logs_before)[-1]
@@ -132,7 +132,7 @@ def test_malformed_command_values_are_rejected_or_clamped_and_counted(tmp_path):
 def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
     peer = TESTS / "raw_command_peer.py"
     result = run(CONFIGS / "stewart_pi_traj1_ideal.toml", ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"],
-                 quiet=True, out=lambda *_: None,
+                 quiet=True, out=None,
                  command=lambda config, rig, run_id, endpoint: [sys.executable, str(peer), run_id, endpoint])
     assert result.ok
     assert result.counters["rejected_commands"] == 1000 // 25

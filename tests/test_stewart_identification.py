@@ -235,10 +235,10 @@ def test_ct_with_identified_parameters_tracks_at_least_as_well_as_the_seeds_ct_s
         ids.write_parameters(path, result, "test")
     overlay = [o for o in overlay_overrides(path) if o.startswith("controller.")]  # the plant keeps its truth
     assert 'controller.parameters.friction_compensation="stribeck"' in overlay
-    lines = []
-    assert run(ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml", [f'run.log_dir="{tmp_path}"', *overlay],
-               quiet=True, out=lines.append).ok
-    m = metrics_from_log(next(line[5:] for line in lines if line.startswith("log: ")))
+    result = run(ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml", [f'run.log_dir="{tmp_path}"', *overlay],
+                 quiet=True, out=None)
+    assert result.ok
+    m = metrics_from_log(result.log)
     (t_rmse, t_ema), (r_rmse, r_ema), (j_rmse, j_ema) = SEED_TABLE_7_6["CT, Trajectory 1, simulation"]
     print(format_table("CT, identified model, Stribeck compensation", m))
     assert m["translation_rmse_m"] * 1e3 <= t_rmse and m["translation_max_m"] * 1e3 <= t_ema

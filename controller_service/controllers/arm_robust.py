@@ -10,16 +10,17 @@ is a computed-torque PD.  ``model``: the controller's model parameters (ArmParam
 e.g. the identified ``{m1 = ..., m2 = ..., c_coulomb = [...], v_viscous = [...]}``).
 
 n_hat = v + g + f_hat: Coriolis, gravity and friction of the model at the measured angles and
-velocities; the Coulomb term uses c_i tanh(omega_i / friction_speed) [rad/s] of the measured
-(noisy) velocity.  Sent as amplifier volts tau / gain, saturated at +-10 V.
+velocities (:func:`controller_service.models.arm.inverse_dynamics`); the Coulomb term is the
+model's c_i tanh(omega_i / w_stick) of the measured (noisy) velocity, w_stick = 0.02 rad/s
+unless ``model`` says otherwise (0.05 leaves the slow designs short of settling in 30 s).  Sent as amplifier volts tau / gain, saturated at +-10 V.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from controller_service.controllers.base import ArmMeasurement, Command, Rig, parameter
-from controller_service.models.arm import friction_torque, gravity_terms, mass_matrix, velocity_terms
+from controller_service.controllers.base import ArmMeasurement, Command, Rig
+from controller_service.models.arm import inverse_dynamics
 from controller_service.models.params import ArmParams
 
 
@@ -38,13 +39,15 @@ class ArmRobust:
     kind = "arm"
 
     def __init__(self, parameters: dict, rig: Rig):
+        unknown = sorted(set(parameters) - {"K", "model"})
+        if unknown:
+            raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of arm-robust; known: K, model")
         if "K" not in parameters:
             raise ValueError("controller.parameters.K is required (2 x 4, e.g. from `hil design arm --json`)")
         self.K = gain_matrix(parameters["K"])
-        self.friction_speed = parameter(parameters, "friction_speed", 0.02)  # rad/s
-        if self.friction_speed <= 0:
-            raise ValueError("controller.parameters.friction_speed must be > 0 [rad/s]")
-        self.model = ArmParams.defaults(**parameters.get("model", {}), w_stick=self.friction_speed)
+        self.model = ArmParams.defaults(**parameters.get("model", {}))
+        if not self.model.w_stick > 0:
+            raise ValueError("controller.parameters.model.w_stick must be > 0 [rad/s]")
         self.gain = rig.amplifier_gain
 
     def reset(self) -> None:
@@ -53,7 +56,5 @@ class ArmRobust:
     def step(self, m: ArmMeasurement) -> Command:
         x = np.concatenate([m.ref_theta - m.theta, m.ref_omega - m.omega])
         u = -self.K @ x
-        n_hat = (velocity_terms(m.theta, m.omega, self.model) + gravity_terms(m.theta, self.model)
-                 + friction_torque(m.omega, self.model))
-        tau = mass_matrix(m.theta, self.model) @ (m.ref_alpha - u) + n_hat
+        tau = inverse_dynamics(m.theta, m.omega, m.ref_alpha - u, self.model)
         return Command(np.clip(tau / self.gain, -10.0, 10.0))
