@@ -39,8 +39,6 @@ import cvxpy as cp
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .uncertainty import eta_bounds
-
 __all__ = ["DesignInfeasible", "DesignResult", "METHODS", "certify", "closed_loop", "design",
            "error_dynamics", "hinf_norm"]
 
@@ -150,11 +148,11 @@ def _solve(prob: cp.Problem, solver: str, what: str):
 DEFAULT_ALPHA = {"polytopic": 0.0, "hinf-polytopic": 0.0, "hinf-decay": 0.4}  # 1/s
 
 
-def design(method: str, vertices=None, *, alpha: float | None = None, rho: float = 1.0,
+def design(method: str, vertices, *, alpha: float | None = None, rho: float = 1.0,
            eps: float = 0.05, gamma_factor: float = 1.2, margin: float = 1e-6,
-           samples: int = 20_000, seed: int = 0, solver: str = "CLARABEL") -> DesignResult:
-    """Solve one design over the eta polytope ``vertices`` (n, 2, 2); default: the vertices of
-    :func:`.uncertainty.eta_bounds` (``samples``, ``seed``).
+           solver: str = "CLARABEL") -> DesignResult:
+    """Solve one design over the eta polytope ``vertices`` (n, 2, 2), e.g. those of
+    :func:`.uncertainty.eta_bounds`.
 
     Weights: ``rho`` (control-effort output z = [x; rho u]), ``eps`` (X >= eps I in step 2 of
     the H-infinity designs; eps I <= X <= I and LMI <= -eps I in the polytopic design),
@@ -169,8 +167,6 @@ def design(method: str, vertices=None, *, alpha: float | None = None, rho: float
         raise ValueError("hinf-polytopic has no decay rate (use hinf-decay)")
     if rho <= 0 or eps <= 0 or gamma_factor < 1.0 or alpha < 0:
         raise ValueError("need rho > 0, eps > 0, gamma_factor >= 1, alpha >= 0")
-    if vertices is None:
-        vertices = eta_bounds(samples, seed).vertices
     V = np.asarray(vertices, float)
     t0 = time.perf_counter()
     X = cp.Variable((4, 4), symmetric=True)
