@@ -25,9 +25,9 @@ from io_bridge.run import run
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.toml"
 
 
-def estimate_from_log(path, **options) -> tuple[ArmEstimate, np.ndarray]:
-    """(estimate, the FMU's true PARAMETERS) of one excitation run's log; ``options`` go to
-    :func:`controller_service.identification.arm.identify`."""
+def estimate_from_log(path) -> tuple[ArmEstimate, np.ndarray]:
+    """(estimate, the FMU's true PARAMETERS) of one excitation run's log, by
+    :func:`controller_service.identification.arm.identify` with its defaults."""
     data = read_run(path, topics=("/sensors", "/command"))
     if data.kind != "arm":
         raise ValueError(f"{path} is not an arm run")
@@ -41,11 +41,11 @@ def estimate_from_log(path, **options) -> tuple[ArmEstimate, np.ndarray]:
     gain = json.loads(data.log.metadata["io"]["json"])["settings"]["amplifier_gain"]  # N m per V
     params = model_params(ArmParams, data.config["plant"]["parameters"])
     estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n],
-                               gain * command["voltage"][:n], params, **options)
+                               gain * command["voltage"][:n], params)
     return estimate, arm_id.true_values(params)
 
 
-def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1, **options) -> dict:
+def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1) -> dict:
     """Run the experiment ``runs`` times (io.seed = 0 .. runs-1) and identify each; returns the
     JSON document of ``hil identify arm --json`` (see :func:`format_table` for the fields)."""
     estimates, logs = [], []
@@ -54,7 +54,7 @@ def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1, **options) -> d
         result = run(config, [*overrides, f"io.seed={seed}"], quiet=True, out=None)
         if not result.ok:
             raise RuntimeError(f"identification run {seed} did not complete: {result.reason} (log {result.log})")
-        estimate, truth = estimate_from_log(result.log, **options)
+        estimate, truth = estimate_from_log(result.log)
         estimates.append(estimate)
         logs.append(str(result.log))
     values = np.array([e.value for e in estimates])
@@ -67,7 +67,7 @@ def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1, **options) -> d
             doc[name]["mean_over_runs"] = float(values[:, i].mean())
             doc[name]["scatter_percent"] = float(100 * values[:, i].std(ddof=1) / abs(values[:, i].mean()))
             doc[name]["mean_sigma_percent"] = float(np.mean([e.sigma_percent[i] for e in estimates]))
-    doc.update(runs=runs, logs=logs, options=options)
+    doc.update(runs=runs, logs=logs)
     return doc
 
 
