@@ -26,7 +26,13 @@ from io_bridge.metrics import SEED_TABLE_7_6, format_table
 from io_bridge.plant import PlantError, PlantFMU
 from io_bridge.run import run
 
-TRUE = StewartParams.defaults()  # the FMU's parameters, from model.toml
+# The plant of these tests: model.toml with the Stribeck levels moved off the seed's identified
+# values (which model.toml's defaults equal), so that no seed value can pass for an estimate.
+# The dead zone stays at 0.1 V: its identification has no fallback, and the flow runs are
+# compensated with the identified one.
+PLANT = {"F_c_pos": 130.0, "F_s_pos": 310.0, "F_c_neg": 95.0, "F_s_neg": 200.0}
+PLANT_SET = [f"plant.parameters.{k}={v}" for k, v in PLANT.items()]
+TRUE = StewartParams.defaults(**PLANT)  # the FMU's parameters in these tests
 DAC_STEP = 20.0 / 2**16  # V, one step of the 16-bit DAC over +-10 V
 
 # CI spans.  Dead zone: a 10 s period instead of 100 s (one period plus 0.5 s).  Measured with
@@ -39,7 +45,11 @@ FRICTION_SHORT = ["controller.parameters.volts=[0.5, 1.0, 1.7, 3.0, 5.5]", "cont
 
 
 def experiment(name: str, preset: str, overrides=()) -> ids.Experiment:
-    return ids.Experiment(ids.run_experiment(name, 1, preset, overrides=overrides), 1)
+    return ids.Experiment(ids.run_experiment(name, 1, preset, overrides=[*PLANT_SET, *overrides]), 1)
+
+
+def identified_dead_zone(result: dict) -> tuple[float, float, str]:
+    return result["parameters"]["zmd"], result["parameters"]["zme"], "identified"
 
 
 # ---------------------------------------------------------------- the FMU's test bench
@@ -127,13 +137,13 @@ def deadzone_microlabbox():
 
 
 @pytest.fixture(scope="module")
-def flow_ideal():
-    return ids.identify_flow(experiment("flow", "ideal", FLOW_SHORT))
+def flow_ideal(deadzone_ideal):
+    return ids.identify_flow(experiment("flow", "ideal", FLOW_SHORT), identified_dead_zone(deadzone_ideal))
 
 
 @pytest.fixture(scope="module")
-def flow_microlabbox():
-    return ids.identify_flow(experiment("flow", "microlabbox", FLOW_SHORT))
+def flow_microlabbox(deadzone_microlabbox):
+    return ids.identify_flow(experiment("flow", "microlabbox", FLOW_SHORT), identified_dead_zone(deadzone_microlabbox))
 
 
 @pytest.fixture(scope="module")
@@ -235,7 +245,7 @@ def test_ct_with_identified_parameters_tracks_at_least_as_well_as_the_seeds_ct_s
         ids.write_parameters(path, result, "test")
     overlay = [o for o in overlay_overrides(path) if o.startswith("controller.")]  # the plant keeps its truth
     assert 'controller.parameters.friction_compensation="stribeck"' in overlay
-    result = run(ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml", [f'run.log_dir="{tmp_path}"', *overlay],
+    result = run(ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml", [f'run.log_dir="{tmp_path}"', *PLANT_SET, *overlay],
                  quiet=True, out=None)
     assert result.ok
     m = metrics_from_log(result.log)
