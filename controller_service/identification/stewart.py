@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, signal
 
+from controller_service.models.stewart_actuator import stribeck_level
+
 __all__ = [
     "DeadZoneEdge",
     "FlowLeastSquares",
@@ -310,10 +312,7 @@ def constant_velocity_segments(t: np.ndarray, x: np.ndarray, force: np.ndarray, 
 def stribeck(v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s) -> np.ndarray:
     """F_a(v) of S-6.3 [N]: sgn(v) (F_c + (F_s - F_c) exp(-|v| / v_s)), levels per sign."""
     v = np.asarray(v, dtype=float)
-    pos = v >= 0
-    f_c = np.where(pos, f_c_pos, f_c_neg)
-    f_s = np.where(pos, f_s_pos, f_s_neg)
-    return np.where(pos, 1.0, -1.0) * (f_c + (f_s - f_c) * np.exp(-np.abs(v) / v_s))
+    return np.where(v >= 0, 1.0, -1.0) * stribeck_level(v, v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s)
 
 
 @dataclass

@@ -24,6 +24,7 @@ __all__ = [
     "pressure_rates",
     "hydraulic_force",
     "friction_force",
+    "stribeck_level",
     "friction_speed_rate",
     "end_stop_force",
     "u_hat",
@@ -159,13 +160,14 @@ def friction_force(x_d, p: StewartParams, speed=None):
     if model == FrictionModel.COULOMB:
         return p.F_coulomb * reg
     s = np.abs(x_d) if speed is None else np.asarray(speed, dtype=float)
-    e = np.exp(-np.abs(s) / p.v_stribeck)
-    level = np.where(
-        x_d >= 0.0,
-        p.F_c_pos + (p.F_s_pos - p.F_c_pos) * e,
-        p.F_c_neg + (p.F_s_neg - p.F_c_neg) * e,
-    )
-    return level * reg
+    return stribeck_level(x_d, s, p.F_c_pos, p.F_s_pos, p.F_c_neg, p.F_s_neg, p.v_stribeck) * reg
+
+
+def stribeck_level(x_d, speed, F_c_pos, F_s_pos, F_c_neg, F_s_neg, v_stribeck):
+    """The Stribeck level of S-6.3 [N] (a magnitude): F_c + (F_s - F_c) exp(-|speed| / v_stribeck)
+    with the levels of the sign of x_d (F_c_pos, F_s_pos for x_d >= 0, else F_c_neg, F_s_neg)."""
+    e = np.exp(-np.abs(speed) / v_stribeck)
+    return np.where(x_d >= 0.0, F_c_pos + (F_s_pos - F_c_pos) * e, F_c_neg + (F_s_neg - F_c_neg) * e)
 
 
 def friction_speed_rate(x_d, speed, p: StewartParams):
