@@ -101,7 +101,7 @@ def events_of(run: RunData) -> list[tuple[float, str, str]]:
     period = float(run.config["run"]["period"])
     previous = None
     for s in run.log.topics.get("/status", []):  # STARTING repeats until the controller answers
-        state = type(s).State.Name(s.state) if hasattr(type(s), "State") else str(s.state)
+        state = type(s).State.Name(s.state)
         if (state, s.reason) != previous:
             out.append((s.tick * period, f"status {state}", s.reason))
         previous = (state, s.reason)

@@ -376,13 +376,11 @@ class StewartIO:
     so a plant at rest gives no start-up transient.  Inputs must be finite.
     """
 
-    PRESETS = STEWART_PRESETS
     RAW_NAMES = (
         [f"position_{i + 1}" for i in range(N_LEGS)]
         + [f"p1_{i + 1}" for i in range(N_LEGS)]
         + [f"p2_{i + 1}" for i in range(N_LEGS)]
     )
-    RAW_UNIT = "V"
 
     def __init__(self, settings: Mapping[str, Any] | None = None, l_min: float = 0.534,
                  l_max: float = 0.834, dt: float = 0.001, seed: int = 0):
@@ -587,9 +585,7 @@ class ArmIO:
     values are the inputs bit for bit.
     """
 
-    PRESETS = ARM_PRESETS
     RAW_NAMES = ["encoder_1", "encoder_2", "velocity_1", "velocity_2"]
-    RAW_UNIT = "count, count, V, V"
 
     def __init__(self, settings: Mapping[str, Any] | None = None, dt: float = 0.001, seed: int = 0):
         s = resolve_settings("arm", settings)

@@ -156,10 +156,6 @@ class LowPass:
         # steady state: y = x = v  =>  z = y - b0 x = (b1 - a1) v
         self._z[:] = (self._b1 - self._a1) * v
 
-    @property
-    def state(self) -> np.ndarray:
-        return self._z.copy()
-
     def __call__(self, x) -> np.ndarray:
         """Filter one sample per channel; returns a new array."""
         y = self._b0 * x
@@ -196,8 +192,6 @@ class VelocityEstimator:
         self.dt = float(dt)
         self.n = int(n)
         self._inv_dt = 1.0 / self.dt
-        self.omega1 = omega1
-        self.omega2 = omega2
         self.deadband = float(deadband)
         self.lp1 = LowPass(omega1, dt, n) if omega1 else None
         self.lp2 = LowPass(omega2, dt, n) if omega2 else None

@@ -191,11 +191,9 @@ class StewartCT:
         self._tau_prev = None  # tau_d of the last good tick
         self._diff_prev = [0.0] * 6  # backward difference of the last good tick
         self._tau_dot = [0.0] * 6  # filtered tau_d_dot
-        self.fk_failures = 0
         self.last = {}  # intermediate values of the last tick (tau_d, tau_d_dot, F_h, u_hat, ...), for tests
 
     def _safe(self) -> Command:
-        self.fk_failures += 1
         self._locked = False
         self._tau_prev = None
         return Command(self._safe_volts.copy(), FLAG_FK_FAILED)

@@ -28,7 +28,6 @@ __all__ = [
     "StewartParams",
     "ARM_TOML",
     "STEWART_TOML",
-    "load_parameter_table",
 ]
 
 _REPO = Path(__file__).resolve().parents[2]
@@ -59,11 +58,6 @@ def _table(path: Path) -> tuple[dict[str, Any], ...]:
     with open(path, "rb") as fh:
         doc = tomllib.load(fh)
     return tuple(dict(entry) for entry in doc.get("parameter", []))
-
-
-def load_parameter_table(path: Path | str) -> list[dict[str, Any]]:
-    """The ``[[parameter]]`` entries of a model.toml, as a list of dicts (fresh copies)."""
-    return [dict(e) for e in _table(Path(path).resolve())]
 
 
 def _coerce(entry: Mapping[str, Any], value: Any) -> Any:
@@ -153,11 +147,6 @@ class _TableParams:
             raise ValueError(f"unknown {type(self).__name__} parameter {unknown[0]!r}")
         current.update(changes)
         return type(self).defaults(**current)
-
-    @classmethod
-    def units(cls) -> dict[str, str]:
-        """Unit string of every parameter, from the toml."""
-        return {n: e.get("unit", "") for n, e in cls._entries().items()}
 
 
 @dataclasses.dataclass(frozen=True)

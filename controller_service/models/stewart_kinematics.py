@@ -31,7 +31,6 @@ __all__ = [
     "inverse_kinematics",
     "jacobian",
     "jacobian_dot",
-    "leg_velocities",
     "leg_kinematics",
     "forward_kinematics",
     "singularity_measure",
@@ -253,12 +252,6 @@ def leg_kinematics(X, X_dot, p: StewartParams):
     _, L, _, J, _, J_dot = _kin(X, p, 2, X_dot)
     q_dot = (J @ X_dot[..., :, None])[..., 0]
     return L, q_dot, J, J_dot
-
-
-def leg_velocities(X, X_dot, p: StewartParams) -> np.ndarray:
-    """Leg rates q_dot = J(X) X_dot (..., 6) [m/s]."""
-    X_dot = _check_pose(X_dot)
-    return (jacobian(X, p) @ X_dot[..., :, None])[..., 0]
 
 
 # ---------------------------------------------------------------- forward kinematics (S-3.41)
