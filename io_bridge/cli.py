@@ -62,12 +62,11 @@ def _metrics(args) -> int:
     from io_bridge.logreader import metrics_from_log
     from io_bridge.metrics import format_table
 
-    m = metrics_from_log(args.log)
-    if args.json:
-        print(json.dumps(m, indent=2))
-    else:
-        print(format_table(Path(args.log).stem, m))
-    return 0
+    def text() -> str:
+        m = metrics_from_log(args.log)
+        return json.dumps(m, indent=2) if args.json else format_table(Path(args.log).stem, m)
+
+    return _from_logs("metrics", text)
 
 
 def _controller(args) -> int:
@@ -106,14 +105,9 @@ def _report(args) -> int:
 
 
 def _compare(args) -> int:
-    from io_bridge.compare import CompareError, compare
+    from io_bridge.compare import compare
 
-    try:
-        print(compare(args.logs))
-    except CompareError as exc:
-        print(f"hil compare: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return _from_logs("compare", lambda: compare(args.logs))
 
 
 def _identify(args) -> int:
