@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from . import sensors
+from . import sensors, transport
 
 __all__ = [
     "ConfigError",
@@ -364,6 +364,14 @@ def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
         errors.append(("reference.step_time", f"must be < run.duration ({duration:g}), got {ref['step_time']:g}"))
     if duration is not None and ref.get("move_time") is not None and ref["move_time"] > duration:
         errors.append(("reference.move_time", f"must be <= run.duration ({duration:g}), got {ref['move_time']:g}"))
+    zenoh = cfg.get("zenoh", {})
+    endpoints = [("zenoh.listen", zenoh.get("listen"))] + [("zenoh.connect", e) for e in zenoh.get("connect") or []]
+    for key, endpoint in endpoints:
+        if isinstance(endpoint, str) and re.match(_ENDPOINT, endpoint):  # the transport's own rule, before any socket
+            try:
+                transport.check_endpoint(re.sub(r":0$", ":1", endpoint) if key == "zenoh.listen" else endpoint)
+            except transport.TransportConfigError as exc:
+                errors.append((key, str(exc)))
     if model in PLANT_MODELS and period is not None and "io" in cfg:
         io = cfg["io"]
         if all(k in io for k in sensors.SETTINGS[sensors.plant_kind(model)]):

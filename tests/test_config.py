@@ -312,3 +312,13 @@ def test_hil_run_overlay_that_cannot_be_read_fails_cleanly(tmp_path, capsys):
     bad.write_text("[controller.parameters\n")
     assert main(["run", str(CONFIGS / "stewart_ct_traj1_ideal.toml"), "--overlay", str(bad)]) == 2
     assert "cannot read the overlay" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("override, message", [
+    ('zenoh.connect=["udp/10.0.0.1:7447"]', "zenoh.connect: invalid zenoh endpoint"),
+    ('zenoh.connect=["tcp/10.0.0.1:7447"]', "zenoh.connect: zenoh endpoint 'tcp/10.0.0.1:7447' is not on 127.0.0.1"),
+    ('zenoh.listen="tcp/0.0.0.0:7447"', "zenoh.listen: zenoh endpoint 'tcp/0.0.0.0:7447' is not on 127.0.0.1"),
+])
+def test_non_loopback_endpoints_are_refused_by_the_config(override, message):
+    """The transport's loopback rule applies before any log or socket exists."""
+    assert message in str(error_of([override]))
