@@ -43,6 +43,7 @@ Foxglove well-known schemas
 
 from __future__ import annotations
 
+import math
 import os
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -132,10 +133,13 @@ def _timestamp(time_ns: int) -> Timestamp:
 
 def pose_quaternion(pose: Sequence[float]) -> np.ndarray:
     """Quaternion ``[x, y, z, w]`` of ``R = Rx(alpha) Ry(beta) Rz(gamma)`` for a pose
-    ``[x, y, z, alpha, beta, gamma]`` (scipy intrinsic "XYZ")."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_euler("XYZ", [pose[3], pose[4], pose[5]]).as_quat()
+    ``[x, y, z, alpha, beta, gamma]`` (scipy intrinsic "XYZ"): q = q_x(alpha) q_y(beta) q_z(gamma),
+    in closed form (it runs in the bridge loop; scipy's Rotation costs 25 us a call)."""
+    sa, ca = math.sin(0.5 * pose[3]), math.cos(0.5 * pose[3])
+    sb, cb = math.sin(0.5 * pose[4]), math.cos(0.5 * pose[4])
+    sg, cg = math.sin(0.5 * pose[5]), math.cos(0.5 * pose[5])
+    return np.array([sa * cb * cg + ca * sb * sg, ca * sb * cg - sa * cb * sg,
+                     ca * cb * sg + sa * sb * cg, ca * cb * cg - sa * sb * sg])
 
 
 def frame_transform(pose: Sequence[float], time_ns: int, parent: str = "base",

@@ -325,3 +325,12 @@ def test_an_existing_log_is_never_overwritten(tmp_path):
     second.close("completed")
     assert second.path.name == "run-20260101T000000Z-2.mcap"
     assert first.path.stat().st_size == size and read_run_log(first.path).status == "completed"
+
+
+def test_pose_quaternion_is_scipys_intrinsic_xyz():
+    """The closed form used in the bridge loop against scipy's Rotation (an independent code)."""
+    from scipy.spatial.transform import Rotation
+
+    for angles in np.random.default_rng(0).uniform(-3.0, 3.0, size=(200, 3)):
+        q, ref = pose_quaternion([0.0, 0.0, 0.6, *angles]), Rotation.from_euler("XYZ", angles).as_quat()
+        assert min(np.abs(q - ref).max(), np.abs(q + ref).max()) < 1e-12
