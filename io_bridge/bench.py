@@ -151,7 +151,7 @@ def bench_runtime(duration: float = 60.0) -> dict:
     seconds, peak RSS and MCAP size; prints a table."""
     import resource
 
-    from io_bridge.bridge import percentiles
+    from io_bridge.metrics import percentiles
     from io_bridge.run import run
 
     config = Path(__file__).resolve().parents[1] / "hil_configs" / "stewart_pi_traj1_ideal.toml"
@@ -209,7 +209,7 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     from controller_service.controllers.stewart_ct import StewartCT
     from controller_service.process import measurement
     from io_bridge import wire_pb2
-    from io_bridge.bridge import percentiles
+    from io_bridge.metrics import percentiles
     from io_bridge.config import load_config
     from io_bridge.mcap_log import read_run_log
     from io_bridge.run import run
@@ -237,8 +237,7 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
             began = time.perf_counter()
             controller.step(m)
             ts[k] = time.perf_counter() - began
-        rows.append({"p50": float(np.percentile(ts, 50) * 1e6), "p99": float(np.percentile(ts, 99) * 1e6),
-                     "max": float(ts.max() * 1e6)})
+        rows.append({k: v * 1e6 for k, v in percentiles(ts).items()})
     figures["step_isolated_us"] = rows
     noise = _fixed_workload_us(len(measurements))
     figures["fixed_workload_us"] = {"p50": float(np.percentile(noise, 50)), "p99": float(np.percentile(noise, 99))}

@@ -16,7 +16,6 @@ the run ends aborted.
 
 from __future__ import annotations
 
-import math
 import queue
 import sys
 import threading
@@ -312,12 +311,3 @@ class Bridge:
         remaining = deadline - time.perf_counter()
         if remaining > 0:
             time.sleep(remaining)
-
-
-def percentiles(values: np.ndarray) -> dict[str, float]:
-    """p50, p99 and max of the finite values (NaN if none)."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
-    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}

@@ -7,6 +7,8 @@ rotation errors [deg] and joint errors [m] (the arm: joint errors [rad]) over th
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SEED_TABLE_7_6 = {  # SPEC 2.5: translation, rotation, joints as (RMSE, EMA) in mm, deg, mm
@@ -43,6 +45,15 @@ def stewart_metrics(time, pose, ref_pose, legs, ref_legs, duration: float, comma
         out["valve_min_v"], out["valve_max_v"] = float(volts.min()), float(volts.max())
     out["window_start_s"], out["window_end_s"] = t0, t1
     return out
+
+
+def percentiles(values: np.ndarray) -> dict[str, float]:
+    """p50, p99 and max of the finite values (NaN if none)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
 
 
 SETTLE_BAND = 0.02  # of the reference's largest move: the settling band of an arm run

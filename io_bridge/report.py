@@ -20,7 +20,7 @@ import numpy as np
 
 from io_bridge import runinfo
 from io_bridge.logreader import RunData, read_run
-from io_bridge.metrics import ARM_HEADER, STEWART_HEADER
+from io_bridge.metrics import ARM_HEADER, STEWART_HEADER, percentiles
 
 REPORT_TOPICS = ("/truth", "/sensors", "/timing", "/events", "/status")
 LEG_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
@@ -247,7 +247,7 @@ def _timing_figure(f: _Figures, timing: dict) -> None:
             ax.plot(timing["time"], v, ".", color="#1f77b4", markersize=2)
         else:
             ax.plot(timing["time"], v, color="#1f77b4", linewidth=0.6)
-        p50, p99 = float(np.percentile(finite, 50)), float(np.percentile(finite, 99))
+        p50, p99 = (percentiles(finite)[q] for q in ("p50", "p99"))
         h = ax.axhline(p99, color="#d62728", linestyle="--", linewidth=0.8)
         note = f"p50 {p50:.0f} us, p99 {p99:.0f} us, max {finite.max():.0f} us"
         if finite.size < v.size:

@@ -18,11 +18,11 @@ from pathlib import Path
 
 from controller_service.controllers.base import Rig
 from controller_service.registry import resolve
-from io_bridge.bridge import Bridge, RunResult, percentiles
+from io_bridge.bridge import Bridge, RunResult
 from io_bridge.config import ConfigError, load_config
 from io_bridge.logreader import metrics_from_log
 from io_bridge.mcap_log import RunLogWriter
-from io_bridge.metrics import format_table
+from io_bridge.metrics import format_table, percentiles
 from io_bridge.plant import PlantError, PlantFMU, parameter_names
 from io_bridge.rig import make_rig
 from io_bridge.transport import free_tcp_port, loopback_endpoint, open_session

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from io_bridge.logreader import RunData, metrics_of
-from io_bridge.metrics import format_arm_row, format_stewart_row, format_table
+from io_bridge.metrics import format_arm_row, format_stewart_row, format_table, percentiles
 
 STEWART_COORDS = ("p_x", "p_y", "p_z", "alpha", "beta", "gamma")
 ARM_JOINTS = ("theta_1", "theta_2")
@@ -110,13 +110,12 @@ def events_of(run: RunData) -> list[tuple[float, str, str]]:
 
 
 def timing_percentiles(values: np.ndarray, missing: str = "n/a") -> str:
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
+    n, logged = np.asarray(values).size, int(np.isfinite(np.asarray(values, dtype=float)).sum())
+    if logged == 0:
         return missing
-    n = np.asarray(values).size
-    return (f"p50 {np.percentile(v, 50) * 1e6:.0f} us, p99 {np.percentile(v, 99) * 1e6:.0f} us, "
-            f"max {v.max() * 1e6:.0f} us" + (f" (logged for {v.size} of {n} ticks)" if v.size < n else ""))
+    p = percentiles(values)
+    return (f"p50 {p['p50'] * 1e6:.0f} us, p99 {p['p99'] * 1e6:.0f} us, max {p['max'] * 1e6:.0f} us"
+            + (f" (logged for {logged} of {n} ticks)" if logged < n else ""))
 
 
 def timing_lines(run: RunData, timing: dict[str, np.ndarray]) -> list[str]:
