@@ -8,10 +8,13 @@ Tick k (period h, simulated time t_k = k h):
      compute, as on the rig), holds the last one otherwise and counts k - 1 late;
   3. command -> filter, saturation, DAC -> FMU input, step the FMU from t_k to t_k + h;
   4. log sensors, command, ground truth and timing of tick k.
-The watchdog trips when no valid command came for ``watchdog_timeout`` seconds (wall
-clock): every output goes to its safe value (valves 0 V, closed centre), the plant keeps
-running for ``HOLD_AFTER_ABORT`` simulated seconds so the log shows what the rig did, and
-the run ends aborted.
+The watchdog trips when no valid command came for ``watchdog_timeout`` seconds of the run's
+clock (realtime: the wall clock; lockstep: simulated time, so the trip tick is deterministic),
+when a lockstep answer takes longer than ``stall_timeout`` wall-clock seconds (a hung
+controller: the simulated clock stands still while it waits, so machine load alone must not
+trip it), or when the controller process has exited.  Every output then goes to its safe
+value (valves 0 V, closed centre), the plant keeps running for ``HOLD_AFTER_ABORT``
+simulated seconds so the log shows what the rig did, and the run ends aborted.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from io_bridge.transport import keys
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
 LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
+LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
 GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread in quickly while the loop logs
 Status = wire_pb2.BridgeStatus
 
@@ -68,6 +72,7 @@ class Bridge:
         self.n_ticks = int(round(config.run.duration / self.period))
         self.realtime = config.run.mode == "realtime"
         self.watchdog = config.run.watchdog_timeout
+        self.stall_timeout = config.run.stall_timeout
         self.controller_alive = controller_alive
         self.progress = progress
         self.keys = keys(run_id)
@@ -150,13 +155,17 @@ class Bridge:
         return seq, result.values, received
 
     def _await_answer(self, k: int):
-        """Lockstep: block until the command answering tick k (None after the watchdog)."""
-        deadline = time.perf_counter() + self.watchdog
+        """Lockstep: block until the command answering tick k; None when ``stall_timeout``
+        passes first or the controller process exits meanwhile (polled every LIVENESS_POLL s)."""
+        deadline = time.perf_counter() + self.stall_timeout
         while True:
             try:
-                received, payload = self._inbox.get(timeout=max(deadline - time.perf_counter(), 0.0))
+                received, payload = self._inbox.get(timeout=min(max(deadline - time.perf_counter(), 0.0),
+                                                                LIVENESS_POLL))
             except queue.Empty:
-                return None
+                if time.perf_counter() >= deadline or not self.controller_alive():
+                    return None
+                continue
             answer = self._accept(received, payload, k)
             if answer is not None and answer[0] == k:
                 return answer
@@ -212,7 +221,7 @@ class Bridge:
         outputs = plant.outputs()
         rig.start(outputs)
         hold = rig.safe_input()
-        last_valid = time.perf_counter()
+        last_valid = time.perf_counter() if self.realtime else 0.0  # on the run's clock
         t0 = time.perf_counter() + 0.01
         for k in range(self.n_ticks):
             self._tick = k
@@ -236,12 +245,14 @@ class Bridge:
                 self._flush_log()  # the previous tick's records, written while the controller computes
                 answer = self._await_answer(k)
                 if answer is None:
+                    raise Aborted(self._stall_reason(k))
+                if answer[1] is None and t - last_valid > self.watchdog:
                     raise Aborted(self._watchdog_reason(k))
             command = None
             if answer is not None and answer[1] is not None:
                 command = answer[:2]
                 hold = rig.actuate(answer[1])
-                last_valid = answer[2]
+                last_valid = answer[2] if self.realtime else t
             plant.set_input(rig.input_name, hold)
             before = time.perf_counter()
             plant.step(t, h)
@@ -263,7 +274,13 @@ class Bridge:
     def _watchdog_reason(self, k: int) -> str:
         if not self.controller_alive():
             return f"watchdog: controller process exited; valves set to 0 V at tick {k}"
-        return f"watchdog: no command for {self.watchdog} s; outputs set to safe values at tick {k}"
+        return f"watchdog: no valid command for {self.watchdog} s; outputs set to safe values at tick {k}"
+
+    def _stall_reason(self, k: int) -> str:
+        if not self.controller_alive():
+            return self._watchdog_reason(k)
+        return (f"watchdog: no answer to tick {k} within run.stall_timeout = {self.stall_timeout} s (wall clock); "
+                f"outputs set to safe values")
 
     def _log_tick(self, k, t, sensors, command, outputs, applied) -> None:
         """Records of tick k; ``command`` is (seq, volts) of the command applied in it."""

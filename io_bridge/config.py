@@ -177,8 +177,12 @@ SCHEMA = Table({
         "duration": Field("float", "simulated time", 20.0, gt=0, unit="s"),
         "period": Field("float", "loop period (FMU communication step, filter sample time)", 0.001,
                         gt=0, le=1.0, unit="s"),
-        "watchdog_timeout": Field("float", "no command for this long: valves to 0 V, run aborted", 0.5,
+        "watchdog_timeout": Field("float", "no valid command for this long of the run's clock (realtime: wall "
+                                           "clock; lockstep: simulated time): valves to 0 V, run aborted", 0.5,
                                   gt=0, unit="s"),
+        "stall_timeout": Field("float", "lockstep: no answer to a tick for this long of wall clock (a hung "
+                                        "controller; the simulated clock waits meanwhile): valves to 0 V, run aborted",
+                               10.0, gt=0, unit="s"),
         "start_timeout": Field("float", "wait this long for the controller to come up", 30.0, gt=0, unit="s"),
         "log_dir": Field("str", "directory of the MCAP logs (relative to the working directory)", "logs"),
     }, "clock and run"),

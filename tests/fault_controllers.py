@@ -32,6 +32,14 @@ class StallsMidRun(StewartPI):
         return super().step(m)
 
 
+class SendsOnlyBadValues(StewartPI):
+    """The PI controller, which from FAULT_TIME on answers every tick with NaN volts."""
+
+    def step(self, m):
+        good = super().step(m)
+        return Command(np.full(6, np.nan)) if m.time >= FAULT_TIME else good
+
+
 class SendsBadValues(StewartPI):
     """The PI controller, but every 50th tick sends a bad command in turn: NaN, inf,
     1e9 V, and the wrong number of channels."""

@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 from io_bridge.logreader import metrics_from_log, read_run
 from io_bridge.metrics import SEED_TABLE_7_6
 from io_bridge.run import run
+from fault_controllers import FAULT_TIME
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "hil_configs"
@@ -93,20 +94,28 @@ def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
         assert a == b, f"{preset}: lockstep runs differ"
 
 
-@pytest.mark.parametrize("fault", ["DiesMidRun", "StallsMidRun"])
+@pytest.mark.parametrize("fault", ["DiesMidRun", "StallsMidRun", "SendsOnlyBadValues"])
 def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
+    """Lockstep: a dead controller is seen at once, a hung one after run.stall_timeout (wall
+    clock), one sending only unusable commands after run.watchdog_timeout of simulated time."""
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "3", "--log-dir", str(tmp_path),
-               "--quiet", "--set", f'controller.name="fault_controllers:{fault}"', "--set", "run.watchdog_timeout=0.3")
+               "--quiet", "--set", f'controller.name="fault_controllers:{fault}"', "--set", "run.watchdog_timeout=0.3",
+               "--set", "run.stall_timeout=0.4")
     print(done.stdout)
     assert done.returncode == 1
     data = read_run(log_path(done.stdout))
     assert data.log.complete and data.log.status == "aborted"
     abort = [e for e in data.log.topics["/events"] if e.kind == "abort"]
     assert abort and "watchdog" in abort[0].detail
-    fault_tick = int(0.5 / 1e-3)
-    assert abort[0].seq == fault_tick  # lockstep: the tick whose answer never came
+    fault_tick = int(FAULT_TIME / 1e-3)
+    if fault == "SendsOnlyBadValues":  # 0.3 s of simulated time after the last valid command (tick 499)
+        assert abs(abort[0].seq - (fault_tick + 300)) <= 1
+        assert int(data.log.metadata["run_status"]["rejected_commands"]) == abort[0].seq - fault_tick + 1
+    else:
+        assert abort[0].seq == fault_tick  # the tick whose answer never came
+        assert ("exited" in abort[0].detail) == (fault == "DiesMidRun")
     # after the abort the valves are at 0 V (closed centre) and the platform holds
-    hold = [t for t in data.log.topics["/truth"] if t.seq >= fault_tick]
+    hold = [t for t in data.log.topics["/truth"] if t.seq >= abort[0].seq]
     assert len(hold) >= 100
     assert all(list(t.valve_voltage) == [0.0] * 6 for t in hold)
     legs = np.array([t.leg_length for t in hold])
