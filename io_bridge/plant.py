@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real,
+                       fmi2ValueReference)
 
 from plant_fmu import fmu_path as installed_fmu
 
@@ -24,6 +25,16 @@ class PlantError(RuntimeError):
 
 def _array_name(name: str) -> str:
     return name.split("[", 1)[0]
+
+
+class _RealBuffer:
+    """Value references and a value array for one fmi2GetReal / fmi2SetReal call, built once:
+    fmpy's getReal / setReal build both per call, which is most of a 1 ms tick's FMU I/O."""
+
+    def __init__(self, refs: list[int]):
+        self.refs = (fmi2ValueReference * len(refs))(*refs)
+        self.values = (fmi2Real * len(refs))()
+        self.array = np.ctypeslib.as_array(self.values)  # the same memory, as numpy
 
 
 class PlantFMU:
@@ -56,7 +67,8 @@ class PlantFMU:
             instanceName=instance_name,
         )
         self._fmu.instantiate(callbacks=self._callbacks)
-        self._output_vrs = [v.valueReference for n in self.outputs_names for v in self._arrays[n]]
+        self._outputs = _RealBuffer([v.valueReference for n in self.outputs_names for v in self._arrays[n]])
+        self._inputs = {n: _RealBuffer(self.array_refs(n)) for n in self.input_names}
         self._output_slices = {}
         start = 0
         for n in self.outputs_names:
@@ -128,7 +140,10 @@ class PlantFMU:
 
     def set_input(self, name: str, values) -> None:
         """Set the input array ``name`` (e.g. valve_voltage, V)."""
-        self._call(f"setting {name}", self._fmu.setReal, self.array_refs(name), [float(x) for x in values])
+        buffer = self._inputs[name]
+        buffer.array[:] = values
+        self._call(f"setting {name}", self._fmu.fmi2SetReal, self._fmu.component, buffer.refs, len(buffer.array),
+                   buffer.values)
 
     def step(self, time: float, step: float) -> None:
         """Advance the plant from ``time`` by ``step`` seconds."""
@@ -136,7 +151,10 @@ class PlantFMU:
 
     def outputs(self) -> dict[str, np.ndarray]:
         """All outputs, one array per output name."""
-        values = np.array(self._fmu.getReal(self._output_vrs))
+        buffer = self._outputs
+        self._call("reading the outputs", self._fmu.fmi2GetReal, self._fmu.component, buffer.refs,
+                   len(buffer.array), buffer.values)
+        values = buffer.array.copy()
         return {n: values[s] for n, s in self._output_slices.items()}
 
     def close(self) -> None:
