@@ -146,6 +146,33 @@ def _rss_mb(who: int) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
+def machine_floor(seconds: float = 5.0) -> dict:
+    """What this machine does to a loop with no work at all, the floor under every realtime
+    figure: the jitter [us] of a bare loop sleeping to absolute 1 ms deadlines, and the gaps
+    of a busy loop reading the clock (a gap over 2 ms is the host taking the CPU away)."""
+    from io_bridge.metrics import percentiles
+
+    n = int(seconds * 1e3)
+    jitter = np.empty(n)
+    t0 = time.perf_counter() + 0.01
+    for k in range(n):
+        deadline = t0 + k * 1e-3
+        remaining = deadline - time.perf_counter()
+        if remaining > 0:
+            time.sleep(remaining)
+        jitter[k] = time.perf_counter() - deadline
+    gaps, last = [], time.perf_counter()
+    end = last + seconds
+    while last < end:
+        now = time.perf_counter()
+        if now - last > 2e-3:
+            gaps.append(now - last)
+        last = now
+    return {"sleep_jitter_us": {k: v * 1e6 for k, v in percentiles(jitter).items()},
+            "busy_gaps_over_2ms": len(gaps), "busy_gap_max_ms": max(gaps, default=0.0) * 1e3,
+            "busy_lost_fraction": sum(gaps) / seconds}
+
+
 def bench_runtime(duration: float = 60.0) -> dict:
     """Lockstep speed across processes and in-process, realtime timing over ``duration``
     seconds, peak RSS and MCAP size; prints a table."""
@@ -166,6 +193,7 @@ def bench_runtime(duration: float = 60.0) -> dict:
         figures["lockstep_in_process_x_realtime"] = base.ticks * 1e-3 / base.wall_time
         rt = run(config, ["run.mode=\"realtime\"", f"run.duration={duration}", f'run.log_dir="{tmp}"'], quiet=True,
                  out=None)
+    figures["machine_floor"] = floor = machine_floor(min(duration, 5.0))
     figures["realtime_jitter_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["jitter"]).items()}
     figures["realtime_latency_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["latency"]).items()}
     figures["realtime_late_fraction"] = rt.counters["late_commands"] / max(rt.ticks, 1)
@@ -181,6 +209,10 @@ def bench_runtime(duration: float = 60.0) -> dict:
     print(f"| realtime {duration:g} s: tick jitter p50 / p99 / max | {j['p50']:.0f} / {j['p99']:.0f} / {j['max']:.0f} us |")
     print(f"| realtime: sensor-to-command latency p50 / p99 / max | {lat['p50']:.0f} / {lat['p99']:.0f} / {lat['max']:.0f} us |")
     print(f"| realtime: late ticks | {figures['realtime_late_fraction']:.2%} |")
+    fj = floor["sleep_jitter_us"]
+    print(f"| machine floor: bare 1 ms sleep loop, jitter p50 / p99 / max | {fj['p50']:.0f} / {fj['p99']:.0f} / {fj['max']:.0f} us |")
+    print(f"| machine floor: busy loop, gaps over 2 ms (CPU taken away) | {floor['busy_gaps_over_2ms']} gaps, longest "
+          f"{floor['busy_gap_max_ms']:.1f} ms, {floor['busy_lost_fraction']:.1%} of the time lost |")
     print(f"| controller compute p50 / p99 (in its process) | {c['p50']:.0f} / {c['p99']:.0f} us |")
     print(f"| peak RSS bridge / controller | {figures['peak_rss_bridge_mb']:.0f} / {figures['peak_rss_controller_mb']:.0f} MB |")
     print(f"| MCAP size | {figures['mcap_kB_per_sim_s']:.0f} kB per simulated second |")

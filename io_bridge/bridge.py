@@ -46,7 +46,8 @@ class RunResult:
     status: str  # completed | aborted | failed
     reason: str
     ticks: int
-    wall_time: float  # s
+    wall_time: float  # s of wall clock from tick 0 to the end of the run
+    startup_time: float  # s of wall clock until the controller said hello
     counters: dict[str, int] = field(default_factory=dict)
     timing: dict[str, np.ndarray] = field(default_factory=dict)
     log: Path | None = None  # the run's MCAP log (set by io_bridge.run)
@@ -186,9 +187,10 @@ class Bridge:
 
     def run(self) -> RunResult:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-        self._start = time.perf_counter()
+        began = self._start = time.perf_counter()
         try:
             hello = self.wait_for_controller()
+            self._start = time.perf_counter()  # tick 0: TickTiming.wall_time and RunResult.wall_time count from here
             self.log.write_metadata("controller", {"name": hello.controller, "version": hello.version,
                                                    "pid": str(hello.pid)})
             self._status(Status.RUNNING, 0)
@@ -213,7 +215,9 @@ class Bridge:
         for sub in self._subs:
             sub.undeclare()
         self._count_missing()
-        return RunResult(status, reason, self._tick, time.perf_counter() - self._start, dict(self.counters),
+        end = time.perf_counter()
+        loop_start = self._start if self._start > began else end  # the loop never ran without a hello
+        return RunResult(status, reason, self._tick, end - loop_start, loop_start - began, dict(self.counters),
                          {k: v[: self._tick] for k, v in self.timing.items()})
 
     def _loop(self) -> None:
@@ -235,10 +239,10 @@ class Bridge:
             self._sensor_pub.put(sensors.SerializeToString())
             if self.realtime:  # zero-order hold of the newest command; the answer to k - 1 is due now
                 answer = self._newest_answer(k)
-                self._flush_log()  # tick k - 1, now with its answer's timing if it came in time
                 if k > 0 and (answer is None or answer[0] != k - 1):
                     self._late[k - 1] = True
                     self.counters["late_commands"] += 1
+                self._flush_log()  # tick k - 1, now with its answer's timing and lateness
                 if time.perf_counter() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
                     raise Aborted(self._watchdog_reason(k))
             else:  # lockstep: wait for the answer to this very tick

@@ -8,8 +8,9 @@ FileDescriptorSet) and channel on first use, so Foxglove and rerun open the file
 project code.
 
 - Chunks are zstd-compressed and about :data:`DEFAULT_CHUNK_SIZE` bytes uncompressed,
-  about one simulated second of a 1 kHz Stewart run (measured: ~2.2 kB of records per tick
-  with sensors, command, truth, timing, /tf and /scene).
+  about 45 ticks of a 1 kHz Stewart run (~1.4 kB of records per tick).  Closing a chunk
+  (message indexes, zstd, which holds the GIL) stalls the caller in proportion to its size:
+  measured 0.55 ms at 64 kB against 19.8 ms at 2 MB, for 1 % more bytes.
 - The file is written through an unbuffered OS file descriptor, and the MCAP writer only
   writes whole records (a finished chunk with its message indexes, a metadata record, an
   attachment), so as soon as a chunk is complete it is in the kernel: a run that is killed
@@ -69,9 +70,9 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 
-#: Uncompressed chunk size, bytes: ~1 s of a 1 kHz Stewart run (measured ~2.2 kB of records
-#: per tick with sensors, command, truth, timing, /tf and /scene every tick).
-DEFAULT_CHUNK_SIZE = 2 * 1024 * 1024
+#: Uncompressed chunk size, bytes: small enough that closing a chunk stays within half a
+#: 1 ms tick (see the module docstring).
+DEFAULT_CHUNK_SIZE = 64 * 1024
 TF_TOPIC = "/tf"
 SCENE_TOPIC = "/scene"
 RUN_STATUS = "run_status"

@@ -113,7 +113,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
         if progress:
             print(file=sys.stderr)
     except KeyboardInterrupt:
-        result = RunResult("aborted", "interrupted (Ctrl-C)", 0, 0.0)
+        result = RunResult("aborted", "interrupted (Ctrl-C)", 0, 0.0, 0.0)
     finally:
         _stop(controller)
         if session is not None:
@@ -164,7 +164,8 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
     lines = []
     sim = result.ticks * period
     if result.wall_time > 0:
-        lines.append(f"simulated {sim:.2f} s in {result.wall_time:.2f} s wall ({sim / result.wall_time:.2f}x real time)")
+        lines.append(f"simulated {sim:.2f} s in {result.wall_time:.2f} s wall ({sim / result.wall_time:.2f}x real time; "
+                     f"the controller came up in {result.startup_time:.2f} s before)")
     for name, label in (("jitter", "tick jitter"), ("latency", "sensor-to-command latency"),
                         ("step", "FMU step"), ("compute", "controller compute")):
         if name in result.timing and (name != "jitter" or mode == "realtime"):

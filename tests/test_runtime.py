@@ -181,6 +181,11 @@ def test_realtime_run_holds_its_ticks(tmp_path):
     assert late < 0.5
     assert np.nanpercentile(jitter, 50) < 0.5e-3
     assert np.nanpercentile(latency, 50) < 1e-3
+    # the log marks exactly the ticks counted late, and times the loop from tick 0
+    timing = read_run(result.log).log.topics["/timing"]
+    assert sum(t.late for t in timing) == result.counters["late_commands"]
+    assert 0.0 <= timing[0].wall_time < timing[-1].wall_time <= result.wall_time
+    assert abs(result.wall_time - result.ticks * 1e-3) < 1.0  # on schedule, startup not counted
 
 
 def test_ctrl_c_finalises_the_log(tmp_path):
