@@ -16,6 +16,8 @@ from mcap.reader import make_reader
 
 from io_bridge.logreader import metrics_from_log, read_run
 from io_bridge.metrics import SEED_TABLE_7_6
+from controller_service.controllers.base import Rig
+from controller_service.registry import CONTROLLERS
 from io_bridge.run import run
 from fault_controllers import FAULT_TIME
 
@@ -157,8 +159,10 @@ def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
     ('controller.name="no-such-controller"', "controller.name"),
     ('controller.name="arm-pd"', "controller.name"),
     ("controller.parameters.kp=\"fast\"", "controller.parameters"),
+    ("controller.parameters.k_i=5", "controller.parameters.k_i: unknown parameter of stewart-pi; did you mean 'ki'?"),
 ])
 def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, override, key):
+    """Nothing starts, and the error names the key (a misspelt controller parameter too)."""
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--log-dir", str(tmp_path), "--set", override)
     assert done.returncode == 2
     assert key in done.stderr
@@ -206,3 +210,15 @@ def test_ctrl_c_finalises_the_log(tmp_path):
     assert data.log.complete and data.log.status == "aborted"
     assert "Ctrl-C" in data.log.metadata["run_status"]["reason"]
     assert 0 < len(data.time) < 20000
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_every_controller_refuses_a_parameter_it_does_not_know(name):
+    cls = CONTROLLERS[name]
+    with pytest.raises(ValueError, match=rf"controller.parameters.gian: unknown parameter of {name}; .*known: "):
+        cls({"gian": 1.0}, Rig())
+
+
+def test_arm_pd_refuses_a_gravity_compensation_that_is_not_a_boolean():
+    with pytest.raises(ValueError, match="gravity_compensation must be true or false, got 'no'"):
+        CONTROLLERS["arm-pd"]({"gravity_compensation": "no"}, Rig())

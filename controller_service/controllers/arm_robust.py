@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller_service.controllers.base import ArmMeasurement, Command, Rig
+from controller_service.controllers.base import ArmMeasurement, Command, Rig, check_names
 from controller_service.models.arm import inverse_dynamics
 from controller_service.models.params import ArmParams
 
@@ -37,11 +37,10 @@ def gain_matrix(value) -> np.ndarray:
 
 class ArmRobust:
     kind = "arm"
+    PARAMETERS = ("K", "model")
 
     def __init__(self, parameters: dict, rig: Rig):
-        unknown = sorted(set(parameters) - {"K", "model"})
-        if unknown:
-            raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of arm-robust; known: K, model")
+        check_names(parameters, "arm-robust", self.PARAMETERS)
         if "K" not in parameters:
             raise ValueError("controller.parameters.K is required (2 x 4, e.g. from `hil design arm --json`)")
         self.K = gain_matrix(parameters["K"])

@@ -3,11 +3,13 @@
 A controller is a class with ``kind`` ("stewart" or "arm"), built as
 ``Controller(parameters, rig)`` where ``parameters`` is the run config's
 ``[controller.parameters]`` table and ``rig`` describes the I/O (period, amplifier gain),
-with ``reset()`` before a run and ``step(measurement) -> Command`` once per tick.
+with ``reset()`` before a run and ``step(measurement) -> Command`` once per tick.  A
+controller names its parameters in ``PARAMETERS`` and refuses others (:func:`check_names`).
 """
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,6 +68,16 @@ class Command:
 
     volts: np.ndarray
     flags: int = 0
+
+
+def check_names(parameters: dict[str, Any], controller: str, known: tuple[str, ...]) -> None:
+    """Refuse a parameter name the controller does not know (a typo must not be ignored)."""
+    unknown = sorted(set(parameters) - set(known))
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], known, n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of {controller}; {hint}"
+                         f"known: {', '.join(known)}")
 
 
 def parameter(parameters: dict[str, Any], name: str, default: float) -> float:

@@ -79,7 +79,7 @@ from math import sqrt
 
 import numpy as np
 
-from controller_service.controllers.base import FLAG_FK_FAILED, Command, Rig, StewartMeasurement, parameter
+from controller_service.controllers.base import FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names, parameter
 from controller_service.models.params import FlowModel, FrictionModel, StewartParams
 from controller_service.models.stewart_actuator import friction_force
 from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
@@ -114,10 +114,7 @@ class StewartCT:
                   "tau_d_dot_cutoff", "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model")
 
     def __init__(self, parameters: dict, rig: Rig):
-        unknown = sorted(set(parameters) - set(self.PARAMETERS))
-        if unknown:
-            raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of stewart-ct; "
-                             f"known: {', '.join(self.PARAMETERS)}")
+        check_names(parameters, "stewart-ct", self.PARAMETERS)
         self.k_d = _diagonal(parameters, "k_d", 500.0)  # N s/m
         self.k_t = _diagonal(parameters, "k_t", 200.0)  # N/m
         self.k_a = _diagonal(parameters, "k_a", 50.0)  # 1/s

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from controller_service.controllers.base import Command, Rig, StewartMeasurement, parameter
+from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter
 
 __all__ = ["StewartOpenLoop"]
 
@@ -52,10 +52,7 @@ class StewartOpenLoop:
             "segment_time": "shuttle", "l_min": "shuttle"}
 
     def __init__(self, parameters: dict, rig: Rig):
-        unknown = sorted(set(parameters) - set(self.PARAMETERS))
-        if unknown:
-            raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of stewart-openloop; "
-                             f"known: {', '.join(self.PARAMETERS)}")
+        check_names(parameters, "stewart-openloop", self.PARAMETERS)
         leg = parameters.get("leg", 1)
         if isinstance(leg, bool) or not isinstance(leg, int) or not 1 <= leg <= 6:
             raise ValueError(f"controller.parameters.leg must be an integer 1..6, got {leg!r}")

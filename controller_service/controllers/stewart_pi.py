@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller_service.controllers.base import Command, Rig, StewartMeasurement, parameter
+from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter
 from controller_service.models.params import StewartParams
 from controller_service.models.stewart_actuator import dead_zone_compensation
 
 
 class StewartPI:
     kind = "stewart"
+    PARAMETERS = ("kp", "ki", "l_c", "model")
 
     def __init__(self, parameters: dict, rig: Rig):
+        check_names(parameters, "stewart-pi", self.PARAMETERS)
         self.kp = parameter(parameters, "kp", 500.0)  # V/m
         self.ki = parameter(parameters, "ki", 5.0)  # V/(m s)
         self.l_c = parameter(parameters, "l_c", 0.05)  # V, dead-zone compensation band
