@@ -24,6 +24,7 @@ __all__ = [
     "coriolis_matrix",
     "gravity_vector",
     "rod_gravity",
+    "rod_gravity_of_legs",
     "joint_space_dynamics",
     "task_space_acceleration",
     "kinetic_energy",
@@ -113,8 +114,12 @@ def gravity_vector(p: StewartParams) -> np.ndarray:
 
 
 def rod_gravity(X, p: StewartParams) -> np.ndarray:
-    """F_g (6,) [N]: weight of each piston rod along its leg axis, m_p g u_i,z (S-4.27, S-5.8)."""
-    S, L = _kin(_check_pose(X), p, 0)
+    """F_g (6,) [N]: weight of each piston rod along its leg axis at pose X (S-4.27, S-5.8)."""
+    return rod_gravity_of_legs(*_kin(_check_pose(X), p, 0), p)
+
+
+def rod_gravity_of_legs(S, L, p: StewartParams) -> np.ndarray:
+    """F_g = m_p g u_z [N] from leg vectors S (6, 3) [m] and lengths L (6,) [m], u = S / L."""
     return p.m_p * p.g * S[..., 2] / L
 
 
@@ -144,7 +149,7 @@ def joint_space_dynamics(X, X_dot, p: StewartParams, *, J=None, J_dot=None):
     C = coriolis_matrix(X, X_dot, p)
     Mbar = JiT @ M @ Ji + p.m_p * np.eye(6)  # S-5.11
     Cbar = JiT @ (C - M @ Ji @ J_dot) @ Ji  # S-5.12
-    F_g = p.m_p * p.g * S[:, 2] / L  # rod weight along each leg
+    F_g = rod_gravity_of_legs(S, L, p)
     Gbar = JiT @ gravity_vector(p) + F_g  # S-5.13
     return Mbar, Cbar, Gbar
 
@@ -162,7 +167,7 @@ def task_space_acceleration(X, X_dot, leg_force, p: StewartParams, *, J=None, J_
         J = J_ if J is None else J
         J_dot = J_dot_ if J_dot is None else J_dot
         if F_g is None:
-            F_g = p.m_p * p.g * S[:, 2] / L
+            F_g = rod_gravity_of_legs(S, L, p)
     JT = J.T
     A = mass_matrix(X, p) + p.m_p * (JT @ J)
     rhs = (

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import stewart_actuator as act
 from .params import StewartParams
-from .stewart_dynamics import gravity_vector, task_space_acceleration
+from .stewart_dynamics import gravity_vector, rod_gravity_of_legs, task_space_acceleration
 from .stewart_kinematics import _kin
 
 __all__ = [
@@ -61,7 +61,7 @@ def state_derivative(state, u, p: StewartParams) -> np.ndarray:
     F_h = act.hydraulic_force(P1, P2, p)  # S-4.18
     F_a = act.friction_force(x_d, p, _remembered(fr_speed, p))  # S-6.3 / S-6.4
     F_stop, _ = act.end_stop_force(x, x_d, p)
-    F_g = p.m_p * p.g * S[:, 2] / L  # rod weight along the leg (S-5.8)
+    F_g = rod_gravity_of_legs(S, L, p)  # S-5.8
     X_dd = task_space_acceleration(X, X_dot, F_h - F_a + F_stop, p, J=J, J_dot=J_dot, F_g=F_g)
     out = np.empty(STATE_SIZE)
     out[0:6] = X_dot
@@ -85,7 +85,7 @@ def _remembered(fr_speed, p: StewartParams):
 def static_leg_forces(X, p: StewartParams) -> np.ndarray:
     """Leg forces f (6,) [N] that hold the top at rest at pose X: J^T (f - F_g) = G."""
     S, L, _, J = _kin(np.asarray(X, dtype=float), p, 1)
-    F_g = p.m_p * p.g * S[:, 2] / L
+    F_g = rod_gravity_of_legs(S, L, p)
     return np.linalg.solve(J.T, gravity_vector(p)) + F_g
 
 
