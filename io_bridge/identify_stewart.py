@@ -99,7 +99,7 @@ def identify_deadzone(e: Experiment) -> dict:
     """zmd, zme (S-6.2.1): mean over the edges found; confidence: spread over the edges (or
     the fit's rms where there is one edge)."""
     rise = 1e4 if e.sensor_filter is None else 2e5  # Pa: with the rig noise (~2 kPa filtered), fit a larger rise
-    edges = ident.dead_zone_edges(e.u, e.p1, e.p2, e.dt, rise=rise, sensor_filter=e.sensor_filter)
+    edges = ident.dead_zone_edges(e.u, e.p1, e.p2, e.dt, rise=rise, sensor_filter=e.sensor_filter, x=e.x)
     out = {"edges": [asdict(edge) for edge in edges], "parameters": {}, "rows": []}
     for side in ("zmd", "zme"):
         values = [edge.value for edge in edges if edge.side == side]

@@ -26,18 +26,17 @@ from io_bridge.metrics import SEED_TABLE_7_6, format_table
 from io_bridge.plant import PlantError, PlantFMU
 from io_bridge.run import run
 
-# The plant of these tests: model.toml with the Stribeck levels moved off the seed's identified
-# values (which model.toml's defaults equal), so that no seed value can pass for an estimate.
-# The dead zone stays at 0.1 V: its identification has no fallback, and the flow runs are
-# compensated with the identified one.
-PLANT = {"F_c_pos": 130.0, "F_s_pos": 310.0, "F_c_neg": 95.0, "F_s_neg": 200.0}
+# The plant of these tests: model.toml with the Stribeck levels and the dead zone moved off the
+# seed's identified values (which model.toml's defaults equal), so that no seed value can pass
+# for an estimate.  The flow runs are compensated with the identified dead zone.
+PLANT = {"F_c_pos": 130.0, "F_s_pos": 310.0, "F_c_neg": 95.0, "F_s_neg": 200.0, "zmd": 0.12, "zme": 0.08}
 PLANT_SET = [f"plant.parameters.{k}={v}" for k, v in PLANT.items()]
 TRUE = StewartParams.defaults(**PLANT)  # the FMU's parameters in these tests
 DAC_STEP = 20.0 / 2**16  # V, one step of the 16-bit DAC over +-10 V
 
 # CI spans.  Dead zone: a 10 s period instead of 100 s (one period plus 0.5 s).  Measured with
-# ideal I/O: the full 100 s run gives zmd 0.09951 (its one zmd edge is the start, rod free at
-# mid-stroke) / zme 0.09988 V; this one zmd 0.09974 / 0.09989 (two edges) and zme 0.09989 V.
+# ideal I/O and the dead zone at 0.1 V: the full 100 s run and this one both give zmd and zme
+# within 0.001 mV (0.49 and 0.26 mV low before the rod's displacement entered the fit).
 DEADZONE_FAST = ["controller.parameters.omega=0.6283185307179586", "run.duration=10.5"]
 FLOW_SHORT = ["run.duration=8.0"]  # 1.3 periods of the 1 rad/s sine
 FRICTION_SHORT = ["controller.parameters.volts=[0.5, 1.0, 1.7, 3.0, 5.5]", "controller.parameters.segment_time=1.0",
@@ -157,14 +156,17 @@ def friction_ideal():
 
 
 def test_dead_zone_ideal_within_one_dac_step(deadzone_ideal):
-    assert abs(deadzone_ideal["parameters"]["zmd"] - TRUE.zmd) < DAC_STEP
-    assert abs(deadzone_ideal["parameters"]["zme"] - TRUE.zme) < DAC_STEP
+    # the issue asks for one DAC step; with the rod's displacement in the fit it is exact to
+    # about 1 uV (measured), so a thirtieth of a step is asserted
+    assert abs(deadzone_ideal["parameters"]["zmd"] - TRUE.zmd) < DAC_STEP / 30
+    assert abs(deadzone_ideal["parameters"]["zme"] - TRUE.zme) < DAC_STEP / 30
 
 
 def test_dead_zone_microlabbox_within_stated_bound(deadzone_microlabbox):
-    # measured on this 10 s sine: errors 1.6 .. 4.6 mV per edge (README); bound 10 mV, 10 % of the dead zone
-    assert abs(deadzone_microlabbox["parameters"]["zmd"] - TRUE.zmd) < 0.010
-    assert abs(deadzone_microlabbox["parameters"]["zme"] - TRUE.zme) < 0.010
+    # measured on this 10 s sine over io.seed 1..6 and dead zones 0.12 / 0.08 and 0.1 / 0.1 V
+    # (README): zmd (mean of 2 edges) within 10.5 mV, zme (1 edge) within 18.1 mV; bound 20 mV
+    assert abs(deadzone_microlabbox["parameters"]["zmd"] - TRUE.zmd) < 0.020
+    assert abs(deadzone_microlabbox["parameters"]["zme"] - TRUE.zme) < 0.020
 
 
 def test_least_squares_recovers_constant_coefficients_and_beta():

@@ -72,17 +72,23 @@ class DeadZoneEdge:
     rms: float  # Pa, rms residual of the fit
 
 
-def _onset_fit(u_side: np.ndarray, pressure: np.ndarray, dt: float, sensor_filter, z_max: float):
-    """Fit P[k] = P0 + K R[k] + K2 R[k]^2, R[k] = dt sum_{j<k} max(u_side[j] - z, 0) (then
-    ``sensor_filter``), for the edge z: variable projection, z by a grid then
-    ``optimize.minimize_scalar``, (P0, K, K2) by linear least squares for each z.  K2 takes up
-    the slow change of the rise rate (sqrt of the pressure drop, compliance of the stop)."""
+def _onset_fit(u_side: np.ndarray, pressure: np.ndarray, rod: np.ndarray | None, dt: float, sensor_filter,
+               z_max: float):
+    """Fit P[k] = P0 + K R[k] + K2 R[k]^2 (+ K3 dx[k]), R[k] = dt sum_{j<k} max(u_side[j] - z, 0)
+    (then ``sensor_filter``), for the edge z: variable projection, z by a grid then
+    ``optimize.minimize_scalar``, the coefficients by linear least squares for each z.  K2 takes
+    up the slow change of the rise rate (sqrt of the pressure drop); K3 = -+beta_c A / V the
+    compression by the rod's own displacement dx = ``rod`` [m] (S-4.12, S-4.13), when given."""
+    extra = [] if rod is None else [rod]
+
     def design(z):
         ramp = np.concatenate(([0.0], np.cumsum(np.maximum(u_side[:-1] - z, 0.0)) * dt))
         if sensor_filter is not None:
             # the ramps start at 0 (filter at rest), the constant passes unchanged (steady state)
-            return np.column_stack([np.ones_like(ramp)] + [signal.lfilter(*sensor_filter, c) for c in (ramp, ramp**2)])
-        return np.column_stack((np.ones_like(ramp), ramp, ramp**2))
+            ramps = [signal.lfilter(*sensor_filter, c) for c in (ramp, ramp**2)]
+        else:
+            ramps = [ramp, ramp**2]
+        return np.column_stack([np.ones_like(ramp), *ramps, *extra])
 
     def cost(z):
         d = design(z)
@@ -99,15 +105,16 @@ def _onset_fit(u_side: np.ndarray, pressure: np.ndarray, dt: float, sensor_filte
 
 
 def dead_zone_edges(u: np.ndarray, p1: np.ndarray, p2: np.ndarray, dt: float, rise: float = 1e4,
-                    sensor_filter=None, z_max: float = 0.5) -> list[DeadZoneEdge]:
+                    sensor_filter=None, z_max: float = 0.5, x: np.ndarray | None = None) -> list[DeadZoneEdge]:
     """The dead-zone edges from the pressure jumps of a slow sine (S-6.2.1, Valdiero's method).
 
     At each upward zero crossing of ``u`` chamber 1 is sealed until u passes zmd, then its
     pressure rises at a rate proportional to u - zmd; at each downward crossing the same holds
-    for chamber 2 and -zme.  With the chamber sealed and the rod at rest, the rise is
-    P0 + K int max(u - z, 0) dt (to first order); this is fitted from the crossing until the pressure has risen
-    by ``rise`` [Pa] (small enough that sqrt(dP) and the rod stay put), and z is the edge.
-    ``z_max`` [V] bounds the search.
+    for chamber 2 and -zme.  The rise is P0 + K int max(u - z, 0) dt to first order; it is
+    fitted from the crossing until the pressure has risen by ``rise`` [Pa], and z is the edge.
+    The unloaded rod starts to move as the chamber fills, which compresses or expands it:
+    with the measured leg length ``x`` [m] that term is fitted too (without it, a 100 s sine
+    gives zmd 0.49 mV low at a 10 kPa rise, with it 0.001 mV).  ``z_max`` [V] bounds the search.
     """
     edges = []
     s = np.sign(u)
@@ -121,7 +128,8 @@ def dead_zone_edges(u: np.ndarray, p1: np.ndarray, p2: np.ndarray, dt: float, ri
         stop = start + int(rest[0])
         if stop - start < 10 or u_side[stop] <= 0:
             continue
-        z, rms = _onset_fit(u_side[start:stop + 1], pressure[start:stop + 1], dt, sensor_filter, z_max)
+        rod = None if x is None else x[start:stop + 1] - x[start]
+        z, rms = _onset_fit(u_side[start:stop + 1], pressure[start:stop + 1], rod, dt, sensor_filter, z_max)
         edges.append(DeadZoneEdge(side, z, start * dt, stop - start + 1, rms))
     return edges
 
