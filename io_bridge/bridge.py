@@ -96,7 +96,7 @@ class Bridge:
         self._published = np.full(n, np.nan)  # perf_counter time each tick's sensors went out
         self._tick = 0  # the tick being worked on
         self._pending = None  # arguments of _log_tick for the last stepped tick, not yet written
-        self._start = time.perf_counter()
+        self._start: float | None = None  # perf_counter time of tick 0
 
     # ---- zenoh callbacks (zenoh's threads) ----
 
@@ -187,7 +187,7 @@ class Bridge:
 
     def run(self) -> RunResult:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-        began = self._start = time.perf_counter()
+        began, self._start = time.perf_counter(), None
         try:
             hello = self.wait_for_controller()
             self._start = time.perf_counter()  # tick 0: TickTiming.wall_time and RunResult.wall_time count from here
@@ -216,7 +216,7 @@ class Bridge:
             sub.undeclare()
         self._count_missing()
         end = time.perf_counter()
-        loop_start = self._start if self._start > began else end  # the loop never ran without a hello
+        loop_start = end if self._start is None else self._start  # None: no hello, the loop never ran
         return RunResult(status, reason, self._tick, end - loop_start, loop_start - began, dict(self.counters),
                          {k: v[: self._tick] for k, v in self.timing.items()})
 
