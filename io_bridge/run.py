@@ -168,7 +168,7 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
                      f"the controller came up in {result.startup_time:.2f} s before)")
     for name, label in (("jitter", "tick jitter"), ("latency", "sensor-to-command latency"),
                         ("step", "FMU step"), ("compute", "controller compute")):
-        if name in result.timing and (name != "jitter" or mode == "realtime"):
+        if result.ticks > 0 and name in result.timing and (name != "jitter" or mode == "realtime"):
             p = percentiles(result.timing[name])
             lines.append(f"{label}: p50 {p['p50'] * 1e6:.0f} us, p99 {p['p99'] * 1e6:.0f} us, max {p['max'] * 1e6:.0f} us")
     c = result.counters

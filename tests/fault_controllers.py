@@ -14,6 +14,13 @@ from controller_service.controllers.stewart_pi import StewartPI
 FAULT_TIME = 0.5  # s of simulated time at which the fault starts
 
 
+class DiesAtStart(StewartPI):
+    """The PI controller, whose process exits before it says hello (reset runs in it only)."""
+
+    def reset(self):
+        os._exit(3)
+
+
 class DiesMidRun(StewartPI):
     """The PI controller, whose process exits abruptly at FAULT_TIME."""
 

@@ -124,6 +124,18 @@ def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
     assert np.abs(legs - legs[0]).max() < 1e-3
 
 
+def test_controller_dying_before_hello_aborts_the_run_with_a_complete_log(tmp_path):
+    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "1", "--log-dir", str(tmp_path),
+               "--quiet", "--set", 'controller.name="fault_controllers:DiesAtStart"')
+    print(done.stdout)
+    assert done.returncode == 1
+    assert "the controller process exited before saying hello" in done.stdout
+    assert "nan" not in done.stdout  # no timing lines without ticks
+    data = read_run(log_path(done.stdout))
+    assert data.log.complete and data.log.status == "aborted"
+    assert "/sensors" not in data.log.topics  # no tick ran
+
+
 def test_malformed_command_values_are_rejected_or_clamped_and_counted(tmp_path):
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "2", "--log-dir", str(tmp_path),
                "--quiet", "--set", 'controller.name="fault_controllers:SendsBadValues"')
