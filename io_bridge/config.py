@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from . import sensors, transport
+from .checks import check_value, is_number, show
 
 __all__ = [
     "ConfigError",
@@ -195,14 +196,6 @@ SCHEMA = Table({
 
 
 # --------------------------------------------------------------------------- helpers
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _fmt(v) -> str:
-    return repr(v) if isinstance(v, str) else str(v).lower() if isinstance(v, bool) else str(v)
-
-
 def _unknown(key: str, name: str, known: Iterable[str]) -> str:
     known = list(known)
     close = difflib.get_close_matches(name, known, n=1)
@@ -227,42 +220,24 @@ def _check_field(f: Field, value: Any, key: str, errors: list) -> Any:
         return None
 
     k = f.kind
-    if k == "str":
-        if not isinstance(value, str):
-            return bad(f"must be a string, got {_fmt(value)}")
-        if f.choices and value not in f.choices:
-            return bad(f"must be one of {', '.join(map(repr, f.choices))}, got {value!r}")
-        if f.pattern and not re.match(f.pattern, value):
-            return bad(f"invalid value {value!r}" + (f", expected {f.pattern_doc}" if f.pattern_doc else ""))
-        return value
-    if k == "bool":
-        if not isinstance(value, bool):
-            return bad(f"must be true or false, got {_fmt(value)}")
-        return value
-    if k in ("int", "float"):
-        if k == "int" and (isinstance(value, bool) or not isinstance(value, int)):
-            return bad(f"must be an integer, got {_fmt(value)}")
-        if not _is_num(value):
-            return bad(f"must be a number, got {_fmt(value)}")
-        v = value if k == "int" else float(value)
-        if not math.isfinite(v):
-            return bad(f"must be finite, got {_fmt(value)}")
-        for op, lim, ok in (("> ", f.gt, lambda a, b: a > b), (">= ", f.ge, lambda a, b: a >= b),
-                            ("<= ", f.le, lambda a, b: a <= b)):
-            if lim is not None and not ok(v, lim):
-                return bad(f"must be {op}{lim:g}, got {_fmt(value)}")
+    if k in ("str", "bool", "int", "float"):
+        v, why = check_value(k, value, choices=f.choices, gt=f.gt, ge=f.ge, le=f.le)
+        if why is not None:
+            return bad(why)
+        if k == "str" and f.pattern and not re.match(f.pattern, v):
+            return bad(f"invalid value {v!r}" + (f", expected {f.pattern_doc}" if f.pattern_doc else ""))
         return v
     if k == "floats":
-        if not isinstance(value, list) or not all(_is_num(x) for x in value):
-            return bad(f"must be a list of numbers, got {_fmt(value)}")
+        if not isinstance(value, list) or not all(is_number(x) for x in value):
+            return bad(f"must be a list of numbers, got {show(value)}")
         if f.length is not None and len(value) != f.length:
             return bad(f"must have {f.length} elements, got {len(value)}")
         if not all(math.isfinite(x) for x in value):
-            return bad(f"must be finite, got {_fmt(value)}")
+            return bad(f"must be finite, got {show(value)}")
         return [float(x) for x in value]
     if k == "strs":
         if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
-            return bad(f"must be a list of strings, got {_fmt(value)}")
+            return bad(f"must be a list of strings, got {show(value)}")
         if key.startswith("zenoh."):
             for x in value:
                 if not re.match(_ENDPOINT, x):
@@ -270,28 +245,28 @@ def _check_field(f: Field, value: Any, key: str, errors: list) -> Any:
         return list(value)
     if k == "params":
         if not isinstance(value, dict):
-            return bad(f"must be a table, got {_fmt(value)}")
+            return bad(f"must be a table, got {show(value)}")
         out = {}
         for name, v in value.items():
             sub = f"{key}.{name}"
             if isinstance(v, bool) or isinstance(v, str):
                 out[name] = v
-            elif _is_num(v):
+            elif is_number(v):
                 if not math.isfinite(v):
                     errors.append((sub, f"must be finite, got {v}"))
                     continue
                 out[name] = v
-            elif isinstance(v, list) and v and all(_is_num(x) for x in v):
+            elif isinstance(v, list) and v and all(is_number(x) for x in v):
                 if not all(math.isfinite(x) for x in v):
                     errors.append((sub, f"must be finite, got {v}"))
                     continue
                 out[name] = list(v)
             else:
-                errors.append((sub, f"must be a number, bool, string or list of numbers, got {_fmt(v)}"))
+                errors.append((sub, f"must be a number, bool, string or list of numbers, got {show(v)}"))
         return out
     if k == "table":
         if not isinstance(value, dict):
-            return bad(f"must be a table, got {_fmt(value)}")
+            return bad(f"must be a table, got {show(value)}")
         return copy.deepcopy(value)
     raise AssertionError(f"bad schema kind {k}")  # pragma: no cover
 
@@ -302,7 +277,7 @@ def _validate_table(table: Table, raw: Any, prefix: str, root: dict, errors: lis
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
-        errors.append((prefix, f"must be a table, got {_fmt(raw)}"))
+        errors.append((prefix, f"must be a table, got {show(raw)}"))
         raw = {}
     dot = f"{prefix}." if prefix else ""
     for name, spec in table.fields.items():
@@ -317,7 +292,7 @@ def _validate_table(table: Table, raw: Any, prefix: str, root: dict, errors: lis
             cond = _get(root, cond_key)
             if cond not in allowed:
                 if present:
-                    errors.append((key, f"not used when {cond_key} = {_fmt(cond)}"))
+                    errors.append((key, f"not used when {cond_key} = {show(cond)}"))
                 continue
         if present:
             v = _check_field(spec, raw[name], key, errors)

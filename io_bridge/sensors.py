@@ -49,6 +49,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .checks import check_value, is_number
 from .signals import Adc, Dac, LowPass, Saturation, VelocityEstimator
 
 __all__ = [
@@ -98,20 +99,9 @@ class Setting:
 
     def check(self, value: Any) -> tuple[Any, str | None]:
         """(normalised value, None) or (None, error message)."""
-        k = self.kind
-        if k == "bool":
-            if not isinstance(value, bool):
-                return None, f"must be true or false, got {value!r}"
-            return value, None
-        if k == "str":
-            if not isinstance(value, str):
-                return None, f"must be a string, got {value!r}"
-            if self.choices and value not in self.choices:
-                return None, f"must be one of {list(self.choices)}, got {value!r}"
-            return value, None
-        if k == "pair":
+        if self.kind == "pair":
             if (not isinstance(value, (list, tuple)) or len(value) != 2
-                    or not all(_is_number(v) for v in value)):
+                    or not all(is_number(v) for v in value)):
                 return None, f"must be a list of two numbers [lo, hi], got {value!r}"
             lo, hi = float(value[0]), float(value[1])
             if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -119,29 +109,8 @@ class Setting:
             if not hi > lo:
                 return None, f"needs hi > lo, got {value!r}"
             return [lo, hi], None
-        if k == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
-                return None, f"must be an integer, got {value!r}"
-            v = value
-        elif k in ("float", "cutoff"):
-            if not _is_number(value):
-                return None, f"must be a number, got {value!r}"
-            v = float(value)
-            if not math.isfinite(v):
-                return None, f"must be finite, got {value!r}"
-        else:  # pragma: no cover - schema error
-            raise AssertionError(k)
-        if self.gt is not None and not v > self.gt:
-            return None, f"must be > {self.gt:g}, got {value!r}"
-        if self.ge is not None and not v >= self.ge:
-            return None, f"must be >= {self.ge:g}, got {value!r}"
-        if self.le is not None and not v <= self.le:
-            return None, f"must be <= {self.le:g}, got {value!r}"
-        return v, None
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+        kind = "float" if self.kind == "cutoff" else self.kind
+        return check_value(kind, value, choices=self.choices, gt=self.gt, ge=self.ge, le=self.le)
 
 
 _ANALOG = {
