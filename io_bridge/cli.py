@@ -178,17 +178,16 @@ def _design(args) -> int:
 def _write_design_overlay(args, r) -> None:
     """``--write-overlay FILE``: K and (from an identification file) the model for arm-robust,
     as a partial config for ``hil run CONFIG --overlay FILE``."""
-    from io_bridge.config import toml_literal
+    from io_bridge.config import overlay_toml
     from io_bridge.identify_arm import arm_model
 
     weights = " ".join(f"{k}={v:g}" for k, v in r.weights.items())
-    lines = [f"# hil design arm --method {r.method} ({weights}) over {args.identification}",
-             "# for arm-robust: hil run hil_configs/arm_*.toml --overlay THIS_FILE", "",
-             "[controller.parameters]", f"K = {toml_literal(r.K.tolist())}"]
+    comments = [f"hil design arm --method {r.method} ({weights}) over {args.identification}",
+                "for arm-robust: hil run hil_configs/arm_*.toml --overlay THIS_FILE"]
+    tables = {"controller.parameters": {"K": r.K.tolist()}}
     if args.identification != "seed":
-        model = arm_model(json.loads(Path(args.identification).read_text()))
-        lines += ["", "[controller.parameters.model]"] + [f"{k} = {toml_literal(v)}" for k, v in model.items()]
-    Path(args.write_overlay).write_text("\n".join(lines) + "\n")
+        tables["controller.parameters.model"] = arm_model(json.loads(Path(args.identification).read_text()))
+    Path(args.write_overlay).write_text(overlay_toml(comments, tables))
     print(f"wrote {args.write_overlay}")
 
 

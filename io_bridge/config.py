@@ -546,6 +546,15 @@ def toml_literal(v, exact: bool = True) -> str:
     return str(v)
 
 
+def overlay_toml(comments: Iterable[str], tables: Mapping[str, Mapping[str, Any]]) -> str:
+    """A partial run config for ``hil run CONFIG --overlay FILE``: ``comments`` as ``#`` lines,
+    then each table ``[name]`` with its keys as exact TOML literals (what overlay_overrides reads)."""
+    lines = [f"# {c}" for c in comments]
+    for name, values in tables.items():
+        lines += ["", f"[{name}]"] + [f"{k} = {toml_literal(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 

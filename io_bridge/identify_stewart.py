@@ -31,7 +31,7 @@ import numpy as np
 
 from controller_service.identification import stewart as ident
 from controller_service.models.params import FlowModel, StewartParams
-from io_bridge.config import toml_literal
+from io_bridge.config import overlay_toml
 from io_bridge.logreader import read_run
 from io_bridge.rig import model_params
 from io_bridge.run import run
@@ -208,14 +208,12 @@ def write_parameters(path: str | Path, result: dict, note: str) -> None:
     if "b_friction" in result:  # the friction experiment: compensate the identified Stribeck curve
         controller["b_friction"] = result["b_friction"]
         controller["friction_compensation"] = "stribeck"
-    lines = [f"# Identified Stewart actuator parameters ({note}).",
-             "# As the stewart-ct model (and the plant's values): hil run CONFIG --overlay THIS_FILE;",
-             "# delete [plant.parameters] to keep the plant's own.", "", "[plant.parameters]"]
-    lines += [f"{k} = {toml_literal(v)}" for k, v in plant.items()]
-    lines += ["", "[controller.parameters]"] + [f"{k} = {toml_literal(v)}" for k, v in controller.items()]
-    lines += ["", "[controller.parameters.model]"] + [f"{k} = {toml_literal(v)}" for k, v in plant.items()]
+    comments = [f"Identified Stewart actuator parameters ({note}).",
+                "As the stewart-ct model (and the plant's values): hil run CONFIG --overlay THIS_FILE;",
+                "delete [plant.parameters] to keep the plant's own."]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(overlay_toml(comments, {"plant.parameters": plant, "controller.parameters": controller,
+                                            "controller.parameters.model": plant}))
 
 
 def _fmt(v) -> str:
