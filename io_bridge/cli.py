@@ -184,10 +184,10 @@ def _write_design_overlay(args, r) -> None:
     weights = " ".join(f"{k}={v:g}" for k, v in r.weights.items())
     comments = [f"hil design arm --method {r.method} ({weights}) over {args.identification}",
                 "for arm-robust: hil run hil_configs/arm_*.toml --overlay THIS_FILE"]
-    tables = {"controller.parameters": {"K": r.K.tolist()}}
+    parameters = {"K": r.K.tolist()}
     if args.identification != "seed":
-        tables["controller.parameters.model"] = arm_model(json.loads(Path(args.identification).read_text()))
-    Path(args.write_overlay).write_text(overlay_toml(comments, tables))
+        parameters["model"] = arm_model(json.loads(Path(args.identification).read_text()))
+    Path(args.write_overlay).write_text(overlay_toml(comments, {"controller": {"parameters": parameters}}))
     print(f"wrote {args.write_overlay}")
 
 

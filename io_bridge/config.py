@@ -530,6 +530,10 @@ def iter_fields(table: Table = SCHEMA, prefix: str = ""):
             yield key, spec
 
 
+def _toml_key(key: str) -> str:
+    return key if key and all(c.isalnum() or c in "_-" for c in key) else json.dumps(key)
+
+
 def toml_literal(v, exact: bool = True) -> str:
     """A value as a TOML literal; floats in full (``repr``), or short (``%g``) for the docs."""
     if isinstance(v, str):
@@ -539,20 +543,34 @@ def toml_literal(v, exact: bool = True) -> str:
     if isinstance(v, float):
         t = repr(float(v)) if exact else f"{v:g}"  # float(): numpy scalars too
         return t if any(c in t for c in ".einf") else t + ".0"
+    if isinstance(v, int):
+        return str(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_literal(x, exact) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {toml_literal(x, exact)}" for k, x in v.items()) + "}"
-    return str(v)
+        return "{" + ", ".join(f"{_toml_key(k)} = {toml_literal(x, exact)}" for k, x in v.items()) + "}"
+    return json.dumps("" if v is None else str(v))
 
 
-def overlay_toml(comments: Iterable[str], tables: Mapping[str, Mapping[str, Any]]) -> str:
+def to_toml(data: Mapping[str, Any], _prefix: str = "") -> str:
+    """A nested dict as TOML: a ``[table]`` per nested dict (its header left out when it holds
+    only tables), values as exact literals (:func:`toml_literal`)."""
+    scalars = [f"{_toml_key(k)} = {toml_literal(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    tables = [(k, v) for k, v in data.items() if isinstance(v, dict)]
+    parts = []
+    if _prefix and (scalars or not tables):
+        parts.append("\n".join([f"[{_prefix}]"] + scalars))
+    elif scalars:
+        parts.append("\n".join(scalars))
+    for k, v in tables:
+        parts.append(to_toml(v, f"{_prefix}.{_toml_key(k)}" if _prefix else _toml_key(k)))
+    return "\n\n".join(parts)
+
+
+def overlay_toml(comments: Iterable[str], tables: Mapping[str, Any]) -> str:
     """A partial run config for ``hil run CONFIG --overlay FILE``: ``comments`` as ``#`` lines,
-    then each table ``[name]`` with its keys as exact TOML literals (what overlay_overrides reads)."""
-    lines = [f"# {c}" for c in comments]
-    for name, values in tables.items():
-        lines += ["", f"[{name}]"] + [f"{k} = {toml_literal(v)}" for k, v in values.items()]
-    return "\n".join(lines) + "\n"
+    then the nested ``tables`` (e.g. ``{"controller": {"parameters": {...}}}``) as TOML."""
+    return "".join(f"# {c}\n" for c in comments) + "\n" + to_toml(tables) + "\n"
 
 
 def _cell(text: str) -> str:

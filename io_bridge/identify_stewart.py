@@ -212,8 +212,8 @@ def write_parameters(path: str | Path, result: dict, note: str) -> None:
                 "As the stewart-ct model (and the plant's values): hil run CONFIG --overlay THIS_FILE;",
                 "delete [plant.parameters] to keep the plant's own."]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(overlay_toml(comments, {"plant.parameters": plant, "controller.parameters": controller,
-                                            "controller.parameters.model": plant}))
+    path.write_text(overlay_toml(comments, {"plant": {"parameters": plant},
+                                            "controller": {"parameters": {**controller, "model": plant}}}))
 
 
 def _fmt(v) -> str:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from io_bridge import runinfo
+from io_bridge.config import to_toml
 from io_bridge.logreader import RunData, read_run
 from io_bridge.metrics import ARM_HEADER, STEWART_HEADER, percentiles
 
@@ -324,7 +325,7 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict |
             lines += [f"{caption}:", "", f"![{caption}]({path.relative_to(out).as_posix()})", ""]
     else:
         lines += ["none: the log holds no complete tick", ""]
-    lines += ["### Config", "", "```toml", runinfo.to_toml(cfg), "```", ""]
+    lines += ["### Config", "", "```toml", to_toml(cfg), "```", ""]
     return "\n".join(lines), metrics, status
 
 

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from io_bridge import mcap_log, runinfo
+from io_bridge.config import to_toml
 from io_bridge.logreader import RunData, read_run
 
 APP_ID = "hil_review"
@@ -286,7 +287,7 @@ def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: 
     lines += ["", "## This recording", "", f"- Timeline `{TIMELINE}` = simulated time.",
               "- Errors are desired - actual."]
     lines += [f"- {n}" for n in notes]
-    lines += ["", "## Config", "", "```toml", runinfo.to_toml(cfg), "```", ""]
+    lines += ["", "## Config", "", "```toml", to_toml(cfg), "```", ""]
     return "\n".join(lines)
 
 

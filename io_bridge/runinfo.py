@@ -1,6 +1,6 @@
 """What ``hil review`` and ``hil report`` both need from a run read back by
 :func:`io_bridge.logreader.read_run`: the plant geometry of the run, its status (complete or
-not), its timing and events, its metrics when there are any, and its config as TOML.
+not), its timing and events, and its metrics when there are any.
 
 A truncated log (a run that was killed) is a normal input here: every function works on
 whatever ticks the log holds, including none.
@@ -8,10 +8,7 @@ whatever ticks the log holds, including none.
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -128,45 +125,3 @@ def timing_lines(run: RunData, timing: dict[str, np.ndarray]) -> list[str]:
             key == "jitter" and lockstep) else "n/a"
         out.append(f"- {label}: {timing_percentiles(timing[key], missing)}")
     return out
-
-
-# --------------------------------------------------------------------------- TOML
-
-def _toml_key(key: str) -> str:
-    return key if key and all(c.isalnum() or c in "_-" for c in key) else json.dumps(key)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
-    if v is None:
-        return '""'
-    return json.dumps(str(v))
-
-
-def to_toml(data: dict, _prefix: str = "") -> str:
-    """A nested dict of scalars, lists and dicts as TOML (a table per nested dict)."""
-    scalars = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    parts = []
-    if _prefix:
-        parts.append("\n".join([f"[{_prefix}]"] + scalars))
-    elif scalars:
-        parts.append("\n".join(scalars))
-    for k, v in data.items():
-        if isinstance(v, dict):
-            parts.append(to_toml(v, f"{_prefix}.{_toml_key(k)}" if _prefix else _toml_key(k)))
-    return "\n\n".join(parts)

@@ -309,15 +309,14 @@ def test_overlay_file_becomes_exact_overrides(tmp_path):
 def test_overlay_toml_reads_back_as_the_same_tables(tmp_path):
     from io_bridge.config import overlay_toml
 
-    tables = {"plant.parameters": {"zmd": 0.1 + 1e-17 * 3, "friction_model": "stribeck", "valve_dynamics": False},
-              "controller.parameters": {"K": [[369.606, -113.112, 1e-300, 4.0], [1.0, 2.0, 3.0, 4.0]]},
-              "controller.parameters.model": {"c_slope": [1.5e-7, 2.7e-7]}}
+    tables = {"plant": {"parameters": {"zmd": 0.1 + 3e-17, "friction_model": "stribeck", "valve_dynamics": False,
+                                       "seed": 3}},
+              "controller": {"parameters": {"K": [[369.606, -113.112, 1e-300, 4.0], [1.0, 2.0, 3.0, 4.0]],
+                                            "model": {"c_slope": [1.5e-7, 2.7e-7], "odd key": float("inf")}}},
+              "empty": {}}
     text = overlay_toml(["a note", "another"], tables)
-    assert text.startswith("# a note\n# another\n\n[plant.parameters]\n")
-    parsed = tomllib.loads(text)
-    assert parsed["plant"]["parameters"] == tables["plant.parameters"]
-    assert parsed["controller"]["parameters"]["K"] == tables["controller.parameters"]["K"]
-    assert parsed["controller"]["parameters"]["model"] == tables["controller.parameters.model"]
+    assert text.startswith("# a note\n# another\n\n[plant.parameters]\n")  # no bare [plant] header
+    assert tomllib.loads(text) == tables  # every float in full, the empty table kept
 
 
 def test_hil_run_overlay_that_cannot_be_read_fails_cleanly(tmp_path, capsys):
