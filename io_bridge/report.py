@@ -278,29 +278,16 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict |
     timing = runinfo.timing_of(run)
     folder = out / folder_name
     folder.mkdir(parents=True, exist_ok=True)
-    cfg = run.config
-    c = cfg.get("controller", {})
     lines = [f"## {run.log.path.stem}", ""]
     if status.incomplete:
         lines += [f"**{status.headline}.**", ""]
     else:
         lines += [f"**Status**: {status.headline}", ""]
-    lines += [f"- log: `{run.log.path}`",
-              f"- config `{cfg.get('name')}`: {cfg.get('description', '')}",
-              f"- plant `{cfg['plant']['model']}`, controller `{c.get('name')}` {c.get('parameters', {})}, "
-              f"reference `{cfg.get('reference', {}).get('kind')}`, I/O preset `{cfg.get('io', {}).get('preset')}`",
-              f"- mode `{cfg['run']['mode']}`, duration {cfg['run']['duration']:g} s, period "
-              f"{cfg['run']['period'] * 1e3:g} ms; logged {status.ticks} ticks ({status.simulated:.3f} s)", ""]
+    lines += [f"- log: `{run.log.path}`"] + runinfo.description_lines(run, status) + [""]
     counters = {k: v for k, v in run.log.metadata.get("run_status", {}).items() if k not in ("status", "reason")}
     if counters:
         lines += ["- counters: " + ", ".join(f"{k} {v}" for k, v in counters.items()), ""]
-    lines += ["### Metrics", ""]
-    if metrics:
-        lines += [f"Window {metrics['window_start_s']:g} .. {metrics['window_end_s']:g} s"
-                  + (" (of the logged part only: the log is incomplete)" if status.incomplete else "") + ".", "",
-                  table, ""]
-    else:
-        lines += [table, ""]
+    lines += ["### Metrics", ""] + runinfo.metrics_lines(metrics, table, status)
     lines += ["### Timing", ""]
     lines += runinfo.timing_lines(run, timing)
     events = [e for e in runinfo.events_of(run) if not e[1].startswith("status")]
@@ -325,7 +312,7 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict |
             lines += [f"{caption}:", "", f"![{caption}]({path.relative_to(out).as_posix()})", ""]
     else:
         lines += ["none: the log holds no complete tick", ""]
-    lines += ["### Config", "", "```toml", to_toml(cfg), "```", ""]
+    lines += ["### Config", "", "```toml", to_toml(run.config), "```", ""]
     return "\n".join(lines), metrics, status
 
 

@@ -266,28 +266,17 @@ def _log_events(rr, rec, run: RunData, status: runinfo.Status) -> None:
 
 def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: list[str]) -> str:
     """The run/summary document: status, metrics, timing, notes and config."""
-    cfg = run.config
-    c = cfg.get("controller", {})
     metrics, table = runinfo.safe_metrics(run)
     lines = [f"# {run.log.path.stem}", ""]
     lines += [f"**{status.headline}**" if status.incomplete else f"**Status**: {status.headline}", ""]
-    lines += [f"- config: `{cfg.get('name')}`: {cfg.get('description', '')}",
-              f"- plant `{cfg['plant']['model']}`, controller `{c.get('name')}` {c.get('parameters', {})}, "
-              f"reference `{cfg.get('reference', {}).get('kind')}`, I/O preset `{cfg.get('io', {}).get('preset')}`",
-              f"- mode `{cfg['run']['mode']}`, duration {cfg['run']['duration']:g} s, period "
-              f"{cfg['run']['period'] * 1e3:g} ms; logged {status.ticks} ticks ({status.simulated:.3f} s)", ""]
-    lines += ["## Metrics", ""]
-    if metrics:
-        lines += [f"Window {metrics['window_start_s']:g} .. {metrics['window_end_s']:g} s"
-                  + (" (of the logged part only)" if status.incomplete else "") + ".", "", table, ""]
-    else:
-        lines += [table, ""]
+    lines += runinfo.description_lines(run, status) + [""]
+    lines += ["## Metrics", ""] + runinfo.metrics_lines(metrics, table, status)
     lines += ["## Timing (from /timing)", ""]
     lines += runinfo.timing_lines(run, timing)
     lines += ["", "## This recording", "", f"- Timeline `{TIMELINE}` = simulated time.",
               "- Errors are desired - actual."]
     lines += [f"- {n}" for n in notes]
-    lines += ["", "## Config", "", "```toml", to_toml(cfg), "```", ""]
+    lines += ["", "## Config", "", "```toml", to_toml(run.config), "```", ""]
     return "\n".join(lines)
 
 

@@ -76,6 +76,27 @@ def safe_metrics(run: RunData) -> tuple[dict[str, float] | None, str]:
     return m, format_table(label_of(run), m)
 
 
+def description_lines(run: RunData, status: Status) -> list[str]:
+    """Markdown bullets: the config's name and description, plant, controller, reference, I/O
+    preset, mode, duration, period and how much the log holds."""
+    cfg = run.config
+    c = cfg.get("controller", {})
+    return [f"- config `{cfg.get('name')}`: {cfg.get('description', '')}",
+            f"- plant `{cfg['plant']['model']}`, controller `{c.get('name')}` {c.get('parameters', {})}, "
+            f"reference `{cfg.get('reference', {}).get('kind')}`, I/O preset `{cfg.get('io', {}).get('preset')}`",
+            f"- mode `{cfg['run']['mode']}`, duration {cfg['run']['duration']:g} s, period "
+            f"{cfg['run']['period'] * 1e3:g} ms; logged {status.ticks} ticks ({status.simulated:.3f} s)"]
+
+
+def metrics_lines(metrics: dict[str, float] | None, table: str, status: Status) -> list[str]:
+    """Markdown: the metric window, then the table (or why there is none)."""
+    if not metrics:
+        return [table, ""]
+    return [f"Window {metrics['window_start_s']:g} .. {metrics['window_end_s']:g} s"
+            + (" (of the logged part only: the log is incomplete)" if status.incomplete else "") + ".", "",
+            table, ""]
+
+
 def metrics_row(run: RunData, m: dict[str, float]) -> str:
     return (format_stewart_row if run.kind == "stewart" else format_arm_row)(label_of(run), m)
 
