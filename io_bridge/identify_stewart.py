@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from controller_service.identification import stewart as ident
+from controller_service.models import stewart_actuator as act
 from controller_service.models.params import FlowModel, StewartParams
 from io_bridge.config import overlay_toml
 from io_bridge.logreader import read_run
@@ -39,7 +40,6 @@ from io_bridge.sensors import make_io
 from io_bridge.signals import butter1
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "hil_configs"
-EXPERIMENTS = ("deadzone", "flow", "friction")
 
 # The seed's identified values: Table S-6.3, Table S-6.5 (one beta_c per chamber), S-6.11 ..
 # S-6.14, S-6.3, and the viscous estimate B of the CT controller (S-6.2.3).
@@ -52,6 +52,7 @@ SEED = {
     "F_c_pos": 115.0, "F_s_pos": 340.0, "F_c_neg": 80.0, "F_s_neg": 182.0, "v_stribeck": 0.015,
     "b_friction": 1500.0,
 }
+SEED_DEAD_ZONE = (SEED["zmd"], SEED["zme"], "Table S-6.3")  # (zmd, zme, source) compensated without our own
 B_FRICTION_SPEED = 0.08  # m/s: the seed linearises the friction here for the CT's B (S-6.2.3)
 
 
@@ -73,7 +74,7 @@ class Experiment:
         # the measurable parameters (Table S-6.4) are the experimenter's, equal to the FMU's here
         self.p = StewartParams.defaults()
         self.t = sensors["time"][:n]
-        self.x = sensors["leg_length"][:n, i] - self.p.l_min  # m
+        self.x = act.piston_position(sensors["leg_length"][:n, i], self.p)  # m
         self.p1 = sensors["p1"][:n, i]
         self.p2 = sensors["p2"][:n, i]
         chain = make_io("stewart", io, params=self.p, seed=0, dt=self.dt)
@@ -119,13 +120,13 @@ def _previous_dead_zone(path) -> tuple[float, float, str]:
         plant = tomllib.loads(Path(path).read_text()).get("plant", {}).get("parameters", {})
         if "zmd" in plant and "zme" in plant:
             return plant["zmd"], plant["zme"], f"identified, {path}"
-    return SEED["zmd"], SEED["zme"], "Table S-6.3"
+    return SEED_DEAD_ZONE
 
 
 def identify_flow(e: Experiment, dead_zone=None) -> dict:
     """beta_c and c1..c4 by Sohl-Bobrow (S-6.5 .. S-6.10), then the velocity law (S-6.11 ..
     S-6.14) at the combined beta_c, and the residuals of both flow models."""
-    zmd, zme, dz_source = dead_zone or (SEED["zmd"], SEED["zme"], "Table S-6.3")
+    zmd, zme, dz_source = dead_zone or SEED_DEAD_ZONE
     window = 31 if e.sensor_filter is None else 101  # samples: longer against the sensor noise
     data = ident.flow_data(e.x, e.p1, e.p2, e.u, e.dt, e.p, zmd, zme, window=window, sensor_filter=e.sensor_filter)
     ls = ident.flow_least_squares(data, e.p)
@@ -171,18 +172,16 @@ def identify_friction(e: Experiment) -> dict:
     velocity on the vertical bench piston, F_h = P1 A_1 - P2 A_2 from the measured pressures;
     S-6.3 fitted to the points above 5 mm/s (below, the stick region); B for the CT controller
     as the seed's secant of the curve at 0.08 m/s."""
-    force = e.p1 * e.p.A_1 - e.p2 * e.p.A_2 - e.p.m_p * e.p.g
+    force = act.hydraulic_force(e.p1, e.p2, e.p) - e.p.m_p * e.p.g
     segments = ident.constant_velocity_segments(e.t, e.x, force, e.u)
     v = np.array([s[1] for s in segments])
     f = np.array([s[2] for s in segments])
     fit = ident.fit_stribeck(v, f, min_speed=0.005)
-    rows = [(name, getattr(fit, name), getattr(e.truth, name), SEED[name], f"+-{fit.rel_std[name] * 100:.1f} %",
-             "m/s" if name == "v_stribeck" else "N") for name in ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg",
-                                                                   "v_stribeck")]
-    b = float(ident.stribeck(B_FRICTION_SPEED, fit.F_c_pos, fit.F_s_pos, fit.F_c_neg, fit.F_s_neg, fit.v_stribeck)
-              / B_FRICTION_SPEED)
+    parameters = {name: getattr(fit, name) for name in ident.STRIBECK_PARAMETERS}
+    rows = [(name, value, getattr(e.truth, name), SEED[name], f"+-{fit.rel_std[name] * 100:.1f} %",
+             "m/s" if name == "v_stribeck" else "N") for name, value in parameters.items()]
+    b = float(ident.stribeck(B_FRICTION_SPEED, *parameters.values()) / B_FRICTION_SPEED)
     rows.append(("b_friction (CT)", b, float("nan"), SEED["b_friction"], "secant of the fit at 0.08 m/s", "N s/m"))
-    parameters = {name: getattr(fit, name) for name in ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg", "v_stribeck")}
     return {"segments": [{"volts": s[0], "velocity": s[1], "friction": s[2]} for s in segments],
             "fit": asdict(fit), "parameters": parameters, "b_friction": b, "rows": rows}
 
@@ -246,27 +245,23 @@ def _print_extra(experiment: str, result: dict) -> None:
 
 def main(args) -> int:
     """``hil identify stewart``: run args.experiment and print/write its identification."""
-    if args.experiment not in EXPERIMENTS:
-        print(f"unknown experiment {args.experiment!r}; one of {', '.join(EXPERIMENTS)}")
-        return 2
-    leg = getattr(args, "leg", 1) or 1
-    preset = getattr(args, "preset", None) or "microlabbox"
-    log_path = run_experiment(args.experiment, leg, preset, getattr(args, "duration", None))
+    leg, preset = args.leg, args.preset or "microlabbox"
+    log_path = run_experiment(args.experiment, leg, preset, args.duration)
     e = Experiment(log_path, leg)
     if args.experiment == "flow":
-        result = identify_flow(e, _previous_dead_zone(getattr(args, "write_parameters", None)))
+        result = identify_flow(e, _previous_dead_zone(args.write_parameters))
     else:
         result = IDENTIFY[args.experiment](e)
     print(f"identification '{args.experiment}', leg {leg}, preset {preset}, {e.t[-1] + e.dt:.1f} s, log: {log_path}")
     print(format_rows(result["rows"]))
     _print_extra(args.experiment, result)
-    if getattr(args, "json", None):
+    if args.json:
         out = {k: v for k, v in result.items() if k != "rows"}
         out.update(experiment=args.experiment, leg=leg, preset=preset, log=str(log_path),
                    table=[dict(zip(("parameter", "identified", "true", "seed", "confidence", "unit"), r))
                           for r in result["rows"]])
         Path(args.json).write_text(json.dumps(out, indent=2, default=float))
-    if getattr(args, "write_parameters", None):
+    if args.write_parameters:
         write_parameters(args.write_parameters, result, f"{args.experiment}, leg {leg}, preset {preset}, "
                                                         f"log {log_path.name}")
         print(f"parameters: {args.write_parameters}")

@@ -24,13 +24,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, signal
 
-from controller_service.models.stewart_actuator import stribeck_level
+from controller_service.models import stewart_actuator as act
 
 __all__ = [
     "DeadZoneEdge",
     "FlowLeastSquares",
     "VelocityLaw",
     "StribeckFit",
+    "STRIBECK_PARAMETERS",
     "align",
     "derivative",
     "dead_zone_edges",
@@ -137,12 +138,6 @@ def dead_zone_edges(u: np.ndarray, p1: np.ndarray, p2: np.ndarray, dt: float, ri
 # ---------------------------------------------------------------- flow coefficients (S-6.5 .. S-6.14)
 
 
-def _dead_zoned(u: np.ndarray, zmd: float, zme: float) -> np.ndarray:
-    """Valve voltage after the identified dead zone, slopes 1 (S-4.3.7): the compensation of
-    the seed before forming D."""
-    return np.where(u > zmd, u - zmd, np.where(u < -zme, u + zme, 0.0))
-
-
 def _sqrt(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(x, 0.0))
 
@@ -196,11 +191,12 @@ def flow_data(x: np.ndarray, p1: np.ndarray, p2: np.ndarray, u: np.ndarray, dt: 
     the model).  The volts are aligned with the sensors (``align``), u[k] is put at the middle
     of its interval, and the identified dead zone is compensated (S-6.2.4)."""
     u_mid = np.concatenate(([u[0]], 0.5 * (u[:-1] + u[1:])))  # the voltage around t_k
-    ue = _dead_zoned(align(u_mid, sensor_filter), zmd, zme)
+    # the identified dead zone with slopes 1, as the seed compensates it before forming D (S-4.3.7)
+    ue = act.dead_zone(align(u_mid, sensor_filter), p.replace(zmd=zmd, zme=zme, md=1.0, me=1.0))
     keep = (x > stop_margin) & (x < p.stroke - stop_margin)
     keep[: window] = keep[-window:] = False  # savgol edges
     x_dot, p1_dot, p2_dot = (derivative(s, dt, window) for s in (x, p1, p2))
-    v1, v2 = p.V_10 + x * p.A_1, p.V_20 + (p.stroke - x) * p.A_2  # S-4.14, S-4.15
+    v1, v2 = act.chamber_volumes(x, p)  # S-4.14, S-4.15
     w = regressors(ue, p1, p2, p)
     return FlowData(x_dot[keep], p1_dot[keep], p2_dot[keep], v1[keep], v2[keep], tuple(wi[keep] for wi in w))
 
@@ -320,7 +316,10 @@ def constant_velocity_segments(t: np.ndarray, x: np.ndarray, force: np.ndarray, 
 def stribeck(v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s) -> np.ndarray:
     """F_a(v) of S-6.3 [N]: sgn(v) (F_c + (F_s - F_c) exp(-|v| / v_s)), levels per sign."""
     v = np.asarray(v, dtype=float)
-    return np.where(v >= 0, 1.0, -1.0) * stribeck_level(v, v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s)
+    return np.where(v >= 0, 1.0, -1.0) * act.stribeck_level(v, v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s)
+
+
+STRIBECK_PARAMETERS = ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg", "v_stribeck")  # the fields of StribeckFit below
 
 
 @dataclass
@@ -343,14 +342,13 @@ def fit_stribeck(v: np.ndarray, force: np.ndarray, min_speed: float = 0.0) -> St
     v, force = np.asarray(v, float), np.asarray(force, float)
     keep = np.abs(v) >= min_speed
     v, force = v[keep], force[keep]
-    names = ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg", "v_stribeck")
     res = optimize.least_squares(lambda q: stribeck(v, *q) - force, x0=[100.0, 300.0, 100.0, 300.0, 0.01],
                                  bounds=([0, 0, 0, 0, 1e-4], [np.inf, np.inf, np.inf, np.inf, 1.0]), x_scale="jac")
-    dof = max(len(v) - len(names), 1)
+    dof = max(len(v) - len(STRIBECK_PARAMETERS), 1)
     s2 = 2 * res.cost / dof
     try:
         se = np.sqrt(np.diag(s2 * np.linalg.inv(res.jac.T @ res.jac)))
     except np.linalg.LinAlgError:
-        se = np.full(len(names), np.inf)
-    return StribeckFit(*map(float, res.x), {n: float(s / abs(x)) for n, s, x in zip(names, se, res.x)},
+        se = np.full(len(STRIBECK_PARAMETERS), np.inf)
+    return StribeckFit(*map(float, res.x), {n: float(s / abs(x)) for n, s, x in zip(STRIBECK_PARAMETERS, se, res.x)},
                        float(np.sqrt(2 * res.cost / len(v))), len(v))
