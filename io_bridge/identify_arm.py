@@ -3,7 +3,7 @@
 Each run is a real co-simulation (``hil_configs/arm_identification.toml``: the excitation
 A-101, A-102 tracked by computed torque with PD 400/40, MicroLabBox I/O); the estimate comes
 from its MCAP log alone, from what the rig measures: encoder angles and noisy velocities
-(/sensors) and the commanded volts times the amplifier gain (/command) — the ground truth is
+(/sensors) and the commanded volts through the rig's own DAC and amplifier (/command) — the ground truth is
 read only to print the FMU's values beside the estimate.  ``--runs N`` repeats the run with
 noise seeds 0 .. N-1, so that the scatter of the estimates can be set beside sigma%.
 """
@@ -19,7 +19,7 @@ from controller_service.identification import arm as arm_id
 from controller_service.identification.arm import PARAMETERS, SEED_ESTIMATE, ArmEstimate
 from controller_service.models.params import ArmParams
 from io_bridge.logreader import read_run
-from io_bridge.rig import model_params
+from io_bridge.rig import applied_inputs, model_params
 from io_bridge.run import run
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.toml"
@@ -38,10 +38,9 @@ def estimate_from_log(path) -> tuple[ArmEstimate, np.ndarray]:
     n = min(len(sensors["seq"]), len(command["seq"]))
     if n < 1000 or not np.array_equal(sensors["seq"][:n], command["seq"][:n]):
         raise ValueError(f"{path}: needs an unbroken run of at least 1000 ticks with one command per tick")
-    gain = json.loads(data.log.metadata["io"]["json"])["settings"]["amplifier_gain"]  # N m per V
     params = model_params(ArmParams, data.config["plant"]["parameters"])
-    estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n],
-                               gain * command["voltage"][:n], params)
+    torque = applied_inputs(data.config, command["voltage"][:n])  # N m, through the DAC and amplifier
+    estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n], torque, params)
     return estimate, arm_id.true_values(params)
 
 

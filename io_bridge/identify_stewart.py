@@ -34,9 +34,8 @@ from controller_service.models import stewart_actuator as act
 from controller_service.models.params import FlowModel, StewartParams
 from io_bridge.config import overlay_toml
 from io_bridge.logreader import read_run
-from io_bridge.rig import model_params
+from io_bridge.rig import applied_inputs, model_params
 from io_bridge.run import run
-from io_bridge.sensors import make_io
 from io_bridge.signals import butter1
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "hil_configs"
@@ -64,7 +63,6 @@ class Experiment:
         self.config = data.config
         self.truth = model_params(StewartParams, self.config["plant"]["parameters"])  # printed, never used
         self.dt = self.config["run"]["period"]
-        io = {k: v for k, v in self.config["io"].items() if k != "seed"}
         sensors = data.log.arrays("/sensors", ["time", "leg_length", "p1", "p2"])
         commands = data.log.arrays("/command", ["seq", "valve_voltage"])
         n = min(len(sensors["time"]), len(commands["seq"]))
@@ -77,8 +75,8 @@ class Experiment:
         self.x = act.piston_position(sensors["leg_length"][:n, i], self.p)  # m
         self.p1 = sensors["p1"][:n, i]
         self.p2 = sensors["p2"][:n, i]
-        chain = make_io("stewart", io, params=self.p, seed=0, dt=self.dt)
-        self.u = np.array([chain.actuate(v)[i] for v in commands["valve_voltage"][:n]])  # V, applied
+        self.u = applied_inputs(self.config, commands["valve_voltage"][:n])[:, i]  # V, applied
+        io = self.config["io"]
         self.sensor_filter = butter1(io["pressure_cutoff"], self.dt) if io["filter_pressure"] else None
 
 

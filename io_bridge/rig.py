@@ -17,7 +17,7 @@ from controller_service.models.params import ArmParams, StewartParams
 from controller_service.models.stewart_kinematics import base_joints, leg_vectors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
 from io_bridge import log_pb2, wire, wire_pb2
-from io_bridge.sensors import make_io
+from io_bridge.sensors import make_io, plant_kind
 
 TRAJECTORIES = {"trajectory1": TRAJECTORY_1, "trajectory2": TRAJECTORY_2}
 
@@ -27,6 +27,17 @@ def model_params(cls, plant_parameters: dict):
     over the defaults (element names such as ``c_const[1]`` are left to the FMU)."""
     names = {f.name for f in dataclasses.fields(cls)}
     return cls.defaults(**{k: v for k, v in plant_parameters.items() if k in names})
+
+
+def applied_inputs(config: dict, volts) -> np.ndarray:
+    """The FMU inputs (valve volts, or the arm's joint torques [N m]) that a logged run's I/O
+    chain made of its commanded ``volts`` (n, channels), tick by tick: command filter,
+    saturation, DAC, amplifier.  What the rig knows it applied; ``config`` is the logged config."""
+    kind = plant_kind(config["plant"]["model"])
+    params = model_params(StewartParams if kind == "stewart" else ArmParams, config["plant"]["parameters"])
+    io = {k: v for k, v in config["io"].items() if k != "seed"}
+    chain = make_io(kind, io, params=params, dt=config["run"]["period"])
+    return np.array([chain.actuate(v) for v in volts])
 
 
 class _Rig:
