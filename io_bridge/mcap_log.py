@@ -170,11 +170,6 @@ def force_colors(forces, scale: float) -> np.ndarray:
     return np.concatenate([rgb, np.ones(rgb.shape[:-1] + (1,))], axis=-1)
 
 
-def force_color(force: float, scale: float) -> tuple[float, float, float, float]:
-    """RGBA of one force on the scale of :func:`force_colors`."""
-    return tuple(force_colors(force, scale).tolist())
-
-
 def legs_scene_update(base_points: Sequence[Sequence[float]],
                       top_points: Sequence[Sequence[float]], forces: Sequence[float],
                       time_ns: int, *, force_scale: float, frame_id: str = "base",
@@ -499,5 +494,5 @@ def read_run_log(path: str | os.PathLike, *, topics: Iterable[str] | None = None
 __all__ = [
     "DEFAULT_CHUNK_SIZE", "TF_TOPIC", "SCENE_TOPIC", "RUN_STATUS", "RunLogWriter", "RunLog",
     "RunLogAttachment", "read_run_log", "frame_transform", "pose_quaternion",
-    "legs_scene_update", "force_color", "force_colors",
+    "legs_scene_update", "force_colors",
 ]

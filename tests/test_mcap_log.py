@@ -17,7 +17,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
 from io_bridge import log_pb2, wire
-from io_bridge.mcap_log import (RunLogWriter, force_color, frame_transform, legs_scene_update,
+from io_bridge.mcap_log import (RunLogWriter, force_colors, frame_transform, legs_scene_update,
                                 pose_quaternion, read_run_log)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -290,7 +290,7 @@ def test_scene_update_legs():
     assert c[4][0] > 0.8 and c[4][2] < 0.2        # saturated red
     assert c[2] == pytest.approx((0.75, 0.75, 0.75))  # zero force: grey
     assert c[5] == (1.0, 0.0, 1.0)                # NaN: magenta
-    assert force_color(1e4, 2e4)[0] > force_color(0.0, 2e4)[0]
+    assert force_colors(1e4, 2e4)[0] > force_colors(0.0, 2e4)[0]
     with pytest.raises(ValueError):
         legs_scene_update(base[:5], top, forces, 0, force_scale=1.0)
 
