@@ -348,7 +348,7 @@ def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
     for key, endpoint in endpoints:
         if isinstance(endpoint, str) and re.match(_ENDPOINT, endpoint):  # the transport's own rule, before any socket
             try:
-                transport.check_endpoint(re.sub(r":0$", ":1", endpoint) if key == "zenoh.listen" else endpoint)
+                transport.check_endpoint(endpoint, any_port=key == "zenoh.listen")
             except transport.TransportConfigError as exc:
                 errors.append((key, str(exc)))
     if model in PLANT_MODELS and period is not None and "io" in cfg:

@@ -110,8 +110,9 @@ def loopback_endpoint(port: int) -> str:
     return f"tcp/{LOOPBACK}:{int(port)}"
 
 
-def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
-    """Validate a zenoh endpoint: ``tcp/127.0.0.1:<port>`` unless ``allow_remote``."""
+def check_endpoint(endpoint: str, *, allow_remote: bool = False, any_port: bool = False) -> str:
+    """Validate a zenoh endpoint: ``tcp/127.0.0.1:<port>`` unless ``allow_remote``; port 0
+    ("a free port, chosen before listening") only with ``any_port``."""
     m = _ENDPOINT_RE.match(endpoint) if isinstance(endpoint, str) else None
     if not m:
         raise TransportConfigError(
@@ -119,7 +120,7 @@ def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
             f"e.g. {loopback_endpoint(7447)}"
         )
     port = int(m.group("port"))
-    if not (0 < port < 65536):
+    if not ((0 if any_port else 1) <= port < 65536):
         raise TransportConfigError(f"invalid port in zenoh endpoint {endpoint!r}")
     if m.group("host") != LOOPBACK and not allow_remote:
         raise TransportConfigError(
