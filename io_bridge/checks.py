@@ -1,16 +1,23 @@
-"""One rule set for typed settings: what the run config (io_bridge.config) and the I/O
-settings (io_bridge.sensors) accept for a bool, string, integer or number, and the message
-each gives when a value is refused."""
+"""One rule set for typed settings: what the run config (io_bridge.config), the I/O settings
+(io_bridge.sensors) and the controllers' parameters accept for a bool, string, integer or
+number, the message each gives when a value is refused, and the hint for a misspelt name."""
 
 from __future__ import annotations
 
+import difflib
 import math
-from typing import Any
+from typing import Any, Iterable
 
 
 def is_number(v) -> bool:
     """An int or float, not a bool."""
     return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str | None:
+    """"did you mean 'x'?" for the known name closest to a misspelt ``name``, or None."""
+    close = difflib.get_close_matches(name, sorted(known), n=1)
+    return f"did you mean '{close[0]}'?" if close else None
 
 
 def show(v) -> str:
@@ -37,8 +44,10 @@ def check_value(kind: str, value: Any, *, choices: tuple = (), gt: float | None 
     v = value if kind == "int" else float(value)
     if not math.isfinite(v):
         return None, f"must be finite, got {show(value)}"
-    for op, limit, ok in ((">", gt, v > gt if gt is not None else True), (">=", ge, v >= ge if ge is not None else True),
-                          ("<=", le, v <= le if le is not None else True)):
-        if not ok:
-            return None, f"must be {op} {limit:g}, got {show(value)}"
+    if gt is not None and not v > gt:
+        return None, f"must be > {gt:g}, got {show(value)}"
+    if ge is not None and not v >= ge:
+        return None, f"must be >= {ge:g}, got {show(value)}"
+    if le is not None and not v <= le:
+        return None, f"must be <= {le:g}, got {show(value)}"
     return v, None

@@ -15,7 +15,6 @@ plus overrides) are part of the validated config, so the logged config is comple
 from __future__ import annotations
 
 import copy
-import difflib
 import json
 import math
 import re
@@ -26,7 +25,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from . import sensors, transport
-from .checks import check_value, is_number, show
+from .checks import check_value, did_you_mean, is_number, show
 
 __all__ = [
     "ConfigError",
@@ -198,9 +197,8 @@ SCHEMA = Table({
 # --------------------------------------------------------------------------- helpers
 def _unknown(key: str, name: str, known: Iterable[str]) -> str:
     known = list(known)
-    close = difflib.get_close_matches(name, known, n=1)
-    hint = f"; did you mean '{close[0]}'?" if close else (f"; known: {', '.join(known)}" if known else "")
-    return f"unknown key{hint}"
+    hint = did_you_mean(name, known) or (f"known: {', '.join(known)}" if known else "")
+    return f"unknown key; {hint}" if hint else "unknown key"
 
 
 def _get(root: dict, dotted: str):
@@ -363,9 +361,8 @@ def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
         known = set(known)
         for name in _get(cfg, "plant.parameters") or {}:
             if name not in known:
-                close = difflib.get_close_matches(name, sorted(known), n=1)
-                hint = f"; did you mean '{close[0]}'?" if close else ""
-                errors.append((f"plant.parameters.{name}", f"unknown parameter of {model}{hint}"))
+                hint = did_you_mean(name, known)
+                errors.append((f"plant.parameters.{name}", f"unknown parameter of {model}" + (f"; {hint}" if hint else "")))
 
 
 # --------------------------------------------------------------------------- the result

@@ -9,12 +9,12 @@ controller names its parameters in ``PARAMETERS`` and refuses others (:func:`che
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from io_bridge.checks import did_you_mean
 from io_bridge.wire import FLAG_FK_FAILED  # noqa: F401  (re-exported for controllers: bit 0 of Command.flags)
 
 
@@ -74,10 +74,9 @@ def check_names(parameters: dict[str, Any], controller: str, known: tuple[str, .
     """Refuse a parameter name the controller does not know (a typo must not be ignored)."""
     unknown = sorted(set(parameters) - set(known))
     if unknown:
-        close = difflib.get_close_matches(unknown[0], known, n=1)
-        hint = f"did you mean '{close[0]}'? " if close else ""
-        raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of {controller}; {hint}"
-                         f"known: {', '.join(known)}")
+        hint = did_you_mean(unknown[0], known)
+        raise ValueError(f"controller.parameters.{unknown[0]}: unknown parameter of {controller}; "
+                         + (f"{hint} " if hint else "") + f"known: {', '.join(known)}")
 
 
 def parameter(parameters: dict[str, Any], name: str, default: float) -> float:
