@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller_service.controllers.base import ArmMeasurement, Command, Rig, check_names, parameter
+from controller_service.controllers.base import ArmMeasurement, Command, Rig, check_names, parameter, setting
 from controller_service.models.arm import gravity_terms
 from controller_service.models.params import ArmParams
 
@@ -19,10 +19,7 @@ class ArmPD:
         check_names(parameters, "arm-pd", self.PARAMETERS)
         self.kp = parameter(parameters, "kp", 40.0)  # N m/rad
         self.kd = parameter(parameters, "kd", 4.0)  # N m s/rad
-        self.gravity_compensation = parameters.get("gravity_compensation", True)
-        if not isinstance(self.gravity_compensation, bool):
-            raise ValueError(f"controller.parameters.gravity_compensation must be true or false, "
-                             f"got {self.gravity_compensation!r}")
+        self.gravity_compensation = setting(parameters, "gravity_compensation", "bool", True)
         self.model = ArmParams.defaults(**parameters.get("model", {}))
         self.gain = rig.amplifier_gain
 

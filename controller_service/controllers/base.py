@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from io_bridge.checks import did_you_mean
+from io_bridge.checks import check_value, did_you_mean
 from io_bridge.wire import FLAG_FK_FAILED  # noqa: F401  (re-exported for controllers: bit 0 of Command.flags)
 
 
@@ -79,9 +79,15 @@ def check_names(parameters: dict[str, Any], controller: str, known: tuple[str, .
                          + (f"{hint} " if hint else "") + f"known: {', '.join(known)}")
 
 
+def setting(parameters: dict[str, Any], name: str, kind: str, default: Any, **rules) -> Any:
+    """Controller parameter ``name`` (``default`` if absent) checked as ``kind`` bool / str /
+    int / float with ``rules`` (choices, gt, ge, le) by io_bridge.checks; ValueError naming it."""
+    value, why = check_value(kind, parameters.get(name, default), **rules)
+    if why is not None:
+        raise ValueError(f"controller.parameters.{name} {why}")
+    return value
+
+
 def parameter(parameters: dict[str, Any], name: str, default: float) -> float:
-    """A numeric controller parameter, with a clear error for a wrong type."""
-    value = parameters.get(name, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"controller.parameters.{name} must be a number, got {value!r}")
-    return float(value)
+    """A finite numeric controller parameter."""
+    return setting(parameters, name, "float", default)

@@ -79,7 +79,8 @@ from math import sqrt
 
 import numpy as np
 
-from controller_service.controllers.base import FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names, parameter
+from controller_service.controllers.base import (FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names,
+                                                 parameter, setting)
 from controller_service.models.params import FlowModel, FrictionModel, StewartParams
 from controller_service.models.stewart_actuator import friction_force
 from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
@@ -132,15 +133,9 @@ class StewartCT:
                 raise ValueError(f"controller.parameters.{name} must be > 0")
         if self.fk_max_iter < 1 or self.tau_d_dot_cutoff < 0 or self.leg_margin < 0:
             raise ValueError("controller.parameters: fk_max_iter must be >= 1, tau_d_dot_cutoff and leg_margin >= 0")
-        velocity = parameters.get("actuator_velocity", "measured")
-        if velocity not in ("measured", "reference"):
-            raise ValueError(f"controller.parameters.actuator_velocity must be 'measured' or 'reference', "
-                             f"got {velocity!r}")
+        velocity = setting(parameters, "actuator_velocity", "str", "measured", choices=("measured", "reference"))
         self._reference_velocity = velocity == "reference"
-        compensation = parameters.get("friction_compensation", "viscous")
-        if compensation not in ("viscous", "stribeck"):
-            raise ValueError(f"controller.parameters.friction_compensation must be 'viscous' or 'stribeck', "
-                             f"got {compensation!r}")
+        compensation = setting(parameters, "friction_compensation", "str", "viscous", choices=("viscous", "stribeck"))
         self._stribeck = compensation == "stribeck"
         model = parameters.get("model", {})
         if not isinstance(model, dict):

@@ -14,8 +14,8 @@ as ``stewart-openloop``: one leg gets a signal, the other five 0 V (closed centr
     ends when the measured piston position leaves ``band`` = [x_lo, x_hi] [m, from l_min]
     in its direction of motion, or after ``segment_time`` [s]. After the last opening the
     valve closes (0 V).
-- ``l_min`` [m] = 0.534: leg length at x = 0, to turn the measured leg length into the
-  piston position for "shuttle".
+- ``l_min`` [m] = the model's 0.534: leg length at x = 0, to turn the measured leg length
+  into the piston position for "shuttle".
 
 The signal depends on the time of the measurement and, for "shuttle", on the measured leg
 length only.
@@ -27,7 +27,8 @@ import math
 
 import numpy as np
 
-from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter
+from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter, setting
+from controller_service.models.params import StewartParams
 
 __all__ = ["StewartOpenLoop"]
 
@@ -57,10 +58,7 @@ class StewartOpenLoop:
         if isinstance(leg, bool) or not isinstance(leg, int) or not 1 <= leg <= 6:
             raise ValueError(f"controller.parameters.leg must be an integer 1..6, got {leg!r}")
         self.leg = leg - 1
-        self.waveform = parameters.get("waveform", "sine")
-        if self.waveform not in _WAVEFORMS:
-            raise ValueError(f"controller.parameters.waveform must be one of {', '.join(_WAVEFORMS)}, "
-                             f"got {self.waveform!r}")
+        self.waveform = setting(parameters, "waveform", "str", "sine", choices=_WAVEFORMS)
         for name, waveform in self._FOR.items():
             if name in parameters and waveform != self.waveform:
                 raise ValueError(f"controller.parameters.{name} is only for waveform = {waveform!r}")
@@ -95,7 +93,7 @@ class StewartOpenLoop:
             self.segment_time = parameter(parameters, "segment_time", 2.0)  # s
             if not self.segment_time > 0:
                 raise ValueError(f"controller.parameters.segment_time must be > 0 s, got {self.segment_time!r}")
-            self.l_min = parameter(parameters, "l_min", 0.534)  # m
+            self.l_min = parameter(parameters, "l_min", StewartParams.defaults().l_min)  # m
         self.reset()
 
     def reset(self) -> None:
