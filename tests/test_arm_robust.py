@@ -174,9 +174,16 @@ def test_arm_robust_rejects_bad_parameters():
             ArmRobust(bad, rig)
 
 
-def test_shipped_configs_carry_the_bundled_identification_and_a_fresh_design():
+@pytest.fixture(scope="module")
+def identified_bounds():
+    """eta bounds over the bundled identification: {samples: EtaBounds} for 1e5 and 2e4 samples."""
+    masses = identified_masses(DEFAULT_IDENTIFICATION)
+    return {n: eta_bounds(n, 0, **masses) for n in (100_000, 20_000)}
+
+
+def test_shipped_configs_carry_the_bundled_identification_and_a_fresh_design(identified_bounds):
     ident = json.loads(DEFAULT_IDENTIFICATION.read_text())
-    bounds = eta_bounds(100_000, 0, **identified_masses(DEFAULT_IDENTIFICATION))
+    bounds = identified_bounds[100_000]
     for method, weights in DESIGNS.items():
         r = design(method, bounds.vertices, **weights)
         assert r.certificate["ok"], method
@@ -188,13 +195,13 @@ def test_shipped_configs_carry_the_bundled_identification_and_a_fresh_design():
                 np.testing.assert_allclose(params["model"][name], want, rtol=1e-5)
 
 
-def test_design_overlay_runs_arm_robust_with_the_designed_gain(tmp_path):
+def test_design_overlay_runs_arm_robust_with_the_designed_gain(tmp_path, identified_bounds):
     """identify -> design -> run without copying numbers: --write-overlay then --overlay."""
     overlay = tmp_path / "design.toml"
     assert main(["design", "arm", "--method", "hinf-decay", "--rho", "0.03", "--eps", "0.01", "--samples", "20000",
                  "--write-overlay", str(overlay)]) == 0
     doc = tomllib.loads(overlay.read_text())
-    bounds = eta_bounds(20_000, 0, **identified_masses(DEFAULT_IDENTIFICATION))
+    bounds = identified_bounds[20_000]
     np.testing.assert_allclose(doc["controller"]["parameters"]["K"],
                                design("hinf-decay", bounds.vertices, rho=0.03, eps=0.01).K, rtol=1e-9)
     assert doc["controller"]["parameters"]["model"] == arm_model(json.loads(DEFAULT_IDENTIFICATION.read_text()))
@@ -205,10 +212,10 @@ def test_design_overlay_runs_arm_robust_with_the_designed_gain(tmp_path):
     np.testing.assert_allclose(config["controller"]["parameters"]["K"], doc["controller"]["parameters"]["K"])
 
 
-def test_default_weights_are_too_soft_for_the_friction_but_certified():
+def test_default_weights_are_too_soft_for_the_friction_but_certified(identified_bounds):
     """The seed-like weights (rho = 1) certify, yet their position gain is below the 80 rad/s^2
     per rad that the friction error needs (hil_configs/README.md)."""
-    bounds = eta_bounds(20_000, 0, **identified_masses(DEFAULT_IDENTIFICATION))
+    bounds = identified_bounds[20_000]
     for method in DESIGNS:
         r = design(method, bounds.vertices)
         assert r.certificate["ok"]
@@ -271,8 +278,8 @@ def test_robust_stability_with_plant_masses_at_the_polytope_extremes(tmp_path):
         assert np.all(np.isfinite(error)) and last < 0.8 * first, label
 
 
-def test_closed_loop_poles_of_the_shipped_gains_at_every_vertex():
-    bounds = eta_bounds(100_000, 0, **identified_masses(DEFAULT_IDENTIFICATION))
+def test_closed_loop_poles_of_the_shipped_gains_at_every_vertex(identified_bounds):
+    bounds = identified_bounds[100_000]
     for method in DESIGNS:
         cfg = tomllib.loads((CONFIGS / f"arm_{method.replace('-', '_')}_step.toml").read_text())
         K = np.array(cfg["controller"]["parameters"]["K"])
