@@ -1,6 +1,4 @@
-"""Controller service: controllers and the Python reference models of the two plants.
-
-``controller_service.models`` holds the plants' physics written from SPEC sections 2 and 3
-(used by controllers and by the tests that check the C FMUs); ``controller_service.trajectories``
-holds the reference trajectories of SPEC 2.5.
-"""
+"""Controller service: controller processes, their plug-ins, the wire protocol they speak, and
+the model-based work done on the controller's side (reference trajectories, identification,
+robust design).  It builds on the plants' physics in ``plant_fmu`` and never imports the
+bridge (``io_bridge``)."""

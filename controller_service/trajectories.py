@@ -13,11 +13,15 @@ import math
 
 import numpy as np
 
-from .models.params import StewartParams
-from .models.stewart_kinematics import leg_kinematics
+from plant_fmu.params import StewartParams
+from plant_fmu.stewart.kinematics import leg_kinematics
 
-__all__ = ["StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend", "arm_excitation",
+__all__ = ["REFERENCES", "StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend", "arm_excitation",
            "arm_reference"]
+
+#: reference kinds of a run config (``reference.kind``) -> the plant kind they drive; the
+#: first of each plant is its default
+REFERENCES = {"stewart_sine": "stewart", "arm_step": "arm", "arm_quintic": "arm", "arm_excitation": "arm"}
 
 
 def _vec6(name: str, v) -> tuple[float, ...]:

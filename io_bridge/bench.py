@@ -13,8 +13,9 @@ import numpy as np
 from fmpy import read_model_description
 
 from io_bridge.plant import PlantFMU
-from plant_fmu import PACKAGE_DIR, fmu_path
+from plant_fmu import plant
 from plant_fmu.build import fmi_headers_dir, platform_dir
+from plant_fmu.variables import PACKAGE_DIR
 
 FAST_STEWART = {"step_size": 5e-4, "v_stick": 0.005}  # a documented trade: see plant_fmu/README.md
 
@@ -26,13 +27,14 @@ def machine() -> str:
 
 def _c_step_cost(model: str, steps: int, parameters: dict[str, float]) -> float:
     """ns per 1 ms fmi2DoStep of the FMU's own binary, timed in C."""
-    md = read_model_description(str(fmu_path(model)))
+    fmu = plant(model).fmu()
+    md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     inputs = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "input")
     params = ",".join(f"{vr[k]}={v}" for k, v in parameters.items())
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        with zipfile.ZipFile(fmu_path(model)) as z:
+        with zipfile.ZipFile(fmu) as z:
             lib = z.extract(f"binaries/{platform_dir()}/{model}.so", tmp)
         exe = tmp / "step_bench"
         subprocess.run(["cc", "-std=c99", "-O2", f"-I{fmi_headers_dir()}", str(PACKAGE_DIR / "bench" / "step_bench.c"),

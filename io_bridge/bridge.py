@@ -134,7 +134,7 @@ class Bridge:
     def _accept(self, received: float, payload: bytes, tick: int):
         """Decode one command payload, counting and logging what is wrong with it.
         Returns (seq, volts or None if unusable, received) or None when it carries no seq."""
-        result = wire.decode_command(payload, self.rig.kind, self.rig.n_channels)
+        result = wire.decode_command(payload, self.rig.plant.kind, self.rig.plant.channels)
         seq = result.seq
         if seq is None or not 0 <= seq < self.n_ticks:
             seq = None
@@ -257,7 +257,7 @@ class Bridge:
                 command = answer[:2]
                 hold = rig.actuate(answer[1])
                 last_valid = answer[2] if self.realtime else t
-            plant.set_input(rig.input_name, hold)
+            plant.set_input(rig.plant.input, hold)
             before = time.perf_counter()
             plant.step(t, h)
             self.timing["step"][k] = time.perf_counter() - before
@@ -298,7 +298,7 @@ class Bridge:
             seq=k, wall_time=time.perf_counter() - self._start, step_duration=self.timing["step"][k],
             tick_jitter=self.timing["jitter"][k], latency=self.timing["latency"][k], late=bool(self._late[k]),
             controller_compute=self.timing["compute"][k]), t_ns)
-        if k % SCENE_EVERY == 0 and self.rig.kind == "stewart":
+        if k % SCENE_EVERY == 0 and self.rig.plant.kind == "stewart":
             log.write_frame_transform(outputs["pose"], t_ns)
             base, top, force = self.rig.legs(outputs)
             log.write_legs(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE)
@@ -306,12 +306,12 @@ class Bridge:
     def _command_msg(self, k, volts):
         """The command as applied (after clamping); its timing goes to /timing, so that
         lockstep runs log identical /command records."""
-        return wire.command(self.rig.kind, k, volts, int(self._flags[k]))
+        return wire.command(self.rig.plant.kind, k, volts, int(self._flags[k]))
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""
         safe = self.rig.safe_input()
-        self.plant.set_input(self.rig.input_name, safe)
+        self.plant.set_input(self.rig.plant.input, safe)
         outputs = self.plant.outputs()
         for k in range(k0, min(k0 + int(round(HOLD_AFTER_ABORT / self.period)), self.n_ticks)):
             t = k * self.period

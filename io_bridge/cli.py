@@ -13,13 +13,13 @@ DEFAULT_IDENTIFICATION = Path(__file__).resolve().parents[1] / "hil_configs" / "
 
 
 def _fmu_export(args) -> int:
-    from plant_fmu import MODELS, fmu_path
+    from plant_fmu import PLANTS
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for model in MODELS:
-        target = out / f"{model}.fmu"
-        shutil.copy(fmu_path(model), target)
+    for plant in PLANTS.values():
+        target = out / f"{plant.model}.fmu"
+        shutil.copy(plant.fmu(), target)
         print(target)
     return 0
 

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from controller_service.trajectories import REFERENCES
+from plant_fmu import PLANTS, plant
+
 from . import sensors, transport
 from .checks import check_value, did_you_mean, is_number, show
 
@@ -33,7 +36,6 @@ __all__ = [
     "Table",
     "REQUIRED",
     "SCHEMA",
-    "PLANT_MODELS",
     "RunConfig",
     "apply_overrides",
     "parse_value",
@@ -44,9 +46,6 @@ __all__ = [
     "schema_markdown",
 ]
 
-PLANT_MODELS = ("StewartHydraulic", "PlanarArm2DOF")
-REFERENCE_PLANT = {"stewart_sine": "StewartHydraulic", "arm_step": "PlanarArm2DOF", "arm_quintic": "PlanarArm2DOF",
-                   "arm_excitation": "PlanarArm2DOF"}
 
 
 class ConfigError(ValueError):
@@ -121,8 +120,10 @@ _ENDPOINT = r"^[a-z][a-z0-9-]*/\S+$"
 
 
 def _default_reference(root: dict) -> str | None:
+    """The first reference of the plant's kind (``REFERENCES``), or None for an unknown plant."""
     model = root.get("plant", {}).get("model")
-    return {"StewartHydraulic": "stewart_sine", "PlanarArm2DOF": "arm_step"}.get(model)
+    kind = PLANTS[model].kind if model in PLANTS else None
+    return next((ref for ref, of in REFERENCES.items() if of == kind), None)
 
 
 _ARM_REFS = ("arm_step", "arm_quintic")
@@ -133,7 +134,7 @@ SCHEMA = Table({
                  pattern_doc="letters, digits, '_', '.', '-', starting with a letter or digit"),
     "description": Field("str", "free text, stored in the log", ""),
     "plant": Table({
-        "model": Field("str", "plant FMU", choices=PLANT_MODELS),
+        "model": Field("str", "plant FMU", choices=tuple(PLANTS)),
         "parameters": Field("params", "FMU parameter overrides, name = number | bool | enumeration item "
                                       "| list of numbers; names are checked against the FMU's "
                                       "modelDescription, values by the FMU at initialisation", {}),
@@ -148,7 +149,7 @@ SCHEMA = Table({
     "reference": Table({
         "kind": Field("str", "reference: stewart_sine (Stewart, SPEC 2.5), arm_step, arm_quintic or "
                               "arm_excitation (arm; the last is the identification trajectory A-101, A-102)",
-                      _default_reference, choices=tuple(REFERENCE_PLANT),
+                      _default_reference, choices=tuple(REFERENCES),
                       default_doc="stewart_sine for StewartHydraulic, arm_step for PlanarArm2DOF"),
         "trajectory": Field("str", "which sine table of SPEC 2.5", "trajectory1",
                             choices=("trajectory1", "trajectory2"), when=("reference.kind", ("stewart_sine",))),
@@ -312,9 +313,9 @@ def _validate_table(table: Table, raw: Any, prefix: str, root: dict, errors: lis
 
 def _validate_io(extra: dict, out: dict, prefix: str, root: dict, errors: list) -> None:
     model = _get(root, "plant.model")
-    if model not in PLANT_MODELS:
+    if model not in PLANTS:
         return  # plant.model already reported; the I/O keys depend on it
-    kind = sensors.plant_kind(model)
+    kind = PLANTS[model].kind
     settings, errs = sensors.setting_errors(kind, {"preset": out.get("preset", "microlabbox"), **extra})
     for k, msg in errs:
         if k == "preset":
@@ -328,8 +329,9 @@ def _validate_io(extra: dict, out: dict, prefix: str, root: dict, errors: list) 
 def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
     model = _get(cfg, "plant.model")
     kind = _get(cfg, "reference.kind")
-    if model in PLANT_MODELS and kind in REFERENCE_PLANT and REFERENCE_PLANT[kind] != model:
-        errors.append(("reference.kind", f"{kind!r} needs plant.model = {REFERENCE_PLANT[kind]!r}, got {model!r}"))
+    if model in PLANTS and kind in REFERENCES and REFERENCES[kind] != PLANTS[model].kind:
+        needed = plant(REFERENCES[kind]).model
+        errors.append(("reference.kind", f"{kind!r} needs plant.model = {needed!r}, got {model!r}"))
     run = cfg.get("run", {})
     period, duration = run.get("period"), run.get("duration")
     if period is not None and duration is not None and duration < period:
@@ -349,14 +351,14 @@ def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
                 transport.check_endpoint(endpoint, any_port=key == "zenoh.listen")
             except transport.TransportConfigError as exc:
                 errors.append((key, str(exc)))
-    if model in PLANT_MODELS and period is not None and "io" in cfg:
+    if model in PLANTS and period is not None and "io" in cfg:
         io = cfg["io"]
-        if all(k in io for k in sensors.SETTINGS[sensors.plant_kind(model)]):
+        if all(k in io for k in sensors.SETTINGS[PLANTS[model].kind]):
             nyq = math.pi / period
             for k, w in sensors.active_cutoffs(model, io).items():
                 if not w < nyq:
                     errors.append((f"io.{k}", f"must be < pi / run.period = {nyq:g} rad/s, got {w:g}"))
-    if known_parameters is not None and model in PLANT_MODELS:
+    if known_parameters is not None and model in PLANTS:
         known = known_parameters(model) if callable(known_parameters) else known_parameters
         known = set(known)
         for name in _get(cfg, "plant.parameters") or {}:
@@ -409,7 +411,7 @@ class RunConfig(Section):
     @property
     def plant_kind(self) -> str:
         """``"stewart"`` or ``"arm"``."""
-        return sensors.plant_kind(self._data["plant"]["model"])
+        return PLANTS[self._data["plant"]["model"]].kind
 
     def io_settings(self) -> dict:
         """Full I/O settings for :func:`io_bridge.sensors.make_io` (``io`` without ``seed``)."""
@@ -604,7 +606,7 @@ def schema_markdown() -> str:
     lines = ["| key | default | allowed | unit | meaning |", "|---|---|---|---|---|"]
     for key, f in iter_fields():
         lines.append(f"| `{key}` | {_doc_default(f)} | {_doc_allowed(f)} | {f.unit} | {_cell(f.doc)} |")
-    for kind, title in (("stewart", "StewartHydraulic"), ("arm", "PlanarArm2DOF")):
+    for title, kind in ((p.model, p.kind) for p in PLANTS.values()):
         lines += ["", f"### `[io]` settings for {title}", "",
                   "| key | ideal | microlabbox | unit | meaning |", "|---|---|---|---|---|"]
         for key, st in sensors.SETTINGS[kind].items():

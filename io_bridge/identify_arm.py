@@ -17,9 +17,9 @@ import numpy as np
 
 from controller_service.identification import arm as arm_id
 from controller_service.identification.arm import PARAMETERS, SEED_ESTIMATE, ArmEstimate
-from controller_service.models.params import ArmParams
+from plant_fmu.params import ArmParams
 from io_bridge.logreader import read_run
-from io_bridge.rig import applied_inputs, model_params
+from io_bridge.rig import applied_inputs
 from io_bridge.run import run
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.toml"
@@ -38,7 +38,7 @@ def estimate_from_log(path) -> tuple[ArmEstimate, np.ndarray]:
     n = min(len(sensors["seq"]), len(command["seq"]))
     if n < 1000 or not np.array_equal(sensors["seq"][:n], command["seq"][:n]):
         raise ValueError(f"{path}: needs an unbroken run of at least 1000 ticks with one command per tick")
-    params = model_params(ArmParams, data.config["plant"]["parameters"])
+    params = ArmParams.of_plant(data.config["plant"]["parameters"])
     torque = applied_inputs(data.config, command["voltage"][:n])  # N m, through the DAC and amplifier
     estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n], torque, params)
     return estimate, arm_id.true_values(params)

@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from controller_service.identification import stewart as ident
-from controller_service.models import stewart_actuator as act
-from controller_service.models.params import FlowModel, StewartParams
+from plant_fmu.stewart import actuator as act
+from plant_fmu.params import FlowModel, StewartParams
 from io_bridge.config import overlay_toml
 from io_bridge.logreader import read_run
-from io_bridge.rig import applied_inputs, model_params
+from io_bridge.rig import applied_inputs
 from io_bridge.run import run
 from io_bridge.signals import butter1
 
@@ -61,7 +61,7 @@ class Experiment:
     def __init__(self, log_path: Path, leg: int):
         data = read_run(log_path, topics=("/sensors", "/command"))
         self.config = data.config
-        self.truth = model_params(StewartParams, self.config["plant"]["parameters"])  # printed, never used
+        self.truth = StewartParams.of_plant(self.config["plant"]["parameters"])  # printed, never used
         self.dt = self.config["run"]["period"]
         sensors = data.log.arrays("/sensors", ["time", "leg_length", "p1", "p2"])
         commands = data.log.arrays("/command", ["seq", "valve_voltage"])

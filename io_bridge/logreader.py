@@ -11,6 +11,7 @@ import numpy as np
 
 from io_bridge.mcap_log import RunLog, read_run_log
 from io_bridge.metrics import arm_metrics, stewart_metrics
+from plant_fmu import plant
 
 
 @dataclass
@@ -45,7 +46,7 @@ def read_run(path: str | Path, topics=("/truth", "/sensors", "/command", "/timin
     if "config" not in log.metadata:
         raise ValueError(f"{path} is not a run log of this project (no config metadata)")
     config = json.loads(log.metadata["config"]["json"])
-    kind = "stewart" if config["plant"]["model"] == "StewartHydraulic" else "arm"
+    kind = plant(config["plant"]["model"]).kind
     truth_msgs = log.topics.get("/truth", [])
     sensor_msgs = log.topics.get("/sensors", [])
     n = min(len(truth_msgs), len(sensor_msgs))  # ticks with both (the hold after an abort has truth only)

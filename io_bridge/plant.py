@@ -14,7 +14,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real,
                        fmi2ValueReference)
 
-from plant_fmu import fmu_path as installed_fmu
+from plant_fmu import plant
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -45,7 +45,7 @@ class PlantFMU:
     """
 
     def __init__(self, model: str, path: str | Path | None = None, instance_name: str = "plant"):
-        self.path = Path(path) if path else installed_fmu(model)
+        self.path = Path(path) if path else plant(model).fmu()
         self.description = read_model_description(str(self.path))
         self.variables = {v.name: v for v in self.description.modelVariables}
         self._arrays: dict[str, list] = {}
@@ -177,6 +177,6 @@ class PlantFMU:
 
 def parameter_names(model: str) -> set[str]:
     """Parameter names of an installed plant FMU: scalars, array elements and array names."""
-    names = {v.name for v in read_model_description(str(installed_fmu(model))).modelVariables
+    names = {v.name for v in read_model_description(str(plant(model).fmu())).modelVariables
              if v.causality == "parameter"}
     return names | {_array_name(n) for n in names}

@@ -110,7 +110,7 @@ def _decimation(run: RunData) -> int:
 def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
     from scipy.spatial.transform import Rotation
 
-    from controller_service.models.stewart_kinematics import base_joints, leg_vectors, top_joints
+    from plant_fmu.stewart.kinematics import base_joints, leg_vectors, top_joints
 
     p = runinfo.plant_params(run)
     B, T = np.asarray(base_joints(p)), np.asarray(top_joints(p))
@@ -186,7 +186,7 @@ def _note_scene(notes: list[str], every: int, frames: int, rows: int) -> bool:
 
 
 def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
-    from controller_service.models.arm import tip_position
+    from plant_fmu.arm.dynamics import tip_position
 
     p = runinfo.plant_params(run)
     send = _Sender(rr, rec, run.time)

@@ -9,49 +9,39 @@ that goes to the log (never to the controller).
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from controller_service.models.params import ArmParams, StewartParams
-from controller_service.models.stewart_kinematics import base_joints, leg_vectors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
 from io_bridge import log_pb2, wire, wire_pb2
-from io_bridge.sensors import make_io, plant_kind
+from io_bridge.sensors import make_io
+from plant_fmu import plant
+from plant_fmu.stewart.kinematics import base_joints, leg_vectors
 
 TRAJECTORIES = {"trajectory1": TRAJECTORY_1, "trajectory2": TRAJECTORY_2}
-
-
-def model_params(cls, plant_parameters: dict):
-    """The plant's own parameters as the Python model ``cls`` sees them: its ``plant.parameters``
-    over the defaults (element names such as ``c_const[1]`` are left to the FMU)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls.defaults(**{k: v for k, v in plant_parameters.items() if k in names})
 
 
 def applied_inputs(config: dict, volts) -> np.ndarray:
     """The FMU inputs (valve volts, or the arm's joint torques [N m]) that a logged run's I/O
     chain made of its commanded ``volts`` (n, channels), tick by tick: command filter,
     saturation, DAC, amplifier.  What the rig knows it applied; ``config`` is the logged config."""
-    kind = plant_kind(config["plant"]["model"])
-    params = model_params(StewartParams if kind == "stewart" else ArmParams, config["plant"]["parameters"])
+    row = plant(config["plant"]["model"])
+    params = row.params.of_plant(config["plant"]["parameters"])
     io = {k: v for k, v in config["io"].items() if k != "seed"}
-    chain = make_io(kind, io, params=params, dt=config["run"]["period"])
+    chain = make_io(row.kind, io, params=params, dt=config["run"]["period"])
     return np.array([chain.actuate(v) for v in volts])
 
 
 class _Rig:
-    """What both rigs share: commands go out through the I/O chain, and the watchdog's
-    safe output is 0 V on every channel (valves closed centre, amplifiers off)."""
-
-    kind: str
-    n_channels: int
-    params_type: type
+    """What both rigs share: the plant's row of the plant table (``plant``: kind, FMU input,
+    channels), commands out through the I/O chain, and the watchdog's safe output, 0 V on
+    every channel (valves closed centre, amplifiers off)."""
 
     def __init__(self, config):
         run = config.run
-        self.params = model_params(self.params_type, dict(config.plant.parameters))
-        self.io = make_io(self.kind, config.io_settings(), params=self.params, seed=config.io.seed, dt=run.period)
+        self.plant = plant(config.plant.model)
+        self.params = self.plant.params.of_plant(config.plant.parameters)
+        self.io = make_io(self.plant.kind, config.io_settings(), params=self.params, seed=config.io.seed,
+                          dt=run.period)
         self.times = np.arange(int(round(run.duration / run.period)) + 1) * run.period  # s, one per tick
 
     def actuate(self, volts: np.ndarray) -> np.ndarray:
@@ -59,19 +49,13 @@ class _Rig:
         return self.io.actuate(volts)
 
     def safe_input(self) -> np.ndarray:
-        return np.zeros(self.n_channels)
+        return np.zeros(self.plant.channels)
 
     def events(self, outputs: dict) -> list[tuple[str, str]]:
         return []
 
 
 class StewartRig(_Rig):
-    kind = "stewart"
-    model = "StewartHydraulic"
-    input_name = "valve_voltage"
-    n_channels = 6
-    params_type = StewartParams
-
     def __init__(self, config):
         super().__init__(config)
         trajectory = TRAJECTORIES[config.reference.trajectory]
@@ -114,12 +98,6 @@ class StewartRig(_Rig):
 
 
 class ArmRig(_Rig):
-    kind = "arm"
-    model = "PlanarArm2DOF"
-    input_name = "torque"
-    n_channels = 2
-    params_type = ArmParams
-
     def __init__(self, config):
         super().__init__(config)
         self.ref_theta, self.ref_omega, self.ref_alpha = arm_reference(config.reference, self.times)
@@ -139,4 +117,4 @@ class ArmRig(_Rig):
 
 
 def make_rig(config) -> StewartRig | ArmRig:
-    return {"StewartHydraulic": StewartRig, "PlanarArm2DOF": ArmRig}[config.plant.model](config)
+    return {"stewart": StewartRig, "arm": ArmRig}[plant(config.plant.model).kind](config)

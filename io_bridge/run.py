@@ -50,8 +50,7 @@ def prepare(config_path: str | Path, overrides=()):
         controller = resolve(config.controller.name)
     except ValueError as exc:
         raise ConfigError([("controller.name", str(exc))]) from None
-    rig_kind = "stewart" if config.plant.model == "StewartHydraulic" else "arm"
-    if getattr(controller, "kind", None) != rig_kind:
+    if getattr(controller, "kind", None) != config.plant_kind:
         raise ConfigError([("controller.name", f"{config.controller.name} controls a {controller.kind} plant, "
                                                f"not {config.plant.model}")])
     plant = PlantFMU(config.plant.model)

@@ -14,20 +14,15 @@ import numpy as np
 
 from io_bridge.logreader import RunData, metrics_of
 from io_bridge.metrics import format_arm_row, format_stewart_row, format_table, percentiles
+from plant_fmu import plant
 
 STEWART_COORDS = ("p_x", "p_y", "p_z", "alpha", "beta", "gamma")
 ARM_JOINTS = ("theta_1", "theta_2")
 
 
 def plant_params(run: RunData):
-    """StewartParams or ArmParams of the run: the model defaults with the plant parameter
-    overrides of the run's config (parameters the Python model does not know are ignored)."""
-    from controller_service.models.params import ArmParams, StewartParams
-
-    cls = StewartParams if run.kind == "stewart" else ArmParams
-    overrides = dict(run.config.get("plant", {}).get("parameters", {}) or {})
-    known = cls._entries()
-    return cls.defaults(**{k: v for k, v in overrides.items() if k in known})
+    """StewartParams or ArmParams of the run's plant (its config's ``plant.parameters``)."""
+    return plant(run.kind).params.of_plant(run.config["plant"]["parameters"])
 
 
 @dataclass

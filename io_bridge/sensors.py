@@ -49,6 +49,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from plant_fmu import plant as plant_row
+
 from .checks import check_value, is_number
 from .signals import Adc, Dac, LowPass, Saturation, VelocityEstimator
 
@@ -59,7 +61,6 @@ __all__ = [
     "PRESETS",
     "STEWART_PRESETS",
     "ARM_PRESETS",
-    "plant_kind",
     "resolve_settings",
     "setting_errors",
     "active_cutoffs",
@@ -235,26 +236,10 @@ ARM_PRESETS: dict[str, dict[str, Any]] = {
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {"stewart": STEWART_PRESETS, "arm": ARM_PRESETS}
 
-_PLANT_ALIASES = {
-    "stewart": "stewart",
-    "StewartHydraulic": "stewart",
-    "arm": "arm",
-    "PlanarArm2DOF": "arm",
-}
-
-
-def plant_kind(plant: str) -> str:
-    """``"stewart"`` or ``"arm"`` from a plant kind or FMU model name."""
-    try:
-        return _PLANT_ALIASES[plant]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown plant {plant!r}; expected one of {sorted(_PLANT_ALIASES)}") from None
-
-
 def setting_errors(plant: str, settings: Mapping[str, Any] | None) -> tuple[dict[str, Any], list[tuple[str, str]]]:
     """Resolve ``settings`` (optional ``"preset"`` key, default ``"microlabbox"``, plus
     overrides) against the plant's schema: (full settings, [(key, message), ...])."""
-    kind = plant_kind(plant)
+    kind = plant_row(plant).kind
     schema = SETTINGS[kind]
     settings = dict(settings or {})
     errors: list[tuple[str, str]] = []
@@ -287,7 +272,7 @@ def resolve_settings(plant: str, settings: Mapping[str, Any] | None = None) -> d
 def active_cutoffs(plant: str, settings: Mapping[str, Any]) -> dict[str, float]:
     """The filter cutoffs [rad/s] that a chain built from full ``settings`` would use
     (each must be below pi / period)."""
-    if plant_kind(plant) != "stewart":
+    if plant_row(plant).kind != "stewart":
         return {}
     s = settings
     keys = []
@@ -644,7 +629,7 @@ def make_io(plant: str, settings: Mapping[str, Any] | None = None, params=None, 
     defaults 0.534, 0.834 m); ``seed``: integer seed of all noise and offsets; ``dt``: loop
     period of the filters [s].
     """
-    kind = plant_kind(plant)
+    kind = plant_row(plant).kind
     if kind == "stewart":
         return StewartIO(settings, l_min=_param(params, "l_min", 0.534),
                          l_max=_param(params, "l_max", 0.834), dt=dt, seed=seed)

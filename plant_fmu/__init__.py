@@ -1,21 +1,12 @@
-"""The plant FMUs (FMI 2.0, Co-Simulation and Model Exchange), compiled from C at install.
+"""The plants: FMI 2.0 FMUs compiled from C at install, and the same physics in Python.
 
-``fmu_path(name)`` gives the installed ``.fmu``; ``plant_fmu.build`` rebuilds them.
+``plants.PLANTS`` is the one table of plants (model name, kind, FMU input, channels,
+parameter set); ``plant(name).fmu()`` gives an installed ``.fmu`` and ``plant_fmu.build``
+rebuilds them.  ``plant_fmu.stewart`` and ``plant_fmu.arm`` hold each plant's C model, its
+variable table ``model.toml`` and its Python physics.  This package imports nothing of the
+controller service or the bridge.
 """
 
-from pathlib import Path
+from plant_fmu.plants import BUILD_DIR, KINDS, PLANTS, Plant, plant
 
-PACKAGE_DIR = Path(__file__).resolve().parent
-BUILD_DIR = PACKAGE_DIR / "build"
-MODELS = ("StewartHydraulic", "PlanarArm2DOF")
-
-
-def fmu_path(model: str) -> Path:
-    """Path of the built ``<model>.fmu``; raises FileNotFoundError if it was not built."""
-    if model not in MODELS:
-        raise ValueError(f"unknown plant model {model!r}; choose one of {', '.join(MODELS)}")
-    path = BUILD_DIR / f"{model}.fmu"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} is missing: install the project (pip install -e .) "
-                                "or run `python -m plant_fmu.build`")
-    return path
+__all__ = ["BUILD_DIR", "KINDS", "PLANTS", "Plant", "plant"]

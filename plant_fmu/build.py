@@ -16,10 +16,10 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from plant_fmu.variables import MODEL_DIRS, PACKAGE_DIR, ModelTable, Variable, load
+from plant_fmu.plants import BUILD_DIR, PLANTS, Plant
+from plant_fmu.variables import PACKAGE_DIR, ModelTable, Variable, load
 
 COMMON_DIR = PACKAGE_DIR / "common"
-from plant_fmu import BUILD_DIR, MODELS
 
 
 def fmi_headers_dir() -> Path:
@@ -164,13 +164,13 @@ def model_description(table: ModelTable) -> str:
     return "\n".join(out)
 
 
-def source_files(model: str) -> dict[str, Path]:
+def source_files(plant: Plant) -> dict[str, Path]:
     """The C sources that go into the FMU's sources/ folder (name in archive -> file)."""
     headers = fmi_headers_dir()
     files = {
         "fmu_wrapper.c": COMMON_DIR / "fmu_wrapper.c",
         "model.h": COMMON_DIR / "model.h",
-        "model.c": MODEL_DIRS[model] / "model.c",
+        "model.c": plant.directory / "model.c",
     }
     for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
         files[h] = headers / h
@@ -188,15 +188,16 @@ def compile_shared_library(src_dir: Path, out: Path, cc: str | None = None) -> N
         raise RuntimeError(f"compiling {out.name} failed:\n{' '.join(cmd)}\n{result.stderr}")
 
 
-def build_fmu(model: str, out_dir: Path) -> Path:
-    """Build ``<out_dir>/<model>.fmu`` and return its path."""
-    table = load(model)
+def build_fmu(plant: Plant, out_dir: Path) -> Path:
+    """Build ``<out_dir>/<model>.fmu`` of ``plant`` and return its path."""
+    model = plant.model
+    table = load(plant.folder)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        for arcname, path in source_files(model).items():
+        for arcname, path in source_files(plant).items():
             shutil.copy(path, src / arcname)
         (src / "model_variables.h").write_text(model_header(table))
         (tmp / "modelDescription.xml").write_text(model_description(table))
@@ -215,7 +216,7 @@ def build_fmu(model: str, out_dir: Path) -> Path:
 
 
 def build_all(out_dir: Path) -> list[Path]:
-    return [build_fmu(m, out_dir) for m in MODELS]
+    return [build_fmu(p, out_dir) for p in PLANTS.values()]
 
 
 if __name__ == "__main__":

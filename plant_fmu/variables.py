@@ -1,18 +1,18 @@
-"""The variable table of a plant FMU, read from its ``model.toml``.
+"""The variable table of a plant FMU, read from its ``model.toml`` (the one reader of those files).
 
 One table per model gives every FMI variable once; ``build.py`` writes both the
 ``modelDescription.xml`` and the C header ``model_variables.h`` from it, and the Python
-model reads its parameter defaults from it, so no number is written twice.
+parameter sets (``params.py``) read their defaults from it, so no number is written twice.
 """
 
 from __future__ import annotations
 
+import functools
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-MODEL_DIRS = {"StewartHydraulic": PACKAGE_DIR / "stewart", "PlanarArm2DOF": PACKAGE_DIR / "arm"}
 
 # FMI causality and variability of each section of model.toml
 SECTIONS = {
@@ -94,9 +94,15 @@ def _expand(entry: dict, section: str) -> list[Variable]:
     return out
 
 
-def load(model: str) -> ModelTable:
-    """Read the table of ``model`` ("StewartHydraulic" or "PlanarArm2DOF")."""
-    raw = tomllib.loads((MODEL_DIRS[model] / "model.toml").read_text())
+@functools.lru_cache(maxsize=None)
+def model_toml(folder: str) -> dict:
+    """The parsed ``plant_fmu/<folder>/model.toml`` (read once; callers must not modify it)."""
+    return tomllib.loads((PACKAGE_DIR / folder / "model.toml").read_text(encoding="utf-8"))
+
+
+def load(folder: str) -> ModelTable:
+    """The variable table of the plant in ``plant_fmu/<folder>/`` ("stewart" or "arm")."""
+    raw = model_toml(folder)
     variables: list[Variable] = []
     for section in SECTIONS:
         for entry in raw.get(section, []):

@@ -14,8 +14,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from controller_service.models import arm  # noqa: E402
-from controller_service.models.params import ArmParams  # noqa: E402
+from plant_fmu.arm import dynamics as arm  # noqa: E402
+from plant_fmu.params import ArmParams  # noqa: E402
 
 P = ArmParams.defaults()
 SEED = 777

@@ -19,8 +19,8 @@ import pytest
 from controller_service.controllers.arm_robust import ArmRobust
 from controller_service.controllers.base import ArmMeasurement, Rig
 from controller_service.identification.arm import PARAMETERS, least_squares, regressor, true_values
-from controller_service.models.arm import forward_dynamics, inverse_dynamics
-from controller_service.models.params import ArmParams
+from plant_fmu.arm.dynamics import forward_dynamics, inverse_dynamics
+from plant_fmu.params import ArmParams
 from controller_service.robust import design, eta_bounds, identified_masses
 from controller_service.robust.lmi import closed_loop
 from controller_service.trajectories import arm_excitation

@@ -16,10 +16,10 @@ import pytest
 
 from controller_service.controllers.base import FLAG_FK_FAILED, Rig, StewartMeasurement
 from controller_service.controllers.stewart_ct import StewartCT
-from controller_service.models.params import StewartParams
-from controller_service.models.stewart_actuator import dead_zone_compensation, h_hat, piston_position, u_hat
-from controller_service.models.stewart_dynamics import joint_space_dynamics
-from controller_service.models.stewart_kinematics import jacobian, jacobian_dot
+from plant_fmu.params import StewartParams
+from plant_fmu.stewart.actuator import dead_zone_compensation, h_hat, piston_position, u_hat
+from plant_fmu.stewart.dynamics import joint_space_dynamics
+from plant_fmu.stewart.kinematics import jacobian, jacobian_dot
 from controller_service.trajectories import TRAJECTORY_1
 from io_bridge.compare import compare
 from io_bridge.logreader import metrics_of, read_run
@@ -314,7 +314,7 @@ def test_fk_failure_in_a_run_is_logged_and_the_run_goes_on(tmp_path):
 
 def test_fast_paths_equal_the_model_functions():
     """The controller's inline inverse actuator model, dead-zone compensation and inverse
-    dynamics give the numbers of controller_service.models."""
+    dynamics give the numbers of plant_fmu.stewart."""
     p = StewartParams.defaults()
     rng = np.random.default_rng(4)
     ct = StewartCT({}, Rig())
@@ -343,7 +343,7 @@ def test_tracking_pose_is_the_converged_newton_pose():
     """Tick by tick along Trajectory 1 (legs off the reference by a drifting offset) the
     controller's one-step pose is the pose forward_kinematics converges to, its J_dot the
     model's within the documented 1e-4, and it takes the one-step path nearly always."""
-    from controller_service.models.stewart_kinematics import forward_kinematics
+    from plant_fmu.stewart.kinematics import forward_kinematics
 
     p = StewartParams.defaults()
     ct = StewartCT({}, Rig())
@@ -378,7 +378,7 @@ def test_unknown_or_bad_parameters_are_refused():
 def test_stribeck_compensation_is_the_models_friction_curve():
     """friction_compensation = "stribeck": tau_d carries F_a(q_dot) of the model's Stribeck law
     (S-6.3) in place of B q_dot; the difference of the two controllers' tau_d is exactly that."""
-    from controller_service.models.stewart_actuator import friction_force
+    from plant_fmu.stewart.actuator import friction_force
 
     p = StewartParams.defaults()
     q_dot = np.array([0.02, -0.01, 0.004, -0.05, 0.0, 0.1])

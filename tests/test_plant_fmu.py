@@ -12,26 +12,26 @@ from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 from scipy.optimize import brentq
 
-from controller_service.models import stewart_actuator as act
-from controller_service.models import stewart_plant
-from controller_service.models.arm import energy as arm_energy
-from controller_service.models.params import ArmParams, StewartParams
+from plant_fmu.stewart import actuator as act
+from plant_fmu.stewart import ode as stewart_plant
+from plant_fmu.arm.dynamics import energy as arm_energy
+from plant_fmu.params import ArmParams, StewartParams
 from io_bridge.plant import PlantError, PlantFMU
-from plant_fmu import MODELS, fmu_path
+from plant_fmu import PLANTS, plant
 
 HOME_LEG = 0.683964  # SPEC 2.1 check value, m
 N_STATES = stewart_plant.STATE_SIZE
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", list(PLANTS))
 def test_fmpy_validation_finds_no_problem(model):
-    assert validate_fmu(str(fmu_path(model))) == []
+    assert validate_fmu(str(plant(model).fmu())) == []
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", list(PLANTS))
 @pytest.mark.parametrize("fmi_type", ["CoSimulation", "ModelExchange"])
 def test_simulate_fmu_runs_in_both_modes(model, fmi_type):
-    result = simulate_fmu(str(fmu_path(model)), stop_time=0.2, output_interval=1e-3, fmi_type=fmi_type)
+    result = simulate_fmu(str(plant(model).fmu()), stop_time=0.2, output_interval=1e-3, fmi_type=fmi_type)
     assert len(result) == 201
     for name in result.dtype.names:
         assert np.all(np.isfinite(result[name])), name
@@ -41,8 +41,8 @@ def test_cs_and_me_agree_on_a_moving_platform():
     """The FMU's own RK4 (CS) and FMPy's CVode (ME) integrate the same equations."""
     inputs = {f"valve_voltage[{i}]": 1.0 + 0.1 * i for i in range(1, 7)}
     kwargs = dict(stop_time=0.3, output_interval=1e-3, start_values=inputs, output=["leg_length[1]", "P1[1]"])
-    cs = simulate_fmu(str(fmu_path("StewartHydraulic")), fmi_type="CoSimulation", **kwargs)
-    me = simulate_fmu(str(fmu_path("StewartHydraulic")), fmi_type="ModelExchange", relative_tolerance=1e-8, **kwargs)
+    cs = simulate_fmu(str(plant("StewartHydraulic").fmu()), fmi_type="CoSimulation", **kwargs)
+    me = simulate_fmu(str(plant("StewartHydraulic").fmu()), fmi_type="ModelExchange", relative_tolerance=1e-8, **kwargs)
     assert abs(cs["leg_length[1]"][-1] - cs["leg_length[1]"][0]) > 5e-3  # it moved
     assert np.abs(cs["leg_length[1]"] - me["leg_length[1]"]).max() < 2e-5  # m
     assert np.abs(cs["P1[1]"] - me["P1[1]"]).max() < 2e3  # Pa
@@ -52,7 +52,7 @@ class ModelExchangeFMU:
     """The Stewart FMU in Model Exchange, to read its derivatives at any state."""
 
     def __init__(self, **parameters):
-        path = str(fmu_path("StewartHydraulic"))
+        path = str(plant("StewartHydraulic").fmu())
         md = read_model_description(path)
         variables = {v.name: v for v in md.modelVariables}
         self.fmu = FMU2Model(guid=md.guid, unzipDirectory=extract(path),
@@ -296,7 +296,7 @@ def test_hil_fmu_export_writes_fmus_that_rebuild_from_their_sources(tmp_path):
     done = subprocess.run([sys.executable, "-m", "io_bridge.cli", "fmu", "export", "--out", str(tmp_path)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    for model in MODELS:
+    for model in list(PLANTS):
         fmu = tmp_path / f"{model}.fmu"
         unpacked = tmp_path / model
         with zipfile.ZipFile(fmu) as z:

@@ -18,7 +18,7 @@ import pytest
 from controller_service.controllers.base import Rig, StewartMeasurement
 from controller_service.controllers.stewart_openloop import StewartOpenLoop
 from controller_service.identification import stewart as ident
-from controller_service.models.params import StewartParams
+from plant_fmu.params import StewartParams
 from io_bridge import identify_stewart as ids
 from io_bridge.config import overlay_overrides
 from io_bridge.logreader import metrics_from_log

@@ -14,11 +14,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from controller_service.models import stewart_actuator as act  # noqa: E402
-from controller_service.models import stewart_dynamics as dyn  # noqa: E402
-from controller_service.models import stewart_kinematics as kin  # noqa: E402
-from controller_service.models import stewart_plant as plant  # noqa: E402
-from controller_service.models.params import StewartParams  # noqa: E402
+from plant_fmu.stewart import actuator as act  # noqa: E402
+from plant_fmu.stewart import dynamics as dyn  # noqa: E402
+from plant_fmu.stewart import kinematics as kin  # noqa: E402
+from plant_fmu.stewart import ode as plant  # noqa: E402
+from plant_fmu.params import StewartParams  # noqa: E402
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2  # noqa: E402
 
 P = StewartParams.defaults()
@@ -687,7 +687,7 @@ def test_run_into_end_stop_stays_finite_and_is_flagged():
 
 
 def test_enumeration_parameters_take_item_names_as_the_fmu_does():
-    from controller_service.models.params import FrictionModel
+    from plant_fmu.params import FrictionModel
 
     assert StewartParams.defaults(friction_model="coulomb").friction_model == FrictionModel.COULOMB
     assert StewartParams.defaults(friction_model=3).friction_model == FrictionModel.VISCOUS

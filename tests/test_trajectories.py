@@ -11,8 +11,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from controller_service.models import stewart_kinematics as kin  # noqa: E402
-from controller_service.models.params import StewartParams  # noqa: E402
+from plant_fmu.stewart import kinematics as kin  # noqa: E402
+from plant_fmu.params import StewartParams  # noqa: E402
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, StewartSineTrajectory  # noqa: E402
 
 P = StewartParams.defaults()

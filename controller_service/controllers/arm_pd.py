@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller_service.controllers.base import ArmMeasurement, Command, Rig, check_names, parameter, setting
-from controller_service.models.arm import gravity_terms
-from controller_service.models.params import ArmParams
+from plant_fmu.arm.dynamics import gravity_terms
+from plant_fmu.params import ArmParams
 
 
 class ArmPD:

@@ -10,7 +10,7 @@ is a computed-torque PD.  ``model``: the controller's model parameters (ArmParam
 e.g. the identified ``{m1 = ..., m2 = ..., c_coulomb = [...], v_viscous = [...]}``).
 
 n_hat = v + g + f_hat: Coriolis, gravity and friction of the model at the measured angles and
-velocities (:func:`controller_service.models.arm.inverse_dynamics`); the Coulomb term is the
+velocities (:func:`plant_fmu.arm.dynamics.inverse_dynamics`); the Coulomb term is the
 model's c_i tanh(omega_i / w_stick) of the measured (noisy) velocity, w_stick = 0.02 rad/s
 unless ``model`` says otherwise (0.05 leaves the slow designs short of settling in 30 s).  Sent as amplifier volts tau / gain, saturated at +-10 V.
 """
@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller_service.controllers.base import ArmMeasurement, Command, Rig, check_names
-from controller_service.models.arm import inverse_dynamics
-from controller_service.models.params import ArmParams
+from plant_fmu.arm.dynamics import inverse_dynamics
+from plant_fmu.params import ArmParams
 
 
 def gain_matrix(value) -> np.ndarray:

@@ -62,7 +62,7 @@ parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``). The cont
 never comes from the plant.
 
 **Cost.** The tick runs inside a zenoh callback every 1 ms. Kinematics and J_dot come from
-``controller_service.models``. While tracking, one pass of ``leg_kinematics`` gives the FK
+``plant_fmu.stewart``. While tracking, one pass of ``leg_kinematics`` gives the FK
 residual, J and J_dot together (``_kinematics``). Mbar nu_dot + Cbar nu + Gbar is formed with
 matrix-vector products (``inverse_dynamics``), never as the matrices. One J^-1 is formed per
 tick, for X_dot, the dynamics and the next tick's first Newton step; on 6x6 that is cheaper
@@ -81,10 +81,10 @@ import numpy as np
 
 from controller_service.controllers.base import (FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names,
                                                  parameter, setting)
-from controller_service.models.params import FlowModel, FrictionModel, StewartParams
-from controller_service.models.stewart_actuator import friction_force
-from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from controller_service.models.stewart_kinematics import forward_kinematics, jacobian_dot, leg_kinematics
+from plant_fmu.params import FlowModel, FrictionModel, StewartParams
+from plant_fmu.stewart.actuator import friction_force
+from plant_fmu.stewart.dynamics import coriolis_matrix, gravity_vector, mass_matrix
+from plant_fmu.stewart.kinematics import forward_kinematics, jacobian_dot, leg_kinematics
 
 __all__ = ["StewartCT"]
 

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter, setting
-from controller_service.models.params import StewartParams
+from plant_fmu.params import StewartParams
 
 __all__ = ["StewartOpenLoop"]
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter
-from controller_service.models.params import StewartParams
-from controller_service.models.stewart_actuator import dead_zone_compensation
+from plant_fmu.params import StewartParams
+from plant_fmu.stewart.actuator import dead_zone_compensation
 
 
 class StewartPI:

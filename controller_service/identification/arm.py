@@ -30,7 +30,7 @@ import dataclasses
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from controller_service.models.params import ArmParams
+from plant_fmu.params import ArmParams
 
 __all__ = ["PARAMETERS", "SEED_ESTIMATE", "ArmEstimate", "equations", "identify", "least_squares", "regressor", "true_values"]
 

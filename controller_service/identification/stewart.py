@@ -5,7 +5,7 @@ Every function takes what the rig measures, sampled every ``dt`` seconds: the pi
 x = L - l_min [m], the chamber pressures P1, P2 [Pa], and the voltage applied to the valve u
 [V] (the commanded volts after the rig's own command filter and DAC), with ``u[k]`` applied
 over [t_k, t_k+1] and the sensors of sample k measured at t_k.  ``p`` is a
-:class:`~controller_service.models.params.StewartParams` with the measurable parameters of
+:class:`~plant_fmu.params.StewartParams` with the measurable parameters of
 Table S-6.4 (A_1, A_2, V_10, V_20, P_s, P_r, m_p, stroke).
 
 Sensor filters: when the rig low-passes its sensors (``sensor_filter`` = (b, a) of that
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, signal
 
-from controller_service.models import stewart_actuator as act
+from plant_fmu.stewart import actuator as act
 
 __all__ = [
     "DeadZoneEdge",

@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from controller_service.identification.arm import SEED_ESTIMATE
-from controller_service.models.arm import mass_matrix
-from controller_service.models.params import ArmParams
+from plant_fmu.arm.dynamics import mass_matrix
+from plant_fmu.params import ArmParams
 
 __all__ = ["EtaBounds", "SEED_M_HAT", "SEED_SIGMA_PERCENT", "eta_bounds", "eta_matrix", "identified_masses",
            "polytope_vertices"]
@@ -48,7 +48,7 @@ SEED_SIGMA_PERCENT = (SEED_ESTIMATE["m1"][1], SEED_ESTIMATE["m2"][1])  # relativ
 
 
 def _mass_matrix(m1, m2, theta2, p: ArmParams) -> np.ndarray:
-    """M (n, 2, 2) for arrays of masses and theta_2 (uses the model of models/arm.py)."""
+    """M (n, 2, 2) for arrays of masses and theta_2 (plant_fmu.arm.dynamics.mass_matrix)."""
     pp = dataclasses.replace(p, m1=np.asarray(m1, float), m2=np.asarray(m2, float))
     theta = np.stack(np.broadcast_arrays(np.zeros_like(theta2), theta2), axis=-1)
     return mass_matrix(theta, pp)

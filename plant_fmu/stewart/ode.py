@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import stewart_actuator as act
-from .params import StewartParams
-from .stewart_dynamics import gravity_vector, rod_gravity_of_legs, task_space_acceleration
-from .stewart_kinematics import _kin
+from plant_fmu.stewart import actuator as act
+from plant_fmu.params import StewartParams
+from plant_fmu.stewart.dynamics import gravity_vector, rod_gravity_of_legs, task_space_acceleration
+from plant_fmu.stewart.kinematics import _kin
 
 __all__ = [
     "STATE_NAMES",

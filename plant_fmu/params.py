@@ -1,4 +1,4 @@
-"""Plant parameters, loaded from the single parameter tables of the FMUs.
+"""Plant parameter sets, built from the single parameter tables of the FMUs.
 
 The defaults live only in ``plant_fmu/stewart/model.toml`` and ``plant_fmu/arm/model.toml``
 (``[[parameter]]`` entries).  The dataclasses below have exactly those names as fields, in the
@@ -14,25 +14,18 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import functools
 import math
-import tomllib
 import warnings
-from pathlib import Path
 from typing import Any, Mapping
+
+from plant_fmu.variables import model_toml
 
 __all__ = [
     "ArmParams",
     "FlowModel",
     "FrictionModel",
     "StewartParams",
-    "ARM_TOML",
-    "STEWART_TOML",
 ]
-
-_REPO = Path(__file__).resolve().parents[2]
-STEWART_TOML = _REPO / "plant_fmu" / "stewart" / "model.toml"
-ARM_TOML = _REPO / "plant_fmu" / "arm" / "model.toml"
 
 
 class FlowModel(enum.IntEnum):
@@ -51,13 +44,6 @@ class FrictionModel(enum.IntEnum):
 
 
 _ENUMS: dict[str, type[enum.IntEnum]] = {"FlowModel": FlowModel, "FrictionModel": FrictionModel}
-
-
-@functools.lru_cache(maxsize=None)
-def _table(path: Path) -> tuple[dict[str, Any], ...]:
-    with open(path, "rb") as fh:
-        doc = tomllib.load(fh)
-    return tuple(dict(entry) for entry in doc.get("parameter", []))
 
 
 def _coerce(entry: Mapping[str, Any], value: Any) -> Any:
@@ -102,22 +88,22 @@ def _coerce(entry: Mapping[str, Any], value: Any) -> Any:
 class _TableParams:
     """Shared construction from a model.toml table (mixin for the frozen dataclasses)."""
 
-    _TOML: Path
+    _FOLDER: str  # plant_fmu/<folder>/model.toml holds the table
 
     @classmethod
     def _entries(cls) -> dict[str, dict[str, Any]]:
         """Table entries in field order.  A field missing from the table is an error; a table
         parameter the dataclass does not know is warned about and ignored (the tests insist
         on an exact match, so a drifting table fails CI without breaking a running service)."""
-        entries = {e["name"]: e for e in _table(cls._TOML)}
+        entries = {e["name"]: e for e in model_toml(cls._FOLDER).get("parameter", [])}
         fields = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
         missing = [n for n in fields if n not in entries]
         if missing:
-            raise RuntimeError(f"{cls.__name__}: parameters {missing} are not in {cls._TOML}")
+            raise RuntimeError(f"{cls.__name__}: parameters {missing} are not in plant_fmu/{cls._FOLDER}/model.toml")
         extra = [n for n in entries if n not in fields]
         if extra:
             warnings.warn(
-                f"{cls.__name__}: {cls._TOML} has parameters {extra} the Python model ignores",
+                f"{cls.__name__}: plant_fmu/{cls._FOLDER}/model.toml has parameters {extra} the Python model ignores",
                 RuntimeWarning,
                 stacklevel=3,
             )
@@ -139,6 +125,14 @@ class _TableParams:
         }
         return cls(**values)  # type: ignore[call-arg]
 
+    @classmethod
+    def of_plant(cls, plant_parameters: Mapping[str, Any]):
+        """The parameters a run's ``plant.parameters`` table gives the FMU, as this set sees
+        them: the names it knows over the defaults; element names such as ``c_const[1]`` are
+        left to the FMU."""
+        names = cls._entries()
+        return cls.defaults(**{k: v for k, v in plant_parameters.items() if k in names})
+
     def replace(self, **changes: Any):
         """A validated copy with ``changes`` applied (unknown names: ValueError)."""
         current = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
@@ -153,7 +147,7 @@ class _TableParams:
 class StewartParams(_TableParams):
     """Parameters of the hydraulic Stewart platform (SPEC 2.1-2.3), names as in model.toml."""
 
-    _TOML = STEWART_TOML
+    _FOLDER = "stewart"
 
     # geometry (Table S-6.1); theta_b, theta_t in degrees
     r_b: float
@@ -242,7 +236,7 @@ class StewartParams(_TableParams):
 class ArmParams(_TableParams):
     """Parameters of the 2-DOF planar arm (SPEC 3, Table A-1), names as in model.toml."""
 
-    _TOML = ARM_TOML
+    _FOLDER = "arm"
 
     l1: float
     l2: float

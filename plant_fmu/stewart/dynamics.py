@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from .params import StewartParams
-from .stewart_kinematics import _check_pose, _kin
+from plant_fmu.params import StewartParams
+from plant_fmu.stewart.kinematics import _check_pose, _kin
 
 __all__ = [
     "mass_matrix",

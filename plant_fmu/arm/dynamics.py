@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import ArmParams
+from plant_fmu.params import ArmParams
 
 __all__ = [
     "tip_position",

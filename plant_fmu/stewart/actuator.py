@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import FlowModel, FrictionModel, StewartParams
+from plant_fmu.params import FlowModel, FrictionModel, StewartParams
 
 __all__ = [
     "piston_position",

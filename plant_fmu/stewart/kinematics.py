@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .params import StewartParams
+from plant_fmu.params import StewartParams
 
 __all__ = [
     "FKResult",
