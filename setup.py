@@ -1,5 +1,5 @@
-"""Install-time builds: the plant FMUs from C (plant_fmu/build.py) and the protobuf
-modules of the wire protocol and the log (io_bridge/protogen.py)."""
+"""Install-time builds: the plant FMUs from C (plant_fmu/build.py) and the protobuf modules
+of the wire protocol and the log (controller_service/protocol/codegen.py)."""
 
 import sys
 from pathlib import Path
@@ -9,14 +9,17 @@ from setuptools.command.build_py import build_py
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+PROTOS = ("controller_service/protocol/wire.proto", "io_bridge/log.proto")
+
 
 class BuildPyWithFMUs(build_py):
     def run(self):
-        from io_bridge.protogen import generate
+        from controller_service.protocol.codegen import generate
         from plant_fmu.build import build_all
 
         root = Path(__file__).parent if getattr(self, "editable_mode", False) else Path(self.build_lib)
-        generate(root / "io_bridge")
+        for proto in PROTOS:
+            generate(proto, root)
         super().run()
         for fmu in build_all(root / "plant_fmu" / "build"):
             print(f"built {fmu}")

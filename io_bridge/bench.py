@@ -122,7 +122,7 @@ class InProcessSession:
 
 def _in_process_run(config_path: Path, overrides: list[str], log_dir: Path):
     from controller_service.controllers.base import Rig
-    from controller_service.process import ControllerNode
+    from controller_service.node import ControllerNode
     from io_bridge.bridge import Bridge
     from io_bridge.mcap_log import RunLogWriter
     from io_bridge.rig import make_rig
@@ -241,8 +241,8 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     run (controller in its own process over zenoh).  Prints a table."""
     from controller_service.controllers.base import Rig
     from controller_service.controllers.stewart_ct import StewartCT
-    from controller_service.process import measurement
-    from io_bridge import wire_pb2
+    from controller_service.protocol.measurement import from_sensors
+    from controller_service.protocol.messages import StewartSensors
     from io_bridge.metrics import percentiles
     from io_bridge.config import load_config
     from io_bridge.mcap_log import read_run_log
@@ -260,7 +260,7 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
     figures["compute_in_process_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
     # the logged messages are decoded with the log's own schema: re-parse them as the wire type
-    measurements = [measurement(wire_pb2.StewartSensors.FromString(m.SerializeToString()))
+    measurements = [from_sensors(StewartSensors.FromString(m.SerializeToString()))
                     for m in log.topics["/sensors"]]
     rows = []
     for _ in range(passes):

@@ -28,17 +28,19 @@ from pathlib import Path
 
 import numpy as np
 
-from io_bridge import log_pb2, wire, wire_pb2
+from controller_service.protocol import messages
+from controller_service.protocol.keys import keys
+from io_bridge import log_pb2
+from io_bridge.commands import decode_command
 from io_bridge.mcap_log import RunLogWriter
 from io_bridge.plant import PlantError, PlantFMU
-from io_bridge.transport import keys
 
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
 LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
 LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
 GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread in quickly while the loop logs
-Status = wire_pb2.BridgeStatus
+Status = messages.BridgeStatus
 
 
 @dataclass
@@ -105,15 +107,15 @@ class Bridge:
 
     def _on_hello(self, sample) -> None:
         try:
-            self._hello_msg = wire.decode(wire_pb2.ControllerHello, sample.payload.to_bytes())
-        except wire.WireError:
+            self._hello_msg = messages.decode(messages.ControllerHello, sample.payload.to_bytes())
+        except messages.WireError:
             return
         self._hello.set()
 
     # ---- helpers ----
 
     def _status(self, state, tick: int, reason: str = "") -> None:
-        msg = wire.bridge_status(self.run_id, state, tick, reason, **self.counters)
+        msg = messages.bridge_status(self.run_id, state, tick, reason, **self.counters)
         self._status_pub.put(msg.SerializeToString())
         self.log.write("/status", msg, int(round(tick * self.period * 1e9)))
 
@@ -121,7 +123,7 @@ class Bridge:
         t = seq * self.period
         self.log.write("/events", log_pb2.RunEvent(time=t, kind=kind, detail=detail, seq=seq), int(round(t * 1e9)))
 
-    def wait_for_controller(self) -> wire_pb2.ControllerHello:
+    def wait_for_controller(self) -> messages.ControllerHello:
         deadline = time.monotonic() + self.config.run.start_timeout
         while not self._hello.wait(0.1):
             self._status(Status.STARTING, 0)
@@ -134,7 +136,7 @@ class Bridge:
     def _accept(self, received: float, payload: bytes, tick: int):
         """Decode one command payload, counting and logging what is wrong with it.
         Returns (seq, volts or None if unusable, received) or None when it carries no seq."""
-        result = wire.decode_command(payload, self.rig.plant.kind, self.rig.plant.channels)
+        result = decode_command(payload, self.rig.plant.kind, self.rig.plant.channels)
         seq = result.seq
         if seq is None or not 0 <= seq < self.n_ticks:
             seq = None
@@ -149,7 +151,7 @@ class Bridge:
             self._event(tick, "clamped_command", result.reason)
         self._answered[seq] = True
         self._flags[seq] = result.command.flags
-        if result.command.flags & wire.FLAG_FK_FAILED:
+        if result.command.flags & messages.FLAG_FK_FAILED:
             self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
         self.timing["latency"][seq] = received - self._published[seq]
         self.timing["compute"][seq] = result.command.compute_time
@@ -306,7 +308,7 @@ class Bridge:
     def _command_msg(self, k, volts):
         """The command as applied (after clamping); its timing goes to /timing, so that
         lockstep runs log identical /command records."""
-        return wire.command(self.rig.plant.kind, k, volts, int(self._flags[k]))
+        return messages.command(self.rig.plant.kind, k, volts, int(self._flags[k]))
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""

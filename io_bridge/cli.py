@@ -70,12 +70,9 @@ def _metrics(args) -> int:
 
 
 def _controller(args) -> int:
-    from controller_service.controllers.base import Rig
-    from controller_service.process import serve
+    from controller_service.__main__ import run
 
-    rig = json.loads(args.rig) if args.rig else {}
-    return serve(args.name, args.run_id, args.connect, json.loads(args.parameters),
-                 Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
+    return run(args)
 
 
 def _from_logs(command: str, make) -> int:
@@ -224,12 +221,11 @@ def parser() -> argparse.ArgumentParser:
     metrics.add_argument("--json", action="store_true")
     metrics.set_defaults(func=_metrics)
 
-    ctrl = sub.add_parser("controller", help="run one controller process against a run")
-    ctrl.add_argument("name", help="registered controller name or module:Class")
-    ctrl.add_argument("--run-id", required=True)
-    ctrl.add_argument("--connect", required=True, help="the bridge's zenoh endpoint, e.g. tcp/127.0.0.1:7447")
-    ctrl.add_argument("--parameters", default="{}", help="controller parameters as JSON")
-    ctrl.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
+    from controller_service.__main__ import add_arguments
+
+    ctrl = sub.add_parser("controller", help="run one controller process against a run "
+                                             "(an alias of python -m controller_service)")
+    add_arguments(ctrl)
     ctrl.set_defaults(func=_controller)
 
     review = sub.add_parser("review", help="a rerun recording (.rrd) of a run, from its MCAP log")

@@ -27,8 +27,10 @@ from typing import Any, Callable
 from controller_service.trajectories import REFERENCES
 from plant_fmu import PLANTS, plant
 
-from . import sensors, transport
-from .checks import check_value, did_you_mean, is_number, show
+from controller_service.protocol import session
+from controller_service.settings import check_value, did_you_mean, is_number, show
+
+from . import sensors
 
 __all__ = [
     "ConfigError",
@@ -348,8 +350,8 @@ def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
     for key, endpoint in endpoints:
         if isinstance(endpoint, str) and re.match(_ENDPOINT, endpoint):  # the transport's own rule, before any socket
             try:
-                transport.check_endpoint(endpoint, any_port=key == "zenoh.listen")
-            except transport.TransportConfigError as exc:
+                session.check_endpoint(endpoint, any_port=key == "zenoh.listen")
+            except session.TransportConfigError as exc:
                 errors.append((key, str(exc)))
     if model in PLANTS and period is not None and "io" in cfg:
         io = cfg["io"]

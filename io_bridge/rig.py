@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller_service.protocol.measurement import ArmMeasurement, StewartMeasurement, to_sensors
+from controller_service.protocol.messages import ArmSensors, StewartSensors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
-from io_bridge import log_pb2, wire, wire_pb2
+from io_bridge import log_pb2
 from io_bridge.sensors import make_io
 from plant_fmu import plant
 from plant_fmu.stewart.kinematics import base_joints, leg_vectors
@@ -68,13 +70,12 @@ class StewartRig(_Rig):
         """Initialise the filters from the plant at rest (no start-up transient)."""
         self.io.reset(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
 
-    def sensors(self, seq: int, time: float, outputs: dict) -> wire_pb2.StewartSensors:
+    def sensors(self, seq: int, time: float, outputs: dict) -> StewartSensors:
         values, raw = self.io.sense(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
-        reference = dict(pose=self.ref_pose[seq], pose_rate=self.ref_pose_rate[seq],
-                         pose_accel=self.ref_pose_accel[seq], leg=self.ref_leg[seq], leg_rate=self.ref_leg_rate[seq],
-                         leg_accel=self.ref_leg_accel[seq])
-        return wire.stewart_sensors(seq, time, values["leg_length"], values["leg_velocity"], values["p1"],
-                                    values["p2"], raw, reference)
+        return to_sensors(StewartMeasurement(
+            seq, time, values["leg_length"], values["leg_velocity"], values["p1"], values["p2"],
+            self.ref_pose[seq], self.ref_pose_rate[seq], self.ref_pose_accel[seq], self.ref_leg[seq],
+            self.ref_leg_rate[seq], self.ref_leg_accel[seq], raw))
 
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.StewartTruth:
         o = {name: value.tolist() for name, value in outputs.items()}  # lists copy fast into protobuf
@@ -105,10 +106,10 @@ class ArmRig(_Rig):
     def start(self, outputs: dict) -> None:
         self.io.reset(outputs["theta"], outputs["omega"])
 
-    def sensors(self, seq: int, time: float, outputs: dict) -> wire_pb2.ArmSensors:
+    def sensors(self, seq: int, time: float, outputs: dict) -> ArmSensors:
         values, raw = self.io.sense(outputs["theta"], outputs["omega"])
-        reference = dict(theta=self.ref_theta[seq], omega=self.ref_omega[seq], alpha=self.ref_alpha[seq])
-        return wire.arm_sensors(seq, time, values["theta"], values["theta_dot"], raw, reference)
+        return to_sensors(ArmMeasurement(seq, time, values["theta"], values["theta_dot"], self.ref_theta[seq],
+                                         self.ref_omega[seq], self.ref_alpha[seq], raw))
 
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.ArmTruth:
         return log_pb2.ArmTruth(seq=seq, time=time, theta=outputs["theta"].tolist(),

@@ -17,7 +17,8 @@ from importlib import metadata as pkg_metadata
 from pathlib import Path
 
 from controller_service.controllers.base import Rig
-from controller_service.registry import resolve
+from controller_service.controllers.registry import resolve
+from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session
 from io_bridge.bridge import Bridge, RunResult
 from io_bridge.config import ConfigError, load_config
 from io_bridge.logreader import metrics_from_log
@@ -25,7 +26,6 @@ from io_bridge.mcap_log import RunLogWriter
 from io_bridge.metrics import format_table, percentiles
 from io_bridge.plant import PlantError, PlantFMU, parameter_names
 from io_bridge.rig import make_rig
-from io_bridge.transport import free_tcp_port, loopback_endpoint, open_session
 
 
 class RunSetupError(RuntimeError):
@@ -70,9 +70,9 @@ def _listen_endpoint(listen: str) -> str:
 
 
 def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
-    """The command line of the controller process: ``hil controller NAME ...``."""
+    """The command line of the controller process: ``python -m controller_service NAME ...``."""
     rig_description = {"period": config.run.period, "io": rig.io.settings}
-    return [sys.executable, "-m", "io_bridge.cli", "controller", config.controller.name, "--run-id", run_id,
+    return [sys.executable, "-m", "controller_service", config.controller.name, "--run-id", run_id,
             "--connect", endpoint, "--parameters", json.dumps(config.controller.parameters.to_dict()),
             "--rig", json.dumps(rig_description, default=list)]
 

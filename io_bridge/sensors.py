@@ -51,7 +51,7 @@ import numpy as np
 
 from plant_fmu import plant as plant_row
 
-from .checks import check_value, is_number
+from controller_service.settings import check_value, is_number
 from .signals import Adc, Dac, LowPass, Saturation, VelocityEstimator
 
 __all__ = [

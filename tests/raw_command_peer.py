@@ -5,8 +5,9 @@ the wrong schema or no protobuf at all.  Usage: raw_command_peer.py RUN_ID ENDPO
 import sys
 import time
 
-from io_bridge import wire_pb2
-from io_bridge.transport import keys, open_session
+from controller_service.protocol import wire_pb2
+from controller_service.protocol.keys import keys
+from controller_service.protocol.session import open_session
 
 run_id, endpoint = sys.argv[1], sys.argv[2]
 k = keys(run_id)

@@ -16,7 +16,9 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
-from io_bridge import log_pb2, wire
+from controller_service.protocol import messages as wire
+from controller_service.protocol.measurement import StewartMeasurement, to_sensors
+from io_bridge import log_pb2
 from io_bridge.mcap_log import (RunLogWriter, force_colors, frame_transform, legs_scene_update,
                                 pose_quaternion, read_run_log)
 
@@ -37,10 +39,9 @@ def _tick_messages(k):
     r = lambda n=6: rng.normal(size=n).tolist()
     t = k * 1e-3
     out = [
-        ("hil/sensors", wire.stewart_sensors(k, t, r(), r(), r(), r(),
-                                             rng.normal(size=18).astype(np.float32).tolist(),
-                                             dict(pose=_pose(k), leg=r()))),
-        ("hil/command", wire.stewart_command(k, r(), 0, 1e-5 * (k % 7))),
+        ("hil/sensors", to_sensors(StewartMeasurement(k, t, r(), r(), r(), r(), _pose(k), [], [], r(), [], [],
+                                                      rng.normal(size=18).astype(np.float32).tolist()))),
+        ("hil/command", wire.command("stewart", k, r(), 0, 1e-5 * (k % 7))),
         ("hil/truth", log_pb2.StewartTruth(
             seq=k, time=t, pose=_pose(k), pose_rate=r(), leg_length=r(), leg_velocity=r(),
             p1=r(), p2=r(), hydraulic_force=r(), friction_force=r(), end_stop=[0.0] * 6,
@@ -191,12 +192,12 @@ def test_not_mcap_raises(tmp_path):
 
 KILLED = textwrap.dedent("""
     import sys, time
-    from io_bridge import wire
+    from controller_service.protocol import messages as wire
     from io_bridge.mcap_log import RunLogWriter
     w = RunLogWriter(sys.argv[1], chunk_size=8 * 1024)
     w.write_metadata("config", {"plant": "stewart"})
     for k in range(2000):
-        w.write("hil/command", wire.stewart_command(k, [0.1 * k] * 6), k * 1_000_000)
+        w.write("hil/command", wire.command("stewart", k, [0.1 * k] * 6), k * 1_000_000)
     print(w.message_count, flush=True)
     time.sleep(60)
 """)
@@ -299,18 +300,18 @@ def test_writer_context_and_errors(tmp_path):
     p = tmp_path / "ctx.mcap"
     with pytest.raises(RuntimeError):
         with RunLogWriter(p) as w:
-            w.write("hil/command", wire.stewart_command(0, [0] * 6), 0)
+            w.write("hil/command", wire.command("stewart", 0, [0] * 6), 0)
             raise RuntimeError("plant exploded")
     log = read_run_log(p)
     assert log.complete and log.status == "failed" and "plant exploded" in log.metadata["run_status"]["reason"]
     with pytest.raises(ValueError):
-        w.write("hil/command", wire.stewart_command(1, [0] * 6), 1)
+        w.write("hil/command", wire.command("stewart", 1, [0] * 6), 1)
     w.close("completed")  # second close does nothing
     assert read_run_log(p).status == "failed"
     with RunLogWriter(tmp_path / "t.mcap") as w:
-        w.write("hil/command", wire.stewart_command(0, [0] * 6), 0)
+        w.write("hil/command", wire.command("stewart", 0, [0] * 6), 0)
         with pytest.raises(ValueError):  # one type per topic
-            w.write("hil/command", wire.arm_command(0, [0, 0]), 1)
+            w.write("hil/command", wire.command("arm", 0, [0, 0]), 1)
 
 
 def test_an_existing_log_is_never_overwritten(tmp_path):

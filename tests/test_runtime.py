@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from io_bridge.logreader import metrics_from_log, read_run
 from io_bridge.metrics import SEED_TABLE_7_6
 from controller_service.controllers.base import Rig
-from controller_service.registry import CONTROLLERS
+from controller_service.controllers.registry import CONTROLLERS
 from io_bridge.run import run
 from fault_controllers import FAULT_TIME
 

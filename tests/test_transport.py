@@ -11,9 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from io_bridge import transport, wire
-from io_bridge.transport import (TransportConfigError, config_value, free_tcp_port, keys,
-                                 loopback_endpoint, zenoh_config)
+from controller_service.protocol import messages as wire
+from controller_service.protocol import session as transport
+from controller_service.protocol.keys import keys
+from controller_service.protocol.session import (TransportConfigError, config_value, free_tcp_port,
+                                                 loopback_endpoint, zenoh_config)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,16 +87,19 @@ def test_multi_host_is_explicit_opt_in():
 # its stdin closes.
 CHILD = textwrap.dedent("""
     import json, sys, threading
-    from io_bridge import transport, wire
+    from controller_service.protocol import messages as wire, session as transport
+    from controller_service.protocol.keys import keys
+    from controller_service.protocol.measurement import StewartMeasurement, to_sensors
     port, run_id = int(sys.argv[1]), sys.argv[2]
     cfg = transport.zenoh_config(listen=[transport.loopback_endpoint(port)])
-    k = transport.keys(run_id)
+    k = keys(run_id)
     session = transport.open_session(config=cfg)
     pub = session.declare_publisher(k.sensors)
     def on_command(sample):
         cmd = wire.decode(wire.StewartCommand, sample.payload.to_bytes())
-        pub.put(wire.encode(wire.stewart_sensors(cmd.seq, cmd.seq * 1e-3, cmd.valve_voltage,
-                                                 [0] * 6, [0] * 6, [0] * 6)))
+        z = [0.0] * 6
+        pub.put(wire.encode(to_sensors(StewartMeasurement(cmd.seq, cmd.seq * 1e-3, list(cmd.valve_voltage),
+                                                          z, z, z, z, z, z, z, z, z))))
     sub = session.declare_subscriber(k.command, on_command)
     print("READY", cfg.get_json("scouting/multicast/enabled"),
           cfg.get_json("scouting/gossip/enabled"), cfg.get_json("listen/endpoints"), flush=True)
@@ -155,7 +160,7 @@ def test_pubsub_between_two_processes_on_loopback():
             while not arrived.wait(0.02):
                 assert time.monotonic() < deadline, "no answer over zenoh within 10 s"
                 seq += 1
-                pub.put(wire.encode(wire.stewart_command(seq, [0.5, -0.5, 1, 2, 3, 4])))
+                pub.put(wire.encode(wire.command("stewart", seq, [0.5, -0.5, 1, 2, 3, 4])))
             msg = got[0]
             assert 1 <= msg.seq <= seq and list(msg.leg_length) == [0.5, -0.5, 1, 2, 3, 4]
 

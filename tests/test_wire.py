@@ -1,14 +1,19 @@
-"""Wire protocol: generated code, encode/decode round trips, the command gate."""
+"""Wire protocol: generated code, encode/decode round trips, measurements, the bridge's command gate."""
 
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from google.protobuf.descriptor import FieldDescriptor
-from google.protobuf.descriptor_pb2 import FileDescriptorSet
 
-from io_bridge import log_pb2, wire, wire_pb2, protogen
+from controller_service.protocol import codegen, wire_pb2
+from controller_service.protocol import messages as wire
+from controller_service.protocol.measurement import (ArmMeasurement, StewartMeasurement, from_sensors,
+                                                     to_sensors)
+from io_bridge import log_pb2
+from io_bridge.commands import decode_command
 
 
 def _fill(msg, seed=1):
@@ -44,7 +49,7 @@ ALL_TYPES = [getattr(wire_pb2, n) for n in wire_pb2.DESCRIPTOR.message_types_by_
 
 def test_generated_modules():
     assert wire.PROTOCOL_VERSION == "hil.v1" == wire_pb2.DESCRIPTOR.package == log_pb2.DESCRIPTOR.package
-    assert wire_pb2.DESCRIPTOR.name == "io_bridge/wire.proto"
+    assert wire_pb2.DESCRIPTOR.name == "controller_service/protocol/wire.proto"
     names = {t.DESCRIPTOR.name for t in ALL_TYPES}
     assert {"StewartSensors", "StewartCommand", "ArmSensors", "ArmCommand", "ControllerHello",
             "BridgeStatus", "StewartTruth", "ArmTruth", "TickTiming", "RunEvent"} <= names
@@ -66,13 +71,23 @@ def test_round_trip_every_message(cls):
     assert wire.encode(back) == payload
 
 
-def test_builders_round_trip():
-    s = wire.stewart_sensors(7, 0.007, [1.0] * 6, [0.1] * 6, [2e6] * 6, [1e6] * 6,
-                             [0.5] * 18, dict(pose=[0, 0, 1.1, 0, 0, 0], leg=[1.2] * 6))
-    back = wire.decode_sensors(wire.encode(s), "stewart")
-    assert back.seq == 7 and list(back.reference.leg) == [1.2] * 6 and len(back.raw_volts) == 18
-    a = wire.arm_sensors(3, 0.003, [0.1, 0.2], [0.0, 1.0], [0.01, 0.02], dict(theta=[1, 2]))
-    assert wire.decode_sensors(wire.encode(a), "arm") == a
+def _fields_equal(a, b):
+    for name in a.__dataclass_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.array_equal(np.asarray(x, float), np.asarray(y, float)), name
+
+
+def test_measurements_round_trip_through_the_wire():
+    rng = np.random.default_rng(3)
+    s = StewartMeasurement(7, 0.007, *(rng.normal(size=6) for _ in range(10)),
+                           rng.normal(size=18).astype(np.float32).astype(float))
+    msg = wire.decode_sensors(wire.encode(to_sensors(s)), "stewart")
+    assert msg.seq == 7 and list(msg.reference.leg) == s.ref_leg.tolist() and len(msg.raw_volts) == 18
+    _fields_equal(from_sensors(msg), s)
+    a = ArmMeasurement(3, 0.003, *(rng.normal(size=2) for _ in range(5)), np.array([4.0, -2.0, 0.5, 0.25]))
+    back = from_sensors(wire.decode_sensors(wire.encode(to_sensors(a)), "arm"))
+    _fields_equal(back, a)
+    assert isinstance(back.theta, np.ndarray) and back.seq == 3
     st = wire.bridge_status("run-1", "ABORTED", tick=12, reason="watchdog", late_commands=2)
     assert wire.decode(wire.BridgeStatus, wire.encode(st)).state == wire.BridgeStatus.ABORTED
     h = wire.controller_hello("run-1", "pi", "0.1", 42)
@@ -90,28 +105,26 @@ def test_decode_raises_on_garbage_and_other_schema():
 
 
 def _cmd(values, kind="stewart", seq=5):
-    if kind == "stewart":
-        return wire.encode(wire.stewart_command(seq, values, compute_time=1e-5))
-    return wire.encode(wire.arm_command(seq, values))
+    return wire.encode(wire.command(kind, seq, values, compute_time=1e-5))
 
 
 def test_decode_command_ok():
-    r = wire.decode_command(_cmd([0.0, 1.0, -2.5, 10.0, -10.0, 3.0]), "stewart", 6)
+    r = decode_command(_cmd([0.0, 1.0, -2.5, 10.0, -10.0, 3.0]), "stewart", 6)
     assert r.status == "ok" and r.ok and r.reason == "" and r.seq == 5
     assert r.command.seq == 5 and r.command.compute_time == 1e-5
     np.testing.assert_array_equal(r.values, [0.0, 1.0, -2.5, 10.0, -10.0, 3.0])
-    r = wire.decode_command(_cmd([0.5, -0.5], "arm"), "arm", 2)
+    r = decode_command(_cmd([0.5, -0.5], "arm"), "arm", 2)
     assert r.status == "ok" and list(r.command.voltage) == [0.5, -0.5]
 
 
 def test_decode_command_clamps_1e9_volts():
-    r = wire.decode_command(_cmd([1e9, -1e9, 0.0, 10.5, -3.0, 2.0], seq=9), "stewart", 6)
+    r = decode_command(_cmd([1e9, -1e9, 0.0, 10.5, -3.0, 2.0], seq=9), "stewart", 6)
     assert r.status == "clamped" and r.ok and "clamped" in r.reason
     assert list(r.command.valve_voltage) == [10.0, -10.0, 0.0, 10.0, -3.0, 2.0]
     assert r.command.seq == 9
     np.testing.assert_array_equal(r.values, r.command.valve_voltage)
     assert list(r.raw.valve_voltage)[0] == 1e9  # the message as received is kept
-    r = wire.decode_command(_cmd([1e9, 0.0], "arm"), "arm", 2, limit=5.0)
+    r = decode_command(_cmd([1e9, 0.0], "arm"), "arm", 2, limit=5.0)
     assert r.status == "clamped" and list(r.command.voltage) == [5.0, 0.0]
 
 
@@ -124,7 +137,7 @@ def test_decode_command_clamps_1e9_volts():
     ([-math.inf, 0.0, 0.0, 0.0, 0.0, 0.0], "non-finite"),
 ])
 def test_decode_command_rejects_bad_values(values, why):
-    r = wire.decode_command(_cmd(values), "stewart", 6)
+    r = decode_command(_cmd(values), "stewart", 6)
     assert r.status == "rejected" and not r.ok and r.command is None and r.values is None
     assert why in r.reason
 
@@ -135,49 +148,39 @@ def test_decode_command_rejects_bad_values(values, why):
     bytes(range(256)),
 ])
 def test_decode_command_rejects_garbage(payload):
-    r = wire.decode_command(payload, "stewart", 6)
+    r = decode_command(payload, "stewart", 6)
     assert r.status == "rejected" and r.command is None and r.reason
 
 
 @pytest.mark.parametrize("other", [wire.StewartSensors, wire.ArmSensors, wire.ControllerHello,
                                    wire.BridgeStatus, log_pb2.StewartTruth])
 def test_decode_command_rejects_other_schema(other):
-    r = wire.decode_command(wire.encode(_fill(other())), "stewart", 6)
+    r = decode_command(wire.encode(_fill(other())), "stewart", 6)
     assert r.status == "rejected" and r.command is None, (other, r)
     # and the arm command gate too
-    r = wire.decode_command(wire.encode(_fill(other())), "arm", 2)
+    r = decode_command(wire.encode(_fill(other())), "arm", 2)
     assert r.status == "rejected" and r.command is None, (other, r)
 
 
 def test_decode_command_arm_vs_stewart_channel_count():
     # StewartCommand and ArmCommand share the wire layout: the channel count tells them apart
-    r = wire.decode_command(_cmd([0.0] * 6), "arm", 2)
+    r = decode_command(_cmd([0.0] * 6), "arm", 2)
     assert r.status == "rejected" and "6 channels, expected 2" in r.reason
 
 
-def test_file_descriptor_set():
-    fds = FileDescriptorSet.FromString(wire.file_descriptor_set(wire.StewartSensors))
-    assert [f.name for f in fds.file] == ["io_bridge/wire.proto"]
-    assert "StewartSensors" in [m.name for m in fds.file[0].message_type]
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    fds = FileDescriptorSet.FromString(wire.file_descriptor_set(SceneUpdate))
-    names = [f.name for f in fds.file]
-    assert names[-1] == "foxglove/SceneUpdate.proto" and "google/protobuf/timestamp.proto" in names
-
-
-def test_protogen_generates_importable_modules(tmp_path):
-    written = protogen.generate(tmp_path)
-    assert {p.name for p in written} == {"wire_pb2.py", "wire_pb2.pyi", "log_pb2.py", "log_pb2.pyi"}
-    src = (tmp_path / "wire_pb2.py").read_text()
-    assert "io_bridge/wire.proto" in src
+@pytest.mark.parametrize("module", [wire_pb2, log_pb2], ids=lambda m: m.__name__)
+def test_codegen_generates_the_modules_the_packages_import(tmp_path, module):
+    proto = module.DESCRIPTOR.name  # e.g. controller_service/protocol/wire.proto
+    written = codegen.generate(proto, tmp_path)
+    stem = proto.rsplit("/", 1)[1].replace(".proto", "_pb2")
+    assert {p.name for p in written} == {f"{stem}.py", f"{stem}.pyi"}
     # the generated code is what the package imports (same descriptor bytes)
-    assert src == (protogen.PROTO_DIR / "wire_pb2.py").read_text()
-    assert (tmp_path / "log_pb2.py").read_text() == (protogen.PROTO_DIR / "log_pb2.py").read_text()
+    assert written[0].read_text() == Path(module.__file__).read_text()
 
 
-def test_protogen_without_grpcio_tools_says_so(tmp_path, monkeypatch):
+def test_codegen_without_grpcio_tools_says_so(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "grpc_tools", None)  # makes `import grpc_tools` fail
     monkeypatch.setitem(sys.modules, "grpc_tools.protoc", None)
-    with pytest.raises(protogen.ProtogenError, match="grpcio-tools is required"):
-        protogen.generate(tmp_path)
-    assert not list(tmp_path.iterdir())
+    with pytest.raises(codegen.ProtogenError, match="grpcio-tools is required"):
+        codegen.generate(codegen.WIRE_PROTO, tmp_path)
+    assert not list(tmp_path.rglob("*.py"))

@@ -1,6 +1,6 @@
 """The controller plug-in interface: what a controller sees each tick and what it returns.
 
-A controller is a class with ``kind`` ("stewart" or "arm"), built as
+A controller is a class with ``kind`` (a plant kind, "stewart" or "arm"), built as
 ``Controller(parameters, rig)`` where ``parameters`` is the run config's
 ``[controller.parameters]`` table and ``rig`` describes the I/O (period, amplifier gain),
 with ``reset()`` before a run and ``step(measurement) -> Command`` once per tick.  A
@@ -12,10 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+from controller_service.protocol.measurement import ArmMeasurement, Command, StewartMeasurement
+from controller_service.protocol.messages import FLAG_FK_FAILED
+from controller_service.settings import check_value, did_you_mean
 
-from io_bridge.checks import check_value, did_you_mean
-from io_bridge.wire import FLAG_FK_FAILED  # noqa: F401  (re-exported for controllers: bit 0 of Command.flags)
+__all__ = ["ArmMeasurement", "Command", "FLAG_FK_FAILED", "Rig", "StewartMeasurement", "check_names", "parameter",
+           "setting"]
 
 
 @dataclass
@@ -31,45 +33,6 @@ class Rig:
         return float(self.io["amplifier_gain"])  # the resolved I/O settings always carry it
 
 
-@dataclass
-class StewartMeasurement:
-    """One tick of the Stewart rig: filtered sensor values (SI) and the reference."""
-
-    seq: int
-    time: float  # s
-    leg_length: np.ndarray  # m
-    leg_velocity: np.ndarray  # m/s
-    p1: np.ndarray  # Pa
-    p2: np.ndarray  # Pa
-    ref_pose: np.ndarray  # [p_x, p_y, p_z, alpha, beta, gamma], m and rad
-    ref_pose_rate: np.ndarray
-    ref_pose_accel: np.ndarray
-    ref_leg: np.ndarray  # q_d, m
-    ref_leg_rate: np.ndarray
-    ref_leg_accel: np.ndarray
-
-
-@dataclass
-class ArmMeasurement:
-    """One tick of the arm: encoder angles, tachometer velocities and the reference."""
-
-    seq: int
-    time: float  # s
-    theta: np.ndarray  # rad
-    omega: np.ndarray  # rad/s
-    ref_theta: np.ndarray
-    ref_omega: np.ndarray
-    ref_alpha: np.ndarray
-
-
-@dataclass
-class Command:
-    """Volts for the rig's DAC (valves or amplifier) and status flags."""
-
-    volts: np.ndarray
-    flags: int = 0
-
-
 def check_names(parameters: dict[str, Any], controller: str, known: tuple[str, ...]) -> None:
     """Refuse a parameter name the controller does not know (a typo must not be ignored)."""
     unknown = sorted(set(parameters) - set(known))
@@ -81,7 +44,7 @@ def check_names(parameters: dict[str, Any], controller: str, known: tuple[str, .
 
 def setting(parameters: dict[str, Any], name: str, kind: str, default: Any, **rules) -> Any:
     """Controller parameter ``name`` (``default`` if absent) checked as ``kind`` bool / str /
-    int / float with ``rules`` (choices, gt, ge, le) by io_bridge.checks; ValueError naming it."""
+    int / float with ``rules`` (choices, gt, ge, le) by controller_service.settings; ValueError naming it."""
     value, why = check_value(kind, parameters.get(name, default), **rules)
     if why is not None:
         raise ValueError(f"controller.parameters.{name} {why}")

@@ -1,6 +1,6 @@
 """A controller as its own process: subscribes to the run's sensors over zenoh, answers
 each tick with a command, says hello until the bridge starts, stops when the bridge
-reports the run's end (``hil controller NAME --run-id ID --connect ENDPOINT``)."""
+reports the run's end (``python -m controller_service NAME --run-id ID --connect ENDPOINT``)."""
 
 from __future__ import annotations
 
@@ -10,28 +10,14 @@ import threading
 import time
 import traceback
 
-import numpy as np
+from controller_service.controllers.base import Rig
+from controller_service.controllers.registry import resolve
+from controller_service.protocol import messages
+from controller_service.protocol.keys import keys
+from controller_service.protocol.measurement import from_sensors
+from controller_service.protocol.session import open_session
 
-from controller_service.controllers.base import ArmMeasurement, Rig, StewartMeasurement
-from controller_service.registry import resolve
-from io_bridge import wire, wire_pb2
-from io_bridge.transport import keys, open_session
-
-FINAL_STATES = {wire_pb2.BridgeStatus.COMPLETED, wire_pb2.BridgeStatus.ABORTED, wire_pb2.BridgeStatus.FAILED}
 VERSION = "0.1.0"
-
-
-def measurement(msg) -> StewartMeasurement | ArmMeasurement:
-    """Wire sensors message -> the controller's view, numpy arrays in SI units."""
-    def a(field):  # a protobuf repeated field as an array; slicing first is 5x faster
-        return np.array(field[:])
-
-    r = msg.reference
-    if isinstance(msg, wire_pb2.StewartSensors):
-        return StewartMeasurement(msg.seq, msg.time, a(msg.leg_length), a(msg.leg_velocity), a(msg.p1), a(msg.p2),
-                                  a(r.pose), a(r.pose_rate), a(r.pose_accel), a(r.leg), a(r.leg_rate),
-                                  a(r.leg_accel))
-    return ArmMeasurement(msg.seq, msg.time, a(msg.theta), a(msg.omega), a(r.theta), a(r.omega), a(r.alpha))
 
 
 class ControllerNode:
@@ -43,7 +29,7 @@ class ControllerNode:
         self.controller = resolve(name)(parameters, rig)
         self.controller.reset()
         self.kind = self.controller.kind
-        self._sensors_type = wire.sensors_type(self.kind)
+        self._sensors_type = messages.sensors_type(self.kind)
         self.keys = keys(run_id)
         self.session = session
         self.publisher = session.declare_publisher(self.keys.command)
@@ -59,9 +45,9 @@ class ControllerNode:
         self.started.set()
         self.last_seen = time.monotonic()
         try:
-            msg = wire.decode(self._sensors_type, sample.payload.to_bytes())
-            cmd = self.controller.step(measurement(msg))
-            out = wire.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
+            msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
+            cmd = self.controller.step(from_sensors(msg))
+            out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
             self.publisher.put(out.SerializeToString())
         except Exception:
             self.failure.append(traceback.format_exc())
@@ -69,15 +55,15 @@ class ControllerNode:
 
     def on_status(self, sample) -> None:
         try:
-            status = wire.decode(wire_pb2.BridgeStatus, sample.payload.to_bytes())
-        except wire.WireError:
+            status = messages.decode(messages.BridgeStatus, sample.payload.to_bytes())
+        except messages.WireError:
             return
         self.last_seen = time.monotonic()
-        if status.state in FINAL_STATES:
+        if status.state in messages.FINAL_STATES:
             self.ended.set()
 
     def say_hello(self) -> None:
-        hello = wire.controller_hello(self.run_id, self.name, VERSION, os.getpid())
+        hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid())
         self.session.put(self.keys.hello, hello.SerializeToString())
 
     def close(self) -> None:

@@ -1,4 +1,4 @@
-"""Zenoh sessions and key expressions of the bridge <-> controller link.
+"""Zenoh sessions of the bridge <-> controller link, loopback only by default.
 
 Defaults (every one of them loopback only)
 ------------------------------------------
@@ -33,9 +33,7 @@ explicit opt-in that lets a non-loopback endpoint through; nothing in the projec
 by default.  Latency then includes the network and the router's hop, so realtime runs
 across hosts will see more late ticks than a loopback run.
 
-Key expressions
----------------
-All traffic of one run lives under ``hil/<run_id>/``: see :func:`keys`.
+All traffic of one run lives under ``hil/<run_id>/``: see ``keys.py``.
 """
 
 from __future__ import annotations
@@ -43,49 +41,17 @@ from __future__ import annotations
 import json
 import re
 import socket
-from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 import zenoh
 
 LOOPBACK = "127.0.0.1"
 _ENDPOINT_RE = re.compile(r"^tcp/(?P<host>[^:/\s]+|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})$")
-_RUN_ID_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 MODES = ("peer", "client", "router")
 
 
 class TransportConfigError(ValueError):
     """An endpoint, mode or run id that the transport refuses."""
-
-
-# --------------------------------------------------------------------------- key expressions
-
-@dataclass(frozen=True)
-class Keys:
-    """Key expressions of one run (see wire.proto for who publishes what)."""
-
-    run_id: str
-    sensors: str   # bridge -> controller, StewartSensors / ArmSensors
-    command: str   # controller -> bridge, StewartCommand / ArmCommand
-    hello: str     # controller -> bridge, ControllerHello
-    status: str    # bridge -> controller, BridgeStatus
-
-
-def validate_run_id(run_id: str) -> str:
-    """Return ``run_id`` if it is letters, digits, '-' and '_' only, else raise."""
-    if not isinstance(run_id, str) or not _RUN_ID_RE.match(run_id):
-        raise TransportConfigError(
-            f"invalid run id {run_id!r}: use letters, digits, '-' and '_' only (non-empty)"
-        )
-    return run_id
-
-
-def keys(run_id: str) -> Keys:
-    """Key expressions ``hil/<run_id>/{sensors,command,hello,status}``."""
-    validate_run_id(run_id)
-    base = f"hil/{run_id}"
-    return Keys(run_id=run_id, sensors=f"{base}/sensors", command=f"{base}/command",
-                hello=f"{base}/hello", status=f"{base}/status")
 
 
 # --------------------------------------------------------------------------- endpoints
@@ -220,7 +186,7 @@ def open_session(
 
 
 __all__ = [
-    "Keys", "TransportConfigError", "LOOPBACK", "keys", "validate_run_id", "free_tcp_port",
+    "TransportConfigError", "LOOPBACK", "free_tcp_port",
     "loopback_endpoint", "check_endpoint", "zenoh_config", "config_value",
     "assert_loopback_only", "open_session",
 ]

@@ -1,0 +1,39 @@
+"""``python -m controller_service NAME --run-id ID --connect ENDPOINT [--parameters JSON] [--rig JSON]``:
+one controller process against a run (``hil run`` starts it; ``hil controller`` is an alias)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from controller_service.controllers.base import Rig
+from controller_service.node import serve
+
+
+def parser(prog: str = "python -m controller_service") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="run one controller process against a run")
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", help="registered controller name or module:Class")
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--connect", required=True, help="the bridge's zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--parameters", default="{}", help="controller parameters as JSON")
+    p.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
+
+
+def run(args: argparse.Namespace) -> int:
+    rig = json.loads(args.rig) if args.rig else {}
+    return serve(args.name, args.run_id, args.connect, json.loads(args.parameters),
+                 Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
+
+
+def main(argv=None) -> int:
+    return run(parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

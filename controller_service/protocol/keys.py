@@ -1,0 +1,39 @@
+"""The key space of a run: every message of run ``<run_id>`` travels under ``hil/<run_id>/``
+(see ``wire.proto`` for who publishes what on each key)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from .session import TransportConfigError
+
+_RUN_ID_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one run (see wire.proto for who publishes what)."""
+
+    run_id: str
+    sensors: str   # bridge -> controller, StewartSensors / ArmSensors
+    command: str   # controller -> bridge, StewartCommand / ArmCommand
+    hello: str     # controller -> bridge, ControllerHello
+    status: str    # bridge -> controller, BridgeStatus
+
+
+def validate_run_id(run_id: str) -> str:
+    """Return ``run_id`` if it is letters, digits, '-' and '_' only, else raise."""
+    if not isinstance(run_id, str) or not _RUN_ID_RE.match(run_id):
+        raise TransportConfigError(
+            f"invalid run id {run_id!r}: use letters, digits, '-' and '_' only (non-empty)"
+        )
+    return run_id
+
+
+def keys(run_id: str) -> Keys:
+    """Key expressions ``hil/<run_id>/{sensors,command,hello,status}``."""
+    validate_run_id(run_id)
+    base = f"hil/{run_id}"
+    return Keys(run_id=run_id, sensors=f"{base}/sensors", command=f"{base}/command",
+                hello=f"{base}/hello", status=f"{base}/status")

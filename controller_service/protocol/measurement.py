@@ -1,0 +1,99 @@
+"""What a controller sees each tick and what it returns, and their sensors messages.
+
+:class:`StewartMeasurement` and :class:`ArmMeasurement` mirror ``StewartSensors`` and
+``ArmSensors`` of ``wire.proto`` field by field, a field ``ref_<name>`` being the message's
+``reference.<name>``: :func:`to_sensors` and :func:`from_sensors` convert between the two
+by those names, so a sensor field is written once here and once in the ``.proto``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .messages import ArmSensors, StewartSensors
+
+
+def _empty() -> np.ndarray:
+    return np.zeros(0)
+
+
+@dataclass
+class StewartMeasurement:
+    """One tick of the Stewart rig: filtered sensor values (SI) and the reference."""
+
+    seq: int
+    time: float  # s
+    leg_length: np.ndarray  # m
+    leg_velocity: np.ndarray  # m/s
+    p1: np.ndarray  # Pa
+    p2: np.ndarray  # Pa
+    ref_pose: np.ndarray  # [p_x, p_y, p_z, alpha, beta, gamma], m and rad
+    ref_pose_rate: np.ndarray
+    ref_pose_accel: np.ndarray
+    ref_leg: np.ndarray  # q_d, m
+    ref_leg_rate: np.ndarray
+    ref_leg_accel: np.ndarray
+    raw_volts: np.ndarray = field(default_factory=_empty)  # ADC readings: 6 positions, 6 p1, 6 p2, V
+
+
+@dataclass
+class ArmMeasurement:
+    """One tick of the arm: encoder angles, tachometer velocities and the reference."""
+
+    seq: int
+    time: float  # s
+    theta: np.ndarray  # rad
+    omega: np.ndarray  # rad/s
+    ref_theta: np.ndarray
+    ref_omega: np.ndarray
+    ref_alpha: np.ndarray
+    raw_volts: np.ndarray = field(default_factory=_empty)  # encoder counts 1, 2 and velocity volts 1, 2
+
+
+@dataclass
+class Command:
+    """Volts for the rig's DAC (valves or amplifier) and status flags (messages.FLAG_*)."""
+
+    volts: np.ndarray
+    flags: int = 0
+
+
+class _Layout:
+    """How one measurement type maps onto its sensors message."""
+
+    def __init__(self, measurement: type, message: type):
+        self.measurement, self.message = measurement, message
+        self.reference = type(message().reference)
+        names = [f.name for f in dataclasses.fields(measurement)]
+        self.scalars = [n for n in names if n in ("seq", "time")]
+        self.arrays = [n for n in names if n not in self.scalars and not n.startswith("ref_")]
+        self.references = [(n, n[4:]) for n in names if n.startswith("ref_")]
+
+
+_LAYOUTS = [_Layout(StewartMeasurement, StewartSensors), _Layout(ArmMeasurement, ArmSensors)]
+_BY_MEASUREMENT = {layout.measurement: layout for layout in _LAYOUTS}
+_BY_MESSAGE = {layout.message: layout for layout in _LAYOUTS}
+
+
+def to_sensors(m: StewartMeasurement | ArmMeasurement) -> StewartSensors | ArmSensors:
+    """The sensors message of a measurement (the bridge's side)."""
+    layout = _BY_MEASUREMENT[type(m)]
+    values = {n: getattr(m, n) for n in layout.scalars}
+    # lists of Python floats copy several times faster into protobuf than numpy arrays
+    values.update((n, np.asarray(getattr(m, n), dtype=float).tolist()) for n in layout.arrays)
+    reference = layout.reference(**{r: np.asarray(getattr(m, n), dtype=float).tolist()
+                                    for n, r in layout.references})
+    return layout.message(reference=reference, **values)
+
+
+def from_sensors(msg: StewartSensors | ArmSensors) -> StewartMeasurement | ArmMeasurement:
+    """The measurement a controller steps on, from a sensors message: numpy arrays, SI units."""
+    layout = _BY_MESSAGE[type(msg)]
+    values = {n: getattr(msg, n) for n in layout.scalars}
+    values.update((n, np.array(getattr(msg, n)[:])) for n in layout.arrays)  # slicing first: 5x faster
+    reference = msg.reference
+    values.update((n, np.array(getattr(reference, r)[:])) for n, r in layout.references)
+    return layout.measurement(**values)
