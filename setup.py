@@ -9,7 +9,7 @@ from setuptools.command.build_py import build_py
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-PROTOS = ("controller_service/protocol/wire.proto", "io_bridge/log.proto")
+PROTOS = ("controller_service/protocol/wire.proto", "io_bridge/log/log.proto")
 
 
 class BuildPyWithFMUs(build_py):

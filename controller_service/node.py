@@ -61,6 +61,8 @@ class ControllerNode:
         self.last_seen = time.monotonic()
         if status.state in messages.FINAL_STATES:
             self.ended.set()
+        elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
+            self.say_hello()  # the bridge is waiting for its controller
 
     def say_hello(self) -> None:
         hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid())

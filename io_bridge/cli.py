@@ -1,72 +1,64 @@
-"""The ``hil`` command line."""
+"""The ``hil`` command: it parses the arguments and dispatches to the module that does the
+work; a :class:`~io_bridge.errors.HilError` or an OSError is one line on stderr and exit 2.
+The modules are imported by the command that needs them, so ``hil --help`` starts fast."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
-import time
-from pathlib import Path
 
-DEFAULT_IDENTIFICATION = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.json"
+from io_bridge.errors import HilError
 
 
 def _fmu_export(args) -> int:
-    from plant_fmu import PLANTS
+    from plant_fmu.export import export
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for plant in PLANTS.values():
-        target = out / f"{plant.model}.fmu"
-        shutil.copy(plant.fmu(), target)
-        print(target)
+    for path in export(args.out):
+        print(path)
     return 0
 
 
 def _bench(args) -> int:
-    from io_bridge import bench
-
     if args.what == "fmu":
-        bench.bench_fmu(args.steps)
+        from io_bridge.bench.fmu import bench_fmu
+
+        bench_fmu(args.steps)
     elif args.what == "controller":
-        bench.bench_controller(args.duration or 20.0)
+        from io_bridge.bench.controller import bench_controller
+
+        bench_controller(args.duration or 20.0)
     elif args.what == "design":
-        bench.bench_design(args.samples)
+        from io_bridge.bench.design import bench_design
+
+        bench_design(args.samples)
     else:
-        bench.bench_runtime(args.duration or 60.0)
+        from io_bridge.bench.runtime import bench_runtime
+
+        bench_runtime(args.duration or 60.0)
     return 0
 
 
 def _run(args) -> int:
-    from io_bridge.config import ConfigError, overlay_overrides
-    from io_bridge.run import RunSetupError, run
+    from io_bridge.config.load import config_path
+    from io_bridge.config.toml import overlay_overrides
+    from io_bridge.run.launch import run
 
-    try:
-        overrides = [o for path in args.overlay or [] for o in overlay_overrides(path)] + list(args.set or [])
-    except ConfigError as exc:
-        print(f"hil run: {exc}", file=sys.stderr)
-        return 2
+    overrides = [o for path in args.overlay or [] for o in overlay_overrides(path)] + list(args.set or [])
     for key, value in (("run.mode", args.mode), ("run.duration", args.duration), ("run.log_dir", args.log_dir)):
         if value is not None:
             overrides.append(f"{key}={json.dumps(value)}")
-    try:
-        result = run(args.config, overrides, quiet=args.quiet)
-    except (ConfigError, RunSetupError) as exc:
-        print(f"hil run: {exc}", file=sys.stderr)
-        return 2
-    return 0 if result.ok else 1
+    return 0 if run(config_path(args.config), overrides, quiet=args.quiet).ok else 1
 
 
 def _metrics(args) -> int:
-    from io_bridge.logreader import metrics_from_log
-    from io_bridge.metrics import format_table
+    from pathlib import Path
 
-    def text() -> str:
-        m = metrics_from_log(args.log)
-        return json.dumps(m, indent=2) if args.json else format_table(Path(args.log).stem, m)
+    from io_bridge.analysis.metrics import format_table, metrics_from_log
 
-    return _from_logs("metrics", text)
+    m = metrics_from_log(args.log)
+    print(json.dumps(m, indent=2) if args.json else format_table(Path(args.log).stem, m))
+    return 0
 
 
 def _controller(args) -> int:
@@ -75,120 +67,45 @@ def _controller(args) -> int:
     return run(args)
 
 
-def _from_logs(command: str, make) -> int:
-    """Run ``make()`` (which reads run logs), print what it returns; a log that cannot be
-    read is a one-line error and exit code 2."""
-    from mcap.exceptions import McapError
+def _review(args) -> int:
+    from io_bridge.analysis.review import review
 
-    try:
-        out = make()
-    except (OSError, ValueError, RuntimeError, McapError) as exc:
-        print(f"hil {command}: {exc}", file=sys.stderr)
-        return 2
-    print(out)
+    print(review(args.log, args.rrd, spawn=args.spawn))
     return 0
 
 
-def _review(args) -> int:
-    from io_bridge.review import review
-
-    return _from_logs("review", lambda: review(args.log, args.rrd, spawn=args.spawn))
-
-
 def _report(args) -> int:
-    from io_bridge.report import report
+    from io_bridge.analysis.report import report
 
-    return _from_logs("report", lambda: report(args.logs, args.out))
+    print(report(args.logs, args.out))
+    return 0
 
 
 def _compare(args) -> int:
-    from io_bridge.compare import compare
+    from io_bridge.analysis.compare import compare
 
-    return _from_logs("compare", lambda: compare(args.logs))
+    print(compare(args.logs))
+    return 0
 
 
 def _identify(args) -> int:
-    from io_bridge.config import ConfigError
-    from io_bridge.run import RunSetupError
-
     if args.plant == "arm":
-        from io_bridge.identify_arm import main
+        from io_bridge.experiments.identify_arm import main
     else:
-        from io_bridge.identify_stewart import main
-    try:
-        return main(args)
-    except (ConfigError, RunSetupError, RuntimeError, ValueError) as exc:
-        print(f"hil identify {args.plant}: {exc}", file=sys.stderr)
-        return 2
+        from io_bridge.experiments.identify_stewart import main
+    return main(args)
 
 
 def _design(args) -> int:
-    import numpy as np
+    from io_bridge.experiments.design_arm import main
 
-    from controller_service.robust import DesignInfeasible, design, eta_bounds, identified_masses
-
-    try:
-        masses = identified_masses(args.identification)
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"hil design: --identification {args.identification}: {exc}", file=sys.stderr)
-        return 2
-    t0 = time.perf_counter()
-    bounds = eta_bounds(args.samples, args.seed, **masses)
-    mc_time = time.perf_counter() - t0
-    try:
-        r = design(args.method, bounds.vertices, alpha=args.alpha, rho=args.rho, eps=args.eps,
-                   gamma_factor=args.gamma_factor)
-    except DesignInfeasible as exc:
-        print(f"hil design: {exc}", file=sys.stderr)
-        return 2
-    c = r.certificate
-    with np.printoptions(precision=4, suppress=True):
-        print(f"design arm --method {r.method}  (u = -K x, x = [e1, e2, e1_dot, e2_dot])")
-        print(f"masses m_hat = {bounds.m_hat}, sigma % = {bounds.sigma_percent} ({args.identification}), "
-              f"plant {bounds.m_true}")
-        print(f"eta bounds ({bounds.samples} samples, seed {bounds.seed}, {bounds.n_sigma:g} sigma, "
-              f"{len(bounds.vertices)} vertices, {mc_time:.3f} s):")
-        for name, b in (("lower", bounds.lower), ("upper", bounds.upper)):
-            print(f"  {name} [[{b[0, 0]:.4f}, {b[0, 1]:.4f}], [{b[1, 0]:.4f}, {b[1, 1]:.4f}]]")
-        print(f"K =\n{r.K}")
-        print("gamma = " + ("n/a" if r.gamma is None else f"{r.gamma:.6g} (gamma* = {r.gamma_star:.6g})"))
-        print("weights: " + ", ".join(f"{k}={v:g}" for k, v in r.weights.items()))
-        print(f"solve time: {r.solve_time:.3f} s ({r.solver})")
-        print(f"certificate ok = {c['ok']}: " + ", ".join(f"{k}={v}" for k, v in c["checks"].items()))
-        print(f"  X min eigenvalue {c['X_min_eigenvalue']:.4g}; max vertex-LMI eigenvalue "
-              f"{max(c['vertex_lmi_max_eigenvalue']):.4g}")
-        print(f"  spectral abscissa (max over vertices) {max(c['spectral_abscissa']):.4f} "
-              f"(bound {c['spectral_abscissa_bound']:g})")
-        print(f"  H-inf norm w -> z=[x; rho u] by frequency sweep (max over vertices) "
-              f"{max(c['hinf_norm_w_to_z']):.6g}")
-    if args.json:
-        out = r.as_dict()
-        out["eta_bounds"] = bounds.as_dict()
-        out["monte_carlo_time_s"] = mc_time
-        Path(args.json).write_text(json.dumps(out, indent=2))
-        print(f"wrote {args.json}")
-    if args.write_overlay:
-        _write_design_overlay(args, r)
-    return 0 if c["ok"] else 1
-
-
-def _write_design_overlay(args, r) -> None:
-    """``--write-overlay FILE``: K and (from an identification file) the model for arm-robust,
-    as a partial config for ``hil run CONFIG --overlay FILE``."""
-    from io_bridge.config import overlay_toml
-    from io_bridge.identify_arm import arm_model
-
-    weights = " ".join(f"{k}={v:g}" for k, v in r.weights.items())
-    comments = [f"hil design arm --method {r.method} ({weights}) over {args.identification}",
-                "for arm-robust: hil run hil_configs/arm_*.toml --overlay THIS_FILE"]
-    parameters = {"K": r.K.tolist()}
-    if args.identification != "seed":
-        parameters["model"] = arm_model(json.loads(Path(args.identification).read_text()))
-    Path(args.write_overlay).write_text(overlay_toml(comments, {"controller": {"parameters": parameters}}))
-    print(f"wrote {args.write_overlay}")
+    return main(args)
 
 
 def parser() -> argparse.ArgumentParser:
+    from controller_service.__main__ import add_arguments
+    from hil_configs import ARM_IDENTIFICATION
+
     p = argparse.ArgumentParser(prog="hil", description="Hardware-in-the-loop co-simulation of robot plants")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -206,7 +123,8 @@ def parser() -> argparse.ArgumentParser:
     bench.set_defaults(func=_bench)
 
     run = sub.add_parser("run", help="run a co-simulation from a config")
-    run.add_argument("config", help="TOML run configuration (see hil_configs/)")
+    run.add_argument("config", help="TOML run configuration: a path, or the name of a bundled config "
+                                    "(e.g. stewart_pi_traj1_ideal; see hil_configs/)")
     run.add_argument("--mode", choices=["lockstep", "realtime"])
     run.add_argument("--duration", type=float, help="simulated seconds")
     run.add_argument("--log-dir", help="directory of the MCAP log")
@@ -220,8 +138,6 @@ def parser() -> argparse.ArgumentParser:
     metrics.add_argument("log")
     metrics.add_argument("--json", action="store_true")
     metrics.set_defaults(func=_metrics)
-
-    from controller_service.__main__ import add_arguments
 
     ctrl = sub.add_parser("controller", help="run one controller process against a run "
                                              "(an alias of python -m controller_service)")
@@ -242,11 +158,12 @@ def parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="Stewart runs side by side with the seed's Table 7.6 (from their logs)")
     compare.add_argument("logs", nargs="+", metavar="LOG.mcap", help="run logs, shown in this order")
     compare.set_defaults(func=_compare)
+
     identify = sub.add_parser("identify", help="identification experiments through the bridge "
                                                 "(arm: SPEC 3, A-34 .. A-45; Stewart: SPEC 2.7)")
     plants = identify.add_subparsers(dest="plant", required=True)
     arm = plants.add_parser("arm", help="least squares of [m1, m2, c1, v1, c2, v2] from the excitation A-101, A-102")
-    arm.add_argument("--config", default=None, help="experiment run config (default hil_configs/arm_identification.toml)")
+    arm.add_argument("--config", default=None, help="experiment run config (default: the bundled arm_identification)")
     arm.add_argument("--runs", type=int, default=1, help="repeat with noise seeds 0..N-1 and report the scatter")
     arm.add_argument("--log-dir", help="directory of the runs' MCAP logs")
     stewart = plants.add_parser("stewart", help="dead zone, flow coefficients and beta_c, friction (S-6)")
@@ -268,12 +185,12 @@ def parser() -> argparse.ArgumentParser:
     design.add_argument("--rho", type=float, default=1.0, help="weight of u in z = [x; rho u]")
     design.add_argument("--eps", type=float, default=0.05, help="X >= eps I (and polytopic LMI margin)")
     design.add_argument("--gamma-factor", type=float, default=1.2, help="step 2: gamma = factor * gamma*")
-    design.add_argument("--identification", default=str(DEFAULT_IDENTIFICATION),
+    design.add_argument("--identification", default=str(ARM_IDENTIFICATION),
                         help="`hil identify arm --json` output giving m_hat and sigma %% of the masses, or 'seed' "
-                             "for the seed's Tables A-3, A-4 (default: the bundled hil_configs/arm_identification.json)")
+                             "for the seed's Tables A-3, A-4 (default: the bundled arm_identification.json)")
     design.add_argument("--samples", type=int, default=100_000, help="Monte Carlo samples of eta")
     design.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
-    design.add_argument("--json", metavar="OUT", help="write K, gamma, weights, certificate as JSON")
+    design.add_argument("--json", metavar="OUT", help="write K, gamma, weights, certificate as JSON (- for stdout)")
     design.add_argument("--write-overlay", metavar="FILE.toml",
                         help="write K and the identified model for arm-robust, for hil run --overlay")
     design.set_defaults(func=_design)
@@ -282,7 +199,12 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (HilError, OSError) as exc:
+        name = " ".join(str(getattr(args, k)) for k in ("command", "plant", "action") if getattr(args, k, None))
+        print(f"hil {name}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -24,11 +24,13 @@ from plant_fmu.params import ArmParams
 from controller_service.robust import design, eta_bounds, identified_masses
 from controller_service.robust.lmi import closed_loop
 from controller_service.trajectories import arm_excitation
-from io_bridge.cli import DEFAULT_IDENTIFICATION, main
-from io_bridge.compare import compare
-from io_bridge.identify_arm import arm_model, estimate_from_log, identify
-from io_bridge.logreader import metrics_from_log, read_run
-from io_bridge.run import run
+from hil_configs import ARM_IDENTIFICATION as DEFAULT_IDENTIFICATION
+from io_bridge.analysis.compare import compare
+from io_bridge.analysis.metrics import metrics_from_log
+from io_bridge.cli import main
+from io_bridge.experiments.identify_arm import arm_model, estimate_from_log, identify
+from io_bridge.log.rundata import read_run
+from io_bridge.run.launch import run
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "hil_configs"

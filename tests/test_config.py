@@ -9,18 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from io_bridge import sensors
-from io_bridge.config import (
-    SCHEMA,
-    ConfigError,
-    RunConfig,
-    apply_overrides,
-    iter_fields,
-    load_config,
-    loads_config,
-    parse_value,
-    validate_config,
-)
+from io_bridge.config.docs import iter_fields
+from io_bridge.config.load import RunConfig, apply_overrides, load_config, loads_config, validate_config
+from io_bridge.config.schema import SCHEMA
+from io_bridge.config.toml import parse_value
+from io_bridge.errors import ConfigError
+from io_bridge.microlabbox import settings as sensors
+from io_bridge.microlabbox.chain import make_io
 
 CONFIGS = Path(__file__).resolve().parents[1] / "hil_configs"
 README = CONFIGS / "README.md"
@@ -161,7 +156,7 @@ def test_unknown_key_suggests_the_close_one():
         ("controller.parameters=1", "controller.parameters: must be a table"),
         ("zenoh.listen=localhost", "zenoh.listen: invalid value 'localhost'"),
         ("zenoh.connect=[1]", "zenoh.connect: must be a list of strings"),
-        ("zenoh.connect=['nowhere']", "zenoh.connect: invalid endpoint"),
+        ("zenoh.connect=['nowhere']", "zenoh.connect: invalid value 'nowhere', expected protocol/address"),
         ("name='has space'", "name: invalid value"),
         ("run=5", "run: must be a table"),
     ],
@@ -241,7 +236,7 @@ def test_overrides_are_validated_with_their_types():
     assert c.io.preset == "ideal" and c.io.adc is True and c.io.noise is False and c.io.seed == 3
     assert c.controller.parameters.to_dict() == {"gains": [1, 2]}
     assert c.overrides[0] == "run.duration=5"
-    io = sensors.make_io(c.plant_kind, c.io_settings(), seed=c.io.seed, dt=c.run.period)
+    io = make_io(c.plant_kind, c.io_settings(), seed=c.io.seed, dt=c.run.period)
     assert io.adc is not None and io.dac is None
 
 
@@ -293,7 +288,7 @@ def test_schema_tables_are_the_documented_ones():
 
 
 def test_overlay_file_becomes_exact_overrides(tmp_path):
-    from io_bridge.config import load_config, overlay_overrides
+    from io_bridge.config.toml import overlay_overrides
 
     path = tmp_path / "identified.toml"
     path.write_text('[controller.parameters]\nfriction_compensation = "stribeck"\n'
@@ -307,7 +302,7 @@ def test_overlay_file_becomes_exact_overrides(tmp_path):
 
 
 def test_overlay_toml_reads_back_as_the_same_tables(tmp_path):
-    from io_bridge.config import overlay_toml
+    from io_bridge.config.toml import overlay_toml
 
     tables = {"plant": {"parameters": {"zmd": 0.1 + 3e-17, "friction_model": "stribeck", "valve_dynamics": False,
                                        "seed": 3}},

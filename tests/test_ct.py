@@ -21,9 +21,9 @@ from plant_fmu.stewart.actuator import dead_zone_compensation, h_hat, piston_pos
 from plant_fmu.stewart.dynamics import joint_space_dynamics
 from plant_fmu.stewart.kinematics import jacobian, jacobian_dot
 from controller_service.trajectories import TRAJECTORY_1
-from io_bridge.compare import compare
-from io_bridge.logreader import metrics_of, read_run
-from io_bridge.metrics import SEED_TABLE_7_6, stewart_metrics
+from io_bridge.analysis.compare import compare
+from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_of
+from io_bridge.log.rundata import read_run
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "hil_configs"
@@ -147,7 +147,7 @@ def test_hil_compare_puts_the_seed_rows_beside_ours(ct_ideal, pi_ideal, ct_micro
     assert labels[5] == "stewart_ct_traj1_microlabbox (stewart-ct, trajectory1, microlabbox)"
     assert "| 0.34 / 1.23 | 0.04 / 0.14 | 0.23 / 1.10 |" in lines[order[2]]
     bad = hil("compare", str(TESTS / "no_such.mcap"))
-    assert bad.returncode == 2 and "no such file" in bad.stderr
+    assert bad.returncode == 2 and "no such file" in bad.stderr.lower()
 
 
 # ---------------------------------------------------------------- MicroLabBox I/O

@@ -18,9 +18,11 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from controller_service.protocol import messages as wire
 from controller_service.protocol.measurement import StewartMeasurement, to_sensors
-from io_bridge import log_pb2
-from io_bridge.mcap_log import (RunLogWriter, force_colors, frame_transform, legs_scene_update,
-                                pose_quaternion, read_run_log)
+from io_bridge.log import log_pb2
+from io_bridge.log.writer import RunLogWriter
+from io_bridge.log.reader import read_run_log
+from io_bridge.log.scene import (force_colors, frame_transform, legs_scene_update,
+                                pose_quaternion)
 
 ROOT = Path(__file__).resolve().parents[1]
 N_TICKS = 300
@@ -193,7 +195,7 @@ def test_not_mcap_raises(tmp_path):
 KILLED = textwrap.dedent("""
     import sys, time
     from controller_service.protocol import messages as wire
-    from io_bridge.mcap_log import RunLogWriter
+    from io_bridge.log.writer import RunLogWriter
     w = RunLogWriter(sys.argv[1], chunk_size=8 * 1024)
     w.write_metadata("config", {"plant": "stewart"})
     for k in range(2000):
@@ -315,7 +317,7 @@ def test_writer_context_and_errors(tmp_path):
 
 
 def test_an_existing_log_is_never_overwritten(tmp_path):
-    from io_bridge.run import _new_log
+    from io_bridge.run.launch import _new_log
 
     first = _new_log(tmp_path, "run-20260101T000000Z")
     first.close("completed")

@@ -9,8 +9,8 @@ from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from io_bridge.logreader import metrics_from_log, read_run
-from io_bridge.metrics import arm_metrics, stewart_metrics
+from io_bridge.analysis.metrics import arm_metrics, metrics_from_log, stewart_metrics
+from io_bridge.log.rundata import read_run
 
 DATA = Path(__file__).parent / "data"
 

@@ -16,7 +16,7 @@ from plant_fmu.stewart import actuator as act
 from plant_fmu.stewart import ode as stewart_plant
 from plant_fmu.arm.dynamics import energy as arm_energy
 from plant_fmu.params import ArmParams, StewartParams
-from io_bridge.plant import PlantError, PlantFMU
+from io_bridge.run.plant import PlantError, PlantFMU
 from plant_fmu import PLANTS, plant
 
 HOME_LEG = 0.683964  # SPEC 2.1 check value, m

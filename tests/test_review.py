@@ -23,9 +23,9 @@ import pytest
 import rerun as rr
 
 from io_bridge import cli
-from io_bridge.logreader import metrics_from_log, read_run
-from io_bridge.metrics import format_arm_row, format_stewart_row
-from io_bridge.run import run
+from io_bridge.analysis.metrics import format_arm_row, format_stewart_row, metrics_from_log
+from io_bridge.log.rundata import read_run
+from io_bridge.run.launch import run
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "hil_configs"

@@ -157,7 +157,7 @@ def test_cli_writes_json(tmp_path, capsys):
 def test_cli_infeasible_exit_code(capsys):
     assert main(["design", "arm", "--method", "hinf-decay", "--alpha", "50", "--samples", "2000"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("hil design:") and "infeasible" in err and err.count("\n") == 1
+    assert err.startswith("hil design arm:") and "infeasible" in err and err.count("\n") == 1
 
 
 def test_table_a5_reproduced_at_one_sigma():

@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from io_bridge.logreader import metrics_from_log, read_run
-from io_bridge.metrics import SEED_TABLE_7_6
+from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
+from io_bridge.log.rundata import read_run
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import CONTROLLERS
-from io_bridge.run import run
+from io_bridge.run.controller import ControllerProcess
+from io_bridge.run.launch import run
 from fault_controllers import FAULT_TIME
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,7 +157,8 @@ def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
     peer = TESTS / "raw_command_peer.py"
     result = run(CONFIGS / "stewart_pi_traj1_ideal.toml", ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"],
                  quiet=True, out=None,
-                 command=lambda config, rig, run_id, endpoint: [sys.executable, str(peer), run_id, endpoint])
+                 controller=ControllerProcess(lambda config, rig, run_id, endpoint: [sys.executable, str(peer), run_id,
+                                                                                  endpoint]))
     assert result.ok
     assert result.counters["rejected_commands"] == 1000 // 25
     assert result.counters["missing_commands"] == 0

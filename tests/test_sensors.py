@@ -6,17 +6,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from io_bridge.sensors import (
-    ARM_PRESETS,
-    PRESETS,
-    SETTINGS,
-    STEWART_PRESETS,
-    ArmIO,
-    SettingsError,
-    StewartIO,
-    make_io,
-    resolve_settings,
-)
+from io_bridge.microlabbox.arm import ArmIO
+from io_bridge.microlabbox.chain import make_io
+from io_bridge.microlabbox.settings import (ARM_PRESETS, PRESETS, SETTINGS, STEWART_PRESETS, SettingsError,
+                                           resolve_settings)
+from io_bridge.microlabbox.stewart import StewartIO
 
 L_MIN, L_MAX = 0.534, 0.834
 STROKE = 0.300
@@ -55,7 +49,7 @@ def test_presets_cover_every_setting():
         for name, p in presets.items():
             assert set(p) == set(SETTINGS[kind]), (kind, name)
             for key, value in p.items():
-                assert SETTINGS[kind][key].check(value)[1] is None, (kind, name, key)
+                assert SETTINGS[kind][key].check(value, key)[1] == [], (kind, name, key)
 
 
 def test_unknown_or_bad_setting_names_the_key():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from io_bridge.signals import Adc, Dac, LowPass, Quantizer, Saturation, VelocityEstimator, butter1
+from io_bridge.microlabbox.signals import Adc, Dac, LowPass, Quantizer, Saturation, VelocityEstimator, butter1
 
 DT = 1e-3
 

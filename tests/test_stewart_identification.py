@@ -19,12 +19,12 @@ from controller_service.controllers.base import Rig, StewartMeasurement
 from controller_service.controllers.stewart_openloop import StewartOpenLoop
 from controller_service.identification import stewart as ident
 from plant_fmu.params import StewartParams
-from io_bridge import identify_stewart as ids
-from io_bridge.config import overlay_overrides
-from io_bridge.logreader import metrics_from_log
-from io_bridge.metrics import SEED_TABLE_7_6, format_table
-from io_bridge.plant import PlantError, PlantFMU
-from io_bridge.run import run
+from hil_configs import bundled
+from io_bridge.analysis.metrics import SEED_TABLE_7_6, format_table, metrics_from_log
+from io_bridge.config.toml import overlay_overrides
+from io_bridge.experiments import identify_stewart as ids
+from io_bridge.run.launch import run
+from io_bridge.run.plant import PlantError, PlantFMU
 
 # The plant of these tests: model.toml with the Stribeck levels and the dead zone moved off the
 # seed's identified values (which model.toml's defaults equal), so that no seed value can pass
@@ -247,7 +247,7 @@ def test_ct_with_identified_parameters_tracks_at_least_as_well_as_the_seeds_ct_s
         ids.write_parameters(path, result, "test")
     overlay = [o for o in overlay_overrides(path) if o.startswith("controller.")]  # the plant keeps its truth
     assert 'controller.parameters.friction_compensation="stribeck"' in overlay
-    result = run(ids.CONFIG_DIR / "stewart_ct_traj1_ideal.toml", [f'run.log_dir="{tmp_path}"', *PLANT_SET, *overlay],
+    result = run(bundled("stewart_ct_traj1_ideal"), [f'run.log_dir="{tmp_path}"', *PLANT_SET, *overlay],
                  quiet=True, out=None)
     assert result.ok
     m = metrics_from_log(result.log)

@@ -12,8 +12,8 @@ from controller_service.protocol import codegen, wire_pb2
 from controller_service.protocol import messages as wire
 from controller_service.protocol.measurement import (ArmMeasurement, StewartMeasurement, from_sensors,
                                                      to_sensors)
-from io_bridge import log_pb2
-from io_bridge.commands import decode_command
+from io_bridge.log import log_pb2
+from io_bridge.run.commands import decode_command
 
 
 def _fill(msg, seed=1):

@@ -10,6 +10,7 @@ vector, a few microseconds).
   ``scipy.signal.butter`` (bilinear transform at the loop period), applied sample by sample.
 - :class:`VelocityEstimator`: the seed's composite velocity filter (Fig. S-7.5).
 - :class:`Saturation`: symmetric clamp.
+- :class:`Noise`: Gaussian white noise per channel, from its own seeded generator.
 
 Inputs are expected finite; the bridge rejects or clamps non-finite commands before they
 reach these elements (SPEC 6).
@@ -22,7 +23,7 @@ import math
 import numpy as np
 from scipy import signal as _sps
 
-__all__ = ["Quantizer", "Adc", "Dac", "LowPass", "VelocityEstimator", "Saturation", "butter1"]
+__all__ = ["Quantizer", "Adc", "Dac", "LowPass", "VelocityEstimator", "Saturation", "Noise", "butter1"]
 
 
 class Quantizer:
@@ -244,3 +245,29 @@ class Saturation:
 
     def __repr__(self):
         return f"Saturation(limit={self.limit})"
+
+
+class Noise:
+    """Gaussian white noise for ``n`` channels with per-channel ``std``, drawn in blocks
+    (one numpy call per ``block`` ticks) from its own generator; optionally clipped at
+    +-``truncation`` sigma."""
+
+    def __init__(self, seed: np.random.SeedSequence, std, truncation: float | None = None, block: int = 256):
+        self._rng = np.random.default_rng(seed)
+        self._std = np.asarray(std, dtype=float)
+        self._trunc = truncation
+        self._block = int(block)
+        self._buf = np.empty((0, self._std.size))
+        self._i = 0
+
+    def next(self) -> np.ndarray:
+        if self._i >= self._buf.shape[0]:
+            z = self._rng.standard_normal((self._block, self._std.size))
+            if self._trunc is not None:
+                np.clip(z, -self._trunc, self._trunc, out=z)
+            z *= self._std
+            self._buf = z
+            self._i = 0
+        r = self._buf[self._i]
+        self._i += 1
+        return r

@@ -1,6 +1,6 @@
 """``hil identify arm``: the arm seed's identification experiment through the bridge (SPEC 3).
 
-Each run is a real co-simulation (``hil_configs/arm_identification.toml``: the excitation
+Each run is a real co-simulation (the bundled ``arm_identification`` config: the excitation
 A-101, A-102 tracked by computed torque with PD 400/40, MicroLabBox I/O); the estimate comes
 from its MCAP log alone, from what the rig measures: encoder angles and noisy velocities
 (/sensors) and the commanded volts through the rig's own DAC and amplifier (/command) — the ground truth is
@@ -16,13 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from controller_service.identification import arm as arm_id
+from hil_configs import bundled
 from controller_service.identification.arm import PARAMETERS, SEED_ESTIMATE, ArmEstimate
 from plant_fmu.params import ArmParams
-from io_bridge.logreader import read_run
-from io_bridge.rig import applied_inputs
-from io_bridge.run import run
+from io_bridge.errors import ExperimentError, LogError
+from io_bridge.log.rundata import read_run
+from io_bridge.run.launch import run
+from io_bridge.run.rig import applied_inputs
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "hil_configs" / "arm_identification.toml"
+DEFAULT_CONFIG = bundled("arm_identification")
 
 
 def estimate_from_log(path) -> tuple[ArmEstimate, np.ndarray]:
@@ -30,14 +32,14 @@ def estimate_from_log(path) -> tuple[ArmEstimate, np.ndarray]:
     :func:`controller_service.identification.arm.identify` with its defaults."""
     data = read_run(path, topics=("/sensors", "/command"))
     if data.kind != "arm":
-        raise ValueError(f"{path} is not an arm run")
+        raise LogError(f"{path} is not an arm run")
     if data.config["run"]["mode"] != "lockstep":
-        raise ValueError(f"{path}: identification needs a lockstep run (command k held over tick k)")
+        raise LogError(f"{path}: identification needs a lockstep run (command k held over tick k)")
     sensors = data.log.arrays("/sensors", ["seq", "time", "theta", "omega"])
     command = data.log.arrays("/command", ["seq", "voltage"])
     n = min(len(sensors["seq"]), len(command["seq"]))
     if n < 1000 or not np.array_equal(sensors["seq"][:n], command["seq"][:n]):
-        raise ValueError(f"{path}: needs an unbroken run of at least 1000 ticks with one command per tick")
+        raise LogError(f"{path}: needs an unbroken run of at least 1000 ticks with one command per tick")
     params = ArmParams.of_plant(data.config["plant"]["parameters"])
     torque = applied_inputs(data.config, command["voltage"][:n])  # N m, through the DAC and amplifier
     estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n], torque, params)
@@ -52,7 +54,7 @@ def identify(config=DEFAULT_CONFIG, overrides=(), runs: int = 1) -> dict:
     for seed in range(runs):
         result = run(config, [*overrides, f"io.seed={seed}"], quiet=True, out=None)
         if not result.ok:
-            raise RuntimeError(f"identification run {seed} did not complete: {result.reason} (log {result.log})")
+            raise ExperimentError(f"identification run {seed} did not complete: {result.reason} (log {result.log})")
         estimate, truth = estimate_from_log(result.log)
         estimates.append(estimate)
         logs.append(str(result.log))

@@ -8,8 +8,12 @@ rotation errors [deg] and joint errors [m] (the arm: joint errors [rad]) over th
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
+
+from io_bridge.errors import LogError
+from io_bridge.log.rundata import RunData, read_run
 
 SEED_TABLE_7_6 = {  # SPEC 2.5: translation, rotation, joints as (RMSE, EMA) in mm, deg, mm
     "PI, Trajectory 1, simulation": ((1.83, 4.96), (0.34, 0.88), (3.57, 9.60)),
@@ -114,3 +118,18 @@ def format_table(label: str, m: dict[str, float]) -> str:
     if "translation_rmse_m" in m:
         return STEWART_HEADER + "\n" + format_stewart_row(label, m)
     return ARM_HEADER + "\n" + format_arm_row(label, m)
+
+
+def metrics_of(run: RunData) -> dict[str, float]:
+    if len(run.time) == 0:
+        raise LogError(f"{run.log.path}: the log holds no complete tick")
+    if run.kind == "stewart":
+        return stewart_metrics(run.time, run.truth["pose"], run.reference["pose"], run.truth["leg_length"],
+                               run.reference["leg"], run.duration, command=run.truth["valve_voltage"])
+    return arm_metrics(run.time, run.truth["theta"], run.reference["theta"], run.duration,
+                       torque=run.truth["torque"])
+
+
+def metrics_from_log(path: str | Path) -> dict[str, float]:
+    """The run's metrics (SPEC 2.5 layout), from the MCAP log alone."""
+    return metrics_of(read_run(path, topics=("/truth", "/sensors")))

@@ -30,15 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from controller_service.identification import stewart as ident
+from hil_configs import bundled
 from plant_fmu.stewart import actuator as act
 from plant_fmu.params import FlowModel, StewartParams
-from io_bridge.config import overlay_toml
-from io_bridge.logreader import read_run
-from io_bridge.rig import applied_inputs
-from io_bridge.run import run
-from io_bridge.signals import butter1
+from io_bridge.config.toml import overlay_toml
+from io_bridge.errors import ExperimentError, LogError
+from io_bridge.log.rundata import read_run
+from io_bridge.run.launch import run
+from io_bridge.run.rig import applied_inputs
+from io_bridge.microlabbox.signals import butter1
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "hil_configs"
 
 # The seed's identified values: Table S-6.3, Table S-6.5 (one beta_c per chamber), S-6.11 ..
 # S-6.14, S-6.3, and the viscous estimate B of the CT controller (S-6.2.3).
@@ -67,7 +68,7 @@ class Experiment:
         commands = data.log.arrays("/command", ["seq", "valve_voltage"])
         n = min(len(sensors["time"]), len(commands["seq"]))
         if n == 0 or not np.array_equal(commands["seq"][:n], np.arange(n)):
-            raise RuntimeError(f"{log_path}: the log does not hold one command per tick")
+            raise LogError(f"{log_path}: the log does not hold one command per tick")
         i = leg - 1
         # the measurable parameters (Table S-6.4) are the experimenter's, equal to the FMU's here
         self.p = StewartParams.defaults()
@@ -85,9 +86,9 @@ def run_experiment(experiment: str, leg: int = 1, preset: str = "microlabbox", d
     """Run one experiment through the bridge (as ``hil run``) and return its log path."""
     overrides = [f"io.preset={preset}", f"plant.parameters.test_bench_leg={leg}", f"controller.parameters.leg={leg}",
                  *([f"run.duration={duration}"] if duration else []), *overrides]
-    result = run(CONFIG_DIR / f"stewart_ident_{experiment}.toml", overrides, quiet=True, out=None)
+    result = run(bundled(f"stewart_ident_{experiment}"), overrides, quiet=True, out=None)
     if not result.ok:
-        raise RuntimeError(f"the {experiment} run did not complete: {result.reason}")
+        raise ExperimentError(f"the {experiment} run did not complete: {result.reason}")
     return result.log
 
 
@@ -103,7 +104,7 @@ def identify_deadzone(e: Experiment) -> dict:
     for side in ("zmd", "zme"):
         values = [edge.value for edge in edges if edge.side == side]
         if not values:
-            raise RuntimeError(f"no {side} edge found: the sine must cross zero with the chamber sealed")
+            raise ExperimentError(f"no {side} edge found: the sine must cross zero with the chamber sealed")
         value = float(np.mean(values))
         spread = f"+-{np.std(values) * 1e3:.2f} mV over {len(values)} edges" if len(values) > 1 else "1 edge"
         out["parameters"][side] = value

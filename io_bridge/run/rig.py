@@ -14,8 +14,8 @@ import numpy as np
 from controller_service.protocol.measurement import ArmMeasurement, StewartMeasurement, to_sensors
 from controller_service.protocol.messages import ArmSensors, StewartSensors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
-from io_bridge import log_pb2
-from io_bridge.sensors import make_io
+from io_bridge.log import log_pb2
+from io_bridge.microlabbox.chain import make_io
 from plant_fmu import plant
 from plant_fmu.stewart.kinematics import base_joints, leg_vectors
 

@@ -1,5 +1,6 @@
-"""``hil run``: validate the config, set up plant and log, start the controller process,
-run the bridge, finalise the log and print metrics, timing and ``log: PATH``.
+"""``hil run``, the one place that assembles a run: validate the config, set up plant and
+log, start the controller, run the bridge, finalise the log and print metrics, timing and
+``log: PATH``.
 
 Nothing starts before the config, the controller name and the plant parameters are known
 to be good; once the log is open it is finalised whatever happens (abort, FMU error,
@@ -11,25 +12,20 @@ import datetime as dt
 import json
 import platform
 import re
-import subprocess
 import sys
 from importlib import metadata as pkg_metadata
 from pathlib import Path
 
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import resolve
-from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session
-from io_bridge.bridge import Bridge, RunResult
-from io_bridge.config import ConfigError, load_config
-from io_bridge.logreader import metrics_from_log
-from io_bridge.mcap_log import RunLogWriter
-from io_bridge.metrics import format_table, percentiles
-from io_bridge.plant import PlantError, PlantFMU, parameter_names
-from io_bridge.rig import make_rig
-
-
-class RunSetupError(RuntimeError):
-    """The run cannot start: the message names the config key at fault."""
+from io_bridge.analysis.metrics import format_table, metrics_from_log, percentiles
+from io_bridge.config.load import load_config
+from io_bridge.errors import ConfigError, RunSetupError
+from io_bridge.log.writer import RunLogWriter
+from io_bridge.run.bridge import Bridge, RunResult
+from io_bridge.run.controller import ControllerProcess
+from io_bridge.run.plant import PlantError, PlantFMU, parameter_names
+from io_bridge.run.rig import make_rig
 
 
 def versions() -> dict[str, str]:
@@ -63,26 +59,10 @@ def prepare(config_path: str | Path, overrides=()):
     return config, plant
 
 
-def _listen_endpoint(listen: str) -> str:
-    if listen.endswith(":0"):
-        return loopback_endpoint(free_tcp_port())
-    return listen
-
-
-def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
-    """The command line of the controller process: ``python -m controller_service NAME ...``."""
-    rig_description = {"period": config.run.period, "io": rig.io.settings}
-    return [sys.executable, "-m", "controller_service", config.controller.name, "--run-id", run_id,
-            "--connect", endpoint, "--parameters", json.dumps(config.controller.parameters.to_dict()),
-            "--rig", json.dumps(rig_description, default=list)]
-
-
-def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
-        command=controller_command) -> RunResult:
-    """One run; ``command(config, rig, run_id, endpoint)`` gives the controller's command
-    line (any process that speaks the wire protocol will do).  ``out`` receives the report
-    (metrics read back from the log, timing, log path); ``out=None``: no report, the log is
-    not read back."""
+def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, controller=None) -> RunResult:
+    """One run.  ``controller``: the controller side (default :class:`ControllerProcess`, the
+    configured controller in its own process).  ``out`` receives the report (metrics read back
+    from the log, timing, log path); ``out=None``: no report, the log is not read back."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
     try:  # the controller's own parameter checks, before its process starts
@@ -94,29 +74,25 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print,
     log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}")
     log_path = log.path
     run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log_path.stem)
-    endpoint = _listen_endpoint(config.zenoh.listen)
-    session = controller = result = None
+    controller = controller or ControllerProcess()
+    result = None
     try:
         log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
                                       "overrides": json.dumps(list(overrides))})
         log.write_metadata("versions", versions())
-        log.write_metadata("run", {"run_id": run_id, "endpoint": endpoint, "started_utc": stamp})
         log.write_metadata("io", {"json": json.dumps(rig.io.describe(), default=str)})
-        session = open_session(listen=[endpoint], connect=list(config.zenoh.connect))
-        controller = subprocess.Popen(command(config, rig, run_id, endpoint),
-                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+        session = controller.start(config, rig, run_id)
+        log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
         progress = None if quiet else _progress(config.run.period)
-        bridge = Bridge(config, rig, plant, log, session, run_id,
-                        controller_alive=lambda: controller.poll() is None, progress=progress)
+        bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
+                        progress=progress)
         result = bridge.run()
         if progress:
             print(file=sys.stderr)
     except KeyboardInterrupt:
         result = RunResult("aborted", "interrupted (Ctrl-C)", 0, 0.0, 0.0)
     finally:
-        _stop(controller)
-        if session is not None:
-            session.close()
+        controller.stop()
         plant.close()
         if result is None:  # the bridge itself failed: the exception goes on after the log is closed
             log.close("failed", reason="bridge error")
@@ -137,19 +113,6 @@ def _new_log(log_dir: Path, stem: str) -> RunLogWriter:
         except FileExistsError:
             continue
     raise RunSetupError(f"{log_dir}: 999 logs named {stem}*.mcap exist")
-
-
-def _stop(controller) -> None:
-    if controller is None:
-        return
-    try:
-        controller.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        controller.terminate()
-        try:
-            controller.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            controller.kill()
 
 
 def _progress(period: float):

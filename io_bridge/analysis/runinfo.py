@@ -1,5 +1,5 @@
 """What ``hil review`` and ``hil report`` both need from a run read back by
-:func:`io_bridge.logreader.read_run`: the plant geometry of the run, its status (complete or
+:func:`io_bridge.log.rundata.read_run`: the plant geometry of the run, its status (complete or
 not), its timing and events, and its metrics when there are any.
 
 A truncated log (a run that was killed) is a normal input here: every function works on
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from io_bridge.logreader import RunData, metrics_of
-from io_bridge.metrics import format_arm_row, format_stewart_row, format_table, percentiles
+from io_bridge.analysis.metrics import format_arm_row, format_stewart_row, format_table, metrics_of, percentiles
+from io_bridge.log.rundata import RunData
 from plant_fmu import plant
 
 STEWART_COORDS = ("p_x", "p_y", "p_z", "alpha", "beta", "gamma")

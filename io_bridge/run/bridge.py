@@ -30,10 +30,10 @@ import numpy as np
 
 from controller_service.protocol import messages
 from controller_service.protocol.keys import keys
-from io_bridge import log_pb2
-from io_bridge.commands import decode_command
-from io_bridge.mcap_log import RunLogWriter
-from io_bridge.plant import PlantError, PlantFMU
+from io_bridge.log import log_pb2
+from io_bridge.log.writer import RunLogWriter
+from io_bridge.run.commands import decode_command
+from io_bridge.run.plant import PlantError, PlantFMU
 
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
@@ -52,7 +52,7 @@ class RunResult:
     startup_time: float  # s of wall clock until the controller said hello
     counters: dict[str, int] = field(default_factory=dict)
     timing: dict[str, np.ndarray] = field(default_factory=dict)
-    log: Path | None = None  # the run's MCAP log (set by io_bridge.run)
+    log: Path | None = None  # the run's MCAP log (set by io_bridge.run.launch)
 
     @property
     def ok(self) -> bool:

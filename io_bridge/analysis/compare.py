@@ -10,7 +10,7 @@ user's controller, or a combination the seed did not report, such as CT on Traje
 simulation) is listed without one.  Every row is labelled with its config name,
 controller, trajectory and preset, plus any ``--set`` overrides the run had (except
 ``run.log_dir``) and its duration when it is not the seed's 20 s.  The metrics are
-recomputed from each log (``io_bridge.logreader``), over 2..20 s of a 20 s run.
+recomputed from each log (``io_bridge.analysis.metrics``), over 2..20 s of a 20 s run.
 """
 
 from __future__ import annotations
@@ -19,20 +19,15 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.exceptions import McapError
-
-from io_bridge.logreader import metrics_of, read_run
-from io_bridge.metrics import ARM_HEADER, SEED_TABLE_7_6, STEWART_HEADER, format_arm_row, format_stewart_row
+from io_bridge.analysis.metrics import (ARM_HEADER, SEED_TABLE_7_6, STEWART_HEADER, format_arm_row, format_stewart_row,
+                                        metrics_of)
+from io_bridge.log.rundata import read_run
 
 SEED_CONTROLLER = {"stewart-pi": "PI", "stewart-ct": "CT"}
 SEED_TRAJECTORY = {"trajectory1": "Trajectory 1", "trajectory2": "Trajectory 2"}
 SEED_COLUMN = {"ideal": "simulation", "microlabbox": "experiment"}
 SEED_DURATION = 20.0  # s
 SEED_ARM_RANKING = "the arm seed ranks its designs hinf-decay (A-100) best, then hinf-polytopic (A-99), then polytopic (A-84)"
-
-
-class CompareError(ValueError):
-    """A log that cannot be compared (not a run log, no complete tick)."""
 
 
 @dataclass
@@ -65,18 +60,10 @@ class ComparedRun:
 
 
 def load(path: str | Path) -> ComparedRun:
-    """One log's labels and metrics; raises CompareError for a log that cannot be compared."""
+    """One log's labels and metrics; LogError for a log that cannot be compared."""
     path = Path(path)
-    if not path.is_file():
-        raise CompareError(f"{path}: no such file")
-    try:
-        run = read_run(path, topics=("/truth", "/sensors"))
-    except (ValueError, OSError, McapError) as exc:
-        raise CompareError(f"{path}: not a readable run log ({exc})") from None
-    try:
-        metrics = metrics_of(run)
-    except ValueError as exc:
-        raise CompareError(f"{path}: {exc}") from None
+    run = read_run(path, topics=("/truth", "/sensors"))
+    metrics = metrics_of(run)
     config = run.config
     raw = run.log.metadata["config"].get("overrides", "[]")
     overrides = [o for o in json.loads(raw) if not o.startswith("run.log_dir=")]

@@ -1,5 +1,5 @@
-"""A run's data read back from its MCAP log alone: the resolved config, per-tick arrays of
-reference, ground truth and command, and the metrics recomputed from them."""
+"""A run's data read back from its MCAP log alone: the resolved config and per-tick arrays of
+reference and ground truth (``io_bridge.analysis.metrics`` computes the metrics from them)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from io_bridge.mcap_log import RunLog, read_run_log
-from io_bridge.metrics import arm_metrics, stewart_metrics
+from mcap.exceptions import McapError
+
+from io_bridge.errors import LogError
+from io_bridge.log.reader import RunLog, read_run_log
 from plant_fmu import plant
 
 
@@ -42,9 +44,16 @@ REFERENCE_FIELDS = {
 
 
 def read_run(path: str | Path, topics=("/truth", "/sensors", "/command", "/timing", "/events", "/status")) -> RunData:
-    log = read_run_log(path, topics=list(topics))
+    """The run logged at ``path``, with the messages of ``topics``; LogError for a file that is
+    missing, not MCAP, or not a run log of this project."""
+    try:
+        log = read_run_log(path, topics=list(topics))
+    except OSError as exc:
+        raise LogError(f"{path}: {exc.strerror or exc}") from None
+    except McapError as exc:
+        raise LogError(f"{path}: not an MCAP file ({exc})") from None
     if "config" not in log.metadata:
-        raise ValueError(f"{path} is not a run log of this project (no config metadata)")
+        raise LogError(f"{path} is not a run log of this project (no config metadata)")
     config = json.loads(log.metadata["config"]["json"])
     kind = plant(config["plant"]["model"]).kind
     truth_msgs = log.topics.get("/truth", [])
@@ -54,18 +63,3 @@ def read_run(path: str | Path, topics=("/truth", "/sensors", "/command", "/timin
     reference = {f.split(".", 1)[1]: a[:n] for f, a in log.arrays("/sensors", REFERENCE_FIELDS[kind]).items()} if n else {}
     time = np.array([m.time for m in truth_msgs[:n]])
     return RunData(log, config, kind, time, truth, reference)
-
-
-def metrics_of(run: RunData) -> dict[str, float]:
-    if len(run.time) == 0:
-        raise ValueError("the log holds no complete tick")
-    if run.kind == "stewart":
-        return stewart_metrics(run.time, run.truth["pose"], run.reference["pose"], run.truth["leg_length"],
-                               run.reference["leg"], run.duration, command=run.truth["valve_voltage"])
-    return arm_metrics(run.time, run.truth["theta"], run.reference["theta"], run.duration,
-                       torque=run.truth["torque"])
-
-
-def metrics_from_log(path: str | Path) -> dict[str, float]:
-    """The run's metrics (SPEC 2.5 layout), from the MCAP log alone."""
-    return metrics_of(read_run(path, topics=("/truth", "/sensors")))

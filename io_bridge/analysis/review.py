@@ -36,9 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
-from io_bridge import mcap_log, runinfo
-from io_bridge.config import to_toml
-from io_bridge.logreader import RunData, read_run
+from io_bridge.analysis import runinfo
+from io_bridge.errors import HilError
+from io_bridge.config.toml import to_toml
+from io_bridge.log import scene
+from io_bridge.log.rundata import RunData, read_run
 
 APP_ID = "hil_review"
 TIMELINE = "sim_time"
@@ -51,8 +53,8 @@ ACTUAL = (31, 119, 180)
 GHOST = (60, 200, 90)
 
 def force_colors(forces: np.ndarray, scale: float) -> np.ndarray:
-    """RGBA uint8 (..., 4) of forces on the scale the MCAP scene uses (mcap_log.force_colors)."""
-    return np.round(mcap_log.force_colors(forces, scale) * 255).astype(np.uint8)
+    """RGBA uint8 (..., 4) of forces on the scale the MCAP scene uses (scene.force_colors)."""
+    return np.round(scene.force_colors(forces, scale) * 255).astype(np.uint8)
 
 
 def nice_ceiling(x: float) -> float:
@@ -357,6 +359,6 @@ def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool
         viewer = Path(sys.executable).with_name("rerun")
         exe = str(viewer) if viewer.exists() else shutil.which("rerun")
         if exe is None:
-            raise RuntimeError("no rerun viewer found (pip install rerun-sdk)")
+            raise HilError("no rerun viewer found (pip install rerun-sdk)")
         subprocess.Popen([exe, str(out)], stdin=subprocess.DEVNULL, start_new_session=True)
     return out

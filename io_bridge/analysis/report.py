@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from io_bridge import runinfo
-from io_bridge.config import to_toml
-from io_bridge.logreader import RunData, read_run
-from io_bridge.metrics import ARM_HEADER, STEWART_HEADER, percentiles
+from io_bridge.analysis import runinfo
+from io_bridge.analysis.metrics import ARM_HEADER, STEWART_HEADER, percentiles
+from io_bridge.config.toml import to_toml
+from io_bridge.log.rundata import RunData, read_run
 
 REPORT_TOPICS = ("/truth", "/sensors", "/timing", "/events", "/status")
 LEG_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]

@@ -1,0 +1,274 @@
+"""Reading and checking a run configuration: :func:`load_config` reads the TOML file,
+applies ``--set`` overrides, validates everything against the schema before any process
+starts and returns a fully defaulted :class:`RunConfig`.  Every problem is reported as
+``dotted.key: message`` in one :class:`~io_bridge.errors.ConfigError` (all problems at once).
+
+The ``[io]`` table takes ``preset``, ``seed`` and any per-element setting of the chosen
+plant's MicroLabBox I/O settings (``io_bridge.microlabbox.settings``); the resolved
+settings (preset plus overrides) are part of the validated config, so the logged config is
+complete.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, Callable
+
+from controller_service.protocol import session
+from controller_service.settings import did_you_mean, show
+from controller_service.trajectories import REFERENCES
+from hil_configs import bundled
+from io_bridge.config.schema import ENDPOINT, SCHEMA, Table
+from io_bridge.config.toml import parse_value
+from io_bridge.errors import ConfigError
+from io_bridge.microlabbox import settings as io_settings
+from plant_fmu import PLANTS, plant
+
+
+def _unknown(key: str, name: str, known: Iterable[str]) -> str:
+    known = list(known)
+    hint = did_you_mean(name, known) or (f"known: {', '.join(known)}" if known else "")
+    return f"unknown key; {hint}" if hint else "unknown key"
+
+
+def _get(root: dict, dotted: str):
+    cur: Any = root
+    for part in dotted.split("."):
+        if not isinstance(cur, dict) or part not in cur:
+            return None
+        cur = cur[part]
+    return cur
+
+
+def _validate_table(table: Table, raw: Any, prefix: str, root: dict, errors: list, out: dict) -> None:
+    """Validate ``raw`` against ``table`` into ``out`` (already linked into ``root``, so
+    later keys can look up earlier ones)."""
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        errors.append((prefix, f"must be a table, got {show(raw)}"))
+        raw = {}
+    dot = f"{prefix}." if prefix else ""
+    for name, spec in table.fields.items():
+        key = dot + name
+        present = name in raw
+        if isinstance(spec, Table):
+            out[name] = {}
+            _validate_table(spec, raw.get(name), key, root, errors, out[name])
+            continue
+        if spec.when is not None:
+            cond_key, allowed = spec.when
+            cond = _get(root, cond_key)
+            if cond not in allowed:
+                if present:
+                    errors.append((key, f"not used when {cond_key} = {show(cond)}"))
+                continue
+        if present:
+            v, problems = spec.check(raw[name], key)
+            errors.extend(problems)
+            if v is not None:
+                out[name] = v
+        elif spec.required:
+            errors.append((key, "required"))
+        else:
+            d = spec.default(root) if callable(spec.default) else copy.deepcopy(spec.default)
+            if d is not None:
+                out[name] = d
+    extra = {k: v for k, v in raw.items() if k not in table.fields}
+    if table.extra == "io":
+        _validate_io(extra, out, prefix, root, errors)
+    else:
+        for name in extra:
+            errors.append((dot + name, _unknown(dot + name, name, table.fields)))
+
+
+def _validate_io(extra: dict, out: dict, prefix: str, root: dict, errors: list) -> None:
+    model = _get(root, "plant.model")
+    if model not in PLANTS:
+        return  # plant.model already reported; the I/O keys depend on it
+    kind = PLANTS[model].kind
+    settings, errs = io_settings.setting_errors(kind, {"preset": out.get("preset", "microlabbox"), **extra})
+    for k, msg in errs:
+        if k == "preset":
+            continue  # already checked as a field
+        if msg.startswith("unknown"):
+            msg = _unknown(k, k, ["preset", "seed", *io_settings.SETTINGS[kind]])
+        errors.append((f"{prefix}.{k}", msg))
+    out.update(settings)
+
+
+def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
+    model = _get(cfg, "plant.model")
+    kind = _get(cfg, "reference.kind")
+    if model in PLANTS and kind in REFERENCES and REFERENCES[kind] != PLANTS[model].kind:
+        needed = plant(REFERENCES[kind]).model
+        errors.append(("reference.kind", f"{kind!r} needs plant.model = {needed!r}, got {model!r}"))
+    run = cfg.get("run", {})
+    period, duration = run.get("period"), run.get("duration")
+    if period is not None and duration is not None and duration < period:
+        errors.append(("run.duration", f"must be >= run.period ({period:g}), got {duration:g}"))
+    if period is not None and run.get("watchdog_timeout") is not None and run["watchdog_timeout"] < period:
+        errors.append(("run.watchdog_timeout", f"must be >= run.period ({period:g}), got {run['watchdog_timeout']:g}"))
+    ref = cfg.get("reference", {})
+    if duration is not None and ref.get("step_time") is not None and ref["step_time"] >= duration:
+        errors.append(("reference.step_time", f"must be < run.duration ({duration:g}), got {ref['step_time']:g}"))
+    if duration is not None and ref.get("move_time") is not None and ref["move_time"] > duration:
+        errors.append(("reference.move_time", f"must be <= run.duration ({duration:g}), got {ref['move_time']:g}"))
+    zenoh = cfg.get("zenoh", {})
+    endpoints = [("zenoh.listen", zenoh.get("listen"))] + [("zenoh.connect", e) for e in zenoh.get("connect") or []]
+    for key, endpoint in endpoints:
+        if isinstance(endpoint, str) and re.match(ENDPOINT, endpoint):  # the transport's own rule, before any socket
+            try:
+                session.check_endpoint(endpoint, any_port=key == "zenoh.listen")
+            except session.TransportConfigError as exc:
+                errors.append((key, str(exc)))
+    if model in PLANTS and period is not None and "io" in cfg:
+        io = cfg["io"]
+        if all(k in io for k in io_settings.SETTINGS[PLANTS[model].kind]):
+            nyq = math.pi / period
+            for k, w in io_settings.active_cutoffs(model, io).items():
+                if not w < nyq:
+                    errors.append((f"io.{k}", f"must be < pi / run.period = {nyq:g} rad/s, got {w:g}"))
+    if known_parameters is not None and model in PLANTS:
+        known = known_parameters(model) if callable(known_parameters) else known_parameters
+        known = set(known)
+        for name in _get(cfg, "plant.parameters") or {}:
+            if name not in known:
+                hint = did_you_mean(name, known)
+                errors.append((f"plant.parameters.{name}", f"unknown parameter of {model}" + (f"; {hint}" if hint else "")))
+
+
+class Section(Mapping):
+    """Read-only view of a config table with attribute access (``cfg.run.duration``)."""
+
+    def __init__(self, data: dict):
+        object.__setattr__(self, "_data", data)
+
+    def __getattr__(self, name):
+        try:
+            v = self._data[name]
+        except KeyError:
+            raise AttributeError(name) from None
+        return Section(v) if isinstance(v, dict) else copy.deepcopy(v) if isinstance(v, list) else v
+
+    def __setattr__(self, name, value):
+        raise AttributeError("config sections are read-only")
+
+    def __getitem__(self, name):
+        return self.__getattr__(name) if name in self._data else self._data[name]
+
+    def __iter__(self):
+        return iter(self._data)
+
+    def __len__(self):
+        return len(self._data)
+
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self._data)
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self._data!r})"
+
+
+class RunConfig(Section):
+    """A validated, fully defaulted run configuration (attribute access, :meth:`to_dict`)."""
+
+    def __init__(self, data: dict, source: str | None = None, overrides: tuple[str, ...] = ()):
+        super().__init__(data)
+        object.__setattr__(self, "source", source)
+        object.__setattr__(self, "overrides", tuple(overrides))
+
+    @property
+    def plant_kind(self) -> str:
+        """``"stewart"`` or ``"arm"``."""
+        return PLANTS[self._data["plant"]["model"]].kind
+
+    def io_settings(self) -> dict:
+        """Full I/O settings for :func:`io_bridge.microlabbox.chain.make_io` (``io`` without ``seed``)."""
+        return {k: copy.deepcopy(v) for k, v in self._data["io"].items() if k != "seed"}
+
+
+_KEY_PART = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def apply_overrides(raw: Mapping, overrides: Iterable[str]) -> dict:
+    """A copy of ``raw`` with each ``dotted.key=value`` set (value parsed by
+    :func:`parse_value`); missing tables are created."""
+    out = copy.deepcopy(dict(raw))
+    errors = []
+    for item in overrides:
+        key, sep, text = str(item).partition("=")
+        key = key.strip()
+        parts = key.split(".")
+        if not sep or not key or not all(_KEY_PART.match(p) for p in parts):
+            errors.append((key or str(item), f"override must look like dotted.key=value, got {item!r}"))
+            continue
+        if not text.strip():
+            errors.append((key, "override has an empty value"))
+            continue
+        cur = out
+        for i, part in enumerate(parts[:-1]):
+            nxt = cur.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                errors.append((".".join(parts[: i + 1]), f"is not a table, cannot set {key}"))
+                break
+            cur = nxt
+        else:
+            cur[parts[-1]] = parse_value(text)
+    if errors:
+        raise ConfigError(errors)
+    return out
+
+
+KnownParameters = Callable[[str], Iterable[str]] | Iterable[str] | None
+
+
+def validate_config(raw: Mapping, known_parameters: KnownParameters = None, *, source: str | None = None,
+                    overrides: Iterable[str] = ()) -> RunConfig:
+    """Validate a raw (parsed TOML) config.  ``known_parameters``: the FMU's parameter names,
+    as a collection or a callable ``model -> names`` (e.g. read from modelDescription.xml)."""
+    errors: list[tuple[str, str]] = []
+    root: dict = {}
+    _validate_table(SCHEMA, dict(raw), "", root, errors, root)
+    _cross_checks(root, errors, known_parameters)
+    if errors:
+        raise ConfigError(errors)
+    return RunConfig(root, source=source, overrides=tuple(overrides))
+
+
+def loads_config(text: str, overrides: Iterable[str] = (), known_parameters: KnownParameters = None,
+                 source: str | None = None) -> RunConfig:
+    """Like :func:`load_config` from a TOML string."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{source or '<string>'}: invalid TOML: {e}") from None
+    overrides = tuple(overrides)
+    return validate_config(apply_overrides(raw, overrides), known_parameters, source=source, overrides=overrides)
+
+
+def config_path(config: str | Path) -> Path:
+    """The file of ``hil run CONFIG``: a path if it is a file, else the bundled config of that
+    name (``stewart_pi_traj1_ideal``); a ConfigError naming both when it is neither."""
+    path = Path(config)
+    if path.is_file():
+        return path
+    try:
+        return bundled(str(config))
+    except LookupError as exc:
+        raise ConfigError(f"{config}: no such file; {exc}") from None
+
+
+def load_config(path, overrides: Iterable[str] = (), known_parameters: KnownParameters = None) -> RunConfig:
+    """Read, override (``["run.duration=5", ...]``) and validate a TOML run configuration."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read: {e.strerror or e}") from None
+    return loads_config(text, overrides, known_parameters, source=str(p))
