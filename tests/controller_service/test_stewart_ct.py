@@ -5,14 +5,9 @@ run, and forward-kinematics failures.  Each run is made once per module and shar
 
 from __future__ import annotations
 
-import os
-import re
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from testkit import TESTS, hil, hil_run
 
 from controller_service.controllers.base import FLAG_FK_FAILED, Rig, StewartMeasurement
 from controller_service.controllers.stewart_ct import StewartCT
@@ -23,31 +18,8 @@ from plant_fmu.stewart.kinematics import jacobian, jacobian_dot
 from controller_service.trajectories import TRAJECTORY_1
 from io_bridge.analysis.compare import compare
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_of
-from io_bridge.log.rundata import read_run
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ROOT / "hil_configs"
-TESTS = Path(__file__).resolve().parent
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(ROOT), os.environ.get("PYTHONPATH", "")])}
 SPEC8_CT = ((0.59, 1.63), (0.074, 0.200), (0.68, 2.24))  # SPEC 8, CT Trajectory 1: mm, deg, mm
-
-
-def hil(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "io_bridge.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=ENV, cwd=ROOT)
-
-
-def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
-    """``hil run`` of a config; returns (stdout, RunData of its log, log path)."""
-    args = ["run", str(CONFIGS / f"{config}.toml"), "--log-dir", str(log_dir), "--quiet"]
-    if duration is not None:
-        args += ["--duration", str(duration)]
-    for s in sets:
-        args += ["--set", s]
-    done = hil(*args)
-    assert done.returncode == 0, done.stdout + done.stderr
-    path = Path(re.search(r"^log: (.+)$", done.stdout, re.M).group(1))
-    return done.stdout, read_run(path), path
 
 
 def table_rows(m: dict) -> tuple:
@@ -73,13 +45,6 @@ def events(run, kind: str) -> list:
 def ct_ideal(tmp_path_factory):
     """CT, Trajectory 1, ideal I/O, the full 20 s (the seed's CT simulation column)."""
     return hil_run("stewart_ct_traj1_ideal", tmp_path_factory.mktemp("ct_ideal"))
-
-
-@pytest.fixture(scope="module")
-def pi_ideal(tmp_path_factory):
-    """PI on the same trajectory and I/O, 20 s: the baseline, and the logged run whose forces
-    the CT inverse dynamics reconstructs."""
-    return hil_run("stewart_pi_traj1_ideal", tmp_path_factory.mktemp("pi_ideal"))
 
 
 @pytest.fixture(scope="module")
@@ -120,18 +85,18 @@ def test_ct_trajectory1_ideal_stands_beside_the_seed(ct_ideal):
     assert run.log.status == "completed"
 
 
-def test_ct_beats_pi_by_a_wide_margin_in_every_row(ct_ideal, pi_ideal):
+def test_ct_beats_pi_by_a_wide_margin_in_every_row(ct_ideal, pi_traj1_ideal):
     """The seed: about 15x in joint RMSE.  Ours is smaller (our CT is about 3x the seed's,
     our PI matches the seed's), but CT must win by at least 2.5x in each of the six numbers."""
-    ct, pi = table_rows(metrics_of(ct_ideal[1])), table_rows(metrics_of(pi_ideal[1]))
+    ct, pi = table_rows(metrics_of(ct_ideal[1])), table_rows(metrics_of(pi_traj1_ideal[1]))
     for name, c, p in zip(("translation", "rotation", "joints"), ct, pi):
         print(f"{name}: PI {p[0]:.3f} / {p[1]:.3f}, CT {c[0]:.3f} / {c[1]:.3f}: {p[0] / c[0]:.1f}x / {p[1] / c[1]:.1f}x")
         assert p[0] >= 2.5 * c[0] and p[1] >= 2.5 * c[1], name
     assert ct[2][0] * 4 <= pi[2][0]  # joints RMSE: at least 4x
 
 
-def test_hil_compare_puts_the_seed_rows_beside_ours(ct_ideal, pi_ideal, ct_microlabbox):
-    logs = [str(r[2]) for r in (pi_ideal, ct_ideal, ct_microlabbox)]
+def test_hil_compare_puts_the_seed_rows_beside_ours(ct_ideal, pi_traj1_ideal, ct_microlabbox):
+    logs = [str(r[2]) for r in (pi_traj1_ideal, ct_ideal, ct_microlabbox)]
     done = hil("compare", *logs)
     assert done.returncode == 0, done.stderr
     print(done.stdout)
@@ -181,12 +146,12 @@ def test_microlabbox_degrades_ct_gracefully(ct_microlabbox, ct_ideal):
 # ---------------------------------------------------------------- inverse dynamics (seed 7.3.4)
 
 
-def test_inverse_dynamics_reconstructs_the_hydraulic_forces_of_a_pi_run(pi_ideal):
+def test_inverse_dynamics_reconstructs_the_hydraulic_forces_of_a_pi_run(pi_traj1_ideal):
     """The seed's check 7.3.4: the forces a logged run needed, rebuilt by the controller's
     inverse dynamics from the run's ground-truth motion: F_h = Mbar q_dd + Cbar q_dot + Gbar +
     F_a, q_dd by central differences of the logged leg velocities (1 ms), F_a the logged
     friction.  Ticks in end-stop contact are left out (the stop force is not in the model)."""
-    run = pi_ideal[1]
+    run = pi_traj1_ideal[1]
     ct = StewartCT({}, Rig())
     tr, h = run.truth, run.config["run"]["period"]
     X, X_dot, v, F_a, F_h = (tr[k] for k in ("pose", "pose_rate", "leg_velocity", "friction_force", "hydraulic_force"))

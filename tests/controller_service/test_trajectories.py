@@ -1,19 +1,14 @@
 """Tests of the SPEC 2.5 reference trajectories: tables, derivatives, leg ranges."""
 
 import math
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
-from plant_fmu.stewart import kinematics as kin  # noqa: E402
-from plant_fmu.params import StewartParams  # noqa: E402
-from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, StewartSineTrajectory  # noqa: E402
+from plant_fmu.stewart import kinematics as kin
+from plant_fmu.params import StewartParams
+from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, StewartSineTrajectory
 
 P = StewartParams.defaults()
 T_GRID = np.linspace(0.0, 20.0, 20001)

@@ -2,20 +2,16 @@
 
 import dataclasses
 import math
-import pathlib
-import sys
 import tomllib
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
-from plant_fmu.arm import dynamics as arm  # noqa: E402
-from plant_fmu.params import ArmParams  # noqa: E402
+from plant_fmu.arm import dynamics as arm
+from plant_fmu.params import ArmParams
+from plant_fmu.variables import PACKAGE_DIR
 
 P = ArmParams.defaults()
 SEED = 777
@@ -58,7 +54,7 @@ def _potential_indep(theta, p):
 
 
 def test_params_match_toml():
-    with open(ROOT / "plant_fmu" / "arm" / "model.toml", "rb") as fh:
+    with open(PACKAGE_DIR / "arm" / "model.toml", "rb") as fh:
         table = {e["name"]: e for e in tomllib.load(fh)["parameter"]}
     assert [f.name for f in dataclasses.fields(ArmParams)] == list(table)
     for name, e in table.items():

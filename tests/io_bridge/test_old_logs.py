@@ -1,10 +1,10 @@
 """Logs written before the wire protocol moved (descriptor names io_bridge/wire.proto and
 io_bridge/log.proto, recorded at commit fcd6d10: 50 ticks each) read with today's reader."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import DATA
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
@@ -12,7 +12,6 @@ from mcap_protobuf.decoder import DecoderFactory
 from io_bridge.analysis.metrics import arm_metrics, metrics_from_log, stewart_metrics
 from io_bridge.log.rundata import read_run
 
-DATA = Path(__file__).parent / "data"
 
 
 def _decoded_by_mcap(path, topic, fields):

@@ -5,9 +5,9 @@ import json
 import math
 import re
 import tomllib
-from pathlib import Path
 
 import pytest
+from testkit import CONFIGS
 
 from io_bridge.config.docs import iter_fields
 from io_bridge.config.load import RunConfig, apply_overrides, load_config, loads_config, validate_config
@@ -17,7 +17,6 @@ from io_bridge.errors import ConfigError
 from io_bridge.microlabbox import settings as sensors
 from io_bridge.microlabbox.chain import make_io
 
-CONFIGS = Path(__file__).resolve().parents[1] / "hil_configs"
 README = CONFIGS / "README.md"
 
 MINIMAL = """

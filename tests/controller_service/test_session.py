@@ -7,9 +7,9 @@ import sys
 import textwrap
 import threading
 import time
-from pathlib import Path
 
 import pytest
+from testkit import ROOT
 
 from controller_service.protocol import messages as wire
 from controller_service.protocol import session as transport
@@ -17,7 +17,6 @@ from controller_service.protocol.keys import keys
 from controller_service.protocol.session import (TransportConfigError, config_value, free_tcp_port,
                                                  loopback_endpoint, zenoh_config)
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_keys_and_run_id():

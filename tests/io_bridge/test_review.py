@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pytest
+from testkit import CONFIGS
 import rerun as rr
 
 from io_bridge import cli
@@ -27,8 +28,6 @@ from io_bridge.analysis.metrics import format_arm_row, format_stewart_row, metri
 from io_bridge.log.rundata import read_run
 from io_bridge.run.launch import run
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ROOT / "hil_configs"
 CONFIG_OF = {"stewart": "stewart_pi_traj1_ideal.toml", "arm": "arm_pd_step.toml"}
 SERIES = {
     "stewart": ["/pose/p_x", "/pose/p_y", "/pose/p_z", "/pose/alpha", "/pose/beta", "/pose/gamma",

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import CONFIGS
 
 from controller_service.controllers.arm_robust import ArmRobust
 from controller_service.controllers.base import ArmMeasurement, Rig
@@ -32,8 +33,6 @@ from io_bridge.experiments.identify_arm import arm_model, estimate_from_log, ide
 from io_bridge.log.rundata import read_run
 from io_bridge.run.launch import run
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ROOT / "hil_configs"
 DESIGNS = {"polytopic": {"alpha": 10.0, "eps": 1e-3},  # the weights the configs state (hil_configs/README.md)
            "hinf-polytopic": {"rho": 0.03, "eps": 0.01},
            "hinf-decay": {"rho": 0.03, "eps": 0.01}}

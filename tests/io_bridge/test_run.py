@@ -4,8 +4,6 @@ on loopback, real MCAP logs read back."""
 from __future__ import annotations
 
 import json
-import os
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.log.rundata import read_run
@@ -22,32 +21,8 @@ from io_bridge.run.controller import ControllerProcess
 from io_bridge.run.launch import run
 from fault_controllers import FAULT_TIME
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ROOT / "hil_configs"
-TESTS = Path(__file__).resolve().parent
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(ROOT), os.environ.get("PYTHONPATH", "")])}
-
-
-def hil(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "io_bridge.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=ENV, cwd=ROOT)
-
-
-def log_path(stdout: str) -> Path:
-    return Path(re.search(r"^log: (.+)$", stdout, re.M).group(1))
-
-
-@pytest.fixture(scope="module")
-def pi_run(tmp_path_factory):
-    """The README's main run: PI on Trajectory 1, ideal I/O, 20 s, lockstep."""
-    out = tmp_path_factory.mktemp("pi")
-    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--log-dir", str(out), "--quiet")
-    assert done.returncode == 0, done.stdout + done.stderr
-    return done.stdout, log_path(done.stdout)
-
-
-def test_pi_trajectory1_ideal_stands_beside_the_seed(pi_run):
-    stdout, path = pi_run
+def test_pi_trajectory1_ideal_stands_beside_the_seed(pi_traj1_ideal):
+    stdout, _, path = pi_traj1_ideal
     print(stdout)
     m = metrics_from_log(path)
     seed = SEED_TABLE_7_6["PI, Trajectory 1, simulation"]
@@ -60,8 +35,8 @@ def test_pi_trajectory1_ideal_stands_beside_the_seed(pi_run):
     assert m["valve_min_v"] == pytest.approx(-4.9, abs=0.3) and m["valve_max_v"] == pytest.approx(2.6, abs=0.3)
 
 
-def test_hil_metrics_gives_exactly_what_the_run_printed(pi_run):
-    stdout, path = pi_run
+def test_hil_metrics_gives_exactly_what_the_run_printed(pi_traj1_ideal):
+    stdout, _, path = pi_traj1_ideal
     table = hil("metrics", str(path))
     assert table.returncode == 0
     printed = [line for line in stdout.splitlines() if line.startswith(f"| {path.stem} ")]
@@ -154,7 +129,7 @@ def test_malformed_command_values_are_rejected_or_clamped_and_counted(tmp_path):
 
 
 def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
-    peer = TESTS / "raw_command_peer.py"
+    peer = SUPPORT / "raw_command_peer.py"
     result = run(CONFIGS / "stewart_pi_traj1_ideal.toml", ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"],
                  quiet=True, out=None,
                  controller=ControllerProcess(lambda config, rig, run_id, endpoint: [sys.executable, str(peer), run_id,

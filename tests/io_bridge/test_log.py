@@ -7,10 +7,10 @@ import signal
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import ROOT
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -24,7 +24,6 @@ from io_bridge.log.reader import read_run_log
 from io_bridge.log.scene import (force_colors, frame_transform, legs_scene_update,
                                 pose_quaternion)
 
-ROOT = Path(__file__).resolve().parents[1]
 N_TICKS = 300
 CONFIG = b'[run]\nplant = "stewart"\nmode = "lockstep"\n'
 

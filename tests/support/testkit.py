@@ -1,0 +1,74 @@
+"""What the tests share: the paths of the checkout and the ``hil`` command run as a user
+runs it (a real process), with ``tests/support`` importable by the controller processes it
+starts (fault controllers named ``fault_controllers:Class`` live here)."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from google.protobuf.descriptor import FieldDescriptor
+
+from hil_configs import DIRECTORY as CONFIGS  # noqa: F401  (re-exported: the bundled configs)
+from io_bridge.log.rundata import read_run
+
+SUPPORT = Path(__file__).resolve().parent
+TESTS = SUPPORT.parent
+ROOT = TESTS.parent
+DATA = TESTS / "data"
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SUPPORT), str(ROOT), os.environ.get("PYTHONPATH", "")])}
+
+
+def hil(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    """``hil ARGS...`` in its own process; stdout and stderr captured as text."""
+    return subprocess.run([sys.executable, "-m", "io_bridge.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=ENV, cwd=ROOT)
+
+
+def log_path(stdout: str) -> Path:
+    """The log a ``hil run`` printed (its ``log: PATH`` line)."""
+    return Path(re.search(r"^log: (.+)$", stdout, re.M).group(1))
+
+
+def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
+    """``hil run`` of a bundled config; (stdout, RunData of its log, log path)."""
+    args = ["run", str(CONFIGS / f"{config}.toml"), "--log-dir", str(log_dir), "--quiet"]
+    if duration is not None:
+        args += ["--duration", str(duration)]
+    for s in sets:
+        args += ["--set", s]
+    done = hil(*args)
+    assert done.returncode == 0, done.stdout + done.stderr
+    path = log_path(done.stdout)
+    return done.stdout, read_run(path), path
+
+
+def filled(msg, seed: int = 1):
+    """Set every field of ``msg`` (recursively) to a non-default value."""
+    rng = np.random.default_rng(seed)
+    for fd in msg.DESCRIPTOR.fields:
+        repeated = fd.is_repeated
+        if fd.type == FieldDescriptor.TYPE_MESSAGE:
+            filled(getattr(msg, fd.name), seed + 1)
+            continue
+        if fd.type == FieldDescriptor.TYPE_DOUBLE:
+            vals = rng.normal(size=6).tolist()
+        elif fd.type == FieldDescriptor.TYPE_FLOAT:
+            vals = rng.normal(size=18).astype(np.float32).tolist()
+        elif fd.type == FieldDescriptor.TYPE_STRING:
+            vals = [f"{fd.name}-value"]
+        elif fd.type == FieldDescriptor.TYPE_BOOL:
+            vals = [True]
+        elif fd.type == FieldDescriptor.TYPE_ENUM:
+            vals = [fd.enum_type.values[-1].number]
+        else:  # integers
+            vals = [int(rng.integers(1, 2**31))]
+        if repeated:
+            getattr(msg, fd.name).extend(vals)
+        else:
+            setattr(msg, fd.name, vals[0])
+    return msg
