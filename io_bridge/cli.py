@@ -41,13 +41,13 @@ def _bench(args) -> int:
 
 def _run(args) -> int:
     from io_bridge.config.load import config_path
-    from io_bridge.config.toml import overlay_overrides
+    from io_bridge.config.toml import overlay_overrides, toml_literal
     from io_bridge.run.launch import run
 
     overrides = [o for path in args.overlay or [] for o in overlay_overrides(path)] + list(args.set or [])
     for key, value in (("run.mode", args.mode), ("run.duration", args.duration), ("run.log_dir", args.log_dir)):
         if value is not None:
-            overrides.append(f"{key}={json.dumps(value)}")
+            overrides.append(f"{key}={toml_literal(value)}")
     return 0 if run(config_path(args.config), overrides, quiet=args.quiet).ok else 1
 
 
@@ -70,7 +70,10 @@ def _controller(args) -> int:
 def _review(args) -> int:
     from io_bridge.analysis.review import review
 
-    print(review(args.log, args.rrd, spawn=args.spawn))
+    path, status = review(args.log, args.rrd, spawn=args.spawn)
+    print(path)
+    if status.incomplete:
+        print(status.headline)
     return 0
 
 
@@ -199,12 +202,15 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
+    name = "hil " + " ".join(str(getattr(args, k)) for k in ("command", "plant", "action") if getattr(args, k, None))
     try:
         return args.func(args)
     except (HilError, OSError) as exc:
-        name = " ".join(str(getattr(args, k)) for k in ("command", "plant", "action") if getattr(args, k, None))
-        print(f"hil {name}: {exc}", file=sys.stderr)
+        print(f"{name}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # outside a run: a run takes signals as a flag and ends cleanly
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from io_bridge.analysis.metrics import (ARM_HEADER, SEED_TABLE_7_6, STEWART_HEADER, format_arm_row, format_stewart_row,
-                                        metrics_of)
-from io_bridge.log.rundata import read_run
+                                        metrics_of, run_with_metrics)
+from io_bridge.errors import LogError
 
 SEED_CONTROLLER = {"stewart-pi": "PI", "stewart-ct": "CT"}
 SEED_TRAJECTORY = {"trajectory1": "Trajectory 1", "trajectory2": "Trajectory 2"}
@@ -62,10 +62,12 @@ class ComparedRun:
 def load(path: str | Path) -> ComparedRun:
     """One log's labels and metrics; LogError for a log that cannot be compared."""
     path = Path(path)
-    run = read_run(path, topics=("/truth", "/sensors"))
+    if path.is_dir():
+        raise LogError(f"{path}: a folder, not a run log")
+    run = run_with_metrics(path, max_rows=0)
     metrics = metrics_of(run)
     config = run.config
-    raw = run.log.metadata["config"].get("overrides", "[]")
+    raw = run.info.metadata["config"].get("overrides", "[]")
     overrides = [o for o in json.loads(raw) if not o.startswith("run.log_dir=")]
     reference = config.get("reference", {})
     trajectory = reference.get("trajectory", "?") if run.kind == "stewart" else reference.get("kind", "?")

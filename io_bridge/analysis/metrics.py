@@ -1,13 +1,19 @@
-"""Tracking metrics in the layout of the Stewart seed's Table 7.6 (SPEC 2.5).
+"""Tracking metrics in the layout of the Stewart seed's Table 7.6 (SPEC 2.5), from a run's log.
 
 RMSE and maximum absolute error (EMA) of the concatenated translation errors [m],
 rotation errors [deg] and joint errors [m] (the arm: joint errors [rad]) over the window
-2..20 s of a 20 s run, scaled to shorter runs (0.1 D .. D for a run of D seconds).
+2..20 s of a 20 s run, scaled to other durations (0.1 D .. D for a run of D seconds).
+
+The metrics are accumulated tick by tick as the log streams past (:class:`StewartMetrics`,
+:class:`ArmMetrics`), so a log of any length takes the same memory.  A log that is not whole
+(a killed run, a full disk, a corrupt record) gives metrics over the part of the window it
+covers, with ``complete`` false and the span in ``logged_s``.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -22,33 +28,151 @@ SEED_TABLE_7_6 = {  # SPEC 2.5: translation, rotation, joints as (RMSE, EMA) in 
     "CT, Trajectory 1, experiment": ((0.88, 3.11), (0.10, 0.32), (1.01, 4.10)),
     "CT, Trajectory 2, experiment": ((1.77, 5.32), (0.04, 0.30), (2.07, 6.78)),
 }
+SETTLE_BAND = 0.02  # of the reference's largest move: the settling band of an arm run
 
 
 def window(duration: float) -> tuple[float, float]:
-    """Metric window [s]: 2..20 s of a 20 s run, the same fractions of a shorter one."""
+    """Metric window [s]: 2..20 s of a 20 s run, the same fractions of another duration."""
     return 0.1 * duration, duration
 
 
-def _rmse_max(errors: np.ndarray) -> tuple[float, float]:
-    return float(np.sqrt(np.mean(errors**2))), float(np.max(np.abs(errors)))
+class _Error:
+    """RMSE and max |e| of error samples added one by one."""
+
+    def __init__(self):
+        self.sq, self.max, self.n = 0.0, 0.0, 0
+
+    def add(self, e: float) -> None:
+        self.sq += e * e
+        self.n += 1
+        if abs(e) > self.max:
+            self.max = abs(e)
+
+    def rmse(self) -> float:
+        return math.sqrt(self.sq / self.n)
 
 
-def stewart_metrics(time, pose, ref_pose, legs, ref_legs, duration: float, command=None) -> dict[str, float]:
-    """Metrics of a Stewart run from per-tick arrays: time (n,), pose and ref_pose (n, 6)
-    [m, rad], legs and ref_legs (n, 6) [m], optional valve command (n, 6) [V]."""
-    t0, t1 = window(duration)
-    inside = (np.asarray(time) >= t0 - 1e-9) & (np.asarray(time) <= t1 + 1e-9)
-    error = (np.asarray(ref_pose) - np.asarray(pose))[inside]
-    joint = (np.asarray(ref_legs) - np.asarray(legs))[inside]
-    out = {}
-    out["translation_rmse_m"], out["translation_max_m"] = _rmse_max(error[:, :3])
-    out["rotation_rmse_deg"], out["rotation_max_deg"] = _rmse_max(np.degrees(error[:, 3:]))
-    out["joint_rmse_m"], out["joint_max_m"] = _rmse_max(joint)
-    if command is not None:
-        volts = np.asarray(command)[inside]
-        out["valve_min_v"], out["valve_max_v"] = float(volts.min()), float(volts.max())
-    out["window_start_s"], out["window_end_s"] = t0, t1
+class StewartMetrics:
+    """Table 7.6 of a Stewart run of ``duration`` s, tick by tick: the errors desired - actual of
+    the pose (translation [m], rotation [deg]) and the legs [m], and the applied valve volts."""
+
+    def __init__(self, duration: float):
+        self.t0, self.t1 = window(duration)
+        self.translation, self.rotation, self.joint = _Error(), _Error(), _Error()
+        self.valve_min, self.valve_max = math.inf, -math.inf
+
+    def add(self, time: float, sensors, truth) -> None:
+        if not self.t0 - 1e-9 <= time <= self.t1 + 1e-9:
+            return
+        pose, ref = truth.pose, sensors.reference.pose
+        for j in range(3):
+            self.translation.add(ref[j] - pose[j])
+            self.rotation.add(math.degrees(ref[j + 3] - pose[j + 3]))
+        for desired, actual in zip(sensors.reference.leg, truth.leg_length):
+            self.joint.add(desired - actual)
+        volts = truth.valve_voltage
+        self.valve_min, self.valve_max = min(self.valve_min, *volts), max(self.valve_max, *volts)
+
+    def result(self) -> dict[str, float]:
+        return {"translation_rmse_m": self.translation.rmse(), "translation_max_m": self.translation.max,
+                "rotation_rmse_deg": self.rotation.rmse(), "rotation_max_deg": self.rotation.max,
+                "joint_rmse_m": self.joint.rmse(), "joint_max_m": self.joint.max,
+                "valve_min_v": self.valve_min, "valve_max_v": self.valve_max}
+
+    @property
+    def ticks(self) -> int:
+        return self.joint.n // 6
+
+
+class ArmMetrics:
+    """The arm's metrics of a run of ``duration`` s, tick by tick: joint errors [rad] and
+    applied torque [N m] over the window; ``final_error_rad``, the largest joint error over the
+    last 10 % of the run; ``settling_time_s``, when the error last leaves the band of
+    SETTLE_BAND times the reference's largest distance from the arm's initial angles (None if
+    it is outside at the end).  Keeps one error per tick (8 bytes) for the settling time."""
+
+    def __init__(self, duration: float):
+        self.t0, self.t1 = window(duration)
+        self.joint, self.torque = _Error(), _Error()
+        self.times, self.errors = array("d"), array("d")
+        self.start: tuple[float, float] | None = None
+        self.reach = 0.0  # largest |reference - initial angle|, rad
+
+    def add(self, time: float, sensors, truth) -> None:
+        theta, ref = truth.theta, sensors.reference.theta
+        if self.start is None:
+            self.start = (theta[0], theta[1])
+        self.reach = max(self.reach, abs(ref[0] - self.start[0]), abs(ref[1] - self.start[1]))
+        e0, e1 = ref[0] - theta[0], ref[1] - theta[1]
+        self.times.append(time)
+        self.errors.append(max(abs(e0), abs(e1)))
+        if self.t0 - 1e-9 <= time <= self.t1 + 1e-9:
+            self.joint.add(e0)
+            self.joint.add(e1)
+            for tau in truth.torque:
+                self.torque.add(tau)
+
+    def result(self, duration: float) -> dict[str, float | None]:
+        """``duration``: the span the log covers [s]."""
+        time, error = np.frombuffer(self.times), np.frombuffer(self.errors)
+        outside = np.nonzero(error > SETTLE_BAND * self.reach)[0]
+        period = float(time[1] - time[0]) if len(time) > 1 else 0.0
+        if len(outside) == 0:
+            settling = float(time[0])
+        elif outside[-1] == len(time) - 1:
+            settling = None
+        else:
+            settling = float(time[outside[-1]] + period)
+        return {"joint_rmse_rad": self.joint.rmse(), "joint_max_rad": self.joint.max,
+                "torque_rms_nm": self.torque.rmse(), "torque_max_nm": self.torque.max,
+                "final_error_rad": float(error[time >= 0.9 * duration - 1e-9].max()),
+                "settling_time_s": settling}
+
+    @property
+    def ticks(self) -> int:
+        return self.joint.n // 2
+
+
+def run_with_metrics(path: str | Path, max_rows: int | None = 50_000) -> RunData:
+    """The run logged at ``path`` (:func:`io_bridge.log.rundata.read_run`, ``max_rows`` rows),
+    its ``metrics`` computed from every tick as the log streams past."""
+    accumulator = None
+
+    def on_tick_of(run: RunData):
+        nonlocal accumulator
+        accumulator = (StewartMetrics if run.kind == "stewart" else ArmMetrics)(float(run.config["run"]["duration"]))
+        return accumulator.add
+
+    run = read_run(path, max_rows=max_rows, on_tick_of=on_tick_of)
+    run.metrics = _result(run, accumulator)
+    return run
+
+
+def _result(run: RunData, accumulator) -> dict | None:
+    """The metrics, with the window, ``complete`` and the simulated span ``logged_s`` the log
+    covers; None when no tick of the window is in the log (``run.metrics_problem`` says why)."""
+    if accumulator is None or accumulator.ticks == 0:
+        run.metrics_problem = ("the log holds no complete tick" if run.ticks == 0 else
+                               f"the log ends at {run.duration:.3f} s, before the metric window starts at "
+                               f"{window(float(run.config['run']['duration']))[0]:g} s")
+        return None
+    out = accumulator.result() if run.kind == "stewart" else accumulator.result(run.duration)
+    out["window_start_s"], out["window_end_s"] = accumulator.t0, min(accumulator.t1, run.duration)
+    out["complete"] = run.info.complete
+    out["logged_s"] = run.duration
     return out
+
+
+def metrics_of(run: RunData) -> dict:
+    """The metrics of a run read by :func:`run_with_metrics`; LogError when it has none."""
+    if run.metrics is None:
+        raise LogError(f"{run.path}: no metrics: {run.metrics_problem}")
+    return run.metrics
+
+
+def metrics_from_log(path: str | Path) -> dict:
+    """The run's metrics (SPEC 2.5 layout), from the MCAP log alone; LogError when it has none."""
+    return metrics_of(run_with_metrics(path, max_rows=0))
 
 
 def percentiles(values: np.ndarray) -> dict[str, float]:
@@ -60,41 +184,14 @@ def percentiles(values: np.ndarray) -> dict[str, float]:
     return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
 
 
-SETTLE_BAND = 0.02  # of the reference's largest move: the settling band of an arm run
-
-
-def arm_metrics(time, theta, ref_theta, duration: float, torque=None) -> dict[str, float | None]:
-    """Metrics of an arm run: joint errors [rad] over the window; applied torque (n, 2) [N m].
-
-    Also: ``final_error_rad``, the largest joint error over the last 10 % of the run, and
-    ``settling_time_s``, when the error last leaves the band of SETTLE_BAND times the
-    reference's largest distance from the arm's initial angles (None if it is outside at the end)."""
-    time, theta, ref_theta = np.asarray(time), np.asarray(theta), np.asarray(ref_theta)
-    t0, t1 = window(duration)
-    inside = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
-    error = np.abs(ref_theta - theta).max(axis=1)
-    out = {}
-    out["joint_rmse_rad"], out["joint_max_rad"] = _rmse_max((ref_theta - theta)[inside])
-    if torque is not None:
-        tau = np.asarray(torque)[inside]
-        out["torque_rms_nm"] = float(np.sqrt(np.mean(tau**2)))
-        out["torque_max_nm"] = float(np.abs(tau).max())
-    out["final_error_rad"] = float(error[time >= 0.9 * duration - 1e-9].max())
-    band = SETTLE_BAND * float(np.abs(ref_theta - theta[0]).max())
-    outside = np.nonzero(error > band)[0]
-    period = float(time[1] - time[0]) if len(time) > 1 else 0.0
-    if len(outside) == 0:
-        out["settling_time_s"] = float(time[0])
-    elif outside[-1] == len(time) - 1:
-        out["settling_time_s"] = None
-    else:
-        out["settling_time_s"] = float(time[outside[-1]] + period)
-    out["window_start_s"], out["window_end_s"] = t0, t1
-    return out
+def marked(label: str, m: dict) -> str:
+    """A run's label, marked INCOMPLETE with the span its log covers when the log is not whole."""
+    return label if m.get("complete", True) else f"{label} (INCOMPLETE: the log covers {m['logged_s']:.3f} s)"
 
 
 def format_stewart_row(label: str, m: dict[str, float]) -> str:
     valve = f" | {m['valve_min_v']:.2f} .. {m['valve_max_v']:.2f}" if "valve_min_v" in m else " |"
+    label = marked(label, m)
     return (f"| {label} | {m['translation_rmse_m'] * 1e3:.2f} / {m['translation_max_m'] * 1e3:.2f} "
             f"| {m['rotation_rmse_deg']:.3f} / {m['rotation_max_deg']:.3f} "
             f"| {m['joint_rmse_m'] * 1e3:.2f} / {m['joint_max_m'] * 1e3:.2f}{valve} |")
@@ -109,6 +206,7 @@ ARM_HEADER = ("| run | joints RMSE / EMA [rad] | final error [rad] | settling [s
 def format_arm_row(label: str, m: dict[str, float]) -> str:
     effort = f"{m['torque_rms_nm']:.3f} / {m['torque_max_nm']:.3f}" if "torque_rms_nm" in m else ""
     settle = "not settled" if m["settling_time_s"] is None else f"{m['settling_time_s']:.2f}"
+    label = marked(label, m)
     return (f"| {label} | {m['joint_rmse_rad']:.5f} / {m['joint_max_rad']:.5f} | {m['final_error_rad']:.2e} "
             f"| {settle} | {effort} |")
 
@@ -120,16 +218,3 @@ def format_table(label: str, m: dict[str, float]) -> str:
     return ARM_HEADER + "\n" + format_arm_row(label, m)
 
 
-def metrics_of(run: RunData) -> dict[str, float]:
-    if len(run.time) == 0:
-        raise LogError(f"{run.log.path}: the log holds no complete tick")
-    if run.kind == "stewart":
-        return stewart_metrics(run.time, run.truth["pose"], run.reference["pose"], run.truth["leg_length"],
-                               run.reference["leg"], run.duration, command=run.truth["valve_voltage"])
-    return arm_metrics(run.time, run.truth["theta"], run.reference["theta"], run.duration,
-                       torque=run.truth["torque"])
-
-
-def metrics_from_log(path: str | Path) -> dict[str, float]:
-    """The run's metrics (SPEC 2.5 layout), from the MCAP log alone."""
-    return metrics_of(read_run(path, topics=("/truth", "/sensors")))

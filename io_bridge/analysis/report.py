@@ -21,9 +21,10 @@ import numpy as np
 from io_bridge.analysis import runinfo
 from io_bridge.analysis.metrics import ARM_HEADER, STEWART_HEADER, percentiles
 from io_bridge.config.toml import to_toml
-from io_bridge.log.rundata import RunData, read_run
+from io_bridge.analysis.metrics import run_with_metrics
+from io_bridge.log.rundata import RunData
 
-REPORT_TOPICS = ("/truth", "/sensors", "/timing", "/events", "/status")
+MAX_ROWS = 20_000  # points of each plotted series: a longer run is thinned to every n-th tick
 LEG_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
 DESIRED = dict(color="black", linestyle="--", linewidth=1.0)
 ACTUAL = dict(color="#1f77b4", linewidth=1.2)
@@ -60,7 +61,7 @@ class _Figures:
                                       sharex=True, sharey=sharey, squeeze=False, layout="constrained")
         suffix = (f"   [INCOMPLETE LOG: it ends at {self.status.simulated:.2f} s of {self.status.duration:g} s]"
                   if self.status.incomplete else "")
-        fig.suptitle(f"{title}\n{self.run.log.path.stem}{suffix}", fontsize=10)
+        fig.suptitle(f"{title}\n{self.run.path.stem}{suffix}", fontsize=10)
         for ax in axes[-1]:
             ax.set_xlabel("simulated time [s]")
         for ax in axes.flat:
@@ -272,25 +273,24 @@ def _unique_folder(out: Path, stem: str, used: set[str]) -> str:
     return name
 
 
-def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict | None, runinfo.Status]:
+def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, runinfo.Status]:
     status = runinfo.status_of(run)
-    metrics, table = runinfo.safe_metrics(run)
-    timing = runinfo.timing_of(run)
+    metrics, timing = run.metrics, run.timing
     folder = out / folder_name
     folder.mkdir(parents=True, exist_ok=True)
-    lines = [f"## {run.log.path.stem}", ""]
+    lines = [f"## {run.path.stem}", ""]
     if status.incomplete:
         lines += [f"**{status.headline}.**", ""]
     else:
         lines += [f"**Status**: {status.headline}", ""]
-    lines += [f"- log: `{run.log.path}`"] + runinfo.description_lines(run, status) + [""]
-    counters = {k: v for k, v in run.log.metadata.get("run_status", {}).items() if k not in ("status", "reason")}
+    lines += [f"- log: `{run.path}`"] + runinfo.description_lines(run, status) + [""]
+    counters = {k: v for k, v in run.info.metadata.get("run_status", {}).items() if k not in ("status", "reason")}
     if counters:
         lines += ["- counters: " + ", ".join(f"{k} {v}" for k, v in counters.items()), ""]
-    lines += ["### Metrics", ""] + runinfo.metrics_lines(metrics, table, status)
+    lines += ["### Metrics", ""] + runinfo.metrics_lines(run, status)
     lines += ["### Timing", ""]
-    lines += runinfo.timing_lines(run, timing)
-    events = [e for e in runinfo.events_of(run) if not e[1].startswith("status")]
+    lines += runinfo.timing_lines(run)
+    events = [e for e in run.events if not e[1].startswith("status")]
     lines += ["", "### Events", ""]
     if events:
         shown = events[:20]
@@ -313,7 +313,7 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, dict |
     else:
         lines += ["none: the log holds no complete tick", ""]
     lines += ["### Config", "", "```toml", to_toml(run.config), "```", ""]
-    return "\n".join(lines), metrics, status
+    return "\n".join(lines), status
 
 
 def report(log_paths, out_dir: str | Path) -> Path:
@@ -325,13 +325,13 @@ def report(log_paths, out_dir: str | Path) -> Path:
     sections, rows, all_metrics = [], {"stewart": [], "arm": []}, {}
     statuses = []
     for path in log_paths:
-        run = read_run(path, topics=REPORT_TOPICS)
-        text, metrics, status = _run_section(run, out, _unique_folder(out, Path(path).stem, used))
+        run = run_with_metrics(path, max_rows=MAX_ROWS)
+        text, status = _run_section(run, out, _unique_folder(out, Path(path).stem, used))
         sections.append(text)
         statuses.append((runinfo.label_of(run), status))
-        all_metrics[runinfo.label_of(run)] = metrics
-        if metrics:
-            rows[run.kind].append(runinfo.metrics_row(run, metrics))
+        all_metrics[runinfo.label_of(run)] = run.metrics
+        if run.metrics:
+            rows[run.kind].append(runinfo.metrics_row(run))
     head = ["# HIL run report", "", f"{len(sections)} run(s), from their MCAP logs (`hil report`).", ""]
     if len(sections) > 1:
         head += ["## All runs", ""]

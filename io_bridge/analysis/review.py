@@ -1,9 +1,10 @@
 """``hil review``: a rerun recording (.rrd) of a run, from its MCAP log alone.
 
 The timeline is ``sim_time``, the simulated time of each tick.  Every time series is sent
-column-wise with ``rr.send_columns``: one row per logged tick, so a 20 s run (20,000 ticks)
-takes a few seconds.  The 3D scene is decimated to :data:`SCENE_RATE` (50 Hz, every 20th
-tick at 1 ms, the rate of the log's own /tf channel).
+column-wise with ``rr.send_columns``: one row per logged tick up to :data:`MAX_ROWS` (a 20 s
+run, 20,000 ticks, keeps them all; a longer one every n-th tick, so memory does not grow
+with the run), and the metrics come from every tick.  The 3D scene is decimated to
+:data:`SCENE_RATE` (50 Hz, every 20th tick at 1 ms, the rate of the log's own /tf channel).
 
 Entities, Stewart platform (lengths in mm and angles in deg in the plots, as in the
 Stewart seed's chapter 7; errors are desired - actual, as in the metrics):
@@ -37,15 +38,16 @@ from pathlib import Path
 import numpy as np
 
 from io_bridge.analysis import runinfo
-from io_bridge.errors import HilError
+from io_bridge.analysis.metrics import run_with_metrics
 from io_bridge.config.toml import to_toml
+from io_bridge.errors import HilError
 from io_bridge.log import scene
-from io_bridge.log.rundata import RunData, read_run
+from io_bridge.log.rundata import RunData
 
 APP_ID = "hil_review"
 TIMELINE = "sim_time"
 SCENE_RATE = 50.0  # Hz of the 3D scene
-REVIEW_TOPICS = ("/truth", "/sensors", "/timing", "/events", "/status")
+MAX_ROWS = 50_000  # rows of each time series
 
 LEG_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 DESIRED = (110, 110, 110)
@@ -106,7 +108,9 @@ def _time_column(rr, seconds):
 
 
 def _decimation(run: RunData) -> int:
-    return max(1, int(round(1.0 / (SCENE_RATE * float(run.config["run"]["period"])))))
+    """Every how many kept rows a 3D frame is sent (SCENE_RATE, or every row when the series are
+    thinned below it)."""
+    return max(1, int(round(1.0 / (SCENE_RATE * run.period * run.stride))))
 
 
 def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
@@ -152,7 +156,7 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
         rr.send_columns("world/legs", indexes=index,
                         columns=rr.LineStrips3D.columns(strips=strips, colors=colors, radii=np.full(len(strips), 0.012))
                         .partition([6] * len(idx)), recording=rec)
-    if not _note_scene(notes, every, len(idx), send.n):
+    if not _note_scene(notes, every, len(idx), send.n, run.stride):
         return
     notes.append(f"Leg colour = hydraulic force on a diverging scale: blue = -{force_scale:g} N (pulling), "
                  f"grey = 0 N, red = +{force_scale:g} N (pushing), clipped beyond.")
@@ -177,13 +181,14 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
     send.series("hydraulics/force", tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
 
 
-def _note_scene(notes: list[str], every: int, frames: int, rows: int) -> bool:
+def _note_scene(notes: list[str], every: int, frames: int, rows: int, stride: int) -> bool:
     """Say how the scene was decimated; False (and say so) when no tick was logged."""
     if rows == 0:
         notes.append("The log holds no complete tick: no 3D frames and no time series.")
         return False
-    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th tick, {frames} frames); "
-                 f"every time series has one row per logged tick ({rows} rows).")
+    notes.append(f"3D scene decimated to {SCENE_RATE:g} Hz (every {every}th row, {frames} frames); "
+                 + (f"every time series has one row per logged tick ({rows} rows)." if stride == 1 else
+                    f"the time series have every {stride}th tick ({rows} rows); the metrics use every tick."))
     return True
 
 
@@ -218,7 +223,7 @@ def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
                 rr.send_columns("world/joints", indexes=index,
                                 columns=rr.Points3D.columns(positions=pts.reshape(-1, 3))
                                 .partition([3] * len(idx)), recording=rec)
-    if not _note_scene(notes, every, len(idx), send.n):
+    if not _note_scene(notes, every, len(idx), send.n, run.stride):
         return
     notes.append("world/arm: the links at the true angles (blue); world/reference: at the reference angles "
                  "(pale green ghost).")
@@ -231,11 +236,11 @@ def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
     send.series("torque", tr["torque"], ["tau_1 [N m]", "tau_2 [N m]"])
 
 
-def _log_timing(rr, rec, run: RunData) -> dict[str, np.ndarray]:
-    timing = runinfo.timing_of(run)
+def _log_timing(rr, rec, run: RunData) -> None:
+    timing = run.timing
     send = _Sender(rr, rec, timing["time"])
     if send.n == 0:
-        return timing
+        return
     for key, path, name in (("compute", "timing/controller_compute", "controller compute [us]"),
                             ("latency", "timing/latency", "sensor-to-command latency [us]"),
                             ("jitter", "timing/tick_jitter", "tick jitter [us]"),
@@ -243,11 +248,10 @@ def _log_timing(rr, rec, run: RunData) -> dict[str, np.ndarray]:
         values = timing[key]
         if np.isfinite(values).any():  # tick jitter is NaN throughout a lockstep run
             send.series(path, values * 1e6, [name], [ACTUAL])
-    return timing
 
 
 def _log_events(rr, rec, run: RunData, status: runinfo.Status) -> None:
-    events = runinfo.events_of(run)
+    events = run.events
     errors = {"watchdog", "fmu_error", "fk_failure"}
     texts, levels, times = [], [], []
     for t, kind, detail in events:
@@ -266,18 +270,19 @@ def _log_events(rr, rec, run: RunData, status: runinfo.Status) -> None:
                         recording=rec)
 
 
-def summary_markdown(run: RunData, status: runinfo.Status, timing: dict, notes: list[str]) -> str:
+def summary_markdown(run: RunData, status: runinfo.Status, notes: list[str]) -> str:
     """The run/summary document: status, metrics, timing, notes and config."""
-    metrics, table = runinfo.safe_metrics(run)
-    lines = [f"# {run.log.path.stem}", ""]
+    lines = [f"# {run.path.stem}", ""]
     lines += [f"**{status.headline}**" if status.incomplete else f"**Status**: {status.headline}", ""]
     lines += runinfo.description_lines(run, status) + [""]
-    lines += ["## Metrics", ""] + runinfo.metrics_lines(metrics, table, status)
+    lines += ["## Metrics", ""] + runinfo.metrics_lines(run, status)
     lines += ["## Timing (from /timing)", ""]
-    lines += runinfo.timing_lines(run, timing)
+    lines += runinfo.timing_lines(run)
     lines += ["", "## This recording", "", f"- Timeline `{TIMELINE}` = simulated time.",
               "- Errors are desired - actual."]
     lines += [f"- {n}" for n in notes]
+    if run.events_left_out:
+        lines.append(f"- {run.events_left_out} more events are in the log than the {len(run.events)} shown.")
     lines += ["", "## Config", "", "```toml", to_toml(run.config), "```", ""]
     return "\n".join(lines)
 
@@ -332,27 +337,31 @@ def record(run: RunData, rec) -> runinfo.Status:
     status = runinfo.status_of(run)
     notes: list[str] = []
     (_log_stewart if run.kind == "stewart" else _log_arm)(rr, rec, run, notes)
-    timing = _log_timing(rr, rec, run)
+    _log_timing(rr, rec, run)
     _log_events(rr, rec, run, status)
-    rec.log("run/summary", rr.TextDocument(summary_markdown(run, status, timing, notes),
+    rec.log("run/summary", rr.TextDocument(summary_markdown(run, status, notes),
                                            media_type=rr.MediaType.MARKDOWN), static=True)
     return status
 
 
-def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False) -> Path:
+def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False
+           ) -> tuple[Path, runinfo.Status]:
     """Write the rerun recording of the run logged at ``log_path`` to ``rrd_path`` (default:
-    the log path with .rrd) and return its path; ``spawn`` then opens it in the viewer."""
+    the log path with .rrd); its path and the run's status.  ``spawn`` then opens it in the
+    viewer."""
     import rerun as rr
 
     log_path = Path(log_path)
     out = Path(rrd_path) if rrd_path is not None else log_path.with_suffix(".rrd")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise HilError(f"--rrd {out}: {out.parent} is a file, not a folder")
     out.parent.mkdir(parents=True, exist_ok=True)
-    run = read_run(log_path, topics=REVIEW_TOPICS)
-    recording_id = run.log.metadata.get("run", {}).get("run_id") or log_path.stem
+    run = run_with_metrics(log_path, max_rows=MAX_ROWS)
+    recording_id = run.info.metadata.get("run", {}).get("run_id") or log_path.stem
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id, send_properties=True)
     rec.save(out, default_blueprint=blueprint(run.kind, run.config["run"]["mode"] == "realtime"))
     rec.send_recording_name(log_path.stem)
-    record(run, rec)
+    status = record(run, rec)
     rec.flush()
     rec.disconnect()
     if spawn:
@@ -361,4 +370,4 @@ def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool
         if exe is None:
             raise HilError("no rerun viewer found (pip install rerun-sdk)")
         subprocess.Popen([exe, str(out)], stdin=subprocess.DEVNULL, start_new_session=True)
-    return out
+    return out, status

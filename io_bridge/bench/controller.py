@@ -49,7 +49,7 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
             raise RuntimeError(f"the CT run did not complete: {lock.status}, {lock.reason}")
         log = read_run_log(lock.log, topics=["/sensors"])
     figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
-    figures["compute_in_process_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
+    figures["compute_in_process_us"] = {k: v * 1e6 for k, v in lock.timing["compute"].percentiles().items()}
     # the logged messages are decoded with the log's own schema: re-parse them as the wire type
     measurements = [from_sensors(StewartSensors.FromString(m.SerializeToString()))
                     for m in log.topics["/sensors"]]

@@ -7,7 +7,6 @@ import tempfile
 from pathlib import Path
 
 from hil_configs import bundled
-from io_bridge.analysis.metrics import percentiles
 from io_bridge.bench.inprocess import InProcessController
 from io_bridge.bench.machine import machine, machine_floor, rss_mb
 from io_bridge.run.launch import run
@@ -32,10 +31,10 @@ def bench_runtime(duration: float = 60.0) -> dict:
         rt = run(config, ["run.mode=\"realtime\"", f"run.duration={duration}", f'run.log_dir="{tmp}"'], quiet=True,
                  out=None)
     figures["machine_floor"] = floor = machine_floor(min(duration, 5.0))
-    figures["realtime_jitter_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["jitter"]).items()}
-    figures["realtime_latency_us"] = {k: v * 1e6 for k, v in percentiles(rt.timing["latency"]).items()}
+    figures["realtime_jitter_us"] = {k: v * 1e6 for k, v in rt.timing["jitter"].percentiles().items()}
+    figures["realtime_latency_us"] = {k: v * 1e6 for k, v in rt.timing["latency"].percentiles().items()}
     figures["realtime_late_fraction"] = rt.counters["late_commands"] / max(rt.ticks, 1)
-    figures["controller_compute_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
+    figures["controller_compute_us"] = {k: v * 1e6 for k, v in lock.timing["compute"].percentiles().items()}
     figures["peak_rss_bridge_mb"] = rss_mb(resource.RUSAGE_SELF)
     figures["peak_rss_controller_mb"] = rss_mb(resource.RUSAGE_CHILDREN)
     j, lat = figures["realtime_jitter_us"], figures["realtime_latency_us"]

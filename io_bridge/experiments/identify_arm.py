@@ -18,9 +18,10 @@ import numpy as np
 from controller_service.identification import arm as arm_id
 from hil_configs import bundled
 from controller_service.identification.arm import PARAMETERS, SEED_ESTIMATE, ArmEstimate
+from plant_fmu import plant
 from plant_fmu.params import ArmParams
 from io_bridge.errors import ExperimentError, LogError
-from io_bridge.log.rundata import read_run
+from io_bridge.log.rundata import read_short_run
 from io_bridge.run.launch import run
 from io_bridge.run.rig import applied_inputs
 
@@ -30,18 +31,18 @@ DEFAULT_CONFIG = bundled("arm_identification")
 def estimate_from_log(path) -> tuple[ArmEstimate, np.ndarray]:
     """(estimate, the FMU's true PARAMETERS) of one excitation run's log, by
     :func:`controller_service.identification.arm.identify` with its defaults."""
-    data = read_run(path, topics=("/sensors", "/command"))
-    if data.kind != "arm":
+    config, log = read_short_run(path, topics=("/sensors", "/command"))
+    if plant(config["plant"]["model"]).kind != "arm":
         raise LogError(f"{path} is not an arm run")
-    if data.config["run"]["mode"] != "lockstep":
+    if config["run"]["mode"] != "lockstep":
         raise LogError(f"{path}: identification needs a lockstep run (command k held over tick k)")
-    sensors = data.log.arrays("/sensors", ["seq", "time", "theta", "omega"])
-    command = data.log.arrays("/command", ["seq", "voltage"])
+    sensors = log.arrays("/sensors", ["seq", "time", "theta", "omega"])
+    command = log.arrays("/command", ["seq", "voltage"])
     n = min(len(sensors["seq"]), len(command["seq"]))
     if n < 1000 or not np.array_equal(sensors["seq"][:n], command["seq"][:n]):
         raise LogError(f"{path}: needs an unbroken run of at least 1000 ticks with one command per tick")
-    params = ArmParams.of_plant(data.config["plant"]["parameters"])
-    torque = applied_inputs(data.config, command["voltage"][:n])  # N m, through the DAC and amplifier
+    params = ArmParams.of_plant(config["plant"]["parameters"])
+    torque = applied_inputs(config, command["voltage"][:n])  # N m, through the DAC and amplifier
     estimate = arm_id.identify(sensors["time"][:n], sensors["theta"][:n], sensors["omega"][:n], torque, params)
     return estimate, arm_id.true_values(params)
 

@@ -35,7 +35,7 @@ from plant_fmu.stewart import actuator as act
 from plant_fmu.params import FlowModel, StewartParams
 from io_bridge.config.toml import overlay_toml
 from io_bridge.errors import ExperimentError, LogError
-from io_bridge.log.rundata import read_run
+from io_bridge.log.rundata import read_short_run
 from io_bridge.run.launch import run
 from io_bridge.run.rig import applied_inputs
 from io_bridge.microlabbox.signals import butter1
@@ -60,12 +60,11 @@ class Experiment:
     """One experiment's signals, read back from its log (sensors and commands only)."""
 
     def __init__(self, log_path: Path, leg: int):
-        data = read_run(log_path, topics=("/sensors", "/command"))
-        self.config = data.config
+        self.config, log = read_short_run(log_path, topics=("/sensors", "/command"))
         self.truth = StewartParams.of_plant(self.config["plant"]["parameters"])  # printed, never used
         self.dt = self.config["run"]["period"]
-        sensors = data.log.arrays("/sensors", ["time", "leg_length", "p1", "p2"])
-        commands = data.log.arrays("/command", ["seq", "valve_voltage"])
+        sensors = log.arrays("/sensors", ["time", "leg_length", "p1", "p2"])
+        commands = log.arrays("/command", ["seq", "valve_voltage"])
         n = min(len(sensors["time"]), len(commands["seq"]))
         if n == 0 or not np.array_equal(commands["seq"][:n], np.arange(n)):
             raise LogError(f"{log_path}: the log does not hold one command per tick")

@@ -1,22 +1,27 @@
-"""The run log read back: every record of an MCAP run log, decoded.
+"""The run log read back: the messages of an MCAP run log, decoded, as a stream.
 
-:func:`read_run_log` reads the file front to back with a non-seeking stream reader (it
-never needs the summary), decodes every message with mcap-protobuf-support's
-DecoderFactory, and stops cleanly where a truncated file ends: ``complete`` is False and
-everything in the chunks before the cut is returned.
+:func:`stream_log` reads the file front to back with a non-seeking stream reader (it never
+needs the summary), one chunk in memory at a time, and yields each message decoded with
+mcap-protobuf-support's DecoderFactory.  It stops cleanly where a truncated or corrupt file
+ends, and a message whose bytes do not decode is counted, not raised: the :class:`LogInfo`
+it fills says what it could not read, and ``complete`` is True only for a whole log.
+
+:func:`read_run_log` keeps every message of a short log in memory (:class:`RunLog`).
 """
 
 from __future__ import annotations
 
 import os
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 import numpy as np
+from google.protobuf.message import DecodeError
 from google.protobuf.message import Message as _PbMessage
 from mcap.exceptions import EndOfFile
-from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -40,52 +45,111 @@ class _StrictInput:
 
 
 @dataclass
-class RunLogAttachment:
-    name: str
-    media_type: str
-    data: bytes
-    log_time: int
-    create_time: int
+class LogInfo:
+    """What reading a log learned about the file besides its messages.
 
-
-@dataclass
-class RunLog:
-    """A run log as read back by :func:`read_run_log`.
-
-    ``topics``: topic -> decoded protobuf messages in log-time order; ``log_times``:
-    topic -> int64 ns array aligned with it; ``schemas``: topic -> message type name;
-    ``metadata``: name -> dict (a later record of the same name wins); ``attachments``;
-    ``has_footer``; ``complete``: footer read *and* a run_status record present;
-    ``truncated``: the file ended inside the data; ``error``: what stopped the reader early
-    (None for a clean end); ``bytes_read``: offset of the end of the last whole record.
-    """
+    ``schemas``: topic -> message type name; ``metadata``: name -> dict (a later record of
+    the same name wins); ``has_footer``; ``truncated``: the file ended inside a record;
+    ``error``: what stopped the reader early (None for a clean end); ``undecodable``: topic ->
+    messages whose bytes did not decode as their schema; ``bytes_read``: offset of the end
+    of the last whole record."""
 
     path: Path
-    topics: dict[str, list[Any]] = field(default_factory=dict)
-    log_times: dict[str, np.ndarray] = field(default_factory=dict)
     schemas: dict[str, str] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    attachments: list[RunLogAttachment] = field(default_factory=list)
     header: Header | None = None
     has_footer: bool = False
     truncated: bool = False
     error: str | None = None
+    undecodable: Counter = field(default_factory=Counter)
     bytes_read: int = 0
 
     @property
     def complete(self) -> bool:
-        return self.has_footer and RUN_STATUS in self.metadata
+        """Footer and run_status read, and every message decoded."""
+        return self.has_footer and RUN_STATUS in self.metadata and self.error is None and not self.undecodable
 
     @property
     def status(self) -> str | None:
         """The run_status record's status ("completed", "aborted", ...), None if absent."""
         return self.metadata.get(RUN_STATUS, {}).get("status")
 
-    def attachment(self, name: str) -> RunLogAttachment:
-        for a in self.attachments:
-            if a.name == name:
-                return a
-        raise KeyError(f"no attachment {name!r} in {self.path}")
+    @property
+    def problem(self) -> str:
+        """Why the log is not complete, in a few words ("" when it is)."""
+        if self.complete:
+            return ""
+        parts = [self.error] if self.error else []
+        parts += [f"{n} {topic} message(s) do not decode" for topic, n in sorted(self.undecodable.items())]
+        if not parts:
+            parts.append("no run_status record" if self.has_footer else "no footer")
+        return "; ".join(parts)
+
+
+def stream_log(path: str | os.PathLike, topics: Iterable[str] | None = None, info: LogInfo | None = None,
+               validate_crcs: bool = True) -> Iterator[tuple[str, int, Any]]:
+    """(topic, log time [ns], decoded message) of every message on ``topics`` (None: all), in
+    the order of the file, filling ``info`` as it reads.  A file that is not MCAP at all raises
+    McapError (InvalidMagic); a truncated or corrupt one ends the stream where it breaks."""
+    wanted = None if topics is None else set(topics)
+    info = info if info is not None else LogInfo(Path(path))
+    factory = DecoderFactory()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[str, Any]] = {}  # channel id -> (topic, decoder or None when not wanted)
+    with open(path, "rb") as f:
+        stream = _StrictInput(f)
+        records = StreamReader(stream, validate_crcs=validate_crcs).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except EndOfFile:
+                info.truncated = True
+                info.error = "the file ends inside a record (the run was killed, or the disk was full)"
+                break
+            except Exception as exc:  # corrupt data (CRC, zstd): keep what came before
+                if info.header is None:  # not an MCAP file at all (InvalidMagic, ...)
+                    raise
+                info.error = f"{type(exc).__name__}: {exc}"
+                break
+            info.bytes_read = stream.offset
+            if isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    info.error = f"a message on the unknown channel {record.channel_id}"
+                    break
+                topic, decoder = channel
+                if decoder is not None:
+                    try:
+                        message = decoder(record.data)
+                    except (DecodeError, ValueError):
+                        info.undecodable[topic] += 1
+                        continue
+                    yield topic, record.log_time, message
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                schema = schemas.get(record.schema_id)
+                info.schemas[record.topic] = schema.name if schema else ""
+                keep = wanted is None or record.topic in wanted
+                channels[record.id] = (record.topic, (factory.decoder_for(record.message_encoding, schema)
+                                                      or bytes) if keep else None)
+            elif isinstance(record, Metadata):
+                info.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Header):
+                info.header = record
+            elif isinstance(record, Footer):
+                info.has_footer = True
+
+
+@dataclass
+class RunLog(LogInfo):
+    """A short run log held in memory by :func:`read_run_log`: ``topics``: topic -> decoded
+    messages in log-time order; ``log_times``: topic -> int64 ns array aligned with them."""
+
+    topics: dict[str, list[Any]] = field(default_factory=dict)
+    log_times: dict[str, np.ndarray] = field(default_factory=dict)
 
     def arrays(self, topic: str, fields: str | Iterable[str]) -> np.ndarray | dict[str, np.ndarray]:
         """Stack fields of every message on ``topic`` into numpy arrays.
@@ -104,7 +168,8 @@ class RunLog:
         return out[names[0]] if single else out
 
 
-def _get_path(msg: Any, dotted: str) -> Any:
+def field_value(msg: Any, dotted: str) -> Any:
+    """The field ``dotted`` ("reference.pose") of a message."""
     value = msg
     for part in dotted.split("."):
         value = getattr(value, part)
@@ -115,17 +180,17 @@ def _stack(msgs: list[Any], name: str, topic: str) -> np.ndarray:
     if not msgs:
         return np.zeros((0,))
     try:
-        first = _get_path(msgs[0], name)
+        first = field_value(msgs[0], name)
     except AttributeError:
         raise KeyError(f"{msgs[0].DESCRIPTOR.full_name} on {topic!r} has no field "
                        f"{name!r}") from None
     if isinstance(first, (int, float, bool)) and not isinstance(first, _PbMessage):
         dtype = (np.bool_ if isinstance(first, bool) else
                  np.int64 if isinstance(first, int) else np.float64)
-        if dtype is np.int64 and any(_get_path(m, name) >= 2**63 for m in msgs):
+        if dtype is np.int64 and any(field_value(m, name) >= 2**63 for m in msgs):
             dtype = np.uint64
-        return np.fromiter((_get_path(m, name) for m in msgs), dtype=dtype, count=len(msgs))
-    rows = [_get_path(m, name) for m in msgs]
+        return np.fromiter((field_value(m, name) for m in msgs), dtype=dtype, count=len(msgs))
+    rows = [field_value(m, name) for m in msgs]
     lengths = {len(r) for r in rows}
     if len(lengths) != 1:
         raise ValueError(f"{topic!r}.{name}: lengths differ between messages "
@@ -139,73 +204,16 @@ def _stack(msgs: list[Any], name: str, topic: str) -> np.ndarray:
 
 def read_run_log(path: str | os.PathLike, *, topics: Iterable[str] | None = None,
                  validate_crcs: bool = True) -> RunLog:
-    """Read a run log front to back; a truncated or killed run's file reads up to the last
-    whole chunk, with ``complete`` False and no exception.  A file that is not MCAP at all
-    raises McapError (InvalidMagic).
-
-    ``topics``: decode only these topics (a long run has millions of messages; the others
-    are skipped, not kept).  ``validate_crcs``: check each chunk's CRC.
-    """
-    wanted = None if topics is None else set(topics)
-    log = RunLog(path=Path(path))
-    factory = DecoderFactory()
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    decoders: dict[int, Any] = {}
+    """Every message on ``topics`` (None: all) of a short log, in memory and in log-time order
+    (see :func:`stream_log` for what a broken file gives).  For a long log stream it instead."""
+    log = RunLog(Path(path))
     rows: dict[str, list[tuple[int, int, Any]]] = {}  # topic -> (log time, order, message)
-    order = 0
-    with open(log.path, "rb") as f:
-        stream = _StrictInput(f)
-        reader = StreamReader(stream, validate_crcs=validate_crcs)
-        records = reader.records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except EndOfFile:
-                log.truncated = True
-                log.error = "file ends inside a record (truncated: run killed or still running)"
-                break
-            except Exception as exc:  # corrupt data (CRC, zstd): keep what came before
-                if log.header is None:  # not an MCAP file at all (InvalidMagic, ...)
-                    raise
-                log.error = f"{type(exc).__name__}: {exc}"
-                break
-            if isinstance(record, Message):
-                ch = channels.get(record.channel_id)
-                if ch is None:
-                    log.error = f"message on unknown channel {record.channel_id}"
-                    break
-                if ch.topic in rows:
-                    decoder = decoders[ch.id]
-                    rows[ch.topic].append((record.log_time, order, record.data
-                                           if decoder is None else decoder(record.data)))
-                    order += 1
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-                schema = schemas.get(record.schema_id)
-                decoders[record.id] = factory.decoder_for(record.message_encoding, schema)
-                log.schemas[record.topic] = schema.name if schema else ""
-                if wanted is None or record.topic in wanted:
-                    rows.setdefault(record.topic, [])
-            elif isinstance(record, Metadata):
-                log.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Attachment):
-                log.attachments.append(RunLogAttachment(
-                    record.name, record.media_type, bytes(record.data), record.log_time,
-                    record.create_time))
-            elif isinstance(record, Header):
-                log.header = record
-            elif isinstance(record, Footer):
-                log.has_footer = True
-            log.bytes_read = stream.offset
-
+    for order, (topic, log_time, message) in enumerate(stream_log(path, topics, log, validate_crcs)):
+        rows.setdefault(topic, []).append((log_time, order, message))
+    for topic in log.schemas if topics is None else topics:  # a topic asked for but absent: no message
+        rows.setdefault(topic, [])
     for topic, items in rows.items():
         items.sort(key=lambda x: (x[0], x[1]))  # log-time order, stable
         log.topics[topic] = [m for _, _, m in items]
-        log.log_times[topic] = np.fromiter((t for t, _, _ in items), dtype=np.int64,
-                                           count=len(items))
+        log.log_times[topic] = np.fromiter((t for t, _, _ in items), dtype=np.int64, count=len(items))
     return log

@@ -1,65 +1,180 @@
-"""A run's data read back from its MCAP log alone: the resolved config and per-tick arrays of
-reference and ground truth (``io_bridge.analysis.metrics`` computes the metrics from them)."""
+"""A run read back from its MCAP log alone, in one streaming pass, in memory independent of the
+run's length: the resolved config, per-tick arrays of reference, ground truth and timing
+thinned to at most ``max_rows`` rows (for plots), and the run's events.  A function of
+``on_tick_of`` sees every complete tick (``io_bridge.analysis.metrics`` computes the metrics
+there)."""
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from mcap.exceptions import McapError
 
 from io_bridge.errors import LogError
-from io_bridge.log.reader import RunLog, read_run_log
+from io_bridge.log.reader import LogInfo, RunLog, field_value, read_run_log, stream_log
 from plant_fmu import plant
-
-
-@dataclass
-class RunData:
-    log: RunLog
-    config: dict
-    kind: str  # stewart | arm
-    time: np.ndarray  # s, one row per logged tick
-    truth: dict[str, np.ndarray]
-    reference: dict[str, np.ndarray]
-
-    @property
-    def duration(self) -> float:
-        """Simulated span covered by the log [s] (the configured duration if complete)."""
-        period = self.config["run"]["period"]
-        return min(self.config["run"]["duration"], float(self.time[-1]) + period) if len(self.time) else 0.0
-
 
 TRUTH_FIELDS = {
     "stewart": ["pose", "pose_rate", "leg_length", "leg_velocity", "p1", "p2", "hydraulic_force", "friction_force",
                 "end_stop", "valve_voltage"],
     "arm": ["theta", "omega", "tip", "torque"],
 }
-REFERENCE_FIELDS = {
-    "stewart": ["reference.pose", "reference.leg"],
-    "arm": ["reference.theta", "reference.omega"],
-}
+REFERENCE_FIELDS = {"stewart": ["pose", "leg"], "arm": ["theta", "omega"]}
+TIMING_FIELDS = {"compute": "controller_compute", "latency": "latency", "jitter": "tick_jitter",
+                 "step": "step_duration"}
+MAX_EVENTS = 10_000  # events kept; the others are counted
 
 
-def read_run(path: str | Path, topics=("/truth", "/sensors", "/command", "/timing", "/events", "/status")) -> RunData:
-    """The run logged at ``path``, with the messages of ``topics``; LogError for a file that is
-    missing, not MCAP, or not a run log of this project."""
+@dataclass
+class RunData:
+    info: LogInfo
+    config: dict
+    kind: str  # stewart | arm
+    ticks: int = 0  # complete ticks in the log (each with its sensors and its truth)
+    last_time: float = math.nan  # s, the last complete tick
+    stride: int = 1  # the arrays hold every stride-th tick
+    time: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s, of the kept ticks
+    truth: dict[str, np.ndarray] = field(default_factory=dict)
+    reference: dict[str, np.ndarray] = field(default_factory=dict)
+    timing: dict[str, np.ndarray] = field(default_factory=dict)  # "time" and TIMING_FIELDS' keys, s
+    events: list[tuple[float, str, str]] = field(default_factory=list)  # (time [s], kind, detail)
+    events_left_out: int = 0
+    metrics: dict | None = None  # set by io_bridge.analysis.metrics.run_with_metrics
+    metrics_problem: str = ""  # why there are no metrics
+
+    @property
+    def path(self) -> Path:
+        return self.info.path
+
+    @property
+    def period(self) -> float:
+        return float(self.config["run"]["period"])
+
+    @property
+    def duration(self) -> float:
+        """Simulated span the log covers [s]: the configured duration if the log is whole."""
+        configured = float(self.config["run"]["duration"])
+        return configured if self.info.complete else (
+            min(configured, self.last_time + self.period) if self.ticks else 0.0)
+
+
+class _Rows:
+    """Rows of named fields of messages, gathered tick by tick into arrays allocated once for
+    ``capacity`` rows (scalar fields: one column, repeated fields: one per element)."""
+
+    def __init__(self, names, capacity: int, prefix: str = ""):
+        self.names, self.capacity, self.prefix = list(names), capacity, prefix
+        self._arrays: dict[str, np.ndarray] = {}
+        self._scalar: dict[str, bool] = {}
+        self.count = 0
+
+    def add(self, message) -> None:
+        values = {n: field_value(message, self.prefix + n) for n in self.names}
+        if not self._arrays:
+            self._scalar = {n: isinstance(v, (int, float)) for n, v in values.items()}
+            self._arrays = {n: np.empty((self.capacity, 1 if self._scalar[n] else len(v))) for n, v in values.items()}
+        for n, v in values.items():
+            self._arrays[n][self.count] = v if isinstance(v, (int, float)) else v[:]
+        self.count += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The rows gathered: (rows, elements) per repeated field, (rows,) per scalar one."""
+        if not self._arrays:  # no row at all
+            return {n: np.zeros(0) for n in self.names}
+        return {n: a[:self.count, 0] if self._scalar[n] else a[:self.count] for n, a in self._arrays.items()}
+
+
+def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None) -> RunData:
+    """The run logged at ``path``; ``max_rows`` (None: every tick, 0: none) bounds the rows of
+    the arrays; ``on_tick_of(run)``, called once the run's config is read, gives the function
+    called with ``(time, sensors, truth)`` of every complete tick.  LogError for a file that
+    is missing, not MCAP, or not a run log of this project."""
+    info = LogInfo(Path(path))
+    run = rows = on_tick = None
+    pending, last_status = {}, None
     try:
-        log = read_run_log(path, topics=list(topics))
+        for topic, _, msg in stream_log(path, None, info):
+            if run is None:
+                run = _start(info, path, max_rows)
+                on_tick = on_tick_of(run) if on_tick_of is not None else None
+                if max_rows != 0:
+                    capacity = int(round(run.config["run"]["duration"] / run.period)) // run.stride + 1
+                    rows = {"truth": _Rows(["time", *TRUTH_FIELDS[run.kind]], capacity),
+                            "reference": _Rows(REFERENCE_FIELDS[run.kind], capacity, "reference."),
+                            "timing": _Rows(["seq", *TIMING_FIELDS.values()], capacity)}
+            if topic == "/sensors":
+                pending = {msg.seq: msg}  # its truth follows before the next tick's sensors
+            elif topic == "/truth":
+                sensors = pending.pop(msg.seq, None)
+                if sensors is None:  # the hold after an abort: truth only
+                    continue
+                run.ticks += 1
+                run.last_time = msg.time
+                if on_tick is not None:
+                    on_tick(msg.time, sensors, msg)
+                if rows is not None and msg.seq % run.stride == 0:
+                    rows["truth"].add(msg)
+                    rows["reference"].add(sensors)
+            elif topic == "/timing" and rows is not None and msg.seq % run.stride == 0:
+                rows["timing"].add(msg)
+            elif topic == "/events":
+                _event(run, (float(msg.time), msg.kind, msg.detail))
+            elif topic == "/status":
+                state = type(msg).State.Name(msg.state)
+                if (state, msg.reason) != last_status:  # STARTING repeats until the controller answers
+                    _event(run, (msg.tick * run.period, f"status {state}", msg.reason))
+                last_status = (state, msg.reason)
     except OSError as exc:
         raise LogError(f"{path}: {exc.strerror or exc}") from None
     except McapError as exc:
         raise LogError(f"{path}: not an MCAP file ({exc})") from None
-    if "config" not in log.metadata:
-        raise LogError(f"{path} is not a run log of this project (no config metadata)")
-    config = json.loads(log.metadata["config"]["json"])
-    kind = plant(config["plant"]["model"]).kind
-    truth_msgs = log.topics.get("/truth", [])
-    sensor_msgs = log.topics.get("/sensors", [])
-    n = min(len(truth_msgs), len(sensor_msgs))  # ticks with both (the hold after an abort has truth only)
-    truth = {f: a[:n] for f, a in log.arrays("/truth", TRUTH_FIELDS[kind]).items()} if n else {}
-    reference = {f.split(".", 1)[1]: a[:n] for f, a in log.arrays("/sensors", REFERENCE_FIELDS[kind]).items()} if n else {}
-    time = np.array([m.time for m in truth_msgs[:n]])
-    return RunData(log, config, kind, time, truth, reference)
+    if run is None:  # no message at all: a run killed before its first tick, or no run log
+        run = _start(info, path, max_rows)
+    if rows is not None:
+        run.truth, run.reference = rows["truth"].arrays(), rows["reference"].arrays()
+        run.time = run.truth.pop("time")
+        timing = rows["timing"].arrays()
+        run.timing = {"time": timing.get("seq", np.zeros(0)) * run.period,
+                      **{key: timing.get(f, np.zeros(0)) for key, f in TIMING_FIELDS.items()}}
+    else:
+        run.timing = {key: np.zeros(0) for key in ("time", *TIMING_FIELDS)}
+    run.events.sort(key=lambda e: e[0])
+    return run
+
+
+def config_of(info: LogInfo) -> dict:
+    """The resolved run config of a log whose metadata has been read (it precedes every message)."""
+    if "config" not in info.metadata:
+        raise LogError(f"{info.path} is not a run log of this project (no config metadata)")
+    return json.loads(info.metadata["config"]["json"])
+
+
+def read_short_run(path: str | Path, topics) -> tuple[dict, RunLog]:
+    """(config, every message on ``topics`` in memory) of a short run, such as an
+    identification experiment's."""
+    try:
+        log = read_run_log(path, topics=topics)
+    except OSError as exc:
+        raise LogError(f"{path}: {exc.strerror or exc}") from None
+    except McapError as exc:
+        raise LogError(f"{path}: not an MCAP file ({exc})") from None
+    return config_of(log), log
+
+
+def _start(info: LogInfo, path, max_rows: int | None) -> RunData:
+    """The run of a log whose metadata has been read (it precedes every message)."""
+    config = config_of(info)
+    ticks = int(round(config["run"]["duration"] / config["run"]["period"]))
+    stride = max(1, math.ceil(ticks / max_rows)) if max_rows else 1
+    return RunData(info, config, plant(config["plant"]["model"]).kind, stride=stride)
+
+
+def _event(run: RunData, event: tuple[float, str, str]) -> None:
+    if len(run.events) < MAX_EVENTS:
+        run.events.append(event)
+    else:
+        run.events_left_out += 1

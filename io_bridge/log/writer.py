@@ -38,6 +38,7 @@ from google.protobuf.message import Message as _PbMessage
 from mcap.writer import CompressionType
 from mcap_protobuf.writer import Writer as _ProtobufWriter
 
+from io_bridge.errors import HilError
 from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_scene_update
 
 #: Uncompressed chunk size, bytes: small enough that closing a chunk stays within half a
@@ -91,9 +92,17 @@ class _WriteThroughFile:
         return self._fd < 0
 
 
+class LogWriteError(HilError):
+    """The log file refused a write (disk full, file too large, I/O error); the message says why."""
+
+
 class RunLogWriter:
     """Writes one run's MCAP log (see the module docstring); an existing file at ``path`` is
-    never overwritten (FileExistsError)."""
+    never overwritten (FileExistsError).
+
+    A write the file refuses (a full disk) raises :class:`LogWriteError` once and leaves the
+    writer broken: the file is closed where it stands, readable up to its last complete
+    record, and every later write raises the same error without touching it."""
 
     def __init__(self, path: str | os.PathLike, *, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  compression: str = "zstd"):
@@ -102,7 +111,6 @@ class RunLogWriter:
         if chunk_size <= 0:
             raise ValueError("chunk_size must be positive")
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _WriteThroughFile(self.path)
         try:
             self._writer = _ProtobufWriter(self._file, chunk_size=chunk_size,
@@ -114,14 +122,22 @@ class RunLogWriter:
         self._sequence: dict[str, int] = defaultdict(int)
         self.message_count = 0
         self.status: str | None = None
+        self.error: LogWriteError | None = None
 
     @property
     def closed(self) -> bool:
         return self.status is not None
 
     def _check_open(self) -> None:
+        if self.error is not None:
+            raise self.error
         if self.closed:
             raise ValueError(f"run log {self.path} is closed ({self.status})")
+
+    def _broken(self, exc: OSError) -> LogWriteError:
+        self.error = LogWriteError(f"{self.path}: {exc.strerror or exc}")
+        self._file.close()
+        return self.error
 
     def write(self, topic: str, message: _PbMessage, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
@@ -132,10 +148,13 @@ class RunLogWriter:
         if log_time_ns < 0:
             raise ValueError(f"log time must be >= 0 ns, got {log_time_ns}")
         seq = self._sequence[topic]
-        self._writer.write_message(
-            topic, message, log_time=log_time_ns,
-            publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-            sequence=seq & 0xFFFFFFFF)
+        try:
+            self._writer.write_message(
+                topic, message, log_time=log_time_ns,
+                publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
+                sequence=seq & 0xFFFFFFFF)
+        except OSError as exc:
+            raise self._broken(exc) from None
         self._sequence[topic] = seq + 1
         self.message_count += 1
 
@@ -158,37 +177,28 @@ class RunLogWriter:
     def write_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """A metadata record (written at once, outside chunks); values are str()-ed."""
         self._check_open()
-        self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else str(v)
-                                         for k, v in data.items()})
-
-    def write_attachment(self, name: str, data: bytes, media_type: str, *,
-                         log_time_ns: int = 0, create_time_ns: int = 0) -> None:
-        """An attachment (e.g. the run config as "application/toml"), written at once."""
-        self._check_open()
-        self._writer.add_attachment(create_time=int(create_time_ns), log_time=int(log_time_ns),
-                                    name=name, media_type=media_type, data=bytes(data))
+        try:
+            self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else str(v)
+                                             for k, v in data.items()})
+        except OSError as exc:
+            raise self._broken(exc) from None
 
     def close(self, status: str = "completed", **details: Any) -> None:
         """Write the ``run_status`` metadata ({"status": status, **details}), the summary
-        and footer, fsync and close.  A second call does nothing."""
+        and footer, fsync and close.  Never raises: a file that refuses the writes is left
+        readable up to its last complete record (:attr:`error` says why).  A second call
+        does nothing."""
         if self.closed:
+            return
+        self.status = str(status)
+        if self.error is not None:
             return
         try:
             self._writer.add_metadata(RUN_STATUS, {"status": str(status), **{
                 str(k): str(v) for k, v in details.items()}})
             self._writer.finish()
             self._file.fsync()
+        except OSError as exc:
+            self._broken(exc)
         finally:
-            self.status = str(status)
             self._file.close()
-
-    def __enter__(self) -> "RunLogWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close("completed")
-        elif issubclass(exc_type, KeyboardInterrupt):
-            self.close("aborted", reason="KeyboardInterrupt")
-        else:
-            self.close("failed", reason=f"{exc_type.__name__}: {exc}")

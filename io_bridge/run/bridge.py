@@ -8,6 +8,9 @@ Tick k (period h, simulated time t_k = k h):
      compute, as on the rig), holds the last one otherwise and counts k - 1 late;
   3. command -> filter, saturation, DAC -> FMU input, step the FMU from t_k to t_k + h;
   4. log sensors, command, ground truth and timing of tick k.
+SIGINT and SIGTERM (``interrupts``, a flag set by io_bridge.run.interrupts) are looked at
+between ticks and while the bridge waits; a log the disk refuses (``LogWriteError``) ends the
+run the same way, with the rest of the log left as it stands.
 The watchdog trips when no valid command came for ``watchdog_timeout`` seconds of the run's
 clock (realtime: the wall clock; lockstep: simulated time, so the trip tick is deterministic),
 when a lockstep answer takes longer than ``stall_timeout`` wall-clock seconds (a hung
@@ -19,6 +22,7 @@ simulated seconds so the log shows what the rig did, and the run ends aborted.
 
 from __future__ import annotations
 
+import math
 import queue
 import sys
 import threading
@@ -26,14 +30,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from controller_service.protocol import messages
 from controller_service.protocol.keys import keys
 from io_bridge.log import log_pb2
-from io_bridge.log.writer import RunLogWriter
+from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.commands import decode_command
 from io_bridge.run.plant import PlantError, PlantFMU
+from io_bridge.run.ticks import RING, RecentTicks, TimingStat
 
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
@@ -51,7 +55,7 @@ class RunResult:
     wall_time: float  # s of wall clock from tick 0 to the end of the run
     startup_time: float  # s of wall clock until the controller said hello
     counters: dict[str, int] = field(default_factory=dict)
-    timing: dict[str, np.ndarray] = field(default_factory=dict)
+    timing: dict[str, TimingStat] = field(default_factory=dict)  # jitter, latency, step, compute [s]
     log: Path | None = None  # the run's MCAP log (set by io_bridge.run.launch)
 
     @property
@@ -60,7 +64,11 @@ class RunResult:
 
 
 class Aborted(Exception):
-    """The run must stop: watchdog, lost controller or Ctrl-C (reason in args[0])."""
+    """The run must stop: watchdog, lost controller, a signal (reason in args[0])."""
+
+
+class _NoInterrupts:
+    reason = None
 
 
 class Bridge:
@@ -68,7 +76,7 @@ class Bridge:
     ``controller_alive`` a callable telling whether the controller process still runs."""
 
     def __init__(self, config, rig, plant: PlantFMU, log: RunLogWriter, session, run_id: str,
-                 controller_alive=lambda: True, progress=None):
+                 controller_alive=lambda: True, progress=None, interrupts=_NoInterrupts()):
         self.config, self.rig, self.plant, self.log = config, rig, plant, log
         self.run_id = run_id
         self.period = config.run.period
@@ -78,6 +86,7 @@ class Bridge:
         self.stall_timeout = config.run.stall_timeout
         self.controller_alive = controller_alive
         self.progress = progress
+        self.interrupts = interrupts
         self.keys = keys(run_id)
         self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -90,12 +99,9 @@ class Bridge:
             session.declare_subscriber(self.keys.command, self._on_command),
             session.declare_subscriber(self.keys.hello, self._on_hello),
         ]
-        n = self.n_ticks
-        self.timing = {name: np.full(n, np.nan) for name in ("jitter", "latency", "step", "compute")}
-        self._answered = np.zeros(n, dtype=bool)
-        self._late = np.zeros(n, dtype=bool)
-        self._flags = np.zeros(n, dtype=np.uint32)  # controller flags of each tick's command
-        self._published = np.full(n, np.nan)  # perf_counter time each tick's sensors went out
+        self.timing = {name: TimingStat() for name in ("jitter", "latency", "step", "compute")}
+        self._ticks = RecentTicks()
+        self._answers = 0  # ticks that got an answer
         self._tick = 0  # the tick being worked on
         self._pending = None  # arguments of _log_tick for the last stepped tick, not yet written
         self._start: float | None = None  # perf_counter time of tick 0
@@ -115,9 +121,23 @@ class Bridge:
     # ---- helpers ----
 
     def _status(self, state, tick: int, reason: str = "") -> None:
+        """Publish the run's state to the controller, and log it while the log takes writes (a
+        failed log is noticed by the next tick's records)."""
         msg = messages.bridge_status(self.run_id, state, tick, reason, **self.counters)
         self._status_pub.put(msg.SerializeToString())
-        self.log.write("/status", msg, int(round(tick * self.period * 1e9)))
+        self._on_the_way_out(self.log.write, "/status", msg, int(round(tick * self.period * 1e9)))
+
+    def _on_the_way_out(self, write, *args) -> None:
+        """A log write while a run ends: skipped once the log has failed, its failure kept."""
+        if self.log.error is None:
+            try:
+                write(*args)
+            except LogWriteError:
+                pass
+
+    def _check_interrupts(self) -> None:
+        if self.interrupts.reason:
+            raise Aborted(self.interrupts.reason)
 
     def _event(self, seq: int, kind: str, detail: str) -> None:
         t = seq * self.period
@@ -126,6 +146,7 @@ class Bridge:
     def wait_for_controller(self) -> messages.ControllerHello:
         deadline = time.monotonic() + self.config.run.start_timeout
         while not self._hello.wait(0.1):
+            self._check_interrupts()
             self._status(Status.STARTING, 0)
             if not self.controller_alive():
                 raise Aborted("the controller process exited before saying hello")
@@ -149,12 +170,17 @@ class Bridge:
         if result.status == "clamped":
             self.counters["clamped_commands"] += 1
             self._event(tick, "clamped_command", result.reason)
-        self._answered[seq] = True
-        self._flags[seq] = result.command.flags
+        ticks, i = self._ticks, self._ticks.slot(seq)
+        if i is None:  # a tick not yet published, or too long ago to matter
+            return None
+        if not ticks.answered[i]:
+            ticks.answered[i] = True
+            self._answers += 1
+        ticks.flags[i] = result.command.flags
         if result.command.flags & messages.FLAG_FK_FAILED:
             self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
-        self.timing["latency"][seq] = received - self._published[seq]
-        self.timing["compute"][seq] = result.command.compute_time
+        ticks.latency[i] = received - ticks.published[i]
+        ticks.compute[i] = result.command.compute_time
         return seq, result.values, received
 
     def _await_answer(self, k: int):
@@ -166,6 +192,7 @@ class Bridge:
                 received, payload = self._inbox.get(timeout=min(max(deadline - time.perf_counter(), 0.0),
                                                                 LIVENESS_POLL))
             except queue.Empty:
+                self._check_interrupts()
                 if time.perf_counter() >= deadline or not self.controller_alive():
                     return None
                 continue
@@ -199,28 +226,27 @@ class Bridge:
             self._loop()
             status, reason = "completed", f"{self.n_ticks} ticks"
             self._status(Status.COMPLETED, self._tick, reason)
-        except Aborted as exc:
-            status, reason = "aborted", str(exc.args[0])
-            self._flush_log()
-            self._event(self._tick, "abort", reason)
+        except (Aborted, LogWriteError) as exc:
+            status = "aborted"
+            reason = str(exc.args[0]) if isinstance(exc, Aborted) else (
+                f"the log could not be written ({exc}); valves set to 0 V at tick {self._tick}, the log ends "
+                "at its last complete record")
+            self._on_the_way_out(self._flush_log)
+            self._on_the_way_out(self._event, self._tick, "abort", reason)
             self._hold_safe(self._tick)
-            self._status(Status.ABORTED, self._tick, reason)
-        except KeyboardInterrupt:
-            status, reason = "aborted", "interrupted (Ctrl-C)"
-            self._event(self._tick, "abort", reason)
             self._status(Status.ABORTED, self._tick, reason)
         except PlantError as exc:
             status, reason = "failed", str(exc)
-            self._event(self._tick, "fmu_error", reason)
+            self._on_the_way_out(self._event, self._tick, "fmu_error", reason)
             self._status(Status.FAILED, self._tick, reason)
-        self._flush_log()
+        self._on_the_way_out(self._flush_log)
         for sub in self._subs:
             sub.undeclare()
-        self._count_missing()
+        self.counters["missing_commands"] = min(self._tick, self.n_ticks) - self._answers
         end = time.perf_counter()
         loop_start = end if self._start is None else self._start  # None: no hello, the loop never ran
         return RunResult(status, reason, self._tick, end - loop_start, loop_start - began, dict(self.counters),
-                         {k: v[: self._tick] for k, v in self.timing.items()})
+                         self.timing)
 
     def _loop(self) -> None:
         plant, rig, h = self.plant, self.rig, self.period
@@ -231,18 +257,20 @@ class Bridge:
         t0 = time.perf_counter() + 0.01
         for k in range(self.n_ticks):
             self._tick = k
+            self._check_interrupts()
             t = k * h
+            jitter = math.nan
             if self.realtime:
                 deadline = t0 + k * h
                 self._sleep_until(deadline)
-                self.timing["jitter"][k] = time.perf_counter() - deadline
+                jitter = time.perf_counter() - deadline
             sensors = rig.sensors(k, t, outputs)
-            self._published[k] = time.perf_counter()
+            self._ticks.start(k, time.perf_counter(), jitter)
             self._sensor_pub.put(sensors.SerializeToString())
             if self.realtime:  # zero-order hold of the newest command; the answer to k - 1 is due now
                 answer = self._newest_answer(k)
                 if k > 0 and (answer is None or answer[0] != k - 1):
-                    self._late[k - 1] = True
+                    self._ticks.late[(k - 1) % RING] = True
                     self.counters["late_commands"] += 1
                 self._flush_log()  # tick k - 1, now with its answer's timing and lateness
                 if time.perf_counter() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
@@ -262,7 +290,7 @@ class Bridge:
             plant.set_input(rig.plant.input, hold)
             before = time.perf_counter()
             plant.step(t, h)
-            self.timing["step"][k] = time.perf_counter() - before
+            self._ticks.step[k % RING] = time.perf_counter() - before
             self._pending = (k, t, sensors, command, outputs, hold)
             outputs = plant.outputs()
             for kind, detail in rig.events(outputs):
@@ -296,10 +324,13 @@ class Bridge:
         if command is not None:
             log.write("/command", self._command_msg(*command), int(round(command[0] * self.period * 1e9)))
         log.write("/truth", self.rig.truth(k, t, outputs, applied), t_ns)
+        ticks, i = self._ticks, k % RING
         log.write("/timing", log_pb2.TickTiming(
-            seq=k, wall_time=time.perf_counter() - self._start, step_duration=self.timing["step"][k],
-            tick_jitter=self.timing["jitter"][k], latency=self.timing["latency"][k], late=bool(self._late[k]),
-            controller_compute=self.timing["compute"][k]), t_ns)
+            seq=k, wall_time=time.perf_counter() - self._start, step_duration=ticks.step[i],
+            tick_jitter=ticks.jitter[i], latency=ticks.latency[i], late=ticks.late[i],
+            controller_compute=ticks.compute[i]), t_ns)
+        for name in ("jitter", "latency", "step", "compute"):  # as logged
+            self.timing[name].add(getattr(ticks, name)[i])
         if k % SCENE_EVERY == 0 and self.rig.plant.kind == "stewart":
             log.write_frame_transform(outputs["pose"], t_ns)
             base, top, force = self.rig.legs(outputs)
@@ -308,7 +339,7 @@ class Bridge:
     def _command_msg(self, k, volts):
         """The command as applied (after clamping); its timing goes to /timing, so that
         lockstep runs log identical /command records."""
-        return messages.command(self.rig.plant.kind, k, volts, int(self._flags[k]))
+        return messages.command(self.rig.plant.kind, k, volts, self._ticks.flags[k % RING])
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""
@@ -317,16 +348,12 @@ class Bridge:
         outputs = self.plant.outputs()
         for k in range(k0, min(k0 + int(round(HOLD_AFTER_ABORT / self.period)), self.n_ticks)):
             t = k * self.period
-            self.log.write("/truth", self.rig.truth(k, t, outputs, safe), int(round(t * 1e9)))
+            self._on_the_way_out(self.log.write, "/truth", self.rig.truth(k, t, outputs, safe), int(round(t * 1e9)))
             try:
                 self.plant.step(t, self.period)
             except PlantError:
                 return
             outputs = self.plant.outputs()
-
-    def _count_missing(self) -> None:
-        published = min(self._tick, self.n_ticks)
-        self.counters["missing_commands"] = int(published - self._answered[:published].sum())
 
     @staticmethod
     def _sleep_until(deadline: float) -> None:

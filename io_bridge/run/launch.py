@@ -10,20 +10,23 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import os
 import platform
 import re
+import shutil
 import sys
 from importlib import metadata as pkg_metadata
 from pathlib import Path
 
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import resolve
-from io_bridge.analysis.metrics import format_table, metrics_from_log, percentiles
+from io_bridge.analysis.metrics import format_table, metrics_from_log
 from io_bridge.config.load import load_config
-from io_bridge.errors import ConfigError, RunSetupError
-from io_bridge.log.writer import RunLogWriter
+from io_bridge.errors import ConfigError, HilError, RunSetupError
+from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.bridge import Bridge, RunResult
 from io_bridge.run.controller import ControllerProcess
+from io_bridge.run.interrupts import Interrupts
 from io_bridge.run.plant import PlantError, PlantFMU, parameter_names
 from io_bridge.run.rig import make_rig
 
@@ -62,7 +65,10 @@ def prepare(config_path: str | Path, overrides=()):
 def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, controller=None) -> RunResult:
     """One run.  ``controller``: the controller side (default :class:`ControllerProcess`, the
     configured controller in its own process).  ``out`` receives the report (metrics read back
-    from the log, timing, log path); ``out=None``: no report, the log is not read back."""
+    from the log, timing, log path); ``out=None``: no report, the log is not read back.
+
+    From the moment the log exists until the report is out, SIGINT and SIGTERM only set a flag
+    (``Interrupts``): the bridge ends the run as an abort, and the log is finalised."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
     try:  # the controller's own parameter checks, before its process starts
@@ -71,48 +77,72 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
         plant.close()
         raise ConfigError([("controller.parameters", str(exc))]) from None
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}")
-    log_path = log.path
-    run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log_path.stem)
+    try:
+        log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}", int(round(config.run.duration / config.run.period)))
+    except RunSetupError:
+        plant.close()
+        raise
+    run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log.path.stem)
     controller = controller or ControllerProcess()
     result = None
-    try:
-        log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
-                                      "overrides": json.dumps(list(overrides))})
-        log.write_metadata("versions", versions())
-        log.write_metadata("io", {"json": json.dumps(rig.io.describe(), default=str)})
-        session = controller.start(config, rig, run_id)
-        log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
-        progress = None if quiet else _progress(config.run.period)
-        bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
-                        progress=progress)
-        result = bridge.run()
-        if progress:
-            print(file=sys.stderr)
-    except KeyboardInterrupt:
-        result = RunResult("aborted", "interrupted (Ctrl-C)", 0, 0.0, 0.0)
-    finally:
-        controller.stop()
-        plant.close()
-        if result is None:  # the bridge itself failed: the exception goes on after the log is closed
-            log.close("failed", reason="bridge error")
-        else:
-            log.close(result.status, reason=result.reason, **result.counters)
-    result.log = log_path
-    if out is not None:
-        _report(result, log_path, config, out)
+    with Interrupts() as interrupts:
+        try:
+            log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
+                                          "overrides": json.dumps(list(overrides))})
+            log.write_metadata("versions", versions())
+            log.write_metadata("io", {"json": json.dumps(rig.io.describe(), default=str)})
+            session = controller.start(config, rig, run_id)
+            log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
+            progress = None if quiet else _progress(config.run.period)
+            bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
+                            progress=progress, interrupts=interrupts)
+            result = bridge.run()
+            if progress:
+                print(file=sys.stderr)
+        except LogWriteError as exc:  # the metadata, before the bridge ran
+            result = RunResult("aborted", f"the log could not be written ({exc})", 0, 0.0, 0.0)
+        finally:
+            controller.stop()
+            plant.close()
+            if result is None:  # the bridge itself failed: the exception goes on after the log is closed
+                log.close("failed", reason="bridge error")
+            else:
+                log.close(result.status, reason=result.reason, **result.counters)
+        result.log = log.path
+        if out is not None:
+            _report(result, log, config, out)
     return result
 
 
-def _new_log(log_dir: Path, stem: str) -> RunLogWriter:
+#: every tick logs at least its /sensors, /truth and /timing records, which take well over
+#: this many bytes even compressed (measured: about 940 per tick for the Stewart platform)
+LOG_BYTES_PER_TICK_AT_LEAST = 100
+
+
+def _new_log(log_dir: Path, stem: str, ticks: int = 0) -> RunLogWriter:
     """A new log STEM.mcap, or STEM-2.mcap, ... if that exists (two runs started in the same
-    second never write into one file)."""
+    second never write into one file), in ``log_dir`` (created); RunSetupError naming
+    ``run.log_dir`` when the folder cannot hold it, or cannot hold ``ticks`` ticks at all."""
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise RunSetupError(f"run.log_dir {log_dir}: is a file, not a folder") from None
+    except OSError as exc:
+        raise RunSetupError(f"run.log_dir {log_dir}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(log_dir, os.W_OK | os.X_OK):
+        raise RunSetupError(f"run.log_dir {log_dir}: not writable")
+    free = shutil.disk_usage(log_dir).free
+    if ticks * LOG_BYTES_PER_TICK_AT_LEAST > free:
+        raise RunSetupError(f"run.duration: {ticks} ticks need at least {ticks * LOG_BYTES_PER_TICK_AT_LEAST / 1e9:.3g} GB "
+                            f"of log, and {log_dir} has {free / 1e9:.3g} GB free")
     for n in range(1, 1000):
         try:
             return RunLogWriter(log_dir / (f"{stem}.mcap" if n == 1 else f"{stem}-{n}.mcap"))
         except FileExistsError:
             continue
-    raise RunSetupError(f"{log_dir}: 999 logs named {stem}*.mcap exist")
+        except OSError as exc:
+            raise RunSetupError(f"run.log_dir {log_dir}: cannot create a log there ({exc.strerror})") from None
+    raise RunSetupError(f"run.log_dir {log_dir}: 999 logs named {stem}*.mcap exist")
 
 
 def _progress(period: float):
@@ -131,7 +161,7 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
     for name, label in (("jitter", "tick jitter"), ("latency", "sensor-to-command latency"),
                         ("step", "FMU step"), ("compute", "controller compute")):
         if result.ticks > 0 and name in result.timing and (name != "jitter" or mode == "realtime"):
-            p = percentiles(result.timing[name])
+            p = result.timing[name].percentiles()
             lines.append(f"{label}: p50 {p['p50'] * 1e6:.0f} us, p99 {p['p99'] * 1e6:.0f} us, max {p['max'] * 1e6:.0f} us")
     c = result.counters
     if c:
@@ -140,12 +170,14 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
     return lines
 
 
-def _report(result: RunResult, log_path: Path, config, out) -> None:
+def _report(result: RunResult, log: RunLogWriter, config, out) -> None:
     out(f"run {result.status}: {result.reason}")
+    if log.error is not None:
+        out(f"the log is cut short ({log.error}): it reads up to its last complete record")
     try:
-        out(format_table(log_path.stem, metrics_from_log(log_path)))
-    except ValueError as exc:
+        out(format_table(log.path.stem, metrics_from_log(log.path)))
+    except HilError as exc:
         out(f"no metrics: {exc}")
     for line in timing_summary(result, config.run.mode, config.run.period):
         out(line)
-    out(f"log: {log_path}")
+    out(f"log: {log.path}")

@@ -33,6 +33,23 @@ def applied_inputs(config: dict, volts) -> np.ndarray:
     return np.array([chain.actuate(v) for v in volts])
 
 
+class ReferenceBlocks:
+    """The reference at every tick, computed ``block`` ticks at a time by ``compute(times)``
+    (a tuple of arrays, one row per time [s]): memory independent of the run's length."""
+
+    def __init__(self, compute, period: float, block: int = 1000):
+        self.compute, self.period, self.block = compute, period, block
+        self._first, self._rows = -1, ()
+
+    def row(self, seq: int) -> tuple:
+        """The reference at tick ``seq``: one row of each array."""
+        first = seq - seq % self.block
+        if first != self._first:
+            self._rows = self.compute((first + np.arange(self.block)) * self.period)
+            self._first = first
+        return tuple(a[seq - first] for a in self._rows)
+
+
 class _Rig:
     """What both rigs share: the plant's row of the plant table (``plant``: kind, FMU input,
     channels), commands out through the I/O chain, and the watchdog's safe output, 0 V on
@@ -44,7 +61,6 @@ class _Rig:
         self.params = self.plant.params.of_plant(config.plant.parameters)
         self.io = make_io(self.plant.kind, config.io_settings(), params=self.params, seed=config.io.seed,
                           dt=run.period)
-        self.times = np.arange(int(round(run.duration / run.period)) + 1) * run.period  # s, one per tick
 
     def actuate(self, volts: np.ndarray) -> np.ndarray:
         """Command volts -> FMU input (filter, saturation, DAC; the arm's amplifier gain)."""
@@ -61,8 +77,8 @@ class StewartRig(_Rig):
     def __init__(self, config):
         super().__init__(config)
         trajectory = TRAJECTORIES[config.reference.trajectory]
-        self.ref_pose, self.ref_pose_rate, self.ref_pose_accel = trajectory.pose(self.times)
-        self.ref_leg, self.ref_leg_rate, self.ref_leg_accel = trajectory.legs(self.times, self.params)
+        self.reference = ReferenceBlocks(lambda t: (*trajectory.pose(t), *trajectory.legs(t, self.params)),
+                                         config.run.period)
         self._in_stop = np.zeros(6, dtype=bool)
         self.base = base_joints(self.params)
 
@@ -72,10 +88,8 @@ class StewartRig(_Rig):
 
     def sensors(self, seq: int, time: float, outputs: dict) -> StewartSensors:
         values, raw = self.io.sense(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
-        return to_sensors(StewartMeasurement(
-            seq, time, values["leg_length"], values["leg_velocity"], values["p1"], values["p2"],
-            self.ref_pose[seq], self.ref_pose_rate[seq], self.ref_pose_accel[seq], self.ref_leg[seq],
-            self.ref_leg_rate[seq], self.ref_leg_accel[seq], raw))
+        return to_sensors(StewartMeasurement(seq, time, values["leg_length"], values["leg_velocity"], values["p1"],
+                                             values["p2"], *self.reference.row(seq), raw))
 
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.StewartTruth:
         o = {name: value.tolist() for name, value in outputs.items()}  # lists copy fast into protobuf
@@ -101,15 +115,14 @@ class StewartRig(_Rig):
 class ArmRig(_Rig):
     def __init__(self, config):
         super().__init__(config)
-        self.ref_theta, self.ref_omega, self.ref_alpha = arm_reference(config.reference, self.times)
+        self.reference = ReferenceBlocks(lambda t: arm_reference(config.reference, t), config.run.period)
 
     def start(self, outputs: dict) -> None:
         self.io.reset(outputs["theta"], outputs["omega"])
 
     def sensors(self, seq: int, time: float, outputs: dict) -> ArmSensors:
         values, raw = self.io.sense(outputs["theta"], outputs["omega"])
-        return to_sensors(ArmMeasurement(seq, time, values["theta"], values["theta_dot"], self.ref_theta[seq],
-                                         self.ref_omega[seq], self.ref_alpha[seq], raw))
+        return to_sensors(ArmMeasurement(seq, time, values["theta"], values["theta_dot"], *self.reference.row(seq), raw))
 
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.ArmTruth:
         return log_pb2.ArmTruth(seq=seq, time=time, theta=outputs["theta"].tolist(),

@@ -209,7 +209,7 @@ def test_design_overlay_runs_arm_robust_with_the_designed_gain(tmp_path, identif
     assert main(["run", str(CONFIGS / "arm_polytopic_quintic.toml"), "--overlay", str(overlay), "--duration", "3",
                  "--log-dir", str(tmp_path), "--quiet"]) == 0
     (log,) = tmp_path.glob("*.mcap")
-    config = read_run(log, topics=("/sensors",)).config
+    config = read_run(log, max_rows=0).config
     np.testing.assert_allclose(config["controller"]["parameters"]["K"], doc["controller"]["parameters"]["K"])
 
 
@@ -272,7 +272,7 @@ def test_robust_stability_with_plant_masses_at_the_polytope_extremes(tmp_path):
                                                      f"plant.parameters.m2={masses[1]}"]))
     logs = _hil_runs(jobs, tmp_path)
     for label, log in logs.items():
-        run = read_run(log, topics=("/truth", "/sensors"))
+        run = read_run(log)
         error = np.abs(run.reference["theta"] - run.truth["theta"]).max(axis=1)
         first, last = error[: len(error) // 6].max(), error[-len(error) // 6:].max()
         print(f"{label}: max error first second {first:.4f} rad, last second {last:.4f} rad")

@@ -18,6 +18,7 @@ from plant_fmu.stewart.kinematics import jacobian, jacobian_dot
 from controller_service.trajectories import TRAJECTORY_1
 from io_bridge.analysis.compare import compare
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_of
+from io_bridge.log.reader import read_run_log
 
 SPEC8_CT = ((0.59, 1.63), (0.074, 0.200), (0.68, 2.24))  # SPEC 8, CT Trajectory 1: mm, deg, mm
 
@@ -35,7 +36,8 @@ def joint_rmse(run, t0: float, t1: float) -> float:
 
 
 def events(run, kind: str) -> list:
-    return [e for e in run.log.topics.get("/events", []) if e.kind == kind]
+    """The run's /events records of ``kind``, read from its log."""
+    return [e for e in read_run_log(run.path, topics=["/events"]).topics["/events"] if e.kind == kind]
 
 
 # ---------------------------------------------------------------- the runs, once per module
@@ -82,7 +84,7 @@ def test_ct_trajectory1_ideal_stands_beside_the_seed(ct_ideal):
     # SPEC 8: CT valve voltages -4.92 .. 2.69 V
     assert m["valve_min_v"] == pytest.approx(-4.92, abs=0.3) and m["valve_max_v"] == pytest.approx(2.69, abs=0.3)
     assert not events(run, "fk_failure")
-    assert run.log.status == "completed"
+    assert run.info.status == "completed"
 
 
 def test_ct_beats_pi_by_a_wide_margin_in_every_row(ct_ideal, pi_traj1_ideal):
@@ -132,7 +134,7 @@ def test_microlabbox_degrades_ct_gracefully(ct_microlabbox, ct_ideal):
     assert not run.truth["end_stop"][run.time >= 2.0].any()
     assert not events(run, "fk_failure")
     # valve volts: the controller's commands inside +-10 V, finite, and no sustained saturation
-    command = run.log.arrays("/command", "valve_voltage")[: len(run.time)]
+    command = read_run_log(run.path, topics=["/command"]).arrays("/command", "valve_voltage")[: len(run.time)]
     assert np.all(np.isfinite(command)) and np.abs(command).max() <= 10.0
     after = command[run.time >= 2.0]
     saturated = (np.abs(after) >= 9.99).any(axis=1).mean()
@@ -140,7 +142,7 @@ def test_microlabbox_degrades_ct_gracefully(ct_microlabbox, ct_ideal):
     assert saturated < 0.01
     applied = run.truth["valve_voltage"]
     assert np.abs(applied).max() <= 10.0
-    assert int(run.log.metadata["run_status"]["clamped_commands"]) == 0
+    assert int(run.info.metadata["run_status"]["clamped_commands"]) == 0
 
 
 # ---------------------------------------------------------------- inverse dynamics (seed 7.3.4)
@@ -186,7 +188,7 @@ def test_unknown_100_kg_payload_stays_stable(tmp_path):
     (t_rmse, t_ema), (r_rmse, r_ema), (j_rmse, j_ema) = table_rows(m)
     print(f"payload 100 kg, Trajectory 1, 1..10 s: transl. {t_rmse:.2f} / {t_ema:.2f} mm, rot. {r_rmse:.3f} / "
           f"{r_ema:.3f} deg, joints {j_rmse:.2f} / {j_ema:.2f} mm, valve {m['valve_min_v']:.2f} .. {m['valve_max_v']:.2f} V")
-    assert run.log.status == "completed" and not events(run, "fk_failure")
+    assert run.info.status == "completed" and not events(run, "fk_failure")
     assert np.all(np.isfinite(run.truth["leg_length"]))
     assert not run.truth["end_stop"][run.time >= 1.0].any()
     assert j_rmse < 3.0 and j_ema < 10.0  # bounded, within a few times the nominal
@@ -259,10 +261,10 @@ def test_fk_failure_in_a_run_is_logged_and_the_run_goes_on(tmp_path):
     stdout, run, _ = hil_run("stewart_ct_traj1_ideal", tmp_path, 'controller.name="ct_faults:CorruptsOneLeg"',
                           "controller.parameters.leg_margin=10.0", duration=2.5)
     print(stdout)
-    assert run.log.status == "completed"
+    assert run.info.status == "completed"
     bad = sorted(set(UNREACHABLE_TICKS) | set(NAN_TICKS))
     assert [e.seq for e in events(run, "fk_failure")] == bad
-    commands = run.log.topics["/command"]
+    commands = read_run_log(run.path, topics=["/command"]).topics["/command"]
     flagged = [c.seq for c in commands if c.flags & FLAG_FK_FAILED]
     assert flagged == bad
     volts = np.array([c.valve_voltage for c in commands])

@@ -1,6 +1,7 @@
 """Run log: write, read back, truncated and killed files, Foxglove helpers, determinism."""
 
 import io
+import json
 import math
 import os
 import signal
@@ -61,7 +62,6 @@ def _write_log(path, chunk_size=16 * 1024, n=N_TICKS, status="completed", wall="
     written = {}
     w = RunLogWriter(path, chunk_size=chunk_size)
     w.write_metadata("config", {"plant": "stewart", "wall_start": wall})
-    w.write_attachment("run.toml", CONFIG, "application/toml")
     for k in range(n):
         tns = k * 1_000_000
         for topic, msg in _tick_messages(k):
@@ -90,8 +90,6 @@ def test_write_and_read_back(tmp_path):
     assert log.metadata["run_status"] == {"status": "completed", "ticks": str(N_TICKS)}
     assert log.metadata["config"] == {"plant": "stewart", "wall_start": "x"}
     assert log.metadata["software"] == {"version": "0.1.0"}
-    assert log.attachment("run.toml").data == CONFIG
-    assert log.attachment("run.toml").media_type == "application/toml"
     assert set(log.topics) == set(written)
     assert log.schemas["/tf"] == "foxglove.FrameTransform"
     assert log.schemas["/scene"] == "foxglove.SceneUpdate"
@@ -297,22 +295,77 @@ def test_scene_update_legs():
         legs_scene_update(base[:5], top, forces, 0, force_scale=1.0)
 
 
-def test_writer_context_and_errors(tmp_path):
-    p = tmp_path / "ctx.mcap"
-    with pytest.raises(RuntimeError):
-        with RunLogWriter(p) as w:
-            w.write("hil/command", wire.command("stewart", 0, [0] * 6), 0)
-            raise RuntimeError("plant exploded")
-    log = read_run_log(p)
-    assert log.complete and log.status == "failed" and "plant exploded" in log.metadata["run_status"]["reason"]
+def test_writer_errors(tmp_path):
+    w = RunLogWriter(tmp_path / "t.mcap")
+    w.write("hil/command", wire.command("stewart", 0, [0] * 6), 0)
+    with pytest.raises(ValueError):  # one type per topic
+        w.write("hil/command", wire.command("arm", 0, [0, 0]), 1)
+    w.close("aborted", reason="plant exploded")
     with pytest.raises(ValueError):
         w.write("hil/command", wire.command("stewart", 1, [0] * 6), 1)
-    w.close("completed")  # second close does nothing
-    assert read_run_log(p).status == "failed"
-    with RunLogWriter(tmp_path / "t.mcap") as w:
-        w.write("hil/command", wire.command("stewart", 0, [0] * 6), 0)
-        with pytest.raises(ValueError):  # one type per topic
-            w.write("hil/command", wire.command("arm", 0, [0, 0]), 1)
+    w.close("completed")  # a second close does nothing
+    log = read_run_log(tmp_path / "t.mcap")
+    assert log.complete and log.status == "aborted" and log.metadata["run_status"]["reason"] == "plant exploded"
+
+
+FULL = textwrap.dedent("""
+    import json, resource, sys
+    from controller_service.protocol import messages as wire
+    from io_bridge.log.writer import LogWriteError, RunLogWriter
+    resource.setrlimit(resource.RLIMIT_FSIZE, (30_000, 30_000))  # the file cannot grow past 30 kB
+    w = RunLogWriter(sys.argv[1], chunk_size=4 * 1024)
+    w.write_metadata("config", {"plant": "stewart"})
+    errors = []
+    for k in range(2000):
+        try:
+            w.write("hil/command", wire.command("stewart", k, [0.1 * k] * 6), k * 1_000_000)
+        except LogWriteError as exc:
+            errors.append((k, str(exc)))
+    w.close("completed")  # never raises
+    print(json.dumps({"errors": len(errors), "first": errors[0][0], "message": errors[0][1],
+                      "all_the_same": all(e == errors[0][1] for _, e in errors), "status": w.status}))
+""")
+
+
+def test_a_file_that_cannot_grow_breaks_the_writer_once_and_stays_readable(tmp_path):
+    """A full disk, here as a file-size limit: the first refused write raises LogWriteError,
+    every later one the same error without touching the file, close() does not raise, and the
+    file reads back to its last complete record."""
+    path = tmp_path / "full.mcap"
+    done = subprocess.run([sys.executable, "-c", FULL, str(path)], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    print(out)
+    assert out["errors"] == 2000 - out["first"] and "File too large" in out["message"] and out["all_the_same"]
+    assert out["status"] == "completed" and path.stat().st_size <= 30_000
+    log = read_run_log(path)
+    assert not log.complete and not log.has_footer
+    seqs = [c.seq for c in log.topics["hil/command"]]
+    assert seqs == list(range(len(seqs))) and 0 < len(seqs) <= out["first"] + 1  # a prefix, up to the refused write
+
+
+def test_a_message_that_does_not_decode_is_counted_not_raised(tmp_path):
+    """A valid MCAP file (CRCs, footer) with a /timing record whose bytes are not a
+    TickTiming: the reader counts it, keeps the rest, and calls the log incomplete."""
+    from mcap.writer import Writer
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("hil.v1.TickTiming", "protobuf",
+                                   build_file_descriptor_set(log_pb2.TickTiming).SerializeToString())
+        channel = w.register_channel("/timing", "protobuf", schema)
+        good = log_pb2.TickTiming(seq=1, latency=1e-4).SerializeToString()
+        for k, data in enumerate([good, b"\x0a\xff\xff\xff\xff garbage", good]):
+            w.add_message(channel, log_time=k, data=data, publish_time=k)
+        w.add_metadata("run_status", {"status": "completed"})
+        w.finish()
+    log = read_run_log(path)
+    assert log.has_footer and log.error is None and log.undecodable == {"/timing": 1}
+    assert not log.complete and "1 /timing message(s) do not decode" in log.problem
+    assert len(log.topics["/timing"]) == 2
 
 
 def test_an_existing_log_is_never_overwritten(tmp_path):

@@ -3,13 +3,14 @@ io_bridge/log.proto, recorded at commit fcd6d10: 50 ticks each) read with today'
 
 
 import numpy as np
+import batch_metrics
 import pytest
 from testkit import DATA
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from io_bridge.analysis.metrics import arm_metrics, metrics_from_log, stewart_metrics
+from io_bridge.analysis.metrics import metrics_from_log
 from io_bridge.log.rundata import read_run
 
 
@@ -39,16 +40,16 @@ def _get(message, dotted):
 @pytest.mark.parametrize("name", ["v1-stewart_pi_traj1_microlabbox.mcap", "v1-arm_pd_step.mcap"])
 def test_a_log_of_the_first_layout_reads_completely(name):
     run = read_run(DATA / name)
-    assert run.log.complete and len(run.time) == 50
+    assert run.info.complete and run.ticks == len(run.time) == 50
     assert _schema_files(DATA / name, "/sensors") == ["io_bridge/wire.proto"]  # the old descriptor name
     truth = "/truth"
     if run.kind == "stewart":
         ref = _decoded_by_mcap(DATA / name, "/sensors", ["time", "reference.pose", "reference.leg"])
         true = _decoded_by_mcap(DATA / name, truth, ["pose", "leg_length", "valve_voltage"])
-        expected = stewart_metrics(ref["time"], true["pose"], ref["reference.pose"], true["leg_length"],
-                                   ref["reference.leg"], 0.05, command=true["valve_voltage"])
+        expected = batch_metrics.stewart(ref["time"], true["pose"], ref["reference.pose"], true["leg_length"],
+                                         ref["reference.leg"], 0.05, true["valve_voltage"])
     else:
         ref = _decoded_by_mcap(DATA / name, "/sensors", ["time", "reference.theta"])
         true = _decoded_by_mcap(DATA / name, truth, ["theta", "torque"])
-        expected = arm_metrics(ref["time"], true["theta"], ref["reference.theta"], 0.05, torque=true["torque"])
-    assert metrics_from_log(DATA / name) == expected
+        expected = batch_metrics.arm(ref["time"], true["theta"], ref["reference.theta"], 0.05, true["torque"])
+    assert batch_metrics.agree(metrics_from_log(DATA / name), expected)

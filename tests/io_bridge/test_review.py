@@ -182,7 +182,7 @@ def test_report_of_a_stewart_and_an_arm_run(logs, tmp_path):
         # the run's config, as TOML that reads back to the logged config
         section = md.split(f"## {log.stem}")[1]
         toml_text = re.search(r"```toml\n(.*?)\n```", section, re.S).group(1)
-        assert tomllib.loads(toml_text) == read_run(log, topics=()).config
+        assert tomllib.loads(toml_text) == read_run(log, max_rows=0).config
     assert "## All runs" in md and "INCOMPLETE" not in md
 
 
@@ -197,7 +197,7 @@ def test_mcap_opens_in_rerun_own_loader(logs, tmp_path, rerun_cli):
                               text=True, timeout=120)
         assert done.returncode == 0, done.stdout + done.stderr
         rrd = Rrd(out)
-        data = read_run(log, topics=("/truth", "/sensors"))
+        data = read_run(log)
         schema = "StewartTruth" if kind == "stewart" else "ArmTruth"
         truth = [row[0] for row in rrd.column("/truth", f"hil.v1.{schema}:message")]
         assert len(truth) == 2000 and isinstance(truth[0], dict)  # decoded, not opaque bytes
@@ -226,7 +226,7 @@ def test_truncated_log_reviews_and_reports_marked_incomplete(logs, tmp_path):
         cut = tmp_path / f"cut{int(fraction * 100)}.mcap"
         cut.write_bytes(data[:int(len(data) * fraction)])
         run_data = read_run(cut)
-        assert not run_data.log.complete
+        assert not run_data.info.complete
         n = ticks[fraction] = len(run_data.time)
 
         rrd = review(cut, tmp_path / f"{cut.stem}.rrd")
@@ -243,7 +243,7 @@ def test_truncated_log_reviews_and_reports_marked_incomplete(logs, tmp_path):
         md = (out / "report.md").read_text()
         assert "**INCOMPLETE LOG: it ends at" in md
         saved = json.loads((out / "metrics.json").read_text())
-        label = f"{cut.stem} (INCOMPLETE)"
+        label = cut.stem
         if n:
             expected = metrics_from_log(cut)
             assert saved[label] == expected and format_stewart_row(label, expected) in md

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
-from io_bridge.log.rundata import read_run
+from io_bridge.log.reader import read_run_log
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import CONTROLLERS
 from io_bridge.run.controller import ControllerProcess
@@ -81,19 +81,19 @@ def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
                "--set", "run.stall_timeout=0.4")
     print(done.stdout)
     assert done.returncode == 1
-    data = read_run(log_path(done.stdout))
-    assert data.log.complete and data.log.status == "aborted"
-    abort = [e for e in data.log.topics["/events"] if e.kind == "abort"]
+    log = read_run_log(log_path(done.stdout))
+    assert log.complete and log.status == "aborted"
+    abort = [e for e in log.topics["/events"] if e.kind == "abort"]
     assert abort and "watchdog" in abort[0].detail
     fault_tick = int(FAULT_TIME / 1e-3)
     if fault == "SendsOnlyBadValues":  # 0.3 s of simulated time after the last valid command (tick 499)
         assert abs(abort[0].seq - (fault_tick + 300)) <= 1
-        assert int(data.log.metadata["run_status"]["rejected_commands"]) == abort[0].seq - fault_tick + 1
+        assert int(log.metadata["run_status"]["rejected_commands"]) == abort[0].seq - fault_tick + 1
     else:
         assert abort[0].seq == fault_tick  # the tick whose answer never came
         assert ("exited" in abort[0].detail) == (fault == "DiesMidRun")
     # after the abort the valves are at 0 V (closed centre) and the platform holds
-    hold = [t for t in data.log.topics["/truth"] if t.seq >= abort[0].seq]
+    hold = [t for t in log.topics["/truth"] if t.seq >= abort[0].seq]
     assert len(hold) >= 100
     assert all(list(t.valve_voltage) == [0.0] * 6 for t in hold)
     legs = np.array([t.leg_length for t in hold])
@@ -107,9 +107,9 @@ def test_controller_dying_before_hello_aborts_the_run_with_a_complete_log(tmp_pa
     assert done.returncode == 1
     assert "the controller process exited before saying hello" in done.stdout
     assert "nan" not in done.stdout  # no timing lines without ticks
-    data = read_run(log_path(done.stdout))
-    assert data.log.complete and data.log.status == "aborted"
-    assert "/sensors" not in data.log.topics  # no tick ran
+    log = read_run_log(log_path(done.stdout))
+    assert log.complete and log.status == "aborted"
+    assert "/sensors" not in log.topics  # no tick ran
 
 
 def test_malformed_command_values_are_rejected_or_clamped_and_counted(tmp_path):
@@ -117,15 +117,15 @@ def test_malformed_command_values_are_rejected_or_clamped_and_counted(tmp_path):
                "--quiet", "--set", 'controller.name="fault_controllers:SendsBadValues"')
     print(done.stdout)
     assert done.returncode == 0, done.stderr
-    data = read_run(log_path(done.stdout))
-    status = data.log.metadata["run_status"]
+    log = read_run_log(log_path(done.stdout))
+    status = log.metadata["run_status"]
     bad_ticks = [k for k in range(2000) if k % 50 == 49]
     kinds = [(k // 50) % 4 for k in bad_ticks]  # NaN, inf, 1e9 V, wrong size
     assert int(status["rejected_commands"]) == sum(1 for c in kinds if c in (0, 1, 3))
     assert int(status["clamped_commands"]) == sum(1 for c in kinds if c == 2)
-    applied = np.array([t.valve_voltage for t in data.log.topics["/truth"]])
+    applied = np.array([t.valve_voltage for t in log.topics["/truth"]])
     assert np.all(np.isfinite(applied)) and np.abs(applied).max() <= 10.0
-    assert len(data.time) == 2000  # the bridge ran on
+    assert len(log.topics["/sensors"]) == 2000  # the bridge ran on
 
 
 def test_payloads_of_wrong_schema_are_rejected_and_counted(tmp_path):
@@ -164,18 +164,18 @@ def test_realtime_run_holds_its_ticks(tmp_path):
                  ["run.mode=\"realtime\"", "run.duration=5.0", f"run.log_dir={json.dumps(str(tmp_path))}"], quiet=True)
     jitter, latency = result.timing["jitter"], result.timing["latency"]
     late = result.counters["late_commands"] / result.ticks
-    print(f"realtime 5 s: jitter p50 {np.nanpercentile(jitter, 50) * 1e6:.0f} us, p99 "
-          f"{np.nanpercentile(jitter, 99) * 1e6:.0f} us, max {np.nanmax(jitter) * 1e6:.0f} us; latency p50 "
-          f"{np.nanpercentile(latency, 50) * 1e6:.0f} us, p99 {np.nanpercentile(latency, 99) * 1e6:.0f} us, "
-          f"max {np.nanmax(latency) * 1e6:.0f} us; late {late:.2%}")
+    print(f"realtime 5 s: jitter p50 {jitter.percentile(50) * 1e6:.0f} us, p99 "
+          f"{jitter.percentile(99) * 1e6:.0f} us, max {jitter.max * 1e6:.0f} us; latency p50 "
+          f"{latency.percentile(50) * 1e6:.0f} us, p99 {latency.percentile(99) * 1e6:.0f} us, "
+          f"max {latency.max * 1e6:.0f} us; late {late:.2%}")
     assert result.ok
     # generous bounds for a shared 2-core machine (unloaded it measures 12-18 % late, see the
     # README; under a second job's load up to 45 %): most ticks on time, the clock on schedule
     assert late < 0.5
-    assert np.nanpercentile(jitter, 50) < 0.5e-3
-    assert np.nanpercentile(latency, 50) < 1e-3
+    assert jitter.percentile(50) < 0.5e-3
+    assert latency.percentile(50) < 1e-3
     # the log marks exactly the ticks counted late, and times the loop from tick 0
-    timing = read_run(result.log).log.topics["/timing"]
+    timing = read_run_log(result.log).topics["/timing"]
     assert sum(t.late for t in timing) == result.counters["late_commands"]
     assert 0.0 <= timing[0].wall_time < timing[-1].wall_time <= result.wall_time
     assert abs(result.wall_time - result.ticks * 1e-3) < 1.0  # on schedule, startup not counted
@@ -195,10 +195,10 @@ def test_ctrl_c_finalises_the_log(tmp_path):
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 1, stderr
-    data = read_run(log_path(stdout))
-    assert data.log.complete and data.log.status == "aborted"
-    assert "Ctrl-C" in data.log.metadata["run_status"]["reason"]
-    assert 0 < len(data.time) < 20000
+    log = read_run_log(log_path(stdout))
+    assert log.complete and log.status == "aborted"
+    assert "Ctrl-C" in log.metadata["run_status"]["reason"]
+    assert 0 < len(log.topics["/sensors"]) < 20000
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))

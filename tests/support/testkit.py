@@ -14,7 +14,7 @@ import numpy as np
 from google.protobuf.descriptor import FieldDescriptor
 
 from hil_configs import DIRECTORY as CONFIGS  # noqa: F401  (re-exported: the bundled configs)
-from io_bridge.log.rundata import read_run
+from io_bridge.analysis.metrics import run_with_metrics
 
 SUPPORT = Path(__file__).resolve().parent
 TESTS = SUPPORT.parent
@@ -35,7 +35,7 @@ def log_path(stdout: str) -> Path:
 
 
 def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
-    """``hil run`` of a bundled config; (stdout, RunData of its log, log path)."""
+    """``hil run`` of a bundled config; (stdout, RunData of its log with its metrics, log path)."""
     args = ["run", str(CONFIGS / f"{config}.toml"), "--log-dir", str(log_dir), "--quiet"]
     if duration is not None:
         args += ["--duration", str(duration)]
@@ -44,7 +44,7 @@ def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = Non
     done = hil(*args)
     assert done.returncode == 0, done.stdout + done.stderr
     path = log_path(done.stdout)
-    return done.stdout, read_run(path), path
+    return done.stdout, run_with_metrics(path, max_rows=None), path
 
 
 def filled(msg, seed: int = 1):

@@ -1,0 +1,67 @@
+"""Every way a run ends leaves a valid log (SPEC 6): SIGINT, SIGTERM and SIGKILL sent to a real
+``hil run`` at chosen points -- starting up, inside the log writer between the start and the
+end of a record, at a chunk's close, in the FMU step, waiting for the controller, in the log's
+close and fsync, while the controller shuts down and while the metrics are read back.
+
+Each signal is sent by a profile hook at the N-th call of a function (tests/support/
+interrupt_run.py), so every case lands at the same place every time.  SIGINT and SIGTERM
+must leave a finalised log (footer and run_status) whose every message decodes, and exit
+codes 0 (the run had completed) or 1 (aborted) without a traceback; SIGKILL a log readable
+to its last complete chunk."""
+
+import subprocess
+import sys
+from collections import Counter
+
+import pytest
+from testkit import ENV, ROOT, SUPPORT
+
+from io_bridge.log.reader import read_run_log
+
+CASES = [  # (function, its N-th call, signals)
+    ("io_bridge.run.bridge.Bridge.wait_for_controller", 1, ("INT", "TERM", "KILL")),
+    ("mcap.data_stream.RecordBuilder.finish_record", 1200, ("INT", "TERM", "KILL")),
+    ("mcap.writer.Writer.__finalize_chunk", 5, ("INT", "KILL")),
+    ("io_bridge.run.plant.PlantFMU.step", 300, ("INT", "TERM")),
+    ("io_bridge.run.bridge.Bridge._await_answer", 250, ("INT",)),
+    ("mcap.writer.Writer.finish", 1, ("INT", "TERM", "KILL")),
+    ("os.fsync", 1, ("INT", "KILL")),
+    ("io_bridge.run.controller.ControllerProcess.stop", 1, ("INT", "TERM")),
+    ("io_bridge.run.launch._report", 1, ("INT",)),
+]
+OUTCOMES: Counter = Counter()
+
+
+def interrupted_run(function: str, call: int, signal: str, folder):
+    """(exit code, stderr) of the run; its output goes to files, not pipes, so that a
+    controller outliving a killed ``hil run`` cannot hold the test up."""
+    cmd = [sys.executable, str(SUPPORT / "interrupt_run.py"), function, str(call), signal,
+           "run", "stewart_pi_traj1_ideal", "--duration", "0.5", "--log-dir", str(folder), "--quiet"]
+    with open(folder / "stdout", "w") as out, open(folder / "stderr", "w") as err:
+        code = subprocess.run(cmd, stdout=out, stderr=err, timeout=120, env=ENV, cwd=ROOT).returncode
+    return code, (folder / "stderr").read_text()
+
+
+@pytest.mark.parametrize("function,call,signal", [(f, n, s) for f, n, signals in CASES for s in signals],
+                         ids=lambda v: str(v).rsplit(".", 1)[-1])
+def test_a_signal_at_any_point_leaves_a_valid_log(function, call, signal, tmp_path):
+    code, stderr = interrupted_run(function, call, signal, tmp_path)
+    (path,) = tmp_path.glob("*.mcap")
+    log = read_run_log(path)  # every message decoded, or a reason in log.error
+    assert "Traceback" not in stderr, stderr
+    if signal == "KILL":
+        assert code == -9
+        assert log.error is None or log.truncated, log.error  # readable to its last complete chunk
+        OUTCOMES["killed: finalised" if log.complete else "killed: readable to its last chunk"] += 1
+    else:
+        assert log.complete and log.error is None, log.error
+        assert (log.status, code) in {("completed", 0), ("aborted", 1)}, (log.status, code)
+        OUTCOMES[f"{signal}: {log.status}"] += 1
+    print(f"{signal} at call {call} of {function}: exit {code}, status {log.status}, "
+          f"{sum(len(m) for m in log.topics.values())} messages, complete {log.complete}")
+
+
+def test_print_the_outcomes():
+    """The counts of the cases above (run after them, in file order)."""
+    print(dict(OUTCOMES))
+    assert sum(OUTCOMES.values()) == sum(len(signals) for *_, signals in CASES)
