@@ -30,7 +30,7 @@ def measurement(msg) -> StewartMeasurement | ArmMeasurement:
     if isinstance(msg, wire_pb2.StewartSensors):
         return StewartMeasurement(msg.seq, msg.time, a(msg.leg_length), a(msg.leg_velocity), a(msg.p1), a(msg.p2),
                                   a(r.pose), a(r.pose_rate), a(r.pose_accel), a(r.leg), a(r.leg_rate),
-                                  a(r.leg_accel))
+                                  a(r.leg_accel), a(msg.raw_volts))
     return ArmMeasurement(msg.seq, msg.time, a(msg.theta), a(msg.omega), a(r.theta), a(r.omega), a(r.alpha))
 
 
@@ -61,7 +61,8 @@ class ControllerNode:
         try:
             msg = wire.decode(self._sensors_type, sample.payload.to_bytes())
             cmd = self.controller.step(measurement(msg))
-            out = wire.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
+            out = wire.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began,
+                               getattr(cmd, "estimates", None))
             self.publisher.put(out.SerializeToString())
         except Exception:
             self.failure.append(traceback.format_exc())

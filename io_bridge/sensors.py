@@ -465,6 +465,11 @@ class StewartIO:
             "raw_names": list(self.RAW_NAMES),
         }
 
+    def engineering_units(self, raw) -> np.ndarray:
+        """Raw ADC volts (18,) -> leg lengths [m], p1, p2 [Pa] (18,) by the nominal calibration
+        (the conversion the chain applies before its filters; sensor offsets stay in)."""
+        return (np.asarray(raw, dtype=float) - self._bias) * self._inv_gain
+
     # ---- the chain ----
     def _volts(self, eng: np.ndarray, noise: bool) -> np.ndarray:
         volts = eng * self._gain

@@ -33,7 +33,8 @@ class Rig:
 
 @dataclass
 class StewartMeasurement:
-    """One tick of the Stewart rig: filtered sensor values (SI) and the reference."""
+    """One tick of the Stewart rig: filtered sensor values (SI), the reference, and the raw
+    ADC volts (six positions, six p1, six p2; see io_bridge.sensors.StewartIO.RAW_NAMES)."""
 
     seq: int
     time: float  # s
@@ -47,6 +48,7 @@ class StewartMeasurement:
     ref_leg: np.ndarray  # q_d, m
     ref_leg_rate: np.ndarray
     ref_leg_accel: np.ndarray
+    raw_volts: np.ndarray | None = None  # the 18 ADC readings before the rig's filters, V (wire.proto)
 
 
 @dataclass
@@ -64,10 +66,13 @@ class ArmMeasurement:
 
 @dataclass
 class Command:
-    """Volts for the rig's DAC (valves or amplifier) and status flags."""
+    """Volts for the rig's DAC (valves or amplifier), status flags, and optionally what the
+    controller estimated this tick, for the run log: a dict of io_bridge/wire.proto's
+    StewartEstimates fields (e.g. ``{"leg_velocity": v, "payload_mass": 12.0}``)."""
 
     volts: np.ndarray
     flags: int = 0
+    estimates: dict[str, Any] | None = None
 
 
 def check_names(parameters: dict[str, Any], controller: str, known: tuple[str, ...]) -> None:
