@@ -93,6 +93,7 @@ class Bridge:
         self._answered = np.zeros(n, dtype=bool)
         self._late = np.zeros(n, dtype=bool)
         self._flags = np.zeros(n, dtype=np.uint32)  # controller flags of each tick's command
+        self._estimates: list = [None] * n  # the StewartEstimates each tick's command carried, if any
         self._published = np.full(n, np.nan)  # perf_counter time each tick's sensors went out
         self._tick = 0  # the tick being worked on
         self._pending = None  # arguments of _log_tick for the last stepped tick, not yet written
@@ -149,6 +150,7 @@ class Bridge:
             self._event(tick, "clamped_command", result.reason)
         self._answered[seq] = True
         self._flags[seq] = result.command.flags
+        self._estimates[seq] = wire.estimates_of(result.command)
         if result.command.flags & wire.FLAG_FK_FAILED:
             self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
         self.timing["latency"][seq] = received - self._published[seq]
@@ -304,9 +306,12 @@ class Bridge:
             log.write_legs(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE)
 
     def _command_msg(self, k, volts):
-        """The command as applied (after clamping); its timing goes to /timing, so that
-        lockstep runs log identical /command records."""
-        return wire.command(self.rig.kind, k, volts, int(self._flags[k]))
+        """The command as applied (after clamping), with the controller's estimates; its
+        timing goes to /timing, so that lockstep runs log identical /command records."""
+        msg = wire.command(self.rig.kind, k, volts, int(self._flags[k]))
+        if self._estimates[k] is not None:
+            msg.estimates.CopyFrom(self._estimates[k])
+        return msg
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""

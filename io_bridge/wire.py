@@ -36,6 +36,7 @@ assert wire_pb2.DESCRIPTOR.package == PROTOCOL_VERSION
 StewartReference = wire_pb2.StewartReference
 StewartSensors = wire_pb2.StewartSensors
 StewartCommand = wire_pb2.StewartCommand
+StewartEstimates = wire_pb2.StewartEstimates
 ArmReference = wire_pb2.ArmReference
 ArmSensors = wire_pb2.ArmSensors
 ArmCommand = wire_pb2.ArmCommand
@@ -167,9 +168,17 @@ def stewart_sensors(seq: int, time: float, leg_length: Sequence[float],
 
 
 def stewart_command(seq: int, valve_voltage: Sequence[float], flags: int = 0,
-                    compute_time: float = 0.0) -> StewartCommand:
-    return StewartCommand(seq=seq, valve_voltage=_floats(valve_voltage), flags=flags,
-                          compute_time=compute_time)
+                    compute_time: float = 0.0, estimates: dict[str, Any] | None = None) -> StewartCommand:
+    """Build a StewartCommand; ``estimates`` a dict of StewartEstimates fields (arrays or numbers)."""
+    cmd = StewartCommand(seq=seq, valve_voltage=_floats(valve_voltage), flags=flags, compute_time=compute_time)
+    if estimates:
+        cmd.estimates.CopyFrom(StewartEstimates(**{k: v if np.ndim(v) == 0 else _floats(v) for k, v in estimates.items()}))
+    return cmd
+
+
+def estimates_of(command: Message) -> StewartEstimates | None:
+    """The StewartEstimates a command carries, or None (none sent, or an arm command)."""
+    return command.estimates if "estimates" in command.DESCRIPTOR.fields_by_name and command.HasField("estimates") else None
 
 
 def arm_sensors(seq: int, time: float, theta: Sequence[float], omega: Sequence[float],
@@ -207,10 +216,15 @@ def command_type(kind: Kind) -> type:
     return _kind(kind)[1]
 
 
-def command(kind: Kind, seq: int, volts: Sequence[float], flags: int = 0, compute_time: float = 0.0):
-    """The command message of plant ``kind`` ("stewart": valve volts, "arm": amplifier volts)."""
-    build = stewart_command if kind == "stewart" else arm_command
-    return build(seq, volts, flags, compute_time)
+def command(kind: Kind, seq: int, volts: Sequence[float], flags: int = 0, compute_time: float = 0.0,
+            estimates: dict[str, Any] | None = None):
+    """The command message of plant ``kind`` ("stewart": valve volts, "arm": amplifier volts);
+    ``estimates`` (Stewart only) as for :func:`stewart_command`."""
+    if kind == "stewart":
+        return stewart_command(seq, volts, flags, compute_time, estimates)
+    if estimates:
+        raise ValueError("estimates are a StewartCommand field; the arm's command has none")
+    return arm_command(seq, volts, flags, compute_time)
 
 
 def sensors_type(kind: Kind) -> type:
@@ -304,9 +318,9 @@ def file_descriptor_set(message_class: type) -> bytes:
 
 __all__ = [
     "PROTOCOL_VERSION", "KINDS", "FLAG_FK_FAILED", "DEFAULT_LIMIT", "WireError",
-    "CommandResult", "StewartReference", "StewartSensors", "StewartCommand", "ArmReference",
+    "CommandResult", "StewartReference", "StewartSensors", "StewartCommand", "StewartEstimates", "ArmReference",
     "ArmSensors", "ArmCommand", "ControllerHello", "BridgeStatus", "encode", "decode",
     "decode_sensors", "decode_command", "schema_mismatch", "stewart_sensors",
-    "stewart_command", "arm_sensors", "arm_command", "controller_hello", "bridge_status",
+    "stewart_command", "estimates_of", "arm_sensors", "arm_command", "controller_hello", "bridge_status",
     "command_type", "sensors_type", "file_descriptor_set",
 ]
