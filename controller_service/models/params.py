@@ -167,6 +167,8 @@ class StewartParams(_TableParams):
     # rigid body (Table S-6.2)
     m: float
     payload_mass: float
+    payload_step_mass: float
+    payload_step_time: float
     I_x: float
     I_y: float
     I_z: float

@@ -9,9 +9,13 @@ State (42,) = [pose (6), pose_rate (6), P1 (6), P2 (6), spool (6), spool_rate (6
   |x_d| with time constant tau_friction (memoryless when tau_friction <= 0).
 Input u (6,): valve voltages [V].  The top is integrated in task space (no FK inside):
   (M + J^T M_p J) X_dd = J^T (F_h - F_a + F_stop - F_g) - (C + J^T M_p J_dot) X_dot - G.
+Time t [s] enters only through the payload step: payload_step_mass rides on the top from
+payload_step_time on (``payload_at``), as in the FMU.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -25,6 +29,7 @@ __all__ = [
     "STATE_SIZE",
     "SLICES",
     "split_state",
+    "payload_at",
     "state_derivative",
     "initial_state",
     "static_leg_forces",
@@ -49,8 +54,16 @@ def _valve_input(u, spool, p: StewartParams):
     return spool if p.valve_dynamics else np.asarray(u, dtype=float)
 
 
-def state_derivative(state, u, p: StewartParams) -> np.ndarray:
-    """d state / dt (42,) for valve voltages u (6,) [V]."""
+def payload_at(p: StewartParams, t: float) -> StewartParams:
+    """The parameters at time t [s]: payload_mass + payload_step_mass from payload_step_time on."""
+    if t >= p.payload_step_time and p.payload_step_mass != 0.0:
+        return dataclasses.replace(p, payload_mass=p.payload_mass + p.payload_step_mass)
+    return p
+
+
+def state_derivative(state, u, p: StewartParams, t: float = 0.0) -> np.ndarray:
+    """d state / dt (42,) for valve voltages u (6,) [V] at time t [s]."""
+    p = payload_at(p, t)
     X, X_dot, P1, P2, spool, spool_rate, fr_speed = split_state(state)
     u = np.broadcast_to(np.asarray(u, dtype=float), (6,))
     S, L, _, J, _, J_dot = _kin(X, p, 2, X_dot)
@@ -122,11 +135,11 @@ def outputs(state, u, p: StewartParams) -> dict[str, np.ndarray]:
     }
 
 
-def rk4_step(state, u, dt: float, p: StewartParams) -> np.ndarray:
-    """One classical Runge-Kutta 4 step of length dt [s] with u held constant (as the FMU's solver)."""
+def rk4_step(state, u, dt: float, p: StewartParams, t: float = 0.0) -> np.ndarray:
+    """One classical Runge-Kutta 4 step from t to t + dt [s] with u held constant (as the FMU's solver)."""
     s = np.asarray(state, dtype=float)
-    k1 = state_derivative(s, u, p)
-    k2 = state_derivative(s + 0.5 * dt * k1, u, p)
-    k3 = state_derivative(s + 0.5 * dt * k2, u, p)
-    k4 = state_derivative(s + dt * k3, u, p)
+    k1 = state_derivative(s, u, p, t)
+    k2 = state_derivative(s + 0.5 * dt * k1, u, p, t + 0.5 * dt)
+    k3 = state_derivative(s + 0.5 * dt * k2, u, p, t + 0.5 * dt)
+    k4 = state_derivative(s + dt * k3, u, p, t + dt)
     return s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

@@ -261,6 +261,13 @@ static int reject(Model *m, unsigned vr, const char *rule) {
     return 1;
 }
 
+/* Mass of the top at the model's time: m + payload_mass, and payload_step_mass from
+ * payload_step_time on. */
+static double top_mass(const Model *m) {
+    const double mass = m->data->mass;
+    return m->time >= P(payload_step_time) ? mass + P(payload_step_mass) : mass;
+}
+
 static void setup(Model *m) {
     ModelData *d = m->data;
     const double tb = P(theta_b) * DEG, tt = P(theta_t) * DEG;
@@ -310,9 +317,9 @@ int model_check_parameters(Model *m) {
                                         VR_V_10, VR_V_20, VR_beta_c, VR_dp_laminar, VR_md, VR_me, VR_omega_v,
                                         VR_xi_v, VR_v_stribeck, VR_v_stick, VR_tau_friction, VR_k_stop,
                                         VR_step_size};
-    static const unsigned non_negative[] = {VR_payload_mass, VR_g, VR_m_p, VR_P_r, VR_zmd, VR_zme, VR_F_c_pos,
-                                            VR_F_s_pos, VR_F_c_neg, VR_F_s_neg, VR_F_coulomb, VR_b_viscous,
-                                            VR_d_stop};
+    static const unsigned non_negative[] = {VR_payload_mass, VR_payload_step_mass, VR_payload_step_time, VR_g,
+                                            VR_m_p, VR_P_r, VR_zmd, VR_zme, VR_F_c_pos, VR_F_s_pos, VR_F_c_neg,
+                                            VR_F_s_neg, VR_F_coulomb, VR_b_viscous, VR_d_stop};
     for (i = 0; i < (int)(sizeof positive / sizeof *positive); i++)
         if (!(m->real[positive[i]] > 0.0)) return reject(m, positive[i], "must be positive");
     for (i = 0; i < (int)(sizeof non_negative / sizeof *non_negative); i++)
@@ -460,10 +467,10 @@ int model_evaluate(Model *m) {
         rhs[i] = s;
     }
     for (i = 0; i < 3; i++) {
-        a[i][i] += d->mass;
+        a[i][i] += top_mass(m);
         for (j = 0; j < 3; j++) a[3 + i][3 + j] += mr[i][j];
     }
-    rhs[2] -= d->mass * P(g);
+    rhs[2] -= top_mass(m) * P(g);
     /* C X_d = M_dot X_d - 1/2 d(X_d^T M X_d)/dX, from the Christoffel symbols (S-3.51, S-3.52) */
     mat3_vec(db, w, dbw);
     mat3_vec(dg, w, dgw);
