@@ -39,6 +39,27 @@ that lags about 0.1 s, and there "reference" cuts the joint RMSE by about four o
 trajectories. On Trajectory 2 with ideal I/O it raises the EMA instead (1.41 -> 3.01 mm: a leg
 touches its stop at l_min). See the README.
 
+**The leg velocity** (``velocity_estimator``): "rig", the default and the seed's, takes the
+sensors message as it is: the filtered legs, the three-stage velocity filter of Fig. S-7.5
+and the filtered pressures (with ideal I/O: the plant's own values).  "observer" takes legs,
+leg velocities and pressures from ``leg_observer.LegObserver``, an extended Kalman filter on
+each leg's hydraulic and mechanical model that reads the raw ADC volts of the sensors message
+and the controller's own commands (its module docstring gives the model and the noise
+model).  Its prediction uses Mbar^-1 and Cbar q_dot + Gbar of this tick's pose.  With the
+MicroLabBox I/O it takes the joint RMSE of Trajectory 1 from 2.33 to 0.76 mm and of Trajectory
+2 from 4.88 to 0.71 mm, without saturation or end-stop contact (README).
+
+**The payload** (``payload``): "fixed", the default, is the model's ``payload_mass``.
+"adaptive" estimates it online (``payload_adaptation``): tau_d gets Y m_hat, the payload's
+part of S-5.19 (Y the regressor of the gravity and inertia terms of a point mass at the
+top-frame origin), and m_hat follows the Slotine-Li law m_hat_dot = -gamma Y^T s, projected
+onto ``payload_bounds``; the model's ``payload_mass`` is then the estimate's start.  The
+estimate goes to the run log (the command's ``estimates.payload_mass``).  gamma = 200 kg
+s^2/m^2 was tuned on Trajectory 1 with ideal I/O and the identified Stribeck model: from 0 to
+200 kg in about 1.5 s, then within 2 %.  With the seed's viscous friction model the estimate
+also takes up the friction the model misses (its levels differ by direction): it wanders by
+up to +-30 % about the payload (README).
+
 **Failure**: FK does not converge within ``fk_max_iter`` Newton steps to ``fk_tol``, or it
 converges to a pose that is not one of this machine (top below the base, |alpha| or |beta|
 at or beyond 1.5 rad), or J is (near) singular (|J^-1| > 100 or |X_dot| > 50), or an input is
@@ -57,9 +78,14 @@ F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot); ``
 ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
 ``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter`` = 10;
-``leg_margin`` [m] = 0.01; and ``model``, a table of overrides of the controller's model
-parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``). The controller's model
-never comes from the plant.
+``leg_margin`` [m] = 0.01; ``model``, a table of overrides of the controller's model
+parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``); ``velocity_estimator``
+= "rig" or "observer", with the observer's noise model ``observer_position_noise`` [m] =
+32e-6, ``observer_pressure_noise`` [Pa] = 1e4, ``observer_flow_noise`` [m^3/s] = 5e-7,
+``observer_flow_speed_noise`` [m/s] = 0.005, ``observer_disturbance_noise`` [m/s^2] = 1 (each
+> 0); ``payload`` = "fixed" or "adaptive", with ``payload_gain`` gamma [kg s^2/m^2] = 200 (> 0)
+and ``payload_bounds`` [kg] = [0, 500] (0 <= low < high; the rig's rating).  The controller's
+model never comes from the plant.
 
 **Cost.** The tick runs inside a zenoh callback every 1 ms. Kinematics and J_dot come from
 ``controller_service.models``. While tracking, one pass of ``leg_kinematics`` gives the FK
@@ -81,15 +107,20 @@ import numpy as np
 
 from controller_service.controllers.base import (FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names,
                                                  parameter, setting)
+from controller_service.controllers.leg_observer import LegObserver, ObserverNoise
+from controller_service.controllers.payload_adaptation import PayloadAdaptation, payload_regressor
 from controller_service.models.params import FlowModel, FrictionModel, StewartParams
 from controller_service.models.stewart_actuator import friction_force
 from controller_service.models.stewart_dynamics import coriolis_matrix, gravity_vector, mass_matrix
 from controller_service.models.stewart_kinematics import forward_kinematics, jacobian_dot, leg_kinematics
+from io_bridge.checks import is_number
 
 __all__ = ["StewartCT"]
 
 _MAX_POSE_RATE = 50.0  # m/s or rad/s: beyond this X_dot = J^-1 q_dot means J is (near) singular
 _MAX_JINV = 100.0  # max |(J^-1)_ij| [1/1, rad/m]: at most 1.35 on Trajectories 1 and 2; beyond, near singular
+PAYLOAD_GAIN = 200.0  # kg s^2/m^2, gamma of payload = "adaptive" (tuned: see the module docstring)
+PAYLOAD_BOUNDS = (0.0, 500.0)  # kg: an empty top .. the rig's rating
 
 
 def _diagonal(parameters: dict, name: str, default: float) -> np.ndarray:
@@ -106,13 +137,49 @@ def _diagonal(parameters: dict, name: str, default: float) -> np.ndarray:
     return out
 
 
+def _leg_observer(parameters: dict, model: StewartParams, rig: Rig) -> LegObserver | None:
+    """The leg observer of ``velocity_estimator = "observer"`` with its noise model, or None."""
+    if setting(parameters, "velocity_estimator", "str", "rig", choices=("rig", "observer")) == "rig":
+        return None
+    default = ObserverNoise()
+    noise = {name: setting(parameters, f"observer_{name}_noise", "float", getattr(default, name), gt=0.0)
+             for name in ("position", "pressure", "flow", "flow_speed", "disturbance")}
+    return LegObserver(model, rig, ObserverNoise(**noise))
+
+
+def _payload_adaptation(parameters: dict, initial: float, period: float) -> PayloadAdaptation | None:
+    """The payload estimate of ``payload = "adaptive"`` (starting at ``initial`` kg), or None."""
+    if setting(parameters, "payload", "str", "fixed", choices=("fixed", "adaptive")) == "fixed":
+        return None
+    gain = setting(parameters, "payload_gain", "float", PAYLOAD_GAIN, gt=0.0)
+    bounds = parameters.get("payload_bounds", PAYLOAD_BOUNDS)
+    if not (isinstance(bounds, (list, tuple)) and len(bounds) == 2 and all(is_number(b) for b in bounds)
+            and all(math.isfinite(b) for b in bounds) and 0.0 <= bounds[0] < bounds[1]):
+        raise ValueError(f"controller.parameters.payload_bounds must be [low, high] kg with 0 <= low < high, "
+                         f"got {bounds!r}")
+    if not bounds[0] <= initial <= bounds[1]:
+        raise ValueError(f"controller.parameters.model.payload_mass = {initial:g} kg, the estimate's start, "
+                         f"must lie within payload_bounds {list(bounds)}")
+    return PayloadAdaptation(gain, (float(bounds[0]), float(bounds[1])), initial, period)
+
+
+def task_motion(Ji: np.ndarray, J_dot: np.ndarray, q_dd: np.ndarray, q_d: np.ndarray):
+    """(a, b): the top's X_dot = b = J^-1 q_d and X_dd = a = J^-1 (q_dd - J_dot b) for leg rates
+    q_d [m/s] and accelerations q_dd [m/s^2] (S-3.14 and its derivative)."""
+    b = Ji @ q_d
+    return Ji @ (q_dd - J_dot @ b), b
+
+
 class StewartCT:
     """Computed-torque controller (SPEC 2.4), registered as ``stewart-ct``."""
 
     kind = "stewart"
 
     PARAMETERS = ("k_d", "k_t", "k_a", "lam", "b_friction", "friction_compensation", "l_c", "u_limit", "u_hat_min",
-                  "tau_d_dot_cutoff", "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model")
+                  "tau_d_dot_cutoff", "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model",
+                  "velocity_estimator", "observer_position_noise", "observer_pressure_noise", "observer_flow_noise",
+                  "observer_flow_speed_noise", "observer_disturbance_noise", "payload", "payload_gain",
+                  "payload_bounds")
 
     def __init__(self, parameters: dict, rig: Rig):
         check_names(parameters, "stewart-ct", self.PARAMETERS)
@@ -140,8 +207,13 @@ class StewartCT:
         model = parameters.get("model", {})
         if not isinstance(model, dict):
             raise ValueError("controller.parameters.model must be a table of model parameter overrides")
-        self.model = p = StewartParams.defaults(**model)
+        p = StewartParams.defaults(**model)
+        self._adaptation = _payload_adaptation(parameters, p.payload_mass, rig.period)
+        if self._adaptation is not None:  # the payload is the estimate's, not the model's
+            p = p.replace(payload_mass=0.0)
+        self.model = p
         self._friction_model = p.replace(friction_model=FrictionModel.STRIBECK)
+        self._observer = _leg_observer(parameters, p, rig)
         self.dt = rig.period
         self._inv_dt = 1.0 / self.dt
         self._safe_volts = np.zeros(6)
@@ -184,6 +256,10 @@ class StewartCT:
         self._diff_prev = [0.0] * 6  # backward difference of the last good tick
         self._tau_dot = [0.0] * 6  # filtered tau_d_dot
         self.last = {}  # intermediate values of the last tick (tau_d, tau_d_dot, F_h, u_hat, ...), for tests
+        if self._observer is not None:
+            self._observer.reset()
+        if self._adaptation is not None:
+            self._adaptation.reset()
 
     def _safe(self) -> Command:
         self._locked = False
@@ -257,15 +333,39 @@ class StewartCT:
         (u_z = J[:, 2]).  Same numbers as ``joint_space_dynamics`` (a test checks it), at half
         its cost: six matrix-vector products instead of seven matrix products and a second
         leg-vector evaluation."""
+        return self._leg_forces(X, X_dot, J, Ji, *task_motion(Ji, J_dot, q_dd, q_d), q_dd)
+
+    def _leg_forces(self, X, X_dot, J, Ji, a, b, q_dd):
+        """J^-T (M a + C b + G) + M_p q_dd + F_g [N]: the top moving at X_dot = b, X_dd = a."""
         p = self.model
-        b = Ji @ q_d
-        w = mass_matrix(X, p) @ (Ji @ (q_dd - J_dot @ b)) + coriolis_matrix(X, X_dot, p) @ b + self._G
+        w = mass_matrix(X, p) @ a + coriolis_matrix(X, X_dot, p) @ b + self._G
         return w @ Ji + self._m_p * q_dd + self._m_p_g * J[:, 2]
+
+    def _observer_dynamics(self, X, X_dot, J, Ji, J_dot, q_dot) -> None:
+        """The observer's mechanics at this pose: Mbar^-1 and Cbar q_dot + Gbar (S-5.11 ..
+        S-5.13) of the controller's model.  Without the payload estimate: fed back into the
+        observer it closed a loop through s that drove the estimate into its bounds (MicroLabBox,
+        +200 kg); the observer's d takes up a payload instead."""
+        zero = np.zeros(6)
+        mass = Ji.T @ mass_matrix(X, self.model) @ Ji + self._m_p * np.eye(6)
+        load = self._leg_forces(X, X_dot, J, Ji, *task_motion(Ji, J_dot, zero, q_dot), zero)
+        self._observer.dynamics(np.linalg.inv(mass), load)
 
     # ------------------------------------------------------------------ the tick
 
     def step(self, m: StewartMeasurement) -> Command:
-        q, q_dot, P1, P2 = m.leg_length, m.leg_velocity, m.p1, m.p2
+        """One tick: legs, leg velocities and pressures from the rig's filters, or from the
+        observer (which then learns the command)."""
+        if self._observer is None:
+            return self._control(m, m.leg_length, m.leg_velocity, m.p1, m.p2)
+        raw = m.raw_volts
+        z = self._observer.estimate(raw) if raw is not None and len(raw) == 18 else None
+        cmd = self._safe() if z is None else self._control(m, z[:, 0], z[:, 1], z[:, 2], z[:, 3])
+        self._observer.applied(cmd.volts)
+        return cmd
+
+    def _control(self, m: StewartMeasurement, q, q_dot, P1, P2) -> Command:
+        """CT from legs q [m], leg velocities q_dot [m/s], chamber pressures P1, P2 [Pa] (6,)."""
         q_l, qd_l, P1_l, P2_l = q.tolist(), q_dot.tolist(), P1.tolist(), P2.tolist()
         # NaN fails the range check; a non-finite reference reaches u, which is checked at the end
         if not (q.min() >= self._leg_lo and q.max() <= self._leg_hi
@@ -275,6 +375,8 @@ class StewartCT:
         if kinematics is None:
             return self._safe()
         X, X_dot, J, Ji, J_dot, steps = kinematics
+        if self._observer is not None:
+            self._observer_dynamics(X, X_dot, J, Ji, J_dot, q_dot)
 
         # Slotine-Li (S-5.15 .. S-5.20)
         qd_d = m.ref_leg_rate
@@ -285,7 +387,12 @@ class StewartCT:
             f_a = friction_force(q_dot, self._friction_model)
         else:
             f_a = self.b_friction * q_dot
-        tau_d = self.inverse_dynamics(X, X_dot, J, Ji, J_dot, nu_dot, nu) + f_a - self.k_d * s
+        a, b = task_motion(Ji, J_dot, nu_dot, nu)
+        tau_d = self._leg_forces(X, X_dot, J, Ji, a, b, nu_dot) + f_a - self.k_d * s
+        if self._adaptation is not None:  # + Y m_hat, the payload's part of S-5.19
+            Y = payload_regressor(Ji, a, self.model.g)
+            m_hat = self._adaptation.mass
+            tau_d += m_hat * Y
 
         # From here on per leg, in plain Python floats: for six numbers that is several times
         # faster than numpy's per-call overhead.
@@ -342,4 +449,11 @@ class StewartCT:
         self.last = {"pose": X, "pose_rate": X_dot, "tau_d": tau_d, "tau_d_dot": tdot_l, "F_h": fh_l,
                      "u_hat": uh_l, "h_hat": hh_l, "u_d": ud_l, "fk_iterations": steps,
                      "J_dot": J_dot}
-        return Command(np.array(u_l))
+        estimates = {}
+        if self._observer is not None:
+            estimates.update(leg_length=q, leg_velocity=q_dot, p1=P1, p2=P2)
+        if self._adaptation is not None:
+            estimates["payload_mass"] = m_hat
+            self._adaptation.update(Y, s)
+        self.last.update(estimates)
+        return Command(np.array(u_l), estimates=estimates or None)
