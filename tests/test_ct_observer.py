@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from controller_service.controllers.base import Rig
+from controller_service.controllers.leg_observer import LegObserver
 from controller_service.controllers.stewart_ct import StewartCT
+from controller_service.models.params import StewartParams
+from controller_service.models.stewart_actuator import dead_zone, pressure_rates
 from io_bridge.logreader import metrics_of
 from test_ct import events, hil, hil_run, joint_rmse
 from test_runtime import data_messages
@@ -99,3 +102,45 @@ def test_hil_run_refuses_a_bad_observer_parameter_before_starting(tmp_path):
     assert done.returncode == 2
     assert "controller.parameters.observer_pressure_noise must be > 0" in done.stderr + done.stdout
     assert not list(tmp_path.glob("*.mcap"))
+
+
+def test_prediction_is_the_actuator_model_and_its_jacobian():
+    """One prediction against the model functions: the pressures move by h times
+    stewart_actuator.pressure_rates (S-4.12 .. S-4.17) at v' = v + h (Mbar^-1 (F_h - load) + d)
+    and the dead-zoned command; and the F the covariance goes through against a numerical
+    Jacobian of that step (read off the covariance: F e_j e_j^T F^T = cov' - Q)."""
+    p = StewartParams.defaults()
+    observer = LegObserver(p, Rig(1e-3, {"preset": "ideal"}))
+    rng = np.random.default_rng(11)
+    z = np.column_stack((rng.uniform(0.58, 0.80, 6), rng.choice([-1, 1], 6) * rng.uniform(0.005, 0.025, 6),
+                         rng.uniform(0.5e6, 4.5e6, 6), rng.uniform(0.5e6, 4.5e6, 6), rng.normal(0.0, 2.0, 6)))
+    mass_inverse = np.linalg.inv(np.diag(rng.uniform(30.0, 90.0, 6)) + rng.normal(0.0, 2.0, (6, 6)))
+    load, volts = rng.normal(0.0, 300.0, 6), rng.choice([-1, 1], 6) * rng.uniform(0.3, 4.0, 6)
+
+    def step(state, cov):
+        observer.z, observer.cov = state.copy(), cov.copy()
+        observer.dynamics(mass_inverse, load)
+        observer.applied(volts)
+        observer.predict()
+        return observer.z.copy(), observer.cov.copy()
+
+    after, Q = step(z, np.zeros((6, 5, 5)))
+    h = observer.h
+    v = z[:, 1] + h * (mass_inverse @ (p.A_1 * z[:, 2] - p.A_2 * z[:, 3] - load) + z[:, 4])
+    P1_d, P2_d = pressure_rates(dead_zone(volts, p), z[:, 2], z[:, 3], z[:, 0] - p.l_min, v, p)
+    np.testing.assert_allclose(after[:, 1], v, rtol=1e-12)
+    np.testing.assert_allclose(after[:, 0], z[:, 0] + h * v, rtol=1e-12)
+    np.testing.assert_allclose(after[:, 2], z[:, 2] + h * P1_d, rtol=1e-12)
+    np.testing.assert_allclose(after[:, 3], z[:, 3] + h * P2_d, rtol=1e-12)
+    scale = np.array([1e-3, 1e-3, 1e5, 1e5, 1.0])  # the filter's units
+    for j in range(5):
+        unit = np.zeros((6, 5, 5))
+        unit[:, j, j] = 1.0
+        column = step(z, unit)[1] - Q
+        F_j = column[:, :, j] / np.sqrt(column[:, j, j])[:, None]  # column j of each leg's F
+        numeric = np.empty((6, 5))
+        for leg in range(6):  # each leg's own partials (the mean couples the legs through Mbar^-1)
+            dz = np.zeros((6, 5))
+            dz[leg, j] = 1e-4 * scale[j]
+            numeric[leg] = (step(z + dz, Q)[0] - step(z - dz, Q)[0])[leg] / (2 * dz[leg, j]) * scale[j] / scale
+        np.testing.assert_allclose(F_j, numeric, rtol=1e-5, atol=1e-8)

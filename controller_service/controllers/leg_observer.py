@@ -45,26 +45,30 @@ rig's filtered values, whose 100 rad/s filters lag 10 ms.
   that slope rivals A (above).
 - ``disturbance`` [m/s^2 per tick]: the rms change of d over one tick.
 The filter runs in mm, mm/s, bar, bar and m/s^2 so that its covariance is well scaled, with
-the linearised F of the step (the flows' partials in P and v included) and sequential scalar
-updates (the three readings are independent).
+the linearised F of the step (the flows' partials in P and v included) and one update with
+the three readings of each leg (independent: R is diagonal).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import sqrt
 
 import numpy as np
 
 from controller_service.controllers.base import Rig
 from controller_service.models.params import FlowModel, StewartParams
-from controller_service.models.stewart_actuator import chamber_volumes, dead_zone, flow_coefficients, signed_root
+from controller_service.models.stewart_actuator import dead_zone
 from io_bridge.sensors import make_io
 
 __all__ = ["LegObserver", "ObserverNoise"]
 
 _SCALE = np.array([1e-3, 1e-3, 1e5, 1e5, 1.0])  # filter units: mm, mm/s, bar, bar, m/s^2
-_MEASURED = (0, 2, 3)  # L, P1, P2: rows of the raw readings
-_LEGS = np.arange(6)
+_MEASURED = [0, 2, 3]  # L, P1, P2: the states read
+# the entries of F off the identity, in the order predict lists them; the states with process noise
+_F_ROWS = [0, 0, 0, 0, 1, 1, 1, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3]
+_F_COLS = [1, 2, 3, 4, 2, 3, 4, 0, 1, 2, 3, 4, 0, 1, 2, 3, 4]
+_NOISY = [2, 3, 4]
 
 
 @dataclass(frozen=True)
@@ -76,12 +80,6 @@ class ObserverNoise:
     flow: float = 5e-7  # m^3/s rms per tick, flow-model error of a chamber
     flow_speed: float = 0.005  # m/s rms, error of the rod speed the c_i are taken at
     disturbance: float = 1.0  # m/s^2 rms change of d per tick
-
-
-def _root_slope(dp, dp_laminar):
-    """d/d(dp) of ``signed_root``: (dp^2/2 + dl^2) / (dp^2 + dl^2)^(5/4) [Pa^-0.5]."""
-    r2 = dp * dp + dp_laminar * dp_laminar
-    return (0.5 * dp * dp + dp_laminar * dp_laminar) / (r2 * np.sqrt(np.sqrt(r2)))
 
 
 class LegObserver:
@@ -97,10 +95,12 @@ class LegObserver:
         self.h = rig.period
         self._io = make_io("stewart", rig.io, params=p, dt=self.h)  # the rig's calibration and command chain
         self._R = (np.array([noise.position, 0.0, noise.pressure, noise.pressure, 0.0]) / _SCALE) ** 2
-        if p.flow_model == FlowModel.CONSTANT:
-            self._c_slope, self._c_vsat = np.zeros(4), np.zeros(4)
+        self._R_measured = np.diag(self._R[list(_MEASURED)])
+        if p.flow_model == FlowModel.CONSTANT:  # c_i = c_slope_i min(|v|, c_vsat_i) + c_zero_i
+            self._c_slope, self._c_vsat, self._c_zero = (0.0,) * 4, (0.0,) * 4, tuple(p.c_const)
         else:
-            self._c_slope, self._c_vsat = np.asarray(p.c_slope), np.asarray(p.c_vsat)
+            self._c_slope, self._c_vsat, self._c_zero = tuple(p.c_slope), tuple(p.c_vsat), tuple(p.c_zero)
+        self._F_identity = np.tile(np.eye(5), (6, 1, 1))
         self.reset()
 
     def reset(self) -> None:
@@ -108,7 +108,7 @@ class LegObserver:
         self._io.reset(np.full(6, 0.5 * (self.model.l_min + self.model.l_max)))  # command filter at 0 V
         self.z = None  # (6, 5) SI
         self.cov = None  # (6, 5, 5) in filter units
-        self._u_e = np.zeros(6)
+        self._u_e = [0.0] * 6
         self._mass_inverse = None  # Mbar^-1 [1/kg] (6, 6)
         self._load = np.zeros(6)  # Cbar q_dot + Gbar [N]
 
@@ -120,7 +120,7 @@ class LegObserver:
     def applied(self, volts) -> None:
         """The controller's command of this tick: the dead-zoned voltage the rig will apply
         over the next tick (its command filter, saturation and DAC)."""
-        self._u_e = dead_zone(self._io.actuate(volts), self.model)
+        self._u_e = dead_zone(self._io.actuate(volts), self.model).tolist()
 
     def estimate(self, raw_volts) -> np.ndarray | None:
         """[L, v, P1, P2, d] of each leg (6, 5) after the tick's raw ADC readings (18,) [V];
@@ -131,80 +131,86 @@ class LegObserver:
             if not finite:
                 return None
             self.z = np.column_stack((y[:, 0], np.zeros(6), y[:, 1], y[:, 2], np.zeros(6)))
-            self.cov = np.zeros((6, 5, 5))
-            self.cov[:, _LEGS[:5], _LEGS[:5]] = self._R + np.array([0.0, 100.0, 0.0, 0.0, 100.0])  # 10 mm/s, 10 m/s^2
+            self.cov = self._F_identity * (self._R + np.array([0.0, 100.0, 0.0, 0.0, 100.0]))  # v 10 mm/s, d 10 m/s^2
             return self.z.copy()
-        self._predict()
+        self.predict()
         if not finite:
             return None
-        self._update(y)
+        self.update(y)
         return self.z.copy()
 
     # ------------------------------------------------------------------ the filter
 
-    def _predict(self) -> None:
-        p, h, u_e, noise = self.model, self.h, self._u_e, self.noise
-        L, v, P1, P2, dist = self.z.T
-        # mechanics: v' = v + h (Mbar^-1 (F_h - load) + d)
+    def predict(self) -> None:
+        """One tick of the process model and its covariance: F cov F^T + Q.  The six legs'
+        flows and partials run on Python floats (numpy's per-call overhead dominates on six
+        numbers); a test checks them against ``stewart_actuator.pressure_rates`` and a
+        numerical Jacobian."""
+        p, h = self.model, self.h
+        z = self.z
+        dist = z[:, 4]
         if self._mass_inverse is None:  # no pose yet: the legs hold (d carries the rest)
-            m_inv, accel = np.zeros(6), dist.copy()
-        else:
-            m_inv = np.diag(self._mass_inverse)
-            accel = self._mass_inverse @ (p.A_1 * P1 - p.A_2 * P2 - self._load) + dist
-        v_new = v + h * accel
-        # chambers at v' (S-4.9 .. S-4.17)
-        V1, V2 = chamber_volumes(L - p.l_min, p)
-        c = flow_coefficients(v_new, p)  # (6, 4)
-        pos = u_e >= 0.0
-        k1 = np.where(pos, 0, 1)
-        k2 = k1 + 2
-        d1 = np.where(pos, p.P_s - P1, P1 - p.P_r)  # q1 = c u_e root(d1)
-        d2 = np.where(pos, P2 - p.P_r, p.P_s - P2)  # q2 = -c u_e root(d2)
-        c1, c2 = c[_LEGS, k1], c[_LEGS, k2]
-        r1, r2 = signed_root(d1, p.dp_laminar), signed_root(d2, p.dp_laminar)
-        q1, q2 = c1 * u_e * r1, -c2 * u_e * r2
-        b1, b2 = p.beta_c / V1, p.beta_c / V2
-        P1_d, P2_d = b1 * (q1 - p.A_1 * v_new), b2 * (q2 + p.A_2 * v_new)
-        self.z = np.column_stack((L + h * v_new, v_new, P1 + h * P1_d, P2 + h * P2_d, dist))
-        # partials of the flows: dc/dv = c_slope sgn(v) below c_vsat
-        speed, sgn = np.abs(v_new), np.sign(v_new)
-        slope1, slope2 = self._c_slope[k1] * np.abs(u_e * r1), self._c_slope[k2] * np.abs(u_e * r2)
-        dq1_dv = np.where(speed < self._c_vsat[k1], self._c_slope[k1], 0.0) * sgn * u_e * r1
-        dq2_dv = -np.where(speed < self._c_vsat[k2], self._c_slope[k2], 0.0) * sgn * u_e * r2
-        dq1_dP1 = -c1 * np.abs(u_e) * _root_slope(d1, p.dp_laminar)
-        dq2_dP2 = -c2 * np.abs(u_e) * _root_slope(d2, p.dp_laminar)
-        # F = (chambers at v') o (mechanics), in filter units: F_s[i, j] = F[i, j] scale_j / scale_i
-        mech = np.zeros((6, 5, 5))
-        mech[:, _LEGS[:5], _LEGS[:5]] = 1.0
-        mech[:, 1, 2] = h * m_inv * p.A_1 * (1e5 / 1e-3)
-        mech[:, 1, 3] = -h * m_inv * p.A_2 * (1e5 / 1e-3)
-        mech[:, 1, 4] = h / 1e-3
-        hyd = np.zeros((6, 5, 5))
-        hyd[:, _LEGS[:5], _LEGS[:5]] = 1.0
-        hyd[:, 0, 1] = h
-        hyd[:, 2, 0] = -h * p.A_1 / V1 * P1_d * (1e-3 / 1e5)  # d(beta/V1)/dL = -beta A_1 / V1^2
-        hyd[:, 2, 1] = h * b1 * (dq1_dv - p.A_1) * (1e-3 / 1e5)
-        hyd[:, 2, 2] = 1.0 + h * b1 * dq1_dP1
-        hyd[:, 3, 0] = h * p.A_2 / V2 * P2_d * (1e-3 / 1e5)  # d(beta/V2)/dL = +beta A_2 / V2^2
-        hyd[:, 3, 1] = h * b2 * (dq2_dv + p.A_2) * (1e-3 / 1e5)
-        hyd[:, 3, 3] = 1.0 + h * b2 * dq2_dP2
-        F = hyd @ mech
+            m_inv, accel = [0.0] * 6, dist
+        else:  # mechanics: v' = v + h (Mbar^-1 (F_h - load) + d)
+            m_inv = np.diag(self._mass_inverse).tolist()
+            accel = self._mass_inverse @ (p.A_1 * z[:, 2] - p.A_2 * z[:, 3] - self._load) + dist
+        v_new = (z[:, 1] + h * accel).tolist()
+        A1, A2, Ps, Pr, dl2, beta, l_min, c = p.A_1, p.A_2, p.P_s, p.P_r, p.dp_laminar**2, p.beta_c, p.l_min, p.c
+        slope, vsat, zero = self._c_slope, self._c_vsat, self._c_zero
+        q_flow2, speed_noise, w_d = self.noise.flow**2, self.noise.flow_speed, self.noise.disturbance
+        rows, entries, q = [], [], []
+        for i, (L, _, P1, P2, d) in enumerate(z.tolist()):
+            v, u = v_new[i], self._u_e[i]
+            # chambers at v' (S-4.9 .. S-4.17): q1 = c_a u root(d1), q2 = -c_b u root(d2)
+            if u >= 0.0:
+                ka, kb, d1, d2 = 0, 2, Ps - P1, P2 - Pr
+            else:
+                ka, kb, d1, d2 = 1, 3, P1 - Pr, Ps - P2
+            speed = -v if v < 0.0 else v
+            c_a = slope[ka] * min(speed, vsat[ka]) + zero[ka]  # S-6.11 .. S-6.14
+            c_b = slope[kb] * min(speed, vsat[kb]) + zero[kb]
+            e1, e2 = sqrt(sqrt(d1 * d1 + dl2)), sqrt(sqrt(d2 * d2 + dl2))
+            r1, r2 = d1 / e1, d2 / e2  # signed_root
+            q1, q2 = c_a * u * r1, -c_b * u * r2
+            x = L - l_min
+            b1, b2 = beta / (p.V_10 + x * A1), beta / (p.V_20 + (c - x) * A2)  # S-4.14, S-4.15
+            P1_d, P2_d = b1 * (q1 - A1 * v), b2 * (q2 + A2 * v)
+            rows.append((L + h * v, v, P1 + h * P1_d, P2 + h * P2_d, d))
+            # partials: dc/dv = c_slope sgn(v) below c_vsat; d root/d dp = (dp^2/2 + dl^2) / e^5
+            sgn = (v > 0.0) - (v < 0.0)
+            dq1_dv = (slope[ka] if speed < vsat[ka] else 0.0) * sgn * u * r1
+            dq2_dv = -(slope[kb] if speed < vsat[kb] else 0.0) * sgn * u * r2
+            abs_u = -u if u < 0.0 else u
+            dq1_dP1 = -c_a * abs_u * (0.5 * d1 * d1 + dl2) / e1**5
+            dq2_dP2 = -c_b * abs_u * (0.5 * d2 * d2 + dl2) / e2**5
+            # F = (chambers at v') o (mechanics), in filter units (F[i, j] scale_j / scale_i)
+            m12, m13, m14 = h * m_inv[i] * A1 * 1e8, -h * m_inv[i] * A2 * 1e8, h * 1e3
+            h20, h21 = -h * A1 * b1 / beta * P1_d * 1e-8, h * b1 * (dq1_dv - A1) * 1e-8
+            h30, h31 = h * A2 * b2 / beta * P2_d * 1e-8, h * b2 * (dq2_dv + A2) * 1e-8
+            h22, h33 = 1.0 + h * b1 * dq1_dP1, 1.0 + h * b2 * dq2_dP2
+            entries.append((h, h * m12, h * m13, h * m14, m12, m13, m14,
+                            h20, h21, h22 + h21 * m12, h21 * m13, h21 * m14,
+                            h30, h31, h31 * m12, h33 + h31 * m13, h31 * m14))
+            # process noise: the flows (with the c_i law's slope times its speed error), and d
+            w1 = q_flow2 + (slope[ka] * abs_u * abs(r1) * speed_noise) ** 2
+            w2 = q_flow2 + (slope[kb] * abs_u * abs(r2) * speed_noise) ** 2
+            q.append((w1 * (b1 * h * 1e-5) ** 2, w2 * (b2 * h * 1e-5) ** 2, w_d * w_d))
+        self.z = np.array(rows)
+        F = self._F_identity.copy()
+        F[:, _F_ROWS, _F_COLS] = entries
         cov = F @ self.cov @ F.transpose(0, 2, 1)
-        # process noise: flows (with the c_i law's slope times its speed error), and d
-        w1 = noise.flow**2 + (slope1 * noise.flow_speed) ** 2
-        w2 = noise.flow**2 + (slope2 * noise.flow_speed) ** 2
-        cov[:, 2, 2] += (b1 * h / 1e5) ** 2 * w1
-        cov[:, 3, 3] += (b2 * h / 1e5) ** 2 * w2
-        cov[:, 4, 4] += noise.disturbance**2
+        cov[:, _NOISY, _NOISY] += q
         self.cov = cov
 
-    def _update(self, y: np.ndarray) -> None:
+    def update(self, y: np.ndarray) -> None:
+        """The Kalman update with the three readings of each leg (L, P1, P2), in filter units."""
         zs = self.z / _SCALE
         cov = self.cov
-        for col, j in enumerate(_MEASURED):
-            innovation = y[:, col] / _SCALE[j] - zs[:, j]
-            gain = cov[:, :, j] / (cov[:, j, j] + self._R[j])[:, None]  # (6, 5)
-            zs += gain * innovation[:, None]
-            cov = cov - gain[:, :, None] * cov[:, j, None, :]
+        PHt = cov[:, :, _MEASURED]  # (6, 5, 3)
+        S = PHt[:, _MEASURED, :] + self._R_measured  # (6, 3, 3)
+        gain = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)  # P H^T S^-1 (S symmetric)
+        innovation = y / _SCALE[_MEASURED] - zs[:, _MEASURED]
+        zs += (gain @ innovation[:, :, None])[:, :, 0]
+        cov = cov - gain @ PHt.transpose(0, 2, 1)
         self.cov = 0.5 * (cov + cov.transpose(0, 2, 1))
         self.z = zs * _SCALE

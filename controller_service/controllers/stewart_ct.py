@@ -219,6 +219,7 @@ class StewartCT:
         self._safe_volts = np.zeros(6)
         self._home = np.array(p.pose_start, dtype=float)
         self._G, self._m_p, self._m_p_g = gravity_vector(p), p.m_p, p.m_p * p.g
+        self._rod_masses = p.m_p * np.eye(6)  # M_p of Mbar (S-5.11)
         self._leg_lo, self._leg_hi = p.l_min - self.leg_margin, p.l_max + self.leg_margin
         # tau_d_dot filter: Tustin discretisation of w / (s + w) on the backward difference
         if self.tau_d_dot_cutoff > 0:
@@ -333,22 +334,22 @@ class StewartCT:
         (u_z = J[:, 2]).  Same numbers as ``joint_space_dynamics`` (a test checks it), at half
         its cost: six matrix-vector products instead of seven matrix products and a second
         leg-vector evaluation."""
-        return self._leg_forces(X, X_dot, J, Ji, *task_motion(Ji, J_dot, q_dd, q_d), q_dd)
+        M, C = mass_matrix(X, self.model), coriolis_matrix(X, X_dot, self.model)
+        return self._leg_forces(M, C, J, Ji, *task_motion(Ji, J_dot, q_dd, q_d), q_dd)
 
-    def _leg_forces(self, X, X_dot, J, Ji, a, b, q_dd):
-        """J^-T (M a + C b + G) + M_p q_dd + F_g [N]: the top moving at X_dot = b, X_dd = a."""
-        p = self.model
-        w = mass_matrix(X, p) @ a + coriolis_matrix(X, X_dot, p) @ b + self._G
-        return w @ Ji + self._m_p * q_dd + self._m_p_g * J[:, 2]
+    def _leg_forces(self, M, C, J, Ji, a, b, q_dd):
+        """J^-T (M a + C b + G) + M_p q_dd + F_g [N]: the top moving at X_dot = b, X_dd = a,
+        M and C (S-3.67, S-3.51) at its pose."""
+        return (M @ a + C @ b + self._G) @ Ji + self._m_p * q_dd + self._m_p_g * J[:, 2]
 
-    def _observer_dynamics(self, X, X_dot, J, Ji, J_dot, q_dot) -> None:
+    def _observer_dynamics(self, M, C, J, Ji, J_dot, q_dot) -> None:
         """The observer's mechanics at this pose: Mbar^-1 and Cbar q_dot + Gbar (S-5.11 ..
         S-5.13) of the controller's model.  Without the payload estimate: fed back into the
         observer it closed a loop through s that drove the estimate into its bounds (MicroLabBox,
         +200 kg); the observer's d takes up a payload instead."""
         zero = np.zeros(6)
-        mass = Ji.T @ mass_matrix(X, self.model) @ Ji + self._m_p * np.eye(6)
-        load = self._leg_forces(X, X_dot, J, Ji, *task_motion(Ji, J_dot, zero, q_dot), zero)
+        mass = Ji.T @ M @ Ji + self._rod_masses
+        load = self._leg_forces(M, C, J, Ji, *task_motion(Ji, J_dot, zero, q_dot), zero)
         self._observer.dynamics(np.linalg.inv(mass), load)
 
     # ------------------------------------------------------------------ the tick
@@ -375,8 +376,9 @@ class StewartCT:
         if kinematics is None:
             return self._safe()
         X, X_dot, J, Ji, J_dot, steps = kinematics
+        M, C = mass_matrix(X, self.model), coriolis_matrix(X, X_dot, self.model)
         if self._observer is not None:
-            self._observer_dynamics(X, X_dot, J, Ji, J_dot, q_dot)
+            self._observer_dynamics(M, C, J, Ji, J_dot, q_dot)
 
         # Slotine-Li (S-5.15 .. S-5.20)
         qd_d = m.ref_leg_rate
@@ -388,7 +390,7 @@ class StewartCT:
         else:
             f_a = self.b_friction * q_dot
         a, b = task_motion(Ji, J_dot, nu_dot, nu)
-        tau_d = self._leg_forces(X, X_dot, J, Ji, a, b, nu_dot) + f_a - self.k_d * s
+        tau_d = self._leg_forces(M, C, J, Ji, a, b, nu_dot) + f_a - self.k_d * s
         if self._adaptation is not None:  # + Y m_hat, the payload's part of S-5.19
             Y = payload_regressor(Ji, a, self.model.g)
             m_hat = self._adaptation.mass
