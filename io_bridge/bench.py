@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import platform
 import subprocess
 import tempfile
@@ -232,11 +233,20 @@ def _fixed_workload_us(n: int) -> np.ndarray:
     return out * 1e6
 
 
+CT_VARIANTS = {  # stewart-ct options measured by bench_controller, as controller.parameters overrides
+    "plain CT (the seed's law)": {},
+    'velocity_estimator = "observer"': {"velocity_estimator": "observer"},
+    'payload = "adaptive"': {"payload": "adaptive"},
+    "observer + adaptive": {"velocity_estimator": "observer", "payload": "adaptive"},
+}
+
+
 def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
-    """The computed-torque controller (``stewart-ct``): its compute per tick in isolation,
-    replaying the /sensors messages of a CT run on Trajectory 1 (ideal I/O) through a fresh
-    controller and timing ``step()`` alone, ``passes`` times; and the lockstep speed of that
-    run (controller in its own process over zenoh).  Prints a table."""
+    """The computed-torque controller (``stewart-ct``) and its options (:data:`CT_VARIANTS`):
+    for each, a lockstep CT run on Trajectory 1 (ideal I/O; controller in its own process over
+    zenoh) gives its compute per tick there and the run's speed, and its ``step()`` alone is
+    timed ``passes`` times replaying the /sensors messages of the plain CT run through a fresh
+    controller.  Prints a table."""
     from controller_service.controllers.base import Rig
     from controller_service.controllers.stewart_ct import StewartCT
     from controller_service.process import measurement
@@ -247,43 +257,55 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     from io_bridge.run import run
 
     config = Path(__file__).resolve().parents[1] / "hil_configs" / "stewart_ct_traj1_ideal.toml"
-    parameters = dict(load_config(config).controller.parameters)
+    base = load_config(config)
     figures: dict = {}
+    measurements = None
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        lock = run(config, [f"run.duration={float(duration)}", f'run.log_dir="{tmp}"'], quiet=True, out=None)
-        if not lock.ok:
-            raise RuntimeError(f"the CT run did not complete: {lock.status}, {lock.reason}")
-        log = read_run_log(lock.log, topics=["/sensors"])
-    figures["lockstep_processes_x_realtime"] = lock.ticks * 1e-3 / lock.wall_time
-    figures["compute_in_process_us"] = {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}
-    # the logged messages are decoded with the log's own schema: re-parse them as the wire type
-    measurements = [measurement(wire_pb2.StewartSensors.FromString(m.SerializeToString()))
-                    for m in log.topics["/sensors"]]
-    rows = []
-    for _ in range(passes):
-        controller = StewartCT(parameters, Rig())
-        controller.reset()
-        ts = np.empty(len(measurements))
-        for k, m in enumerate(measurements):
-            began = time.perf_counter()
-            controller.step(m)
-            ts[k] = time.perf_counter() - began
-        rows.append({k: v * 1e6 for k, v in percentiles(ts).items()})
-    figures["step_isolated_us"] = rows
+        for name, options in CT_VARIANTS.items():
+            sets = [f"run.duration={float(duration)}", f'run.log_dir="{tmp}"',
+                    *(f'controller.parameters.{k}="{v}"' for k, v in options.items())]
+            lock = run(config, sets, quiet=True, out=None)
+            if not lock.ok:
+                raise RuntimeError(f"the CT run ({name}) did not complete: {lock.status}, {lock.reason}")
+            figures[name] = {"lockstep_processes_x_realtime": lock.ticks * 1e-3 / lock.wall_time,
+                             "compute_in_process_us": {k: v * 1e6 for k, v in percentiles(lock.timing["compute"]).items()}}
+            if measurements is None:
+                log = read_run_log(lock.log, topics=["/sensors"])
+                # the logged messages are decoded with the log's own schema: re-parse them as the wire type
+                measurements = [measurement(wire_pb2.StewartSensors.FromString(m.SerializeToString()))
+                                for m in log.topics["/sensors"]]
+    del log
+    gc.collect()  # the log's objects are garbage now: collected here, not inside a timed step
+    rig = Rig(base.run.period, {"preset": base.io.preset})
+    for name, options in CT_VARIANTS.items():
+        parameters = {**dict(base.controller.parameters), **options}
+        rows = []
+        for _ in range(passes):
+            controller = StewartCT(parameters, rig)
+            controller.reset()
+            ts = np.empty(len(measurements))
+            for k, m in enumerate(measurements):
+                began = time.perf_counter()
+                controller.step(m)
+                ts[k] = time.perf_counter() - began
+            rows.append({k: v * 1e6 for k, v in percentiles(ts).items()})
+        figures[name]["step_isolated_us"] = rows
     noise = _fixed_workload_us(len(measurements))
     figures["fixed_workload_us"] = {"p50": float(np.percentile(noise, 50)), "p99": float(np.percentile(noise, 99))}
-    c, n = figures["compute_in_process_us"], figures["fixed_workload_us"]
     print(f"Controller benchmark, stewart-ct, Stewart Trajectory 1 ideal, {duration:g} s ({machine()})")
-    print("| figure | value |\n|---|---|")
-    for i, r in enumerate(rows, 1):
-        print(f"| step() in isolation, pass {i} of {len(measurements)} ticks: p50 / p99 / max "
-              f"| {r['p50']:.0f} / {r['p99']:.0f} / {r['max']:.0f} us |")
-    print(f"| same machine, a fixed numpy workload: p50 / p99 (its p99/p50 is scheduling noise) "
-          f"| {n['p50']:.0f} / {n['p99']:.0f} us |")
-    print(f"| controller compute in its process (decode + step + encode): p50 / p99 "
-          f"| {c['p50']:.0f} / {c['p99']:.0f} us |")
-    print(f"| lockstep, controller in its own process over zenoh | {figures['lockstep_processes_x_realtime']:.2f}x real time |")
+    print(f"step() alone: {passes} passes replaying the plain run's {len(measurements)} sensor messages; "
+          "in its process: decode + step + encode, over zenoh in a lockstep run")
+    print("| variant | step() alone p50 / p99 [us], each pass | in its process p50 / p99 [us] | lockstep speed |\n"
+          "|---|---|---|---|")
+    for name in CT_VARIANTS:
+        f = figures[name]
+        alone = ", ".join(f"{r['p50']:.0f} / {r['p99']:.0f}" for r in f["step_isolated_us"])
+        c = f["compute_in_process_us"]
+        print(f"| {name} | {alone} | {c['p50']:.0f} / {c['p99']:.0f} | {f['lockstep_processes_x_realtime']:.2f}x real time |")
+    n = figures["fixed_workload_us"]
+    print(f"same machine, a fixed numpy workload: p50 / p99 {n['p50']:.0f} / {n['p99']:.0f} us "
+          "(its p99/p50 is scheduling noise)")
     return figures
 
 
