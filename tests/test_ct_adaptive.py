@@ -85,3 +85,22 @@ def test_bad_payload_parameters_are_refused_naming_the_key(bad, key, why):
     with pytest.raises(ValueError) as e:
         StewartCT(bad, Rig())
     assert f"controller.parameters.{key}" in str(e.value) and why in str(e.value)
+
+
+@pytest.mark.parametrize("config", ["stewart_ct_observer_traj1_microlabbox", "stewart_ct_observer_traj2_microlabbox",
+                                    "stewart_ct_adaptive_traj1_ideal_200kg",
+                                    "stewart_ct_adaptive_stribeck_traj1_ideal_200kg",
+                                    "stewart_ct_observer_adaptive_traj1_microlabbox_200kg"])
+def test_the_bundled_configs_load_and_their_controller_takes_them(config):
+    """The issue-15 rows' configs: valid, the plant accepts its parameters, stewart-ct its own."""
+    from io_bridge.rig import make_rig
+    from io_bridge.run import prepare
+    from test_ct import CONFIGS
+
+    cfg, plant = prepare(CONFIGS / f"{config}.toml")
+    try:
+        ct = StewartCT(cfg.controller.parameters.to_dict(), Rig(cfg.run.period, make_rig(cfg).io.settings))
+    finally:
+        plant.close()
+    assert (ct._observer is not None) == ("observer" in config)
+    assert (ct._adaptation is not None) == ("adaptive" in config)
