@@ -13,9 +13,10 @@ so that the oil-column mode near 80 Hz stays stable at h = 1 ms):
   P2' = P2 + h beta_c / V2(L) (q2(u_e, P2, v') + A_2 v')   (S-4.13, S-4.15, S-4.17)
   d'  = d + w_d                                            (a random walk)
 
-Mbar^-1 and Cbar q_dot + Gbar come from the controller's model at the tick's pose
-(:meth:`LegObserver.dynamics`); the six legs are propagated together through Mbar^-1, the
-covariance leg by leg with its diagonal.  q1, q2 are the valve flows of S-4.9, S-4.10 with
+Mbar^-1 and Cbar q_dot + Gbar come from the controller's nominal model at the tick's pose
+(:meth:`LegObserver.dynamics`; a payload estimate is not fed back, ``stewart_ct`` says why);
+the six legs are propagated together through Mbar^-1, the covariance leg by leg with its
+diagonal.  q1, q2 are the valve flows of S-4.9, S-4.10 with
 the velocity-dependent c_i (S-6.11 .. S-6.14), branching on the sign of u_e as the plant does
 (SPEC 7); u_e is the dead-zoned voltage (S-4.3.7) the rig applied over the tick: the
 controller's own command through a replica of the rig's command chain (100 rad/s filter,
@@ -47,6 +48,13 @@ rig's filtered values, whose 100 rad/s filters lag 10 ms.
 The filter runs in mm, mm/s, bar, bar and m/s^2 so that its covariance is well scaled, with
 the linearised F of the step (the flows' partials in P and v included) and one update with
 the three readings of each leg (independent: R is diagonal).
+
+**Tuning.** ``position`` and ``pressure`` are the preset's noise, not tuned.  ``flow``,
+``flow_speed`` and ``disturbance`` were tuned once, on 20 s of CT on Trajectory 1 with
+MicroLabBox I/O (``io.seed`` 1): joints RMSE 0.76 mm there and 0.71 mm on Trajectory 2, leg
+velocity error 2.2 and 1.8 mm/s rms.  Multiplying or dividing any one of them by about 3
+moves the joints RMSE by at most +-10 %; the sensor offsets of ``io.seed`` 2..4 give
+0.71-0.74 mm (Trajectory 1) and 0.64-0.67 mm (Trajectory 2).
 """
 
 from __future__ import annotations
