@@ -20,7 +20,8 @@ diagonal.  q1, q2 are the valve flows of S-4.9, S-4.10 with
 the velocity-dependent c_i (S-6.11 .. S-6.14), branching on the sign of u_e as the plant does
 (SPEC 7); u_e is the dead-zoned voltage (S-4.3.7) the rig applied over the tick: the
 controller's own command through a replica of the rig's command chain (100 rad/s filter,
-saturation, DAC; ``rig.io``).
+saturation, DAC; ``rig.io``), taken to act over [t_k, t_k + h) as in lockstep.  (In realtime
+the rig applies the answer to tick k - 1 at tick k; the replica is then a tick early.)
 
 Why both halves.  The chambers integrate A v: a velocity error of 1 mm/s moves P1 by about 4
 kPa per tick at mid-stroke, so the pressures carry the velocity with little lag.  But the
