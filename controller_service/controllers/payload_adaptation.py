@@ -47,7 +47,7 @@ class PayloadAdaptation:
     def __init__(self, gain: float, bounds: tuple[float, float], initial: float, period: float):
         self.gain = gain  # gamma [kg s^2/m^2]
         self.low, self.high = bounds  # kg
-        self.initial = min(max(initial, self.low), self.high)
+        self.initial = initial  # kg, within the bounds (stewart_ct checks it)
         self.period = period  # s
         self.reset()
 

@@ -57,8 +57,8 @@ onto ``payload_bounds``; the model's ``payload_mass`` is then the estimate's sta
 estimate goes to the run log (the command's ``estimates.payload_mass``).  gamma = 200 kg
 s^2/m^2 was tuned on Trajectory 1 with ideal I/O and the identified Stribeck model: from 0 to
 200 kg in about 1.5 s, then within 2 %.  With the seed's viscous friction model the estimate
-also takes up the friction the model misses (its levels differ by direction): it wanders by
-up to +-30 % about the payload (README).
+also takes up the friction the model misses (its levels differ by direction): at 200 kg it
+wanders between 170 and 299 kg, mean 223 kg, after 5 s (README).
 
 **Failure**: FK does not converge within ``fk_max_iter`` Newton steps to ``fk_tol``, or it
 converges to a pose that is not one of this machine (top below the base, |alpha| or |beta|
