@@ -1,7 +1,8 @@
 """stewart-ct with ``velocity_estimator = "observer"`` (controller_service/controllers/leg_observer.py):
 a real run with MicroLabBox I/O (bridge, controller in its own process over zenoh, MCAP log
-read back), its logged estimates against the plant's truth in the same log, determinism, and
-the refusal of bad parameters."""
+read back), its logged estimates against the plant's truth in the same log, its commands
+replayed from the logged sensors, the prediction against the actuator model, and the refusal
+of bad parameters."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ from controller_service.controllers.leg_observer import LegObserver
 from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.models.params import StewartParams
 from controller_service.models.stewart_actuator import dead_zone, pressure_rates
+from controller_service.process import measurement
+from io_bridge import wire_pb2
 from io_bridge.logreader import metrics_of
 from test_ct import events, hil, hil_run, joint_rmse
-from test_runtime import data_messages
 
 CONFIG = "stewart_ct_observer_traj1_microlabbox"
 SEED_EXPERIMENT_JOINT_RMSE = 1.01e-3  # m, Table S-7.6, CT Trajectory 1, experiment
@@ -71,12 +73,20 @@ def test_observer_brings_ct_below_the_seeds_experiment(observer_run):
     assert not events(run, "fk_failure") and run.log.status == "completed"
 
 
-def test_observer_runs_are_deterministic(tmp_path):
-    """Two lockstep runs with the observer log identical /sensors, /command (estimates
-    included), /truth and /events."""
-    logs = [hil_run(CONFIG, tmp_path / str(i), duration=0.5)[2] for i in range(2)]
-    a, b = data_messages(logs[0]), data_messages(logs[1])
-    assert len(a["/command"]) == 500 and a == b
+def test_the_logged_commands_replay_bit_for_bit(observer_run):
+    """The controller is a function of the sensor messages alone, with no clock in it, so that
+    lockstep runs stay byte-identical: the run's /sensors through a fresh stewart-ct (the run's
+    parameters and rig) give the logged /command, estimates included, bit for bit."""
+    _, run, _ = observer_run
+    config = run.config
+    io = {k: v for k, v in config["io"].items() if k != "seed"}
+    ct = StewartCT(config["controller"]["parameters"], Rig(config["run"]["period"], io))
+    sensors, commands = run.log.topics["/sensors"], run.log.topics["/command"]
+    assert len(commands) == len(sensors) == 6000
+    for logged_sensors, logged in zip(sensors, commands):
+        cmd = ct.step(measurement(wire_pb2.StewartSensors.FromString(logged_sensors.SerializeToString())))
+        assert cmd.volts.tolist() == list(logged.valve_voltage)
+        assert cmd.estimates["leg_velocity"].tolist() == list(logged.estimates.leg_velocity)
 
 
 @pytest.mark.parametrize("bad,key,why", [
