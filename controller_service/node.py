@@ -47,7 +47,8 @@ class ControllerNode:
         try:
             msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
             cmd = self.controller.step(from_sensors(msg))
-            out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
+            out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began,
+                                   cmd.estimates)
             self.publisher.put(out.SerializeToString())
         except Exception:
             self.failure.append(traceback.format_exc())

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -55,10 +56,13 @@ class ArmMeasurement:
 
 @dataclass
 class Command:
-    """Volts for the rig's DAC (valves or amplifier) and status flags (messages.FLAG_*)."""
+    """Volts for the rig's DAC (valves or amplifier), status flags (messages.FLAG_*), and
+    optionally what the controller estimated this tick, for the run log: a dict of
+    wire.proto's StewartEstimates fields (e.g. ``{"leg_velocity": v, "payload_mass": 12.0}``)."""
 
     volts: np.ndarray
     flags: int = 0
+    estimates: dict[str, Any] | None = None
 
 
 class _Layout:

@@ -35,6 +35,7 @@ assert wire_pb2.DESCRIPTOR.package == PROTOCOL_VERSION
 StewartReference = wire_pb2.StewartReference
 StewartSensors = wire_pb2.StewartSensors
 StewartCommand = wire_pb2.StewartCommand
+StewartEstimates = wire_pb2.StewartEstimates
 ArmReference = wire_pb2.ArmReference
 ArmSensors = wire_pb2.ArmSensors
 ArmCommand = wire_pb2.ArmCommand
@@ -172,10 +173,24 @@ def decode_sensors(payload: bytes, kind: Kind) -> StewartSensors | ArmSensors:
     return decode(_kind(kind)[0], payload)
 
 
-def command(kind: Kind, seq: int, volts: Sequence[float], flags: int = 0, compute_time: float = 0.0):
-    """The command message of plant ``kind`` ("stewart": valve volts, "arm": amplifier volts)."""
+def command(kind: Kind, seq: int, volts: Sequence[float], flags: int = 0, compute_time: float = 0.0,
+            estimates: dict[str, Any] | None = None):
+    """The command message of plant ``kind`` ("stewart": valve volts, "arm": amplifier volts);
+    ``estimates`` (Stewart only): a dict of StewartEstimates fields (arrays or numbers)."""
     _, cls, field = _kind(kind)
-    return cls(seq=seq, flags=flags, compute_time=compute_time, **{field: _floats(volts)})
+    msg = cls(seq=seq, flags=flags, compute_time=compute_time, **{field: _floats(volts)})
+    if estimates:
+        if kind != "stewart":
+            raise ValueError("estimates are a StewartCommand field; the arm's command has none")
+        msg.estimates.CopyFrom(StewartEstimates(**{k: v if np.ndim(v) == 0 else _floats(v)
+                                                   for k, v in estimates.items()}))
+    return msg
+
+
+def estimates_of(command: Message) -> StewartEstimates | None:
+    """The StewartEstimates a command carries, or None (none sent, or an arm command)."""
+    return command.estimates if "estimates" in command.DESCRIPTOR.fields_by_name and command.HasField("estimates") \
+        else None
 
 
 def sensors_type(kind: Kind) -> type:
@@ -191,7 +206,7 @@ def _kind(kind: str) -> tuple[type, type, str]:
 
 __all__ = [
     "PROTOCOL_VERSION", "KINDS", "FLAG_FK_FAILED", "FINAL_STATES", "WireError", "StewartReference",
-    "StewartSensors", "StewartCommand", "ArmReference", "ArmSensors", "ArmCommand", "ControllerHello",
-    "BridgeStatus", "encode", "parse", "decode", "decode_sensors", "schema_mismatch", "command", "controller_hello",
+    "StewartSensors", "StewartCommand", "StewartEstimates", "ArmReference", "ArmSensors", "ArmCommand", "ControllerHello",
+    "BridgeStatus", "encode", "parse", "decode", "decode_sensors", "schema_mismatch", "command", "estimates_of", "controller_hello",
     "bridge_status", "sensors_type",
 ]

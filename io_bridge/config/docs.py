@@ -6,7 +6,7 @@ from __future__ import annotations
 from controller_service.settings import Field
 from io_bridge.config.schema import SCHEMA, Table
 from io_bridge.config.toml import toml_literal
-from io_bridge.microlabbox import settings as io_settings
+from controller_service.microlabbox import settings as io_settings
 from plant_fmu import PLANTS
 
 

@@ -4,7 +4,7 @@ starts and returns a fully defaulted :class:`RunConfig`.  Every problem is repor
 ``dotted.key: message`` in one :class:`~io_bridge.errors.ConfigError` (all problems at once).
 
 The ``[io]`` table takes ``preset``, ``seed`` and any per-element setting of the chosen
-plant's MicroLabBox I/O settings (``io_bridge.microlabbox.settings``); the resolved
+plant's MicroLabBox I/O settings (``controller_service.microlabbox.settings``); the resolved
 settings (preset plus overrides) are part of the validated config, so the logged config is
 complete.
 """
@@ -26,7 +26,7 @@ from hil_configs import bundled
 from io_bridge.config.schema import ENDPOINT, SCHEMA, Table
 from io_bridge.config.toml import parse_value
 from io_bridge.errors import ConfigError
-from io_bridge.microlabbox import settings as io_settings
+from controller_service.microlabbox import settings as io_settings
 from plant_fmu import PLANTS, plant
 
 
@@ -189,7 +189,7 @@ class RunConfig(Section):
         return PLANTS[self._data["plant"]["model"]].kind
 
     def io_settings(self) -> dict:
-        """Full I/O settings for :func:`io_bridge.microlabbox.chain.make_io` (``io`` without ``seed``)."""
+        """Full I/O settings for :func:`controller_service.microlabbox.chain.make_io` (``io`` without ``seed``)."""
         return {k: copy.deepcopy(v) for k, v in self._data["io"].items() if k != "seed"}
 
 

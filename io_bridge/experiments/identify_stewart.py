@@ -38,7 +38,7 @@ from io_bridge.errors import ExperimentError, LogError
 from io_bridge.log.rundata import read_short_run
 from io_bridge.run.launch import run
 from io_bridge.run.rig import applied_inputs
-from io_bridge.microlabbox.signals import butter1
+from controller_service.microlabbox.signals import butter1
 
 
 # The seed's identified values: Table S-6.3, Table S-6.5 (one beta_c per chamber), S-6.11 ..

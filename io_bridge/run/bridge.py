@@ -177,6 +177,7 @@ class Bridge:
             ticks.answered[i] = True
             self._answers += 1
         ticks.flags[i] = result.command.flags
+        ticks.estimates[i] = messages.estimates_of(result.command)
         if result.command.flags & messages.FLAG_FK_FAILED:
             self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
         ticks.latency[i] = received - ticks.published[i]
@@ -337,9 +338,13 @@ class Bridge:
             log.write_legs(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE)
 
     def _command_msg(self, k, volts):
-        """The command as applied (after clamping); its timing goes to /timing, so that
-        lockstep runs log identical /command records."""
-        return messages.command(self.rig.plant.kind, k, volts, self._ticks.flags[k % RING])
+        """The command as applied (after clamping), with the controller's estimates; its
+        timing goes to /timing, so that lockstep runs log identical /command records."""
+        i = k % RING
+        msg = messages.command(self.rig.plant.kind, k, volts, self._ticks.flags[i])
+        if self._ticks.estimates[i] is not None:
+            msg.estimates.CopyFrom(self._ticks.estimates[i])
+        return msg
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""

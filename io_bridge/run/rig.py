@@ -15,7 +15,7 @@ from controller_service.protocol.measurement import ArmMeasurement, StewartMeasu
 from controller_service.protocol.messages import ArmSensors, StewartSensors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
 from io_bridge.log import log_pb2
-from io_bridge.microlabbox.chain import make_io
+from controller_service.microlabbox.chain import make_io
 from plant_fmu import plant
 from plant_fmu.stewart.kinematics import base_joints, leg_vectors
 

@@ -1,7 +1,7 @@
 """The bridge's bookkeeping of ticks, in memory that does not grow with the run's length.
 
 :class:`RecentTicks` holds what the bridge must remember of a tick until its records are
-logged (when its sensors went out, its answer's latency, compute time and flags, its FMU
+logged (when its sensors went out, its answer's latency, compute time, flags and estimates, its FMU
 step, its jitter, whether it was late), in a ring of :data:`RING` ticks: an answer to a tick
 older than that is too late for anything.  :class:`TimingStat` keeps the p50, p99 and max of a
 per-tick duration in a log-spaced histogram.
@@ -61,6 +61,7 @@ class RecentTicks:
         self.step = [math.nan] * RING  # s, the FMU step
         self.jitter = [math.nan] * RING  # s, realtime: start minus deadline
         self.flags = [0] * RING  # the answer's controller flags
+        self.estimates = [None] * RING  # the StewartEstimates the answer carried, if any
         self.answered = [False] * RING
         self.late = [False] * RING
 
@@ -70,7 +71,7 @@ class RecentTicks:
         self._seq[i] = seq
         self.published[i], self.jitter[i] = published, jitter
         self.latency[i] = self.compute[i] = self.step[i] = math.nan
-        self.flags[i], self.answered[i], self.late[i] = 0, False, False
+        self.flags[i], self.estimates[i], self.answered[i], self.late[i] = 0, None, False, False
 
     def slot(self, seq: int) -> int | None:
         """The slot of tick ``seq`` if it has begun and is still remembered, else None."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from testkit import TESTS, hil, hil_run
+from testkit import TESTS, events, hil, hil_run, joint_rmse
 
 from controller_service.controllers.base import FLAG_FK_FAILED, Rig, StewartMeasurement
 from controller_service.controllers.stewart_ct import StewartCT
@@ -27,17 +27,6 @@ def table_rows(m: dict) -> tuple:
     """((transl. RMSE, EMA) mm, (rot. RMSE, EMA) deg, (joints RMSE, EMA) mm), as Table 7.6."""
     return ((m["translation_rmse_m"] * 1e3, m["translation_max_m"] * 1e3), (m["rotation_rmse_deg"], m["rotation_max_deg"]),
             (m["joint_rmse_m"] * 1e3, m["joint_max_m"] * 1e3))
-
-
-def joint_rmse(run, t0: float, t1: float) -> float:
-    """Joint RMSE [m] of a run's ground truth over t0..t1 s."""
-    inside = (run.time >= t0) & (run.time < t1)
-    return float(np.sqrt(np.mean((run.truth["leg_length"] - run.reference["leg"])[inside] ** 2)))
-
-
-def events(run, kind: str) -> list:
-    """The run's /events records of ``kind``, read from its log."""
-    return [e for e in read_run_log(run.path, topics=["/events"]).topics["/events"] if e.kind == kind]
 
 
 # ---------------------------------------------------------------- the runs, once per module

@@ -14,8 +14,8 @@ from io_bridge.config.load import RunConfig, apply_overrides, load_config, loads
 from io_bridge.config.schema import SCHEMA
 from io_bridge.config.toml import parse_value
 from io_bridge.errors import ConfigError
-from io_bridge.microlabbox import settings as sensors
-from io_bridge.microlabbox.chain import make_io
+from controller_service.microlabbox import settings as sensors
+from controller_service.microlabbox.chain import make_io
 
 README = CONFIGS / "README.md"
 

@@ -15,6 +15,7 @@ from google.protobuf.descriptor import FieldDescriptor
 
 from hil_configs import DIRECTORY as CONFIGS  # noqa: F401  (re-exported: the bundled configs)
 from io_bridge.analysis.metrics import run_with_metrics
+from io_bridge.log.reader import read_run_log
 
 SUPPORT = Path(__file__).resolve().parent
 TESTS = SUPPORT.parent
@@ -72,3 +73,14 @@ def filled(msg, seed: int = 1):
         else:
             setattr(msg, fd.name, vals[0])
     return msg
+
+
+def joint_rmse(run, t0: float, t1: float) -> float:
+    """Joint RMSE [m] of a run's ground truth over t0..t1 s."""
+    inside = (run.time >= t0) & (run.time < t1)
+    return float(np.sqrt(np.mean((run.truth["leg_length"] - run.reference["leg"])[inside] ** 2)))
+
+
+def events(run, kind: str) -> list:
+    """The run's /events records of ``kind``, read from its log."""
+    return [e for e in read_run_log(run.path, topics=["/events"]).topics["/events"] if e.kind == kind]

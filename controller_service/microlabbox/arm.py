@@ -9,8 +9,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from io_bridge.microlabbox.settings import resolve_settings
-from io_bridge.microlabbox.signals import Adc, Dac, Noise, Saturation
+from controller_service.microlabbox.settings import resolve_settings
+from controller_service.microlabbox.signals import Adc, Dac, Noise, Saturation
 
 N_JOINTS = 2
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from io_bridge.microlabbox.arm import ArmIO
-from io_bridge.microlabbox.stewart import StewartIO
+from controller_service.microlabbox.arm import ArmIO
+from controller_service.microlabbox.stewart import StewartIO
 from plant_fmu import plant
 
 
@@ -22,7 +22,7 @@ def make_io(name: str, settings: Mapping[str, Any] | None = None, params=None, s
     """Build the I/O chain of plant ``name`` (``"stewart"``/``"arm"`` or the FMU model name).
 
     ``settings``: optional ``"preset"`` (default ``"microlabbox"``) plus overrides of
-    :data:`io_bridge.microlabbox.settings.SETTINGS`; ``params``: mapping or object with ``l_min``, ``l_max`` (Stewart;
+    :data:`controller_service.microlabbox.settings.SETTINGS`; ``params``: mapping or object with ``l_min``, ``l_max`` (Stewart;
     defaults 0.534, 0.834 m); ``seed``: integer seed of all noise and offsets; ``dt``: loop
     period of the filters [s].
     """

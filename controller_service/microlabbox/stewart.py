@@ -9,8 +9,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from io_bridge.microlabbox.settings import resolve_settings
-from io_bridge.microlabbox.signals import Adc, Dac, LowPass, Noise, Saturation, VelocityEstimator
+from controller_service.microlabbox.settings import resolve_settings
+from controller_service.microlabbox.signals import Adc, Dac, LowPass, Noise, Saturation, VelocityEstimator
 
 N_LEGS = 6
 
@@ -22,7 +22,7 @@ class StewartIO:
     leg length L -> piston position x = L - l_min -> 4-20 mA -> conditioning to volts;
     pressures 0..full scale -> 0..10 V; + white noise, + static pressure offsets; 14-bit ADC
     (``raw_volts``); back to SI (m, Pa); 100 rad/s low-pass on positions and pressures;
-    leg velocity from :class:`~io_bridge.microlabbox.signals.VelocityEstimator` on the filtered
+    leg velocity from :class:`~controller_service.microlabbox.signals.VelocityEstimator` on the filtered
     positions, or the plant's true velocity.
 
     Command chain: 100 rad/s low-pass, saturation +-10 V, 16-bit DAC.
@@ -160,14 +160,17 @@ class StewartIO:
             volts += self._noise.next()
         return volts
 
+    def engineering_units(self, raw) -> np.ndarray:
+        """Raw ADC volts (18,) -> leg lengths [m], p1, p2 [Pa] (18,) by the nominal calibration
+        (the conversion the chain applies before its filters; sensor offsets stay in)."""
+        return (np.asarray(raw, dtype=float) - self._bias) * self._inv_gain
+
     def _measure(self, eng: np.ndarray, raw: np.ndarray) -> np.ndarray:
         c = self._conv
         if c is None:
             return eng
         if c.start == 0 and c.stop == 3 * N_LEGS:
-            meas = raw - self._bias
-            meas *= self._inv_gain
-            return meas
+            return self.engineering_units(raw)
         meas = eng.copy()
         meas[c] = (raw[c] - self._bias[c]) * self._inv_gain[c]
         return meas

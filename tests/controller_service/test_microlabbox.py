@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from io_bridge.microlabbox.arm import ArmIO
-from io_bridge.microlabbox.chain import make_io
-from io_bridge.microlabbox.settings import (ARM_PRESETS, PRESETS, SETTINGS, STEWART_PRESETS, SettingsError,
+from controller_service.microlabbox.arm import ArmIO
+from controller_service.microlabbox.chain import make_io
+from controller_service.microlabbox.settings import (ARM_PRESETS, PRESETS, SETTINGS, STEWART_PRESETS, SettingsError,
                                            resolve_settings)
-from io_bridge.microlabbox.stewart import StewartIO
+from controller_service.microlabbox.stewart import StewartIO
 
 L_MIN, L_MAX = 0.534, 0.834
 STROKE = 0.300
