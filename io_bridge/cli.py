@@ -32,6 +32,10 @@ def _bench(args) -> int:
         from io_bridge.bench.design import bench_design
 
         bench_design(args.samples)
+    elif args.what == "memory":
+        from io_bridge.bench.memory import bench_memory
+
+        bench_memory(args.duration or 600.0)
     else:
         from io_bridge.bench.runtime import bench_runtime
 
@@ -118,11 +122,12 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
     bench.add_argument("--duration", type=float, help="runtime: realtime run length [s] (default 60); "
-                                                       "controller: lockstep CT run length [s] (default 20)")
+                                                       "controller: lockstep CT run length [s] (default 20); "
+                                                       "memory: lockstep run length [s] (default 600)")
     bench.set_defaults(func=_bench)
 
     run = sub.add_parser("run", help="run a co-simulation from a config")
@@ -168,13 +173,13 @@ def parser() -> argparse.ArgumentParser:
     arm = plants.add_parser("arm", help="least squares of [m1, m2, c1, v1, c2, v2] from the excitation A-101, A-102")
     arm.add_argument("--config", default=None, help="experiment run config (default: the bundled arm_identification)")
     arm.add_argument("--runs", type=int, default=1, help="repeat with noise seeds 0..N-1 and report the scatter")
-    arm.add_argument("--log-dir", help="directory of the runs' MCAP logs")
     stewart = plants.add_parser("stewart", help="dead zone, flow coefficients and beta_c, friction (S-6)")
     stewart.add_argument("--experiment", required=True, choices=["deadzone", "flow", "friction"])
     stewart.add_argument("--leg", type=int, default=1, choices=range(1, 7), metavar="N", help="leg 1..6")
     stewart.add_argument("--write-parameters", metavar="FILE",
                          help="write the identified set as plant.parameters overrides and controller model parameters")
     for plant in (arm, stewart):
+        plant.add_argument("--log-dir", help="directory of the runs' MCAP logs")
         plant.add_argument("--preset", choices=["ideal", "microlabbox"], help="I/O preset (default: the config's)")
         plant.add_argument("--duration", type=float, help="simulated seconds of each run")
         plant.add_argument("--json", metavar="OUT", help="write the result as JSON")

@@ -9,3 +9,15 @@ def pi_traj1_ideal(tmp_path_factory):
     """The README's main job: ``hil run stewart_pi_traj1_ideal``, PI on Trajectory 1 with ideal
     I/O, its default 20 s in lockstep: (stdout, RunData, log path)."""
     return hil_run("stewart_pi_traj1_ideal", tmp_path_factory.mktemp("pi_traj1_ideal"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def nothing_written_into_the_checkout():
+    """Tests write only under their temporary directories: the checkout's logs/ ends the
+    session as it began."""
+    from testkit import ROOT
+
+    before = set((ROOT / "logs").iterdir())
+    yield
+    added = set((ROOT / "logs").iterdir()) - before
+    assert not added, f"tests wrote into the checkout: {sorted(str(p) for p in added)}"

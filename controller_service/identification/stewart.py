@@ -116,12 +116,21 @@ def dead_zone_edges(u: np.ndarray, p1: np.ndarray, p2: np.ndarray, dt: float, ri
     The unloaded rod starts to move as the chamber fills, which compresses or expands it:
     with the measured leg length ``x`` [m] that term is fitted too (without it, a 100 s sine
     gives zmd 0.49 mV low at a 10 kPa rise, with it 0.001 mV).  ``z_max`` [V] bounds the search.
+
+    A crossing counts only after the valve has been open the other way (beyond ``z_max``):
+    that leaves the rod held on its end stop by the other chamber, so the chamber fills sealed.
+    At a crossing from rest (the sine's start, the rod balanced mid-stroke) the rod creeps as
+    soon as the chamber fills and the rise is not the sealed one (measured: zmd 0.050 V for a
+    true 0.1 V on the seed's 100 s sine with MicroLabBox I/O).
     """
     edges = []
     s = np.sign(u)
     for k in np.nonzero((s[:-1] <= 0) & (s[1:] > 0) | (s[:-1] >= 0) & (s[1:] < 0))[0]:
         up = u[k + 1] > 0
         side, pressure, u_side = ("zmd", p1, u) if up else ("zme", p2, -u)
+        before = u_side[:k + 1]
+        if not (before < -z_max).any() or (before[int(np.nonzero(before < -z_max)[0][-1]):] > z_max).any():
+            continue  # the valve was not open the other way since the last crossing
         start = k + 1
         rest = np.nonzero((pressure[start:] - pressure[start] > rise) | (u_side[start:] > z_max))[0]
         if len(rest) == 0:

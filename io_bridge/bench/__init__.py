@@ -1,3 +1,3 @@
 """The benchmarks of ``hil bench``: they print their figures; no test asserts on them.
-``machine`` (the machine and its floor), ``fmu``, ``runtime``, ``controller``, ``design``,
+``machine`` (the machine and its floor), ``fmu``, ``runtime``, ``controller``, ``design``, ``memory``,
 and ``inprocess`` (the in-process baseline link)."""

@@ -17,7 +17,8 @@ Experiments (configs in hil_configs/):
   friction  stewart_ident_friction.toml  F_a(v) from constant-velocity strokes, S-6.3 fitted
 
 ``main(args)``: args.experiment, args.leg (1..6), args.preset ("ideal" | "microlabbox"),
-args.duration (s or None), args.json (path or None), args.write_parameters (path or None).
+args.duration (s or None), args.log_dir (or None: the config's), args.json (path or None),
+args.write_parameters (path or None).
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ def identify_deadzone(e: Experiment) -> dict:
         if not values:
             raise ExperimentError(f"no {side} edge found: the sine must cross zero with the chamber sealed")
         value = float(np.mean(values))
-        spread = f"+-{np.std(values) * 1e3:.2f} mV over {len(values)} edges" if len(values) > 1 else "1 edge"
+        spread = f"+-{np.std(values) * 1e3:.2f} mV over {len(values)} edges" if len(values) > 1 else "1 edge only: no spread"
         out["parameters"][side] = value
         out["rows"].append((side, value, getattr(e.truth, side), SEED[side], spread, "V"))
     return out
@@ -244,7 +245,8 @@ def _print_extra(experiment: str, result: dict) -> None:
 def main(args) -> int:
     """``hil identify stewart``: run args.experiment and print/write its identification."""
     leg, preset = args.leg, args.preset or "microlabbox"
-    log_path = run_experiment(args.experiment, leg, preset, args.duration)
+    log_dir = [] if args.log_dir is None else [f"run.log_dir={json.dumps(args.log_dir)}"]
+    log_path = run_experiment(args.experiment, leg, preset, args.duration, log_dir)
     e = Experiment(log_path, leg)
     if args.experiment == "flow":
         result = identify_flow(e, _previous_dead_zone(args.write_parameters))

@@ -186,17 +186,22 @@ class Bridge:
 
     def _await_answer(self, k: int):
         """Lockstep: block until the command answering tick k; None when ``stall_timeout``
-        passes first or the controller process exits meanwhile (polled every LIVENESS_POLL s)."""
-        deadline = time.perf_counter() + self.stall_timeout
+        passes first or the controller process exits meanwhile (polled every LIVENESS_POLL s).
+        A machine that stops the processes is not a hung controller (seen here once, at a load
+        of 10: the bridge stood still 10.6 s between two ticks of a 210 s run, and the next
+        answer's wait tripped): a poll that returns far past its timeout counts as two."""
+        waited = 0.0  # s of wall clock; a wait that overran its poll by far counts as two polls
         while True:
+            before = time.perf_counter()
             try:
-                received, payload = self._inbox.get(timeout=min(max(deadline - time.perf_counter(), 0.0),
-                                                                LIVENESS_POLL))
+                received, payload = self._inbox.get(timeout=min(max(self.stall_timeout - waited, 0.0), LIVENESS_POLL))
             except queue.Empty:
+                waited += min(time.perf_counter() - before, 2 * LIVENESS_POLL)
                 self._check_interrupts()
-                if time.perf_counter() >= deadline or not self.controller_alive():
+                if waited >= self.stall_timeout or not self.controller_alive():
                     return None
                 continue
+            waited += min(time.perf_counter() - before, 2 * LIVENESS_POLL)
             answer = self._accept(received, payload, k)
             if answer is not None and answer[0] == k:
                 return answer

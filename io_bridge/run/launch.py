@@ -177,7 +177,7 @@ def _report(result: RunResult, log: RunLogWriter, config, out) -> None:
     try:
         out(format_table(log.path.stem, metrics_from_log(log.path)))
     except HilError as exc:
-        out(f"no metrics: {exc}")
+        out(str(exc))
     for line in timing_summary(result, config.run.mode, config.run.period):
         out(line)
     out(f"log: {log.path}")

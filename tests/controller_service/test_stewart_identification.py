@@ -43,8 +43,15 @@ FRICTION_SHORT = ["controller.parameters.volts=[0.5, 1.0, 1.7, 3.0, 5.5]", "cont
                   "run.duration=10.0"]
 
 
-def experiment(name: str, preset: str, overrides=()) -> ids.Experiment:
-    return ids.Experiment(ids.run_experiment(name, 1, preset, overrides=[*PLANT_SET, *overrides]), 1)
+def experiment(name: str, preset: str, log_dir, overrides=()) -> ids.Experiment:
+    overrides = [*PLANT_SET, *overrides, f"run.log_dir={json.dumps(str(log_dir))}"]
+    return ids.Experiment(ids.run_experiment(name, 1, preset, overrides=overrides), 1)
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Where this module's experiments write their logs."""
+    return tmp_path_factory.mktemp("identification")
 
 
 def identified_dead_zone(result: dict) -> tuple[float, float, str]:
@@ -126,33 +133,33 @@ def test_openloop_parameters_are_checked(parameters, message):
 
 
 @pytest.fixture(scope="module")
-def deadzone_ideal():
-    return ids.identify_deadzone(experiment("deadzone", "ideal", DEADZONE_FAST))
+def deadzone_ideal(logs):
+    return ids.identify_deadzone(experiment("deadzone", "ideal", logs, DEADZONE_FAST))
 
 
 @pytest.fixture(scope="module")
-def deadzone_microlabbox():
-    return ids.identify_deadzone(experiment("deadzone", "microlabbox", DEADZONE_FAST))
+def deadzone_microlabbox(logs):
+    return ids.identify_deadzone(experiment("deadzone", "microlabbox", logs, DEADZONE_FAST))
 
 
 @pytest.fixture(scope="module")
-def flow_ideal(deadzone_ideal):
-    return ids.identify_flow(experiment("flow", "ideal", FLOW_SHORT), identified_dead_zone(deadzone_ideal))
+def flow_ideal(deadzone_ideal, logs):
+    return ids.identify_flow(experiment("flow", "ideal", logs, FLOW_SHORT), identified_dead_zone(deadzone_ideal))
 
 
 @pytest.fixture(scope="module")
-def flow_microlabbox(deadzone_microlabbox):
-    return ids.identify_flow(experiment("flow", "microlabbox", FLOW_SHORT), identified_dead_zone(deadzone_microlabbox))
+def flow_microlabbox(deadzone_microlabbox, logs):
+    return ids.identify_flow(experiment("flow", "microlabbox", logs, FLOW_SHORT), identified_dead_zone(deadzone_microlabbox))
 
 
 @pytest.fixture(scope="module")
-def friction_microlabbox():
-    return ids.identify_friction(experiment("friction", "microlabbox", FRICTION_SHORT))
+def friction_microlabbox(logs):
+    return ids.identify_friction(experiment("friction", "microlabbox", logs, FRICTION_SHORT))
 
 
 @pytest.fixture(scope="module")
-def friction_ideal():
-    return ids.identify_friction(experiment("friction", "ideal", FRICTION_SHORT))
+def friction_ideal(logs):
+    return ids.identify_friction(experiment("friction", "ideal", logs, FRICTION_SHORT))
 
 
 def test_dead_zone_ideal_within_one_dac_step(deadzone_ideal):
@@ -169,10 +176,10 @@ def test_dead_zone_microlabbox_within_stated_bound(deadzone_microlabbox):
     assert abs(deadzone_microlabbox["parameters"]["zme"] - TRUE.zme) < 0.020
 
 
-def test_least_squares_recovers_constant_coefficients_and_beta():
+def test_least_squares_recovers_constant_coefficients_and_beta(logs):
     """On a plant with constant coefficients (flow_model = constant) the Sohl-Bobrow least
     squares of S-6.5 .. S-6.10 recovers c1..c4 within 2 % and beta_c, well conditioned."""
-    e = experiment("flow", "ideal", [*FLOW_SHORT, 'plant.parameters.flow_model="constant"'])
+    e = experiment("flow", "ideal", logs, [*FLOW_SHORT, 'plant.parameters.flow_model="constant"'])
     data = ident.flow_data(e.x, e.p1, e.p2, e.u, e.dt, e.p, TRUE.zmd, TRUE.zme)
     (ls1, ls2) = ident.flow_least_squares(data, e.p)
     np.testing.assert_allclose([*ls1.c, *ls2.c], TRUE.c_const, rtol=0.02)
@@ -263,7 +270,7 @@ def test_hil_identify_stewart_writes_json_and_a_parameter_overlay(tmp_path, caps
 
     out, params = tmp_path / "flow.json", tmp_path / "identified.toml"
     assert main(["identify", "stewart", "--experiment", "flow", "--preset", "ideal", "--duration", "4",
-                 "--json", str(out), "--write-parameters", str(params)]) == 0
+                 "--log-dir", str(tmp_path), "--json", str(out), "--write-parameters", str(params)]) == 0
     printed = capsys.readouterr().out
     assert "c_slope" in printed or "c1" in printed
     doc = json.loads(out.read_text())

@@ -211,3 +211,41 @@ def test_every_controller_refuses_a_parameter_it_does_not_know(name):
 def test_arm_pd_refuses_a_gravity_compensation_that_is_not_a_boolean():
     with pytest.raises(ValueError, match="gravity_compensation must be true or false, got 'no'"):
         CONTROLLERS["arm-pd"]({"gravity_compensation": "no"}, Rig())
+
+
+
+def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
+    """Lockstep: the controller, then the bridge waiting on it, stopped for longer than
+    run.stall_timeout (SIGSTOP, as a loaded VM does to both) and resumed, three times: the run
+    goes on and completes with the metrics of a run never stopped.  A controller stopped alone
+    for that long is a hung one (test_lost_controller_trips_watchdog_and_log_is_complete)."""
+    import os
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "6",
+           "--quiet", "--set", "run.stall_timeout=0.5"]
+    run_dir = tmp_path / "stopped"
+    bridge = subprocess.Popen([*cmd, "--log-dir", str(run_dir)], stdout=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    while not list(run_dir.glob("*.mcap")) or next(run_dir.glob("*.mcap")).stat().st_size < 300_000:
+        time.sleep(0.05)  # the ticks run (the log's first chunks are out)
+    (controller,) = {int(c) for task in Path(f"/proc/{bridge.pid}/task").iterdir()
+                     for c in (task / "children").read_text().split()}
+    stops = 0
+    try:
+        for stops in range(1, 4):
+            os.kill(controller, signal.SIGSTOP)
+            time.sleep(0.05)  # the bridge now waits for the stopped controller's answer
+            os.kill(bridge.pid, signal.SIGSTOP)
+            time.sleep(1.0)
+            os.kill(bridge.pid, signal.SIGCONT)
+            time.sleep(0.01)
+            os.kill(controller, signal.SIGCONT)
+            time.sleep(0.3)
+    except ProcessLookupError:
+        pass  # the run has ended: its exit code and output tell how
+    out, _ = bridge.communicate(timeout=300)
+    assert bridge.returncode == 0, out
+    assert stops == 3, "the run ended before it was stopped three times"
+    never = hil(*cmd[3:], "--log-dir", str(tmp_path / "never"))
+    assert metrics_from_log(log_path(out)) == metrics_from_log(log_path(never.stdout))
