@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from testkit import hil
 
 from controller_service.controllers.base import Rig, StewartMeasurement
 from controller_service.controllers.stewart_openloop import StewartOpenLoop
@@ -171,9 +172,30 @@ def test_dead_zone_ideal_within_one_dac_step(deadzone_ideal):
 
 def test_dead_zone_microlabbox_within_stated_bound(deadzone_microlabbox):
     # measured on this 10 s sine over io.seed 1..6 and dead zones 0.12 / 0.08 and 0.1 / 0.1 V
-    # (README): zmd (mean of 2 edges) within 10.5 mV, zme (1 edge) within 18.1 mV; bound 20 mV
+    # (README): zmd and zme (one edge each) within 20 mV
     assert abs(deadzone_microlabbox["parameters"]["zmd"] - TRUE.zmd) < 0.020
     assert abs(deadzone_microlabbox["parameters"]["zme"] - TRUE.zme) < 0.020
+    # one period: one edge per side (the crossing from rest at t = 0 is not one), and it says so
+    assert [e["side"] for e in deadzone_microlabbox["edges"]] == ["zme", "zmd"]
+    assert all(row[4] == "1 edge only: no spread" for row in deadzone_microlabbox["rows"])
+
+
+def test_the_default_dead_zone_command_finds_the_dead_zone(tmp_path):
+    """``hil identify stewart --experiment deadzone --leg 3`` as a user runs it: the seed's 100 s
+    sine with MicroLabBox I/O, the config's 210 s.  Before the crossing from rest was dropped it
+    gave zmd 0.0395 V here (true 0.1 V), from an edge at t = 0.003 s.  All six legs by hand in
+    the README."""
+    out = tmp_path / "deadzone.json"
+    done = hil("identify", "stewart", "--experiment", "deadzone", "--leg", "3", "--log-dir", str(tmp_path),
+               "--json", str(out), timeout=1800)
+    assert done.returncode == 0, done.stdout + done.stderr
+    print(done.stdout)
+    result = json.loads(out.read_text())
+    true = StewartParams.defaults()
+    assert abs(result["parameters"]["zmd"] - true.zmd) < 0.020
+    assert abs(result["parameters"]["zme"] - true.zme) < 0.020
+    assert sorted((e["side"], round(e["time"])) for e in result["edges"]) == [("zmd", 100), ("zmd", 200),
+                                                                               ("zme", 50), ("zme", 150)]
 
 
 def test_least_squares_recovers_constant_coefficients_and_beta(logs):
