@@ -59,17 +59,32 @@ def prepare(config_path: str | Path, overrides=()):
     return config, plant
 
 
+def _check_controller_parameters(config, rig, plant) -> None:
+    """The controller's own parameter checks, before its process starts (ConfigError, the
+    plant closed)."""
+    try:
+        resolve(config.controller.name)(config.controller.parameters.to_dict(), Rig(config.run.period, rig.io.settings))
+    except (ValueError, TypeError, KeyError) as exc:
+        plant.close()
+        raise ConfigError([("controller.parameters", str(exc))]) from None
+
+
+def check(config_path: str | Path, overrides=()):
+    """Every check :func:`run` makes before anything starts (config, controller, plant and
+    controller parameters), starting nothing; the validated config."""
+    config, plant = prepare(config_path, overrides)
+    _check_controller_parameters(config, make_rig(config), plant)
+    plant.close()
+    return config
+
+
 def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, controller=None) -> RunResult:
     """One run.  ``controller``: the controller side (default :class:`ControllerProcess`, the
     configured controller in its own process).  ``out`` receives the report (metrics read back
     from the log, timing, log path); ``out=None``: no report, the log is not read back."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
-    try:  # the controller's own parameter checks, before its process starts
-        resolve(config.controller.name)(config.controller.parameters.to_dict(), Rig(config.run.period, rig.io.settings))
-    except (ValueError, TypeError, KeyError) as exc:
-        plant.close()
-        raise ConfigError([("controller.parameters", str(exc))]) from None
+    _check_controller_parameters(config, rig, plant)
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}")
     log_path = log.path
