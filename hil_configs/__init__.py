@@ -1,6 +1,7 @@
-"""The bundled run configurations (``<name>.toml``) and the arm's bundled identification
-(``arm_identification.json``), shipped as package data: ``hil run stewart_pi_traj1_ideal``
-finds a bundled config by name from any directory."""
+"""The bundled run configurations (``<name>.toml``), campaigns (``campaigns/<name>.toml``)
+and the arm's bundled identification (``arm_identification.json``), shipped as package data:
+``hil run stewart_pi_traj1_ideal`` and ``hil campaign stewart_payload`` find them by name
+from any directory."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 
 DIRECTORY = Path(__file__).resolve().parent
 ARM_IDENTIFICATION = DIRECTORY / "arm_identification.json"
+CAMPAIGNS = DIRECTORY / "campaigns"
 
 
 def names() -> list[str]:
@@ -20,4 +22,13 @@ def bundled(name: str) -> Path:
     path = DIRECTORY / (name if name.endswith(".toml") else f"{name}.toml")
     if not path.is_file():
         raise LookupError(f"no bundled config {name!r}; bundled: {', '.join(names())}")
+    return path
+
+
+def bundled_campaign(name: str) -> Path:
+    """The bundled campaign ``name`` (with or without ``.toml``); LookupError naming the others."""
+    path = CAMPAIGNS / (name if name.endswith(".toml") else f"{name}.toml")
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in CAMPAIGNS.glob("*.toml")))
+        raise LookupError(f"no bundled campaign {name!r}; bundled: {known}")
     return path

@@ -20,7 +20,11 @@ def _fmu_export(args) -> int:
 
 
 def _bench(args) -> int:
-    if args.what == "fmu":
+    if args.what == "campaign":
+        from io_bridge.bench.campaign import bench_campaign
+
+        bench_campaign(args.duration or 5.0, args.workers)
+    elif args.what == "fmu":
         from io_bridge.bench.fmu import bench_fmu
 
         bench_fmu(args.steps)
@@ -49,6 +53,12 @@ def _run(args) -> int:
         if value is not None:
             overrides.append(f"{key}={json.dumps(value)}")
     return 0 if run(config_path(args.config), overrides, quiet=args.quiet).ok else 1
+
+
+def _campaign(args) -> int:
+    from io_bridge.campaign.driver import run_campaign
+
+    return run_campaign(args.campaign, args.out, args.workers, args.address, args.resume, args.dry_run)
 
 
 def _metrics(args) -> int:
@@ -115,11 +125,13 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "campaign"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
     bench.add_argument("--duration", type=float, help="runtime: realtime run length [s] (default 60); "
-                                                       "controller: lockstep CT run length [s] (default 20)")
+                                                       "controller: lockstep CT run length [s] (default 20); "
+                                                       "campaign: each run's length [s] (default 5)")
+    bench.add_argument("--workers", type=int, help="campaign: the N of 1 and N workers (default: the core count)")
     bench.set_defaults(func=_bench)
 
     run = sub.add_parser("run", help="run a co-simulation from a config")
@@ -133,6 +145,19 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", metavar="dotted.key=value", help="override a config value (after --overlay)")
     run.add_argument("--quiet", action="store_true", help="no progress line")
     run.set_defaults(func=_run)
+
+    campaign = sub.add_parser("campaign", help="many lockstep runs of a sweep on Ray, into one results table and a report")
+    campaign.add_argument("campaign", help="campaign TOML file: a path, or the name of a bundled campaign "
+                                           "(e.g. stewart_payload; see hil_configs/campaigns/)")
+    campaign.add_argument("--out", help="folder of the results, logs and report (default logs/NAME-UTCTIME)")
+    campaign.add_argument("--workers", type=int, help="runs at a time (default: the core count, or the "
+                                                      "cluster's CPUs with --address)")
+    campaign.add_argument("--address", help="join a Ray cluster: auto (the one on this machine) or HOST:PORT "
+                                            "(default: start a local Ray on loopback)")
+    campaign.add_argument("--resume", action="store_true", help="go on with --out: skip the points it has a row for "
+                                                                "(failed ones run again)")
+    campaign.add_argument("--dry-run", action="store_true", help="check every point and print them; run nothing")
+    campaign.set_defaults(func=_campaign)
 
     metrics = sub.add_parser("metrics", help="recompute a run's metrics from its MCAP log")
     metrics.add_argument("log")

@@ -1,0 +1,166 @@
+"""The points of a campaign as Ray tasks: each is one full lockstep run (:func:`io_bridge.run.launch.run`:
+bridge and controller processes, zenoh on loopback, its own MCAP log) in a Ray worker.
+
+Where Ray runs:
+
+- no address: a local Ray on this machine with ``workers`` CPUs, on loopback only
+  (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: Ray's single-machine mode, in which it binds
+  every listener, GCS, raylet, object manager, workers, agents, to 127.0.0.1 and never looks
+  up an outside address; ``_node_ip_address="127.0.0.1"``), dashboard off, usage statistics
+  off (``RAY_USAGE_STATS_ENABLED=0``);
+- ``auto`` or ``HOST:PORT``: join that cluster (on loopback the same single-machine mode;
+  a non-loopback HOST is a multi-host cluster, see the README).
+
+The log comes back as bytes in the task's result, whatever node ran it: the driver is the one
+writer of OUT, and no node needs a shared folder.  A run's scratch folder (its log while it
+runs) is ``$TMPDIR/hil-campaign/RUN_NAME`` on the node, removed when the task returns.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import os
+import shutil
+import socket
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from io_bridge.errors import HilError, LogError
+
+LOOPBACK_MODE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray's single-machine mode, every address 127.0.0.1
+USAGE_STATS = "RAY_USAGE_STATS_ENABLED"
+
+
+class ClusterError(HilError):
+    """Ray could not be started or joined, or it is not where the campaign expects it."""
+
+
+@dataclass
+class Outcome:
+    """What one point's run gave: status (completed | aborted | failed) and reason, its
+    metrics (``hil metrics --json``; empty without a log), where it ran, its log as bytes, and
+    times [s since the epoch, or s] of its parts for the benchmark."""
+
+    status: str = "failed"
+    reason: str = ""
+    metrics: dict = field(default_factory=dict)
+    node: str | None = None
+    log_name: str | None = None
+    log_bytes: bytes | None = None
+    started_at: float | None = None  # the task's body began
+    wall_time_s: float | None = None  # run() took
+    metrics_s: float | None = None  # metrics_from_log took
+    ended_at: float | None = None  # the task's body returned
+    worker: int | None = None  # pid of the Ray worker
+
+
+def run_point(base_text: str, overrides: list[str], name: str) -> Outcome:
+    """The Ray task: one lockstep run of the config ``base_text`` with ``overrides``, named
+    ``name``; its metrics and its log.  A run that fails is an Outcome with the reason."""
+    from io_bridge.analysis.metrics import metrics_from_log
+    from io_bridge.run.launch import run
+
+    out = Outcome(node=socket.gethostname(), started_at=time.time(), worker=os.getpid())
+    scratch = Path(tempfile.gettempdir()) / "hil-campaign" / name
+    scratch.mkdir(parents=True, exist_ok=True)
+    try:
+        base = scratch / "base.toml"
+        base.write_text(base_text, encoding="utf-8")
+        logs = scratch / "logs"
+        try:
+            result = run(base, [*overrides, f"run.log_dir={json.dumps(str(logs))}"], quiet=True, out=None)
+            out.status, out.reason = result.status, result.reason
+        except HilError as exc:
+            out.reason = str(exc)
+        except Exception as exc:  # noqa: BLE001 -- a run that crashes is a row with its reason; the campaign goes on
+            out.reason = f"{type(exc).__name__}: {exc}"
+        out.wall_time_s = time.time() - out.started_at
+        log = next(iter(sorted(logs.glob("*.mcap"))), None)
+        if log is not None:
+            t = time.time()
+            try:
+                out.metrics = metrics_from_log(log)
+            except LogError as exc:
+                out.reason += f" (no metrics: {exc})"
+            out.metrics_s = time.time() - t
+            out.log_name, out.log_bytes = log.name, log.read_bytes()
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    out.ended_at = time.time()
+    return out
+
+
+def is_loopback(address: str | None) -> bool:
+    """No address, ``auto`` (a cluster on this machine) or a 127.0.0.0/8 / localhost HOST."""
+    if address in (None, "auto"):
+        return True
+    host = address.rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@contextmanager
+def cluster(address: str | None, workers: int | None):
+    """Ray started (no ``address``) or joined, then shut down; yields the ``ray`` module.
+    On loopback it refuses a cluster with a node outside 127.0.0.0/8."""
+    os.environ.setdefault(USAGE_STATS, "0")
+    loopback = is_loopback(address)
+    if loopback:
+        os.environ.setdefault(LOOPBACK_MODE, "0")
+    import ray
+    from ray._private import ray_constants
+
+    if loopback and ray_constants.ENABLE_RAY_CLUSTER:
+        raise ClusterError(f"Ray is not in its loopback mode ({LOOPBACK_MODE}={os.environ[LOOPBACK_MODE]!r}, "
+                           "or ray was imported before): it would bind the machine's own address")
+    try:
+        if address is None:
+            ray.init(address="local", num_cpus=workers or os.cpu_count(), include_dashboard=False,
+                     _node_ip_address="127.0.0.1", log_to_driver=False, logging_level="warning")
+        else:
+            ray.init(address=address, log_to_driver=False, logging_level="warning")
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise ClusterError(f"--address {address}: cannot join the Ray cluster: {exc}") from None
+    try:
+        outside = [n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"] and not is_loopback(n["NodeManagerAddress"])]
+        if loopback and outside:
+            raise ClusterError(f"the Ray cluster has nodes outside 127.0.0.0/8 ({', '.join(outside)})")
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def execute(jobs: list[tuple[str, str, list[str]]], address: str | None,
+            workers: int | None) -> Iterator[tuple[int, Outcome, float, float]]:
+    """Run ``jobs`` (name, base config text, overrides) as Ray tasks, at most ``workers`` at a
+    time (default: as many as the cluster has CPUs); yields (job index, Outcome, time it was
+    submitted, time the driver had its result) as each ends.  A task whose worker died is a
+    failed Outcome with Ray's reason."""
+    with cluster(address, workers) as ray:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_point)
+        limit = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        queue = list(enumerate(jobs))
+        pending: dict = {}
+        submitted: dict[int, float] = {}
+        while queue or pending:
+            while queue and len(pending) < limit:
+                index, (name, text, overrides) = queue.pop(0)
+                submitted[index] = time.time()
+                pending[task.remote(text, overrides, name)] = index
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            index = pending.pop(ref)
+            try:
+                outcome = ray.get(ref)
+            except ray.exceptions.RayError as exc:
+                lines = str(exc).strip().splitlines()
+                outcome = Outcome(reason=f"the run's process died ({type(exc).__name__}: {lines[0] if lines else ''})")
+            yield index, outcome, submitted[index], time.time()
