@@ -73,15 +73,19 @@ def run_campaign(path, out=None, workers: int | None = None, address: str | None
     names = [f"{campaign.name}-{p.index:03d}-{nonce}" for p in todo]
     jobs = [(name, p.base_text, p.run_overrides(name)) for name, p in zip(names, todo)]
     started, failed = time.time(), 0
-    for finished, (i, outcome, _, _) in enumerate(execute(jobs, address, workers) if todo else (), 1):
-        log = None
-        if outcome.log_bytes is not None:
-            log = Path("logs") / outcome.log_name
-            (folder / log).write_bytes(outcome.log_bytes)
-        rows = [r for r in rows if r["point"] != todo[i].key] + [results.make_row(todo[i], outcome, log and str(log))]
-        results.write(folder, rows, campaign.columns)
-        failed += outcome.status != "completed"
-        show_progress(finished, failed, len(todo), time.time() - started)
+    try:
+        for finished, (i, outcome, _, _) in enumerate(execute(jobs, address, workers) if todo else (), 1):
+            log = None
+            if outcome.log_bytes is not None:
+                log = Path("logs") / outcome.log_name
+                (folder / log).write_bytes(outcome.log_bytes)
+            rows = [r for r in rows if r["point"] != todo[i].key] + [results.make_row(todo[i], outcome, log and str(log))]
+            results.write(folder, rows, campaign.columns)
+            failed += outcome.status != "completed"
+            show_progress(finished, failed, len(todo), time.time() - started)
+    except KeyboardInterrupt:
+        raise CampaignError(f"interrupted: {len(rows)} of {len(campaign.points)} runs are in {folder / results.PARQUET}; "
+                            f"go on with --resume --out {folder}") from None
     report = write_report(folder, campaign, rows)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("completed", "aborted", "failed")}
     echo(f"{len(rows)} runs: {counts['completed']} completed, {counts['aborted']} aborted, {counts['failed']} failed")

@@ -3,13 +3,11 @@ bridge and controller processes, zenoh on loopback, its own MCAP log) in a Ray w
 
 Where Ray runs:
 
-- no address: a local Ray on this machine with ``workers`` CPUs, on loopback only
-  (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: Ray's single-machine mode, in which it binds
-  every listener, GCS, raylet, object manager, workers, agents, to 127.0.0.1 and never looks
-  up an outside address; ``_node_ip_address="127.0.0.1"``), dashboard off, usage statistics
-  off (``RAY_USAGE_STATS_ENABLED=0``);
-- ``auto`` or ``HOST:PORT``: join that cluster (on loopback the same single-machine mode;
-  a non-loopback HOST is a multi-host cluster, see the README).
+- no address: a local Ray on this machine with ``workers`` CPUs and the dashboard off, on
+  loopback only (:data:`LOOPBACK_ENV`);
+- ``auto`` or ``HOST:PORT`` on loopback: join that cluster, with the same environment (a head
+  started with it, see the README);
+- a non-loopback ``HOST:PORT``: a multi-host cluster, with the environment the user gives it.
 
 The log comes back as bytes in the task's result, whatever node ran it: the driver is the one
 writer of OUT, and no node needs a shared folder.  A run's scratch folder (its log while it
@@ -32,8 +30,22 @@ from pathlib import Path
 
 from io_bridge.errors import HilError, LogError
 
-LOOPBACK_MODE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray's single-machine mode, every address 127.0.0.1
-USAGE_STATS = "RAY_USAGE_STATS_ENABLED"
+LOOPBACK_MODE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+NO_EGRESS_PROXY = "http://127.0.0.1:9"  # a closed loopback port
+LOOPBACK_ENV = {
+    # Ray's single-machine mode (its default on macOS and Windows): every listener, GCS, raylet,
+    # object manager, workers, agents, client server, binds 127.0.0.1, and Ray never asks the
+    # network for the machine's own address
+    LOOPBACK_MODE: "0",
+    "RAY_USAGE_STATS_ENABLED": "0",
+    # Even with usage statistics off, the head's dashboard process asks the cloud metadata
+    # services (169.254.169.254, metadata.google.internal) which cloud it runs on, and a head
+    # started by `ray start` tells usage-stats.ray.io that statistics are off.  Through an
+    # HTTP(S) proxy on a closed loopback port those requests end as refused connections to
+    # 127.0.0.1, and no name is looked up.
+    **{name: NO_EGRESS_PROXY for name in ("http_proxy", "https_proxy", "HTTP_PROXY", "HTTPS_PROXY")},
+    "no_proxy": "", "NO_PROXY": "",
+}
 
 
 class ClusterError(HilError):
@@ -112,16 +124,14 @@ def is_loopback(address: str | None) -> bool:
 def cluster(address: str | None, workers: int | None):
     """Ray started (no ``address``) or joined, then shut down; yields the ``ray`` module.
     On loopback it refuses a cluster with a node outside 127.0.0.0/8."""
-    os.environ.setdefault(USAGE_STATS, "0")
     loopback = is_loopback(address)
-    if loopback:
-        os.environ.setdefault(LOOPBACK_MODE, "0")
+    os.environ.update(LOOPBACK_ENV if loopback else {"RAY_USAGE_STATS_ENABLED": "0"})
     import ray
     from ray._private import ray_constants
 
     if loopback and ray_constants.ENABLE_RAY_CLUSTER:
-        raise ClusterError(f"Ray is not in its loopback mode ({LOOPBACK_MODE}={os.environ[LOOPBACK_MODE]!r}, "
-                           "or ray was imported before): it would bind the machine's own address")
+        raise ClusterError(f"Ray is not in its loopback mode ({LOOPBACK_MODE}=0 was set after ray was imported): "
+                           "it would bind the machine's own address")
     try:
         if address is None:
             ray.init(address="local", num_cpus=workers or os.cpu_count(), include_dashboard=False,
@@ -160,7 +170,8 @@ def execute(jobs: list[tuple[str, str, list[str]]], address: str | None,
             index = pending.pop(ref)
             try:
                 outcome = ray.get(ref)
-            except ray.exceptions.RayError as exc:
+            except ray.exceptions.RayError as exc:  # its times: from its submission (a free slot) to now
                 lines = str(exc).strip().splitlines()
-                outcome = Outcome(reason=f"the run's process died ({type(exc).__name__}: {lines[0] if lines else ''})")
+                outcome = Outcome(reason=f"the run's process died ({type(exc).__name__}: {lines[0] if lines else ''})",
+                                  started_at=submitted[index], wall_time_s=time.time() - submitted[index])
             yield index, outcome, submitted[index], time.time()

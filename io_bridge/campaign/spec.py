@@ -289,6 +289,13 @@ def load_campaign(path: str | Path) -> Campaign:
         points = _points(top["base"], top["set"], axes, source.parent)
     except HilError as exc:
         raise ConfigError([("base", str(exc))]) from None
+    first: dict[str, Point] = {}
+    for point in points:
+        if point.key in first:
+            errors.append(("points", f"{first[point.key].index} and {point.index} are the same run ({point.describe()})"))
+        first.setdefault(point.key, point)
+    if errors:
+        raise ConfigError(errors)
     return Campaign(top["name"], top["description"], source, axes, points)
 
 

@@ -4,6 +4,7 @@ own real process (named as ``fault_controllers:Class``, with tests/ on PYTHONPAT
 from __future__ import annotations
 
 import os
+import signal
 import time
 
 import numpy as np
@@ -58,3 +59,14 @@ class SendsBadValues(StewartPI):
         if m.seq % 50 == 49:
             return Command(self.BAD[(m.seq // 50) % len(self.BAD)])
         return good
+
+
+class KillsItsRun(StewartPI):
+    """The PI controller, which at FAULT_TIME kills the process running its bridge (its
+    parent; in a campaign, the Ray worker) with SIGKILL, then exits."""
+
+    def step(self, m):
+        if m.time >= FAULT_TIME:
+            os.kill(os.getppid(), signal.SIGKILL)
+            os._exit(3)
+        return super().step(m)

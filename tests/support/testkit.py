@@ -1,11 +1,15 @@
-"""What the tests share: the paths of the checkout and the ``hil`` command run as a user
-runs it (a real process), with ``tests/support`` importable by the controller processes it
-starts (fault controllers named ``fault_controllers:Class`` live here)."""
+"""What the tests share: the paths of the checkout, the ``hil`` command run as a user runs it
+(a real process), with ``tests/support`` importable by the controller processes it starts
+(fault controllers named ``fault_controllers:Class`` live here), and the sockets a process
+tree holds (``ss``) and the addresses it connects to (``strace``), to check that they stay
+on loopback."""
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,12 +25,14 @@ TESTS = SUPPORT.parent
 ROOT = TESTS.parent
 DATA = TESTS / "data"
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SUPPORT), str(ROOT), os.environ.get("PYTHONPATH", "")])}
+HIL = [sys.executable, "-m", "io_bridge.cli"]
 
 
-def hil(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    """``hil ARGS...`` in its own process; stdout and stderr captured as text."""
-    return subprocess.run([sys.executable, "-m", "io_bridge.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=ENV, cwd=ROOT)
+def hil(*args: str, timeout: float = 600, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``hil ARGS...`` in its own process (``env``: variables added to ENV); stdout and stderr
+    captured as text."""
+    return subprocess.run([*HIL, *args], capture_output=True, text=True, timeout=timeout, env={**ENV, **(env or {})},
+                          cwd=ROOT)
 
 
 def log_path(stdout: str) -> Path:
@@ -72,3 +78,59 @@ def filled(msg, seed: int = 1):
         else:
             setattr(msg, fd.name, vals[0])
     return msg
+
+
+def process_tree(pid: int) -> set[int]:
+    """``pid`` and every process below it, now (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(stat.parent.name))
+    tree, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        tree.add(p)
+        todo += children.get(p, [])
+    return tree
+
+
+def sockets_of(pids: set[int]) -> set[tuple[str, str, str, str, str]]:
+    """(protocol, state, local address, peer address, process name) of every TCP and UDP
+    socket the processes ``pids`` hold, as ``ss -tanp`` / ``ss -uanp`` list them."""
+    out = set()
+    for proto in ("tcp", "udp"):
+        listing = subprocess.run(["ss", f"-{proto[0]}anpH"], capture_output=True, text=True, check=True).stdout
+        for line in listing.splitlines():
+            users = re.findall(r'\("([^"]*)",pid=(\d+)', line)
+            if any(int(pid) in pids for _, pid in users):
+                state, _, _, local, peer = line.split()[:5]
+                out.add((proto, state, local, peer, users[0][0]))
+    return out
+
+
+def on_loopback(address: str) -> bool:
+    """Whether an ``ss`` address (``127.0.0.1:80``, ``[::ffff:127.0.0.1]:80``, ``*:80``) is in
+    127.0.0.0/8 or ::1."""
+    host = address.rsplit(":", 1)[0].strip("[]").split("%")[0]
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return (getattr(ip, "ipv4_mapped", None) or ip).is_loopback
+
+
+STRACE = shutil.which("strace")
+
+
+def traced(command: list[str], trace: Path) -> list[str]:
+    """``command`` under strace, every ``connect()`` of it and its descendants written to ``trace``."""
+    return [STRACE, "-f", "-qq", "--seccomp-bpf", "-e", "trace=connect", "-e", "signal=none", "-o", str(trace), *command]
+
+
+def connected_addresses(trace: Path) -> list[str]:
+    """The IPv4 and IPv6 addresses of every ``connect()`` in an strace log of :func:`traced`."""
+    text = trace.read_text()
+    return [a or b for a, b in re.findall(r'inet_addr\("([^"]+)"\)|inet_pton\(AF_INET6, "([^"]+)"', text)]

@@ -1,0 +1,356 @@
+"""``hil campaign``: the campaign file and its points, checked before anything starts; real
+campaigns of short lockstep runs (real bridge and controller processes, zenoh on loopback)
+on a local Ray and on a Ray head this test starts, their table read back, a run killed
+mid-campaign, the determinism of two campaigns and the sockets they open (loopback only)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow.csv as pa_csv
+import pyarrow.parquet as pq
+import pytest
+from scipy import stats
+from testkit import (ENV, HIL, ROOT, STRACE, connected_addresses, hil, on_loopback, process_tree, sockets_of,
+                     traced)
+
+from controller_service.protocol.session import free_tcp_port
+from hil_configs import ARM_IDENTIFICATION, CAMPAIGNS
+from io_bridge.analysis.metrics import metrics_from_log
+from io_bridge.campaign import results
+from io_bridge.campaign.execute import LOOPBACK_ENV
+from io_bridge.campaign.report import interval95, summary_table, write_report
+from io_bridge.campaign.spec import check_points, draw, load_campaign
+from io_bridge.config.load import apply_overrides
+from io_bridge.errors import ConfigError
+from io_bridge.log.reader import read_run_log
+from io_bridge.run.launch import check
+
+SMALL = """
+name = "small"
+set = ["run.duration=0.6"]
+
+[zip.case]
+labels = ["pi", "ct", "killed"]
+base = ["stewart_pi_traj1_ideal", "stewart_ct_traj1_ideal", "stewart_pi_traj1_ideal"]
+"controller.name" = ["stewart-pi", "stewart-ct", "fault_controllers:KillsItsRun"]
+"plant.parameters.payload_mass" = [0.0, 300.0, 0.0]
+"""
+
+
+def campaign_file(folder: Path, text: str, name: str = "campaign.toml") -> Path:
+    path = folder / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+def ray_env(tmp_path):
+    """Where a campaign keeps its files: the runs' scratch folders under tmp_path (TMPDIR),
+    Ray's session in a short folder of its own (its socket paths must stay under 108 bytes),
+    removed afterwards."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    ray_dir = tempfile.mkdtemp(prefix="hilray-")
+    yield {"TMPDIR": str(scratch), "RAY_TMPDIR": ray_dir}
+    shutil.rmtree(ray_dir, ignore_errors=True)
+
+
+def by_case(rows: list[dict]) -> dict[str, dict]:
+    return {r["case"]: r for r in rows}
+
+
+def metric_columns(rows: list[dict]) -> dict[str, dict]:
+    columns = results.metric_columns(rows, ["case", "base", "controller.name", "plant.parameters.payload_mass"])
+    return {r["point"]: {m: r[m] for m in columns} for r in rows}
+
+
+def assert_loopback(sockets: set, trace: Path) -> None:
+    """Every socket seen is bound to loopback (and connected to it), and every connect()
+    in the strace log went to loopback."""
+    assert {"raylet", "gcs_server"} <= {s[4] for s in sockets if s[1] == "LISTEN"}, sockets
+    outside = [s for s in sockets if not on_loopback(s[2]) or (s[1] not in ("LISTEN", "UNCONN") and not on_loopback(s[3]))]
+    assert not outside, f"sockets outside 127.0.0.0/8: {outside}"
+    addresses = connected_addresses(trace)
+    assert addresses, "no connect() traced"
+    assert all(on_loopback(f"{a}:0") for a in addresses), f"connect() outside 127.0.0.0/8: {set(addresses)}"
+
+
+needs_strace = pytest.mark.skipif(STRACE is None, reason="strace is not installed: it shows every connect()")
+
+
+# --------------------------------------------------------------------------- the file and its points
+
+def test_points_cross_the_grid_the_zip_axes_and_the_repeats_in_order(tmp_path):
+    path = campaign_file(tmp_path, textwrap.dedent("""
+        name = "sweep"
+        base = "stewart_pi_traj1_ideal"
+        set = ["run.duration=0.5"]
+        repeats = 2
+        [grid]
+        "plant.parameters.payload_mass" = [0.0, 150.5]
+        [zip.gains]
+        labels = ["soft", "stiff"]
+        "controller.parameters.kp" = [300.0, 700.0]
+        "controller.parameters.ki" = [1, 9]
+        """))
+    campaign = load_campaign(path)
+    assert [(p.params["plant.parameters.payload_mass"], p.params["gains"], p.params["io.seed"]) for p in campaign.points] \
+        == [(m, g, s) for m in (0.0, 150.5) for g in ("soft", "stiff") for s in (0, 1)]
+    assert campaign.columns == ["plant.parameters.payload_mass", "gains", "controller.parameters.kp",
+                                "controller.parameters.ki", "io.seed"]
+    point = campaign.points[7]
+    applied = apply_overrides({}, point.overrides)
+    assert applied["run"]["duration"] == 0.5 and applied["io"]["seed"] == 1
+    assert applied["plant"]["parameters"]["payload_mass"] == 150.5
+    assert applied["controller"]["parameters"] == {"kp": 700.0, "ki": 9}
+    check_points(campaign, check)  # every point is a good run
+    assert len({p.key for p in campaign.points}) == 8
+    assert [p.key for p in load_campaign(path).points] == [p.key for p in campaign.points]  # keys are stable
+
+
+@pytest.mark.parametrize("method", ["monte-carlo", "latin-hypercube"])
+def test_draws_are_reproducible_and_inside_their_ranges(method):
+    ranges = {"controller.parameters.kp": [300.0, 700.0], "controller.parameters.ki": [0.0, 10.0]}
+    points = draw(method, 16, 3, ranges)
+    assert points == draw(method, 16, 3, ranges) != draw(method, 16, 4, ranges)
+    for key, (lo, hi) in ranges.items():
+        values = np.array([p[key] for p in points])
+        assert np.all((values >= lo) & (values <= hi))
+        if method == "latin-hypercube":  # one point in each sixteenth of every range
+            assert sorted(np.floor((values - lo) / (hi - lo) * 16).astype(int)) == list(range(16))
+
+
+def test_a_draw_axis_in_a_campaign(tmp_path):
+    path = campaign_file(tmp_path, 'name = "d"\nbase = "stewart_pi_traj1_ideal"\n[draw]\nmethod = "latin-hypercube"\n'
+                                   'samples = 5\nseed = 2\nranges = { "controller.parameters.kp" = [400.0, 600.0] }\n')
+    assert [p.params for p in load_campaign(path).points] == \
+        draw("latin-hypercube", 5, 2, {"controller.parameters.kp": [400.0, 600.0]})
+
+
+@pytest.mark.parametrize("text, key, message", [
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[gird]\nx = [1]\n', "gird", "did you mean 'grid'?"),
+    ('name = "c"\n[grid]\n"run.duration" = [1.0]\n', "base", "required"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[zip.z]\n"io.seed" = [1, 2]\n"run.duration" = [1.0]\n', "zip.z",
+     "one length"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[grid]\n"run.mode" = ["realtime"]\n', "grid.run.mode",
+     "set by the campaign"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[grid]\n"run.duration" = 1.0\n', "grid.run.duration",
+     "non-empty list"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\nrepeats = 2\n[grid]\n"io.seed" = [1]\n', "repeats", "swept already"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[draw]\nmethod = "sobol"\nsamples = 4\n'
+     'ranges = { "controller.parameters.kp" = [1.0, 2.0] }\n', "draw.method", "must be one of"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[draw]\nmethod = "monte-carlo"\nsamples = 4\n'
+     'ranges = { "controller.parameters.kp" = [2.0, 1.0] }\n', "draw.ranges.controller.parameters.kp", "hi > lo"),
+    ('name = "c"\nbase = "no_such_config"\n', "base", "no bundled config 'no_such_config'"),
+    ('name = "c"\nbase = "stewart_pi_traj1_ideal"\n[grid]\n"io.seed" = [1, 2, 1]\n', "points", "0 and 2 are the same run"),
+])
+def test_a_bad_campaign_file_names_the_key(tmp_path, text, key, message):
+    with pytest.raises(ConfigError) as err:
+        load_campaign(campaign_file(tmp_path, text))
+    assert any(k == key and message in m for k, m in err.value.errors), err.value.errors
+
+
+@pytest.mark.parametrize("sweep, key, message", [
+    ('"run.duration" = [0.5, -1.0]', "run.duration", "must be > 0, got -1.0 (point 1: run.duration=-1.0)"),
+    ('"plant.parameters.payload_mas" = [10.0, 20.0]', "plant.parameters.payload_mas",
+     "did you mean 'payload_mass'? (2 points: 0, 1; point 0: plant.parameters.payload_mas=10.0)"),
+    ('"controller.name" = ["arm-pd"]', "controller.name", "controls a arm plant"),
+    ('"controller.parameters.kp" = ["stiff"]', "controller.parameters", "kp"),
+])
+def test_every_point_is_checked_as_its_run_will_be(tmp_path, sweep, key, message):
+    campaign = load_campaign(campaign_file(tmp_path, f'name = "c"\nbase = "stewart_pi_traj1_ideal"\n[grid]\n{sweep}\n'))
+    with pytest.raises(ConfigError) as err:
+        check_points(campaign, check)
+    assert any(k == key and message in m for k, m in err.value.errors), err.value.errors
+
+
+def test_bad_input_is_one_line_naming_the_key_and_nothing_starts(tmp_path):
+    path = campaign_file(tmp_path, 'name = "c"\nbase = "stewart_pi_traj1_ideal"\n[grid]\n"plant.parameters.payload_mass" = [-5.0]\n')
+    out = tmp_path / "out"
+    done = hil("campaign", str(path), "--out", str(out))
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [done.stderr.strip()]
+    assert done.stderr.startswith("hil campaign: plant.parameters: ") and "payload_mass" in done.stderr
+    assert "point 0: plant.parameters.payload_mass=-5.0" in done.stderr
+    assert not out.exists()
+
+
+def test_the_bundled_campaigns(tmp_path):
+    payload = load_campaign(CAMPAIGNS / "stewart_payload.toml")
+    assert [(p.base, p.params["plant.parameters.payload_mass"]) for p in payload.points] == \
+        [(b, float(m)) for b in ("stewart_pi_traj1_ideal", "stewart_ct_traj1_ideal") for m in range(0, 301, 50)]
+    noise = load_campaign(CAMPAIGNS / "stewart_noise.toml")
+    assert [p.params["io.seed"] for p in noise.points] == list(range(20))
+    assert {p.base for p in noise.points} == {"stewart_ct_traj1_microlabbox"}
+    polytope = load_campaign(CAMPAIGNS / "arm_polytope.toml")
+    assert len(polytope.points) == 36
+    ident = json.loads(ARM_IDENTIFICATION.read_text())
+
+    def at(name, sigmas=0.0, fraction=0.0):
+        return ident[name]["value"] * (1 + sigmas * ident[name]["sigma_percent"] / 100 + fraction)
+
+    corners = [(at("m1", 3 * s1), at("m2", 3 * s2), [at("c1", 3 * s3), at("c2", 3 * s3)])
+               for s1 in (-1, 1) for s2 in (-1, 1) for s3 in (-1, 1)]
+    outside = [(at("m1", fraction=f1), at("m2", fraction=f2), [at("c1"), at("c2")]) for f1 in (-0.1, 0.1) for f2 in (-0.1, 0.1)]
+    for point, expected in zip(polytope.points[:12], corners + outside):
+        got = (point.params["plant.parameters.m1"], point.params["plant.parameters.m2"],
+               tomllib.loads(f"v = {point.params['plant.parameters.c_coulomb']}")["v"])
+        assert np.allclose(np.hstack([got[0], got[1], got[2]]), np.hstack([expected[0], expected[1], expected[2]]),
+                           rtol=0, atol=1e-6), point.params
+    for campaign in (payload, noise, polytope):
+        check_points(campaign, check)
+    done = hil("campaign", "stewart_payload", "--dry-run")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("| stewart_ct_traj1_ideal | 300.0 |") == 1 and "14 points" in done.stdout
+
+
+# --------------------------------------------------------------------------- the report
+
+def test_interval95_is_students_interval_of_the_mean():
+    values = [1.0, 2.5, 2.0, 4.0, 3.1]
+    mean, lo, hi = interval95(values)
+    assert (lo, hi) == pytest.approx(stats.t.interval(0.95, len(values) - 1, loc=np.mean(values), scale=stats.sem(values)))
+    assert interval95([2.0]) == (2.0, 2.0, 2.0)
+
+
+def test_the_report_of_repeats_shows_mean_and_interval(tmp_path):
+    campaign = load_campaign(campaign_file(tmp_path, 'name = "r"\nbase = "stewart_ct_traj1_microlabbox"\nrepeats = 4\n'))
+    values = [1.0e-3, 1.4e-3, 0.9e-3, 1.2e-3]
+    rows = [{"index": p.index, "point": p.key, **p.params, "status": "completed", "reason": "", "joint_rmse_m": v}
+            for p, v in zip(campaign.points, values)]
+    rows[3]["status"], rows[3]["joint_rmse_m"] = "aborted", 5.0  # not in the statistics
+    mean, lo, hi = interval95(values[:3])
+    assert f"| 3/4 | {mean:.4g} [{lo:.4g}, {hi:.4g}] |" in summary_table(campaign, rows, ["joint_rmse_m"])
+    report = write_report(tmp_path, campaign, rows).read_text()
+    assert "| 3 | " in report and "aborted" in report
+    assert (tmp_path / "plots" / "repeats.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --------------------------------------------------------------------------- campaigns on Ray
+
+@needs_strace
+def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
+    """Three runs on a local Ray with 2 workers: PI and CT at once, then a run whose process is
+    killed; every socket and every connect() of the campaign's processes on loopback; the
+    table read back; the same campaign on 1 worker gives the same metrics; --resume runs only
+    the failed point."""
+    path = campaign_file(tmp_path, SMALL)
+    first, second = tmp_path / "first", tmp_path / "second"
+    trace = tmp_path / "connects.strace"
+    campaign = subprocess.Popen(traced([*HIL, "campaign", str(path), "--out", str(first), "--workers", "2"], trace),
+                                cwd=ROOT, env={**ENV, **ray_env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    seen = set()
+    while campaign.poll() is None:
+        seen |= sockets_of(process_tree(campaign.pid))
+        time.sleep(0.2)
+    stdout, stderr = campaign.communicate()
+    print(stdout, stderr)
+    assert campaign.returncode == 1, stderr  # a run did not complete
+    assert "3 runs: 2 completed, 0 aborted, 1 failed" in stdout
+    assert_loopback(seen, trace)
+
+    rows = results.read(first)
+    case = by_case(rows)
+    assert [r["case"] for r in rows] == ["pi", "ct", "killed"]
+    killed = case["killed"]
+    assert killed["status"] == "failed" and "died" in killed["reason"] and "WorkerCrashedError" in killed["reason"]
+    assert killed["log"] is None and killed["joint_rmse_m"] is None
+    for label in ("pi", "ct"):
+        row = case[label]
+        assert row["status"] == "completed" and row["node"] == socket.gethostname()
+        assert row["plant.parameters.payload_mass"] == (300.0 if label == "ct" else 0.0)
+        log = first / row["log"]
+        assert {k: row[k] for k in metrics_from_log(log)} == metrics_from_log(log)
+    as_json = json.loads(hil("metrics", str(first / case["ct"]["log"]), "--json").stdout)
+    assert as_json == {k: case["ct"][k] for k in as_json}
+    schema = pq.read_schema(first / results.PARQUET)
+    assert pa_csv.read_csv(first / results.CSV, convert_options=pa_csv.ConvertOptions(column_types=schema, strings_can_be_null=True)).to_pylist() \
+        == rows
+
+    # PI and CT ran at once, each on its own port with its own run id, and did not cross-talk:
+    # their metrics are those of the same runs one after the other (below)
+    pi, ct = case["pi"], case["ct"]
+    assert max(pi["started_at"], ct["started_at"]) < min(pi["started_at"] + pi["wall_time_s"],
+                                                        ct["started_at"] + ct["wall_time_s"])
+    links = [read_run_log(first / r["log"], topics=()).metadata["run"] for r in (pi, ct)]
+    assert links[0]["run_id"] != links[1]["run_id"] and links[0]["endpoint"] != links[1]["endpoint"]
+    report = (first / "report.md").read_text()
+    assert "| pi | 1/1 |" in report and "| killed | 0/1 |" in report and "| 2 | " + killed["point"] in report
+    assert (first / "plots" / "against_case.png").read_bytes()[:4] == b"\x89PNG"
+
+    done = hil("campaign", str(path), "--out", str(second), "--workers", "1", env=ray_env)
+    assert done.returncode == 1, done.stderr
+    assert metric_columns(results.read(second)) == metric_columns(rows)
+
+    again = hil("campaign", str(path), "--out", str(first))
+    assert again.returncode == 2 and "pass --resume" in again.stderr
+    assert results.read(first) == rows  # nothing lost
+    resumed = hil("campaign", str(path), "--out", str(first), "--resume", "--workers", "1", env=ray_env)
+    assert "3 points, 2 already in" in resumed.stdout and "1 to run" in resumed.stdout, resumed.stdout + resumed.stderr
+    after = by_case(results.read(first))
+    assert after["pi"] == pi and after["ct"] == ct
+    assert after["killed"]["status"] == "failed" and after["killed"]["started_at"] > killed["started_at"]
+
+
+@needs_strace
+def test_a_campaign_on_a_ray_head_started_by_the_test(tmp_path, ray_env):
+    """`ray start --head --node-ip-address 127.0.0.1` with the dashboard and usage statistics
+    off and the campaign's loopback environment, a campaign joining it with --address, its
+    table read back; the head's sockets and connect()s all on loopback."""
+    port = free_tcp_port()
+    trace = tmp_path / "head.strace"
+    command = [str(Path(sys.executable).parent / "ray"), "start", "--head", "--node-ip-address", "127.0.0.1",
+               "--port", str(port), "--include-dashboard=false", "--disable-usage-stats", "--num-cpus", "2",
+               "--temp-dir", ray_env["RAY_TMPDIR"], "--block"]
+    tracer = subprocess.Popen(traced(command, trace), env={**ENV, **ray_env, **LOOPBACK_ENV}, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    tree: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert tracer.poll() is None and time.monotonic() < deadline, "the Ray head did not come up"
+                time.sleep(0.5)
+        path = campaign_file(tmp_path, 'name = "joined"\nset = ["run.duration=0.5"]\n'
+                                       '[grid]\nbase = ["stewart_pi_traj1_ideal", "stewart_ct_traj1_ideal"]\n')
+        out = tmp_path / "out"
+        done = hil("campaign", str(path), "--address", f"127.0.0.1:{port}", "--out", str(out), env=ray_env)
+        print(done.stdout, done.stderr)
+        assert done.returncode == 0, done.stderr
+        tree = process_tree(tracer.pid)
+        sockets = sockets_of(tree)
+        rows = results.read(out)
+        assert [(r["base"], r["status"]) for r in rows] == [("stewart_pi_traj1_ideal", "completed"),
+                                                           ("stewart_ct_traj1_ideal", "completed")]
+        for row in rows:
+            assert row["node"] == socket.gethostname()
+            assert metrics_from_log(out / row["log"])["joint_rmse_m"] == row["joint_rmse_m"]
+            assert math.isfinite(row["wall_time_s"]) and row["wall_time_s"] > 0
+    finally:
+        tree |= process_tree(tracer.pid)
+        head = [pid for pid in tree if Path(f"/proc/{pid}/cmdline").exists()
+                and b"--block" in Path(f"/proc/{pid}/cmdline").read_bytes() and pid != tracer.pid]
+        for pid in head:  # `ray start --block` ends the head's Ray processes on SIGTERM
+            subprocess.run(["kill", "-TERM", str(pid)], check=False)
+        tracer.wait(timeout=60)
+        for pid in tree:  # any left over: only processes of this head
+            cmdline = Path(f"/proc/{pid}/cmdline")
+            if cmdline.exists() and ray_env["RAY_TMPDIR"].encode() in cmdline.read_bytes():
+                subprocess.run(["kill", "-9", str(pid)], check=False)
+    assert_loopback(sockets, trace)
