@@ -38,7 +38,7 @@ import itertools
 import json
 import tempfile
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -98,13 +98,13 @@ class Point:
 
 @dataclass(frozen=True)
 class Axis:
-    """One swept axis: ``name`` (its column), ``kind`` (grid, zip, draw or repeat) and its
-    values, one dict of column -> value per step; ``overrides`` the dotted keys it sets."""
+    """One swept axis: ``name`` (its column), ``kind`` (grid, zip, draw or repeat), its
+    ``steps`` (one dict of column -> value each) and ``keys``, the dotted keys it sets."""
 
     name: str
     kind: str
     steps: list[dict[str, Any]]
-    keys: tuple[str, ...] = field(default=())
+    keys: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -235,11 +235,11 @@ def _unknown(name: str, known) -> str:
     return f"unknown key; {hint}" if hint else f"unknown key; known: {', '.join(known)}"
 
 
-def _base(name: str, folder: Path) -> tuple[str, str]:
-    """(path, text) of a base config: a path relative to the campaign file, a path, or a
-    bundled config's name."""
+def _base_text(name: str, folder: Path) -> str:
+    """The TOML of a base config: a path relative to the campaign file, a path, or a bundled
+    config's name."""
     path = folder / name if (folder / name).is_file() else config_path(name)
-    return str(path), path.read_text(encoding="utf-8")
+    return path.read_text(encoding="utf-8")
 
 
 def _points(base, common, axes, folder) -> list[Point]:
@@ -252,7 +252,7 @@ def _points(base, common, axes, folder) -> list[Point]:
             overrides += [_value_override(k, step[k]) for k in axis.keys if k != "base"]
         name = params.get("base", base)
         if name not in texts:
-            texts[name] = _base(name, folder)[1]
+            texts[name] = _base_text(name, folder)
         points.append(Point(index, {k: _column_value(v) for k, v in params.items()}, name, texts[name],
                             tuple(overrides)))
     return points

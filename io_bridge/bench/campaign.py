@@ -1,0 +1,80 @@
+"""``hil bench campaign``: campaign throughput on a local Ray (the campaign's own execution,
+:func:`io_bridge.campaign.execute.execute`), with 1 and with N workers: runs per minute, the
+fraction of time a worker is busy, and the overhead per run beyond the run itself, task start
+and log transfer, against a run of DURATION s (PI, Stewart Trajectory 1, ideal I/O).
+
+Per run, from the times the task and the driver take (one clock, one machine):
+
+- task start: from the moment a worker could take the run (its submission, or the end of
+  that worker's previous task) to the start of the task's body;
+- log transfer: from the end of the metrics to the log written in OUT by the driver (reading
+  the file, the result through Ray's object store, writing it);
+- metrics: ``metrics_from_log`` on the node (what ``hil run`` also does at the end of a run);
+- busy: the task bodies' time over N x the span from the first submission to the last result.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hil_configs import bundled
+from io_bridge.bench.machine import machine
+from io_bridge.campaign.execute import execute
+from io_bridge.errors import HilError
+
+
+def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
+    text = bundled("stewart_pi_traj1_ideal").read_text()
+    nonce = secrets.token_hex(3)
+    jobs = [(f"bench-{workers}-{i}-{nonce}", text, [f"run.duration={duration}", f'name="bench-{workers}-{i}-{nonce}"'])
+            for i in range(runs)]
+    began = time.time()
+    done = []
+    for _, outcome, submitted, _ in execute(jobs, None, workers):
+        if outcome.status != "completed":
+            raise HilError(f"a benchmark run did not complete: {outcome.status}: {outcome.reason}")
+        (out / outcome.log_name).write_bytes(outcome.log_bytes)
+        done.append((outcome, submitted, time.time()))
+    first = min(s for _, s, _ in done)
+    span = max(w for _, _, w in done) - first
+    free_since: dict[int, float] = {}
+    starts = []
+    for outcome, submitted, _ in sorted(done, key=lambda d: d[0].started_at):
+        starts.append(outcome.started_at - max(submitted, free_since.get(outcome.worker, submitted)))
+        free_since[outcome.worker] = outcome.ended_at
+    run = np.array([o.wall_time_s for o, _, _ in done])
+    metrics = np.array([o.metrics_s for o, _, _ in done])
+    transfer = np.array([w - o.started_at - o.wall_time_s - o.metrics_s for o, _, w in done])
+    busy = sum(o.ended_at - o.started_at for o, _, _ in done) / (workers * span)
+    return {"workers": workers, "runs": runs, "ray_start_s": first - began, "runs_per_min": 60 * runs / span,
+            "busy": busy, "run_s": float(run.mean()), "task_start_s": float(np.mean(starts)),
+            "transfer_s": float(transfer.mean()), "metrics_s": float(metrics.mean()),
+            "log_mb": float(np.mean([len(o.log_bytes) for o, _, _ in done])) / 1e6}
+
+
+def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_worker: int = 3) -> list[dict]:
+    """Campaigns of ``runs_per_worker`` runs per worker of ``duration`` s, on 1 and on
+    ``workers`` (default: the core count) workers; prints a table."""
+    n = workers or os.cpu_count() or 1
+    figures = []
+    with tempfile.TemporaryDirectory(prefix="hil-bench-campaign-") as tmp:
+        for w in sorted({1, n}):
+            figures.append(_campaign(w, w * runs_per_worker, duration, Path(tmp)))
+    print(f"Campaign benchmark, local Ray on loopback, PI Stewart Trajectory 1 ideal, {duration:g} s lockstep runs "
+          f"({machine()})")
+    print("| workers | runs | runs/min | worker busy | run (wall) | task start | log transfer | metrics | "
+          "overhead (task start + transfer) | Ray start |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for f in figures:
+        overhead = f["task_start_s"] + f["transfer_s"]
+        print(f"| {f['workers']} | {f['runs']} | {f['runs_per_min']:.1f} | {f['busy'] * 100:.1f} % | {f['run_s']:.2f} s "
+              f"| {f['task_start_s'] * 1e3:.0f} ms | {f['transfer_s'] * 1e3:.0f} ms ({f['log_mb']:.1f} MB) "
+              f"| {f['metrics_s'] * 1e3:.0f} ms | {overhead * 1e3:.0f} ms = {100 * overhead / f['run_s']:.1f} % of the run, "
+              f"{100 * overhead / duration:.1f} % of {duration:g} s | {f['ray_start_s']:.1f} s |")
+    return figures
