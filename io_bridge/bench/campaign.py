@@ -6,7 +6,8 @@ and log transfer, against a run of DURATION s (PI, Stewart Trajectory 1, ideal I
 Per run, from the times the task and the driver take (one clock, one machine):
 
 - task start: from the moment a worker could take the run (its submission, or the end of
-  that worker's previous task) to the start of the task's body;
+  that worker's previous task) to the start of the task's body; a worker's first task also
+  imports the project (numpy, scipy, fmpy, zenoh, ...), once per worker: shown apart;
 - log transfer: from the end of the metrics to the log written in OUT by the driver (reading
   the file, the result through Ray's object store, writing it);
 - metrics: ``metrics_from_log`` on the node (what ``hil run`` also does at the end of a run);
@@ -44,9 +45,10 @@ def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
     first = min(s for _, s, _ in done)
     span = max(w for _, _, w in done) - first
     free_since: dict[int, float] = {}
-    starts = []
+    first_starts, starts = [], []
     for outcome, submitted, _ in sorted(done, key=lambda d: d[0].started_at):
-        starts.append(outcome.started_at - max(submitted, free_since.get(outcome.worker, submitted)))
+        later = outcome.worker in free_since
+        (starts if later else first_starts).append(outcome.started_at - max(submitted, free_since.get(outcome.worker, 0)))
         free_since[outcome.worker] = outcome.ended_at
     run = np.array([o.wall_time_s for o, _, _ in done])
     metrics = np.array([o.metrics_s for o, _, _ in done])
@@ -54,11 +56,12 @@ def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
     busy = sum(o.ended_at - o.started_at for o, _, _ in done) / (workers * span)
     return {"workers": workers, "runs": runs, "ray_start_s": first - began, "runs_per_min": 60 * runs / span,
             "busy": busy, "run_s": float(run.mean()), "task_start_s": float(np.mean(starts)),
+            "first_task_start_s": float(np.mean(first_starts)),
             "transfer_s": float(transfer.mean()), "metrics_s": float(metrics.mean()),
             "log_mb": float(np.mean([len(o.log_bytes) for o, _, _ in done])) / 1e6}
 
 
-def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_worker: int = 3) -> list[dict]:
+def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_worker: int = 4) -> list[dict]:
     """Campaigns of ``runs_per_worker`` runs per worker of ``duration`` s, on 1 and on
     ``workers`` (default: the core count) workers; prints a table."""
     n = workers or os.cpu_count() or 1
@@ -68,13 +71,14 @@ def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_w
             figures.append(_campaign(w, w * runs_per_worker, duration, Path(tmp)))
     print(f"Campaign benchmark, local Ray on loopback, PI Stewart Trajectory 1 ideal, {duration:g} s lockstep runs "
           f"({machine()})")
-    print("| workers | runs | runs/min | worker busy | run (wall) | task start | log transfer | metrics | "
-          "overhead (task start + transfer) | Ray start |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| workers | runs | runs/min | worker busy | run (wall) | task start | log transfer | "
+          "overhead per run (task start + transfer) | metrics | a worker's first task start (imports) | Ray start |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for f in figures:
         overhead = f["task_start_s"] + f["transfer_s"]
         print(f"| {f['workers']} | {f['runs']} | {f['runs_per_min']:.1f} | {f['busy'] * 100:.1f} % | {f['run_s']:.2f} s "
               f"| {f['task_start_s'] * 1e3:.0f} ms | {f['transfer_s'] * 1e3:.0f} ms ({f['log_mb']:.1f} MB) "
-              f"| {f['metrics_s'] * 1e3:.0f} ms | {overhead * 1e3:.0f} ms = {100 * overhead / f['run_s']:.1f} % of the run, "
-              f"{100 * overhead / duration:.1f} % of {duration:g} s | {f['ray_start_s']:.1f} s |")
+              f"| {overhead * 1e3:.0f} ms = {100 * overhead / f['run_s']:.1f} % of the run, "
+              f"{100 * overhead / duration:.1f} % of {duration:g} s | {f['metrics_s'] * 1e3:.0f} ms "
+              f"| {f['first_task_start_s']:.2f} s | {f['ray_start_s']:.1f} s |")
     return figures

@@ -151,13 +151,14 @@ def cluster(address: str | None, workers: int | None):
 
 def execute(jobs: list[tuple[str, str, list[str]]], address: str | None,
             workers: int | None) -> Iterator[tuple[int, Outcome, float, float]]:
-    """Run ``jobs`` (name, base config text, overrides) as Ray tasks, at most ``workers`` at a
-    time (default: as many as the cluster has CPUs); yields (job index, Outcome, time it was
-    submitted, time the driver had its result) as each ends.  A task whose worker died is a
-    failed Outcome with Ray's reason."""
+    """Run ``jobs`` (name, base config text, overrides) as Ray tasks, one CPU each, at most
+    ``workers`` at a time (the local Ray has that many CPUs; on a cluster the driver holds the
+    rest back; default: every CPU); yields (job index, Outcome, time it was submitted, time the
+    driver had its result) as each ends.  A task whose worker died is a failed Outcome with
+    Ray's reason."""
     with cluster(address, workers) as ray:
         task = ray.remote(num_cpus=1, max_retries=0)(run_point)
-        limit = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        limit = workers if address is not None and workers else len(jobs)  # else Ray queues them
         queue = list(enumerate(jobs))
         pending: dict = {}
         submitted: dict[int, float] = {}
