@@ -68,7 +68,6 @@ def run_campaign(path, out=None, workers: int | None = None, address: str | None
     todo = [p for p in campaign.points if p.key not in done]
     echo(f"campaign {campaign.name}: {len(campaign.points)} points, {len(campaign.points) - len(todo)} already "
          f"in {folder / results.PARQUET}, {len(todo)} to run")
-    (folder / "logs").mkdir(parents=True, exist_ok=True)
     nonce = secrets.token_hex(3)  # two campaigns on one cluster never share a run name
     names = [f"{campaign.name}-{p.index:03d}-{nonce}" for p in todo]
     jobs = [(name, p.base_text, p.run_overrides(name)) for name, p in zip(names, todo)]
@@ -76,6 +75,7 @@ def run_campaign(path, out=None, workers: int | None = None, address: str | None
     try:
         for finished, (i, outcome, _, _) in enumerate(execute(jobs, address, workers) if todo else (), 1):
             log = None
+            (folder / "logs").mkdir(parents=True, exist_ok=True)
             if outcome.log_bytes is not None:
                 log = Path("logs") / outcome.log_name
                 (folder / log).write_bytes(outcome.log_bytes)

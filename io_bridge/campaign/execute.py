@@ -124,6 +124,12 @@ def is_loopback(address: str | None) -> bool:
 def cluster(address: str | None, workers: int | None):
     """Ray started (no ``address``) or joined, then shut down; yields the ``ray`` module.
     On loopback it refuses a cluster with a node outside 127.0.0.0/8."""
+    if address not in (None, "auto"):  # Ray waits minutes for a GCS that is not there
+        host, _, port = address.rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
+        except (OSError, ValueError) as exc:
+            raise ClusterError(f"--address {address}: no Ray cluster answers there ({exc})") from None
     loopback = is_loopback(address)
     os.environ.update(LOOPBACK_ENV if loopback else {"RAY_USAGE_STATS_ENABLED": "0"})
     import ray

@@ -185,6 +185,11 @@ def test_bad_input_is_one_line_naming_the_key_and_nothing_starts(tmp_path):
     assert done.stderr.startswith("hil campaign: plant.parameters: ") and "payload_mass" in done.stderr
     assert "point 0: plant.parameters.payload_mass=-5.0" in done.stderr
     assert not out.exists()
+    nobody = f"127.0.0.1:{free_tcp_port()}"
+    good = campaign_file(tmp_path, 'name = "c"\nbase = "stewart_pi_traj1_ideal"\n', "good.toml")
+    done = hil("campaign", str(good), "--out", str(out), "--address", nobody)
+    assert done.returncode == 2 and done.stderr.startswith(f"hil campaign: --address {nobody}: no Ray cluster answers")
+    assert not out.exists()
 
 
 def test_the_bundled_campaigns(tmp_path):
