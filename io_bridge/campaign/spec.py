@@ -1,12 +1,14 @@
 """A campaign file and its points.
 
 A campaign is a base run config and a sweep over it; each point of the sweep is one run of
-that config with ``--set``-style overrides.  The file (TOML)::
+that config with ``--set``-style overrides.  The file (TOML; top-level keys before the first
+table)::
 
     name = "stewart_payload"             # letters, digits, _ . - (the runs are named after it)
     description = "free text"
     base = "stewart_pi_traj1_ideal"      # a bundled config's name, or a path (relative to this file)
     set = ["run.duration=20"]            # overrides common to every run
+    repeats = 20                         # io.seed = 0 .. 19, innermost: the replicates of each point
 
     [grid]                               # lists per dotted key, crossed
     "plant.parameters.payload_mass" = [0, 50, 100]
@@ -22,8 +24,6 @@ that config with ``--set``-style overrides.  The file (TOML)::
     samples = 8
     seed = 1
     ranges = { "controller.parameters.kp" = [300.0, 700.0] }   # floats, uniform in [lo, hi]
-
-    repeats = 20                         # io.seed = 0 .. 19, innermost: the replicates of each point
 
 The axes are crossed in the order grid keys, zip axes, draw, repeats.  Every point is then
 checked with the run's own checks (:func:`io_bridge.run.launch.check`) before anything

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import socket
 import subprocess
@@ -22,7 +23,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 import pytest
 from scipy import stats
-from testkit import (ENV, HIL, ROOT, STRACE, connected_addresses, hil, on_loopback, process_tree, sockets_of,
+from testkit import (CONFIGS, ENV, HIL, ROOT, STRACE, connected_addresses, hil, on_loopback, process_tree, sockets_of,
                      traced)
 
 from controller_service.protocol.session import free_tcp_port
@@ -39,7 +40,7 @@ from io_bridge.run.launch import check
 
 SMALL = """
 name = "small"
-set = ["run.duration=0.6"]
+set = ["run.duration=0.6", "run.stall_timeout=60.0"]  # a loaded test machine must not abort a run
 
 [zip.case]
 labels = ["pi", "ct", "killed"]
@@ -221,6 +222,16 @@ def test_the_bundled_campaigns(tmp_path):
     assert done.stdout.count("| stewart_ct_traj1_ideal | 300.0 |") == 1 and "14 points" in done.stdout
 
 
+def test_the_documented_campaign_example_is_a_good_campaign(tmp_path):
+    blocks = re.findall(r"```toml campaign\n(.*?)```", (CONFIGS / "README.md").read_text(), re.S)
+    assert len(blocks) == 1
+    campaign = load_campaign(campaign_file(tmp_path, blocks[0]))
+    assert len(campaign.points) == 2 * 3 * 4 * 2
+    assert campaign.columns == ["plant.parameters.payload_mass", "gains", "controller.parameters.kp",
+                                "controller.parameters.ki", "io.position_noise_std", "io.seed"]
+    check_points(campaign, check)
+
+
 # --------------------------------------------------------------------------- the report
 
 def test_interval95_is_students_interval_of_the_mean():
@@ -332,7 +343,7 @@ def test_a_campaign_on_a_ray_head_started_by_the_test(tmp_path, ray_env):
             except OSError:
                 assert tracer.poll() is None and time.monotonic() < deadline, "the Ray head did not come up"
                 time.sleep(0.5)
-        path = campaign_file(tmp_path, 'name = "joined"\nset = ["run.duration=0.5"]\n'
+        path = campaign_file(tmp_path, 'name = "joined"\nset = ["run.duration=0.5", "run.stall_timeout=60.0"]\n'
                                        '[grid]\nbase = ["stewart_pi_traj1_ideal", "stewart_ct_traj1_ideal"]\n')
         out = tmp_path / "out"
         done = hil("campaign", str(path), "--address", f"127.0.0.1:{port}", "--out", str(out), env=ray_env)
