@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path
+from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path, process_tree
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.log.reader import read_run_log
@@ -229,8 +229,7 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
     bridge = subprocess.Popen([*cmd, "--log-dir", str(run_dir)], stdout=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
     while not list(run_dir.glob("*.mcap")) or next(run_dir.glob("*.mcap")).stat().st_size < 300_000:
         time.sleep(0.05)  # the ticks run (the log's first chunks are out)
-    (controller,) = {int(c) for task in Path(f"/proc/{bridge.pid}/task").iterdir()
-                     for c in (task / "children").read_text().split()}
+    (controller,) = process_tree(bridge.pid) - {bridge.pid}
     stops = 0
     try:
         for stops in range(1, 4):
