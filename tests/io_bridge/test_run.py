@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path, process_tree
+from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path, process_tree, wait_until_ticking
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.log.reader import read_run_log
@@ -188,10 +188,8 @@ def test_ctrl_c_finalises_the_log(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"),
                              "--log-dir", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=ENV, cwd=ROOT)
-    deadline = time.monotonic() + 60
-    while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(2.0)  # well into the run
+    wait_until_ticking(tmp_path)
+    time.sleep(0.5)  # well into the run
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 1, stderr
@@ -227,8 +225,7 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
            "--quiet", "--set", "run.stall_timeout=0.5"]
     run_dir = tmp_path / "stopped"
     bridge = subprocess.Popen([*cmd, "--log-dir", str(run_dir)], stdout=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
-    while not list(run_dir.glob("*.mcap")) or next(run_dir.glob("*.mcap")).stat().st_size < 300_000:
-        time.sleep(0.05)  # the ticks run (the log's first chunks are out)
+    wait_until_ticking(run_dir)
     (controller,) = process_tree(bridge.pid) - {bridge.pid}
     stops = 0
     try:

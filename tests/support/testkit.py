@@ -12,6 +12,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,18 @@ def hil(*args: str, timeout: float = 600, env: dict | None = None) -> subprocess
 def log_path(stdout: str) -> Path:
     """The log a ``hil run`` printed (its ``log: PATH`` line)."""
     return Path(re.search(r"^log: (.+)$", stdout, re.M).group(1))
+
+
+def wait_until_ticking(log_dir: Path, timeout: float = 120.0) -> Path:
+    """The log of the run writing into ``log_dir``, once its ticks run (past its first 300 kB:
+    the controller's start-up, which takes seconds on a loaded machine, is over)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        logs = list(log_dir.glob("*.mcap"))
+        if logs and logs[0].stat().st_size > 300_000:
+            return logs[0]
+        time.sleep(0.05)
+    raise TimeoutError(f"no run ticking in {log_dir} after {timeout} s")
 
 
 def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
