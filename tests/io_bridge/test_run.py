@@ -75,10 +75,13 @@ def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
 @pytest.mark.parametrize("fault", ["DiesMidRun", "StallsMidRun", "SendsOnlyBadValues"])
 def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
     """Lockstep: a dead controller is seen at once, a hung one after run.stall_timeout (wall
-    clock), one sending only unusable commands after run.watchdog_timeout of simulated time."""
+    clock), one sending only unusable commands after run.watchdog_timeout of simulated time.
+    The stall timeout is shortened only where a stall is the fault: on a loaded machine a
+    controller starved of the CPU for 0.4 s is common (seen once in 5 rounds)."""
+    stall = 2.0 if fault == "StallsMidRun" else 10.0
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "3", "--log-dir", str(tmp_path),
                "--quiet", "--set", f'controller.name="fault_controllers:{fault}"', "--set", "run.watchdog_timeout=0.3",
-               "--set", "run.stall_timeout=0.4")
+               "--set", f"run.stall_timeout={stall}")
     print(done.stdout)
     assert done.returncode == 1
     log = read_run_log(log_path(done.stdout))
