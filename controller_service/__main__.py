@@ -1,5 +1,6 @@
-"""``python -m controller_service NAME --run-id ID --connect ENDPOINT [--parameters JSON] [--rig JSON]``:
-one controller process against a run (``hil run`` starts it; ``hil controller`` is an alias)."""
+"""``python -m controller_service NAME --run-id ID --connect ENDPOINT [--credentials -|FILE]
+[--parameters JSON] [--rig JSON]``: one controller process against a run (``hil run`` starts
+it and writes the run's credentials to its stdin; ``hil controller`` is an alias)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import sys
 
 from controller_service.controllers.base import Rig
 from controller_service.node import serve
+from controller_service.protocol.access import load_credentials
+from controller_service.protocol.session import TransportConfigError
 
 
 def parser(prog: str = "python -m controller_service") -> argparse.ArgumentParser:
@@ -21,13 +24,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", help="registered controller name or module:Class")
     p.add_argument("--run-id", required=True)
     p.add_argument("--connect", required=True, help="the bridge's zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--credentials", default="-", metavar="-|FILE",
+                   help='the run\'s link credentials as JSON {"user": ..., "password": ...}: "-" reads them '
+                        "from stdin (default, as hil run passes them), else a file of mode 0600")
     p.add_argument("--parameters", default="{}", help="controller parameters as JSON")
     p.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
 
 
 def run(args: argparse.Namespace) -> int:
+    try:
+        credentials = load_credentials(args.credentials)
+    except TransportConfigError as exc:
+        print(f"controller {args.name}: {exc}", file=sys.stderr)
+        return 2
     rig = json.loads(args.rig) if args.rig else {}
-    return serve(args.name, args.run_id, args.connect, json.loads(args.parameters),
+    return serve(args.name, args.run_id, args.connect, credentials, json.loads(args.parameters),
                  Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
 
 

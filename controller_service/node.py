@@ -1,6 +1,7 @@
 """A controller as its own process: subscribes to the run's sensors over zenoh, answers
 each tick with a command, says hello until the bridge starts, stops when the bridge
-reports the run's end (``python -m controller_service NAME --run-id ID --connect ENDPOINT``)."""
+reports the run's end (``python -m controller_service NAME --run-id ID --connect ENDPOINT``,
+the run's credentials on stdin)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,15 @@ import threading
 import time
 import traceback
 
+import zenoh
+
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import resolve
 from controller_service.protocol import messages
+from controller_service.protocol.access import Credentials, controller_settings
 from controller_service.protocol.keys import keys
 from controller_service.protocol.measurement import from_sensors
-from controller_service.protocol.session import open_session
+from controller_service.protocol.session import open_session, zenoh_config
 
 VERSION = "0.1.0"
 
@@ -73,11 +77,17 @@ class ControllerNode:
             sub.undeclare()
 
 
-def serve(name: str, run_id: str, connect: str, parameters: dict, rig: Rig, idle_timeout: float = 30.0) -> int:
-    """Run controller ``name`` against the bridge at ``connect`` until the run ends.
-    Returns the process exit code (0 when the bridge reported the end of the run)."""
+def serve(name: str, run_id: str, connect: str, credentials: Credentials, parameters: dict, rig: Rig,
+          idle_timeout: float = 30.0) -> int:
+    """Run controller ``name`` against the bridge at ``connect``, authenticated with the
+    run's ``credentials``, until the run ends.  Returns the process exit code (0 when the
+    bridge reported the end of the run)."""
     sys.setswitchinterval(50e-6)  # the zenoh callback thread computes; the main thread only waits
-    session = open_session(connect=[connect])
+    try:
+        session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
+    except zenoh.ZError as exc:
+        print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
+        return 1
     node = ControllerNode(name, run_id, parameters, rig, session)
     try:
         while not node.ended.wait(0.2):

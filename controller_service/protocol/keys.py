@@ -20,6 +20,7 @@ class Keys:
     command: str   # controller -> bridge, StewartCommand / ArmCommand
     hello: str     # controller -> bridge, ControllerHello
     status: str    # bridge -> controller, BridgeStatus
+    bridge: str    # the bridge's liveliness token: there while the bridge's session lives
 
 
 def validate_run_id(run_id: str) -> str:
@@ -32,8 +33,8 @@ def validate_run_id(run_id: str) -> str:
 
 
 def keys(run_id: str) -> Keys:
-    """Key expressions ``hil/<run_id>/{sensors,command,hello,status}``."""
+    """Key expressions ``hil/<run_id>/{sensors,command,hello,status,bridge}``."""
     validate_run_id(run_id)
     base = f"hil/{run_id}"
     return Keys(run_id=run_id, sensors=f"{base}/sensors", command=f"{base}/command",
-                hello=f"{base}/hello", status=f"{base}/status")
+                hello=f"{base}/hello", status=f"{base}/status", bridge=f"{base}/bridge")

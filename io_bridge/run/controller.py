@@ -2,6 +2,10 @@
 (``python -m controller_service NAME ...``, or any command line that speaks the wire
 protocol) connecting to a zenoh session the bridge listens on at a free loopback port.
 
+The link is the run's alone (``controller_service.protocol.access``): the session admits
+only a peer with the run's fresh credentials, which the process reads from its stdin, and
+lets that peer act only as the run's controller.
+
 A controller side has ``start(config, rig, run_id) -> session`` (the session the bridge
 publishes and subscribes on), ``endpoint``, ``alive()`` and ``stop()``; the benchmark's
 in-process baseline (``io_bridge.bench.inprocess``) is the other one.
@@ -13,11 +17,13 @@ import json
 import subprocess
 import sys
 
-from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session
+from controller_service.protocol.access import bridge_settings, dictionary_file, dump_credentials, new_credentials
+from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session, zenoh_config
 
 
 def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
-    """The command line of the controller process: ``python -m controller_service NAME ...``."""
+    """The command line of the controller process: ``python -m controller_service NAME ...``
+    (its credentials go to its stdin, never here: any user of the host can read this)."""
     rig_description = {"period": config.run.period, "io": rig.io.settings}
     return [sys.executable, "-m", "controller_service", config.controller.name, "--run-id", run_id,
             "--connect", endpoint, "--parameters", json.dumps(config.controller.parameters.to_dict()),
@@ -26,7 +32,8 @@ def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
 
 class ControllerProcess:
     """The controller as its own process; ``command(config, rig, run_id, endpoint)`` gives its
-    command line (default :func:`controller_command`)."""
+    command line (default :func:`controller_command`); the process reads the run's
+    credentials, one JSON line, from its stdin."""
 
     def __init__(self, command=controller_command):
         self.command = command
@@ -35,12 +42,21 @@ class ControllerProcess:
         self._session = None
 
     def start(self, config, rig, run_id: str):
-        """Listen on ``zenoh.listen`` (port 0: a free loopback port), start the process."""
+        """Listen on ``zenoh.listen`` (port 0: a free loopback port) for the run's controller
+        only, start the process."""
         listen = config.zenoh.listen
         self.endpoint = loopback_endpoint(free_tcp_port()) if listen.endswith(":0") else listen
-        self._session = open_session(listen=[self.endpoint], connect=list(config.zenoh.connect))
+        credentials = new_credentials()
+        with dictionary_file(credentials) as users:  # read by zenoh as the session opens, then deleted
+            self._session = open_session(config=zenoh_config([self.endpoint], config.zenoh.connect,
+                                                             extra=bridge_settings(run_id, credentials, users)))
         self._process = subprocess.Popen(self.command(config, rig, run_id, self.endpoint),
-                                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+                                         stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        try:
+            self._process.stdin.write(dump_credentials(credentials))
+            self._process.stdin.close()
+        except BrokenPipeError:  # the process already ended: the bridge sees it exit before its hello
+            pass
         return self._session
 
     def alive(self) -> bool:

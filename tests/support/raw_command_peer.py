@@ -1,17 +1,19 @@
 """A controller written against the wire protocol alone (as a controller in another
 language would be): answers every sensors message, but every 25th answer is a payload of
-the wrong schema or no protobuf at all.  Usage: raw_command_peer.py RUN_ID ENDPOINT"""
+the wrong schema or no protobuf at all.  Usage: raw_command_peer.py RUN_ID ENDPOINT, the
+run's credentials on stdin"""
 
 import sys
 import time
 
 from controller_service.protocol import wire_pb2
+from controller_service.protocol.access import controller_settings, load_credentials
 from controller_service.protocol.keys import keys
-from controller_service.protocol.session import open_session
+from controller_service.protocol.session import open_session, zenoh_config
 
 run_id, endpoint = sys.argv[1], sys.argv[2]
 k = keys(run_id)
-session = open_session(connect=[endpoint])
+session = open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(load_credentials("-"))))
 publisher = session.declare_publisher(k.command)
 ended = []
 GARBAGE = (b"\xff\xfe not protobuf", wire_pb2.BridgeStatus(run_id="x", state=1, reason="wrong schema").SerializeToString())
