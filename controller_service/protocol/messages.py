@@ -161,7 +161,7 @@ def controller_hello(run_id: str, controller: str, version: str = "", pid: int =
 def bridge_status(run_id: str, state: int | str, tick: int = 0, reason: str = "",
                   **counters: int) -> BridgeStatus:
     """``state``: a BridgeStatus.State value or its name ("RUNNING"); ``counters``:
-    late_commands, missing_commands, rejected_commands, clamped_commands."""
+    late_commands, missing_commands, rejected_commands, clamped_commands, ahead_commands."""
     if isinstance(state, str):
         state = BridgeStatus.State.Value(state.upper())
     return BridgeStatus(run_id=run_id, state=state, tick=tick, reason=reason, **counters)

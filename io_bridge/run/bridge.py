@@ -79,7 +79,8 @@ class Bridge:
         self.controller_alive = controller_alive
         self.progress = progress
         self.keys = keys(run_id)
-        self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0)
+        self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0,
+                             ahead_commands=0)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._hello = threading.Event()
         self._hello_msg = None
@@ -135,11 +136,14 @@ class Bridge:
 
     def _accept(self, received: float, payload: bytes, tick: int):
         """Decode one command payload, counting and logging what is wrong with it.
-        Returns (seq, volts or None if unusable, received) or None when it carries no seq."""
+        Returns (seq, volts or None if unusable, received) or None when it carries no seq or
+        answers a tick after ``tick`` (whose sensors nobody has seen yet)."""
         result = decode_command(payload, self.rig.plant.kind, self.rig.plant.channels)
         seq = result.seq
-        if seq is None or not 0 <= seq < self.n_ticks:
-            seq = None
+        if seq is not None and seq > tick:
+            self.counters["ahead_commands"] += 1
+            self._event(tick, "ahead_command", f"a command answers tick {seq}, ahead of tick {tick}: not applied")
+            return None
         if result.status == "rejected":
             self.counters["rejected_commands"] += 1
             self._event(tick, "rejected_command", result.reason)

@@ -136,7 +136,7 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
     c = result.counters
     if c:
         lines.append(f"late {c['late_commands']}, missing {c['missing_commands']}, rejected {c['rejected_commands']}, "
-                     f"clamped {c['clamped_commands']} commands of {result.ticks} ticks")
+                     f"clamped {c['clamped_commands']}, ahead {c['ahead_commands']} commands of {result.ticks} ticks")
     return lines
 
 
