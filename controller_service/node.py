@@ -1,7 +1,8 @@
-"""A controller as its own process: subscribes to the run's sensors over zenoh, answers
-each tick with a command, says hello until the bridge starts, stops when the bridge
-reports the run's end (``python -m controller_service NAME --run-id ID --connect ENDPOINT``,
-the run's credentials on stdin)."""
+"""A controller as its own process: joins the run's link with the run's credentials,
+subscribes to the run's sensors over zenoh, answers each tick with a command, says hello
+until the bridge starts, stops when the bridge reports the run's end or its liveliness token
+goes away (``python -m controller_service NAME --run-id ID --connect ENDPOINT``, credentials
+on stdin)."""
 
 from __future__ import annotations
 
@@ -68,6 +69,13 @@ class ControllerNode:
         elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
             self.say_hello()  # the bridge is waiting for its controller
 
+    def on_bridge(self, sample) -> None:
+        """A change of the bridge's liveliness token: its going away before the run's end
+        means the bridge is gone (killed, or its host lost)."""
+        if sample.kind == zenoh.SampleKind.DELETE and not self.ended.is_set():
+            self.failure.append("lost the bridge: its liveliness token went away before the run's end")
+            self.ended.set()
+
     def say_hello(self) -> None:
         hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid())
         self.session.put(self.keys.hello, hello.SerializeToString())
@@ -89,6 +97,7 @@ def serve(name: str, run_id: str, connect: str, credentials: Credentials, parame
         print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
         return 1
     node = ControllerNode(name, run_id, parameters, rig, session)
+    node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge, history=True))
     try:
         while not node.ended.wait(0.2):
             if not node.started.is_set():

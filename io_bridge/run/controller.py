@@ -4,7 +4,8 @@ protocol) connecting to a zenoh session the bridge listens on at a free loopback
 
 The link is the run's alone (``controller_service.protocol.access``): the session admits
 only a peer with the run's fresh credentials, which the process reads from its stdin, and
-lets that peer act only as the run's controller.
+lets that peer act only as the run's controller.  The session holds the bridge's liveliness
+token, so the controller ends soon after the bridge does, however it ends.
 
 A controller side has ``start(config, rig, run_id) -> session`` (the session the bridge
 publishes and subscribes on), ``endpoint``, ``alive()`` and ``stop()``; the benchmark's
@@ -18,6 +19,7 @@ import subprocess
 import sys
 
 from controller_service.protocol.access import bridge_settings, dictionary_file, dump_credentials, new_credentials
+from controller_service.protocol.keys import keys
 from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session, zenoh_config
 
 
@@ -40,16 +42,18 @@ class ControllerProcess:
         self.endpoint = ""
         self._process: subprocess.Popen | None = None
         self._session = None
+        self._alive = None  # the bridge's liveliness token
 
     def start(self, config, rig, run_id: str):
         """Listen on ``zenoh.listen`` (port 0: a free loopback port) for the run's controller
-        only, start the process."""
+        only, declare the bridge's liveliness token, start the process."""
         listen = config.zenoh.listen
         self.endpoint = loopback_endpoint(free_tcp_port()) if listen.endswith(":0") else listen
         credentials = new_credentials()
         with dictionary_file(credentials) as users:  # read by zenoh as the session opens, then deleted
             self._session = open_session(config=zenoh_config([self.endpoint], config.zenoh.connect,
                                                              extra=bridge_settings(run_id, credentials, users)))
+        self._alive = self._session.liveliness().declare_token(keys(run_id).bridge)  # goes with the session
         self._process = subprocess.Popen(self.command(config, rig, run_id, self.endpoint),
                                          stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
         try:

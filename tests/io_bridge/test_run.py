@@ -6,12 +6,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path
+from testkit import CONFIGS, ENV, ROOT, SUPPORT, data_messages, hil, log_path
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.log.rundata import read_run
@@ -45,14 +43,6 @@ def test_hil_metrics_gives_exactly_what_the_run_printed(pi_traj1_ideal):
     for key in ("translation_rmse_m", "translation_max_m", "rotation_rmse_deg", "rotation_max_deg", "joint_rmse_m",
                 "joint_max_m"):
         assert as_json[key] == metrics_from_log(path)[key]
-
-
-def data_messages(path: Path) -> dict[str, list[bytes]]:
-    with open(path, "rb") as f:
-        out: dict[str, list[bytes]] = {}
-        for _, channel, message in make_reader(f).iter_messages(topics=["/sensors", "/command", "/truth", "/events"]):
-            out.setdefault(channel.topic, []).append((message.log_time, message.data))
-    return out
 
 
 def test_two_lockstep_runs_give_identical_data_channels(tmp_path):

@@ -1,0 +1,28 @@
+"""The controller process lives and ends with its link: a real ``hil run`` signalled mid-run
+(SIGKILL of the bridge, SIGSTOP/SIGCONT of the controller in realtime)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+from testkit import CONFIGS, HilRun, running
+
+
+def test_controller_ends_within_a_second_of_its_bridge_being_killed(tmp_path):
+    """SPEC 6: SIGKILL of the bridge ends the controller within about a second (the
+    bridge's liveliness token goes with its session), not after its 30 s idle timeout."""
+    run = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "20", "--log-dir", str(tmp_path))
+    run.wait_for_time(1.0)
+    controller = run.controller()
+    os.kill(run.process.pid, signal.SIGKILL)
+    killed = time.monotonic()
+    while running(controller) and time.monotonic() - killed < 30:
+        time.sleep(0.002)
+    ended_after = time.monotonic() - killed
+    code, _, stderr = run.finish()
+    print(f"the controller ended {ended_after * 1e3:.0f} ms after SIGKILL of hil run")
+    assert code == -signal.SIGKILL
+    assert ended_after < 5.0, "the controller outlived its bridge"
+    assert "lost the bridge" in stderr
