@@ -27,7 +27,10 @@ VERSION = "0.1.0"
 
 class ControllerNode:
     """A controller attached to a run's keys on a zenoh session: answers each sensors
-    message with a command and notes when the bridge reports the end of the run."""
+    message with a command and notes when the bridge reports the end of the run.
+
+    Callbacks run on zenoh's threads; :meth:`close` waits for the one running, and the ones
+    after it return at once, so nothing uses the session once it is closed."""
 
     def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session):
         self.name, self.run_id = name, run_id
@@ -42,32 +45,40 @@ class ControllerNode:
         self.started = threading.Event()
         self.failure: list[str] = []
         self.last_seen = time.monotonic()
+        self._lock = threading.Lock()  # held by a callback, and by close() to end them
+        self._closed = False
         self.subscribers = [session.declare_subscriber(self.keys.sensors, self.on_sensors),
                             session.declare_subscriber(self.keys.status, self.on_status)]
 
     def on_sensors(self, sample) -> None:
         began = time.perf_counter()
-        self.started.set()
-        self.last_seen = time.monotonic()
-        try:
-            msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
-            cmd = self.controller.step(from_sensors(msg))
-            out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
-            self.publisher.put(out.SerializeToString())
-        except Exception:
-            self.failure.append(traceback.format_exc())
-            self.ended.set()
+        with self._lock:
+            if self._closed:
+                return
+            self.started.set()
+            self.last_seen = time.monotonic()
+            try:
+                msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
+                cmd = self.controller.step(from_sensors(msg))
+                out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began)
+                self.publisher.put(out.SerializeToString())
+            except Exception:
+                self.failure.append(traceback.format_exc())
+                self.ended.set()
 
     def on_status(self, sample) -> None:
         try:
             status = messages.decode(messages.BridgeStatus, sample.payload.to_bytes())
         except messages.WireError:
             return
-        self.last_seen = time.monotonic()
-        if status.state in messages.FINAL_STATES:
-            self.ended.set()
-        elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
-            self.say_hello()  # the bridge is waiting for its controller
+        with self._lock:
+            if self._closed:
+                return
+            self.last_seen = time.monotonic()
+            if status.state in messages.FINAL_STATES:
+                self.ended.set()
+            elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
+                self.say_hello()  # the bridge is waiting for its controller
 
     def on_bridge(self, sample) -> None:
         """A change of the bridge's liveliness token: its going away before the run's end
@@ -81,6 +92,8 @@ class ControllerNode:
         self.session.put(self.keys.hello, hello.SerializeToString())
 
     def close(self) -> None:
+        with self._lock:
+            self._closed = True
         for sub in self.subscribers:
             sub.undeclare()
 
