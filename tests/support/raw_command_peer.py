@@ -1,7 +1,8 @@
 """A controller written against the wire protocol alone (as a controller in another
-language would be): answers every sensors message, but every 25th answer is a payload of
-the wrong schema or no protobuf at all.  Usage: raw_command_peer.py RUN_ID ENDPOINT, the
-run's credentials on stdin"""
+language would be): answers every sensors message with 0 V, but before every 25th answer
+it sends a payload of the wrong schema or no protobuf at all, or with ``ahead``, a +10 V
+command for 5 ticks later.  Usage: raw_command_peer.py RUN_ID ENDPOINT [ahead], the run's
+credentials on stdin"""
 
 import sys
 import time
@@ -12,6 +13,7 @@ from controller_service.protocol.keys import keys
 from controller_service.protocol.session import open_session, zenoh_config
 
 run_id, endpoint = sys.argv[1], sys.argv[2]
+ahead = sys.argv[3:] == ["ahead"]
 k = keys(run_id)
 session = open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(load_credentials("-"))))
 publisher = session.declare_publisher(k.command)
@@ -21,7 +23,9 @@ GARBAGE = (b"\xff\xfe not protobuf", wire_pb2.BridgeStatus(run_id="x", state=1, 
 
 def on_sensors(sample):
     msg = wire_pb2.StewartSensors.FromString(sample.payload.to_bytes())
-    if msg.seq % 25 == 24:
+    if msg.seq % 25 == 24 and ahead:
+        publisher.put(wire_pb2.StewartCommand(seq=msg.seq + 5, valve_voltage=[10.0] * 6).SerializeToString())
+    elif msg.seq % 25 == 24:
         publisher.put(GARBAGE[(msg.seq // 25) % 2])
     publisher.put(wire_pb2.StewartCommand(seq=msg.seq, valve_voltage=[0.0] * 6).SerializeToString())
 
