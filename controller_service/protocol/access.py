@@ -166,8 +166,9 @@ def bridge_settings(run_id: str, credentials: Credentials, dictionary: Path) -> 
 
 def controller_settings(credentials: Credentials) -> dict:
     """zenoh settings of a controller's session: authenticate with ``credentials``, and fail
-    at once when the bridge refuses them (a peer would otherwise retry in the background)."""
-    return {**credentials_settings(credentials), "connect/exit_on_failure": True}
+    at once when the bridge refuses them (a peer would otherwise retry, in the background or,
+    told to fail, forever)."""
+    return {**credentials_settings(credentials), "connect/exit_on_failure": True, "connect/timeout_ms": 0}
 
 
 __all__ = [

@@ -1,0 +1,168 @@
+"""Who may join a run's link and what each side may publish (protocol/access.py): per-run
+credentials and their hand-over, and zenoh's authentication and access control on real
+sessions over loopback, for one host (the bridge's session is the hub) and for the router
+set-up that session.py documents."""
+
+import stat
+import threading
+import time
+
+import pytest
+import zenoh
+
+from controller_service.protocol.access import (BRIDGE_USER, access_control, bridge_settings, controller_settings,
+                                                credentials_settings, dictionary_file, dump_credentials,
+                                                load_credentials, new_credentials, parse_credentials)
+from controller_service.protocol.keys import keys
+from controller_service.protocol.session import (TransportConfigError, free_tcp_port, loopback_endpoint,
+                                                 open_session, zenoh_config)
+
+RUN = "access-test"
+K = keys(RUN)
+NAMES = ("sensors", "command", "hello", "status", "other")  # the run's keys, and one the protocol has not
+
+
+def key(name: str) -> str:
+    return f"hil/{RUN}/{name}"
+
+
+def test_credentials_are_fresh_and_round_trip_as_one_json_line():
+    a, b = new_credentials(), new_credentials()
+    assert a.user == b.user == "controller" and a.password != b.password and len(a.password) >= 40
+    line = dump_credentials(a)
+    assert line.endswith("\n") and line.count("\n") == 1
+    assert parse_credentials(line) == a
+    assert a.password not in repr(a)
+
+
+@pytest.mark.parametrize("text,why", [
+    ("user=controller", "not JSON"), ('{"user": "controller"}', "expected"),
+    ('{"user": "a:b", "password": "x"}', "no ':'"), ('{"user": "c", "password": ""}', "non-empty"),
+    ('{"user": "c", "password": 5}', "strings"), ('["c", "p"]', "expected"),
+])
+def test_bad_credentials_are_refused_with_the_reason(text, why):
+    with pytest.raises(TransportConfigError, match=why):
+        parse_credentials(text)
+
+
+def test_a_credentials_file_must_be_private(tmp_path):
+    c = new_credentials()
+    path = tmp_path / "link.json"
+    path.write_text(dump_credentials(c))
+    path.chmod(0o644)
+    with pytest.raises(TransportConfigError, match="readable by others.*chmod 600"):
+        load_credentials(str(path))
+    path.chmod(0o600)
+    assert load_credentials(str(path)) == c
+    with pytest.raises(TransportConfigError, match="No such file"):
+        load_credentials(str(tmp_path / "none.json"))
+
+
+def test_the_dictionary_file_is_private_and_gone_after_the_block():
+    c = new_credentials()
+    with dictionary_file(c) as path:
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600
+        assert stat.S_IMODE(path.parent.stat().st_mode) == 0o700
+        assert path.read_text() == f"controller:{c.password}\n"
+    assert not path.exists() and not path.parent.exists()
+
+
+def _bridge(credentials, endpoint):
+    with dictionary_file(credentials) as users:
+        return open_session(config=zenoh_config(listen=[endpoint], extra=bridge_settings(RUN, credentials, users)))
+
+
+def test_only_the_runs_credentials_get_in():
+    good = new_credentials()
+    endpoint = loopback_endpoint(free_tcp_port())
+    with _bridge(good, endpoint) as bridge:
+        for extra in ({}, credentials_settings(new_credentials()),  # none, another run's
+                      {"transport/auth/usrpwd/user": "controller", "transport/auth/usrpwd/password": "guess"}):
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(zenoh_config(connect=[endpoint], mode="client", extra=extra))
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(zenoh_config(connect=[endpoint], extra={**extra, "connect/exit_on_failure": True,
+                                                                   "connect/timeout_ms": 0}))
+        with open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(good))) as controller:
+            assert len(controller.info.transports()) == 1
+            assert len(bridge.info.transports()) == 1
+
+
+def _reaches(sender, receiver, expected: set[str]) -> set[str]:
+    """The names of NAMES on which the sender's puts reach the receiver's subscribers:
+    every key is published every 20 ms until the expected ones arrived (or 5 s passed),
+    then for 0.2 s more."""
+    got, lock = set(), threading.Lock()
+
+    def on(name):
+        def callback(_sample):
+            with lock:
+                got.add(name)
+        return callback
+
+    subs = [receiver.declare_subscriber(key(n), on(n)) for n in NAMES]
+    deadline, settled = time.monotonic() + 5.0, None
+    while time.monotonic() < (settled or deadline):
+        for n in NAMES:
+            sender.put(key(n), b"x")
+        time.sleep(0.02)
+        if settled is None and expected <= got:
+            settled = time.monotonic() + 0.2
+    for s in subs:
+        s.undeclare()
+    return got
+
+
+def _sees_bridge_token(session) -> bool:
+    seen = threading.Event()
+    sub = session.liveliness().declare_subscriber(K.bridge, lambda s: seen.set(), history=True)
+    try:
+        return seen.wait(5.0)
+    finally:
+        sub.undeclare()
+
+
+def test_on_one_host_the_controller_publishes_only_command_and_hello_and_gets_only_sensors_and_status():
+    credentials = new_credentials()
+    endpoint = loopback_endpoint(free_tcp_port())
+    with _bridge(credentials, endpoint) as bridge, \
+            open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(credentials))) as controller:
+        token = bridge.liveliness().declare_token(K.bridge)
+        assert _reaches(controller, bridge, {"command", "hello"}) == {"command", "hello"}
+        assert _reaches(bridge, controller, {"sensors", "status"}) == {"sensors", "status"}
+        assert _sees_bridge_token(controller)
+        token.undeclare()
+
+
+def test_through_a_router_the_same_rules_hold_for_both_sides():
+    """The multi-host set-up of session.py's docstring, on loopback: a router (zenohd's
+    role; here a session in router mode) admits the two users and enforces
+    ``access_control(run, {"controller": ..., "bridge": ...})``; both ends are its clients."""
+    controller_c, bridge_c = new_credentials(), new_credentials(BRIDGE_USER)
+    endpoint = loopback_endpoint(free_tcp_port())
+    with dictionary_file(controller_c, bridge_c) as users:
+        router = open_session(config=zenoh_config(listen=[endpoint], mode="router", extra={
+            "transport/auth/usrpwd/dictionary_file": str(users),
+            "access_control": access_control(RUN, {"controller": controller_c.user, "bridge": bridge_c.user})}))
+    client = {"connect": [endpoint], "mode": "client"}
+    with router, open_session(config=zenoh_config(**client, extra=credentials_settings(bridge_c))) as bridge, \
+            open_session(config=zenoh_config(**client, extra=credentials_settings(controller_c))) as controller:
+        with pytest.raises(zenoh.ZError):  # no credentials: refused by the router
+            zenoh.open(zenoh_config(**client))
+        token = bridge.liveliness().declare_token(K.bridge)
+        assert _reaches(controller, bridge, {"command", "hello"}) == {"command", "hello"}
+        assert _reaches(bridge, controller, {"sensors", "status"}) == {"sensors", "status"}
+        assert _sees_bridge_token(controller)
+        token.undeclare()
+
+
+def test_the_rules_name_only_the_runs_keys():
+    acl = access_control(RUN, {"controller": "controller"})
+    assert acl["default_permission"] == "deny"
+    keys_named = {k for rule in acl["rules"] for k in rule["key_exprs"]}
+    assert keys_named == {K.sensors, K.command, K.hello, K.status, K.bridge}
+    puts = {rule["flows"][0]: rule["key_exprs"] for rule in acl["rules"] if rule["messages"] == ["put"]}
+    assert puts == {"ingress": [K.command, K.hello], "egress": [K.sensors, K.status]}
+    assert acl["subjects"] == [{"id": "controller", "usernames": ["controller"]}]
+    with pytest.raises(TransportConfigError):
+        access_control("a/*", {"controller": "controller"})
