@@ -124,10 +124,11 @@ def dictionary_file(*credentials: Credentials) -> Iterator[Path]:
         yield path
 
 
-def access_control(run_id: str, users: Mapping[str, str]) -> dict:
+def access_control(run_id: str, users: Mapping[str, str], subject: str = "usernames") -> dict:
     """zenoh's ``access_control`` for run ``run_id``: each role of ``users`` (role -> the
-    username it authenticates as) may do what :data:`ROLES` says, on the run's keys only;
-    everything else is denied.
+    name it authenticates as) may do what :data:`ROLES` says, on the run's keys only;
+    everything else is denied.  ``subject``: what the names are, "usernames" (user/password)
+    or "cert_common_names" (TLS client certificates).
 
     On the bridge's own session (one host) only the controller is a remote subject:
     ``{"controller": user}``.  A router between hosts holds both: ``{"controller": ...,
@@ -150,7 +151,7 @@ def access_control(run_id: str, users: Mapping[str, str]) -> dict:
                 ids.append(f"{role}-{flow}-{message}")
                 rules.append({"id": ids[-1], "messages": [message], "flows": [flow], "permission": "allow",
                               "key_exprs": [getattr(k, name) for name in names]})
-        subjects.append({"id": role, "usernames": [user]})
+        subjects.append({"id": role, subject: [user]})
         policies.append({"id": role, "rules": ids, "subjects": [role]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

@@ -8,30 +8,63 @@ Defaults (every one of them loopback only)
 - disables gossip scouting, so a session never learns about, nor auto-connects to, a peer
   it was not told about,
 - listens and connects only on the endpoints given, each of which must be
-  ``tcp/127.0.0.1:<port>``; with none given it listens on nothing (zenoh's own default
+  ``tcp/127.0.0.1:<port>`` (or ``tls/127.0.0.1:<port>``); with none given it listens on nothing (zenoh's own default
   would be ``tcp/[::]:0``, every interface),
 - keeps the admin space off.
 
-A typical single-host run: the bridge listens on a free loopback port, each controller
-connects to it::
+A single-host run: the bridge listens on a free loopback port and admits only its own
+controller, authenticated with the run's fresh credentials, which reach the controller on
+its stdin, and allowed by zenoh's access control to publish only command and hello
+(``access.py``; ``io_bridge.run.controller`` does this)::
 
-    port = free_tcp_port()
-    bridge = open_session(listen=[loopback_endpoint(port)])
-    ctrl = open_session(connect=[loopback_endpoint(port)])
+    credentials = new_credentials()
+    with dictionary_file(credentials) as users:  # zenoh reads it as the session opens
+        bridge = open_session(config=zenoh_config(listen=[endpoint],
+                                                  extra=bridge_settings(run_id, credentials, users)))
+    ctrl = open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(credentials)))
 
 Multi-host configuration (documented, never a default)
 ------------------------------------------------------
-To run a controller on another machine, put a zenoh router (``zenohd``) between the hosts
-and make both ends clients of it::
+To run a controller on another machine, put a zenoh router (``zenohd``) between the hosts,
+make both ends clients of it, and give the router the same rules: the router authenticates
+both ends and enforces :func:`access.access_control` for both roles.  ``hil run`` itself only
+makes single-host runs; this is the recipe for a deployment across hosts, and
+``tests/controller_service/test_access.py`` runs it on loopback, a router-mode session
+standing in for ``zenohd``.
 
-    cfg = zenoh_config(mode="client", connect=["tcp/ROUTER:7447"], allow_remote=True)
-    session = open_session(config=cfg)
+1. Per run, make a certificate authority and, signed by it, a certificate for the router
+   (its address in subjectAltName), one with common name ``bridge`` and one with common
+   name ``controller`` (``openssl req -x509 ...``, then ``openssl x509 -req ...``; the
+   test's ``_run_certificates`` shows the commands).  Each host gets the CA certificate
+   and its own key and certificate, readable by its owner only.
+2. The router's configuration (``zenohd -c router.json5``): mode ``router``, scouting off,
+   ``listen/endpoints: ["tls/ROUTER:7447"]``, ``transport/link/tls``: ``root_ca_certificate``,
+   ``listen_private_key``, ``listen_certificate`` and ``enable_mtls: true``, and as
+   ``access_control`` the output of::
 
-with ``ROUTER`` the router's address, and start ``zenohd`` with multicast scouting disabled
-too (``zenohd --no-multicast-scouting -l tcp/ROUTER:7447``).  ``allow_remote=True`` is the
-explicit opt-in that lets a non-loopback endpoint through; nothing in the project passes it
-by default.  Latency then includes the network and the router's hop, so realtime runs
-across hosts will see more late ticks than a loopback run.
+       access_control(run_id, {"controller": "controller", "bridge": "bridge"},
+                      subject="cert_common_names")
+
+   (the controller may publish command and hello, subscribe to sensors and status and watch
+   the bridge's token; the bridge may publish sensors and status, subscribe to command and
+   hello and hold the token; anything else is denied, and a client without a certificate of
+   the run's CA gets no link at all).
+3. Each end, a client of the router::
+
+       tls = {"transport/link/tls/root_ca_certificate": "ca.pem",
+              "transport/link/tls/enable_mtls": True,
+              "transport/link/tls/connect_private_key": "controller.key",
+              "transport/link/tls/connect_certificate": "controller.pem"}
+       cfg = zenoh_config(mode="client", connect=["tls/ROUTER:7447"], allow_remote=True, extra=tls)
+       session = open_session(config=cfg)
+
+Without TLS (a trusted network only: user/password alone does not encrypt the traffic), the
+router takes ``transport/auth/usrpwd/dictionary_file`` with both users' credentials and
+``access_control(run_id, {"controller": ..., "bridge": ...})``; each end passes its own
+:func:`access.credentials_settings` and connects to ``tcp/ROUTER:7447``.
+``allow_remote=True`` is the explicit opt-in that lets a non-loopback endpoint through;
+nothing in the project passes it by default.  Latency then includes the network and the
+router's hop, so realtime runs across hosts will see more late ticks than a loopback run.
 
 All traffic of one run lives under ``hil/<run_id>/``: see ``keys.py``.
 """
@@ -46,7 +79,7 @@ from typing import Any, Iterable, Mapping
 import zenoh
 
 LOOPBACK = "127.0.0.1"
-_ENDPOINT_RE = re.compile(r"^tcp/(?P<host>[^:/\s]+|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})$")
+_ENDPOINT_RE = re.compile(r"^(tcp|tls)/(?P<host>[^:/\s]+|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})$")
 MODES = ("peer", "client", "router")
 
 
@@ -77,12 +110,13 @@ def loopback_endpoint(port: int) -> str:
 
 
 def check_endpoint(endpoint: str, *, allow_remote: bool = False, any_port: bool = False) -> str:
-    """Validate a zenoh endpoint: ``tcp/127.0.0.1:<port>`` unless ``allow_remote``; port 0
-    ("a free port, chosen before listening") only with ``any_port``."""
+    """Validate a zenoh endpoint: ``tcp/127.0.0.1:<port>`` (or ``tls/...``, see the
+    multi-host set-up) unless ``allow_remote``; port 0 ("a free port, chosen before
+    listening") only with ``any_port``."""
     m = _ENDPOINT_RE.match(endpoint) if isinstance(endpoint, str) else None
     if not m:
         raise TransportConfigError(
-            f"invalid zenoh endpoint {endpoint!r}: expected tcp/<host>:<port>, "
+            f"invalid zenoh endpoint {endpoint!r}: expected tcp/<host>:<port> or tls/<host>:<port>, "
             f"e.g. {loopback_endpoint(7447)}"
         )
     port = int(m.group("port"))

@@ -3,7 +3,9 @@ credentials and their hand-over, and zenoh's authentication and access control o
 sessions over loopback, for one host (the bridge's session is the hub) and for the router
 set-up that session.py documents."""
 
+import shutil
 import stat
+import subprocess
 import threading
 import time
 
@@ -149,6 +151,52 @@ def test_through_a_router_the_same_rules_hold_for_both_sides():
             open_session(config=zenoh_config(**client, extra=credentials_settings(controller_c))) as controller:
         with pytest.raises(zenoh.ZError):  # no credentials: refused by the router
             zenoh.open(zenoh_config(**client))
+        token = bridge.liveliness().declare_token(K.bridge)
+        assert _reaches(controller, bridge, {"command", "hello"}) == {"command", "hello"}
+        assert _reaches(bridge, controller, {"sensors", "status"}) == {"sensors", "status"}
+        assert _sees_bridge_token(controller)
+        token.undeclare()
+
+
+def _run_certificates(directory):
+    """A certificate authority made for one run, and certificates it signs for the router
+    (valid for 127.0.0.1), the bridge and the controller (common names "bridge" and
+    "controller"), as the multi-host set-up in session.py makes them."""
+    def openssl(*args):
+        subprocess.run(["openssl", *args], cwd=directory, check=True, capture_output=True)
+
+    openssl("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-days", "1",
+            "-keyout", "ca.key", "-out", "ca.pem", "-subj", "/CN=hil-run-ca")
+    for name in ("router", "bridge", "controller"):
+        openssl("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", f"{name}.key",
+                "-out", f"{name}.csr", "-subj", f"/CN={name}")
+        (directory / f"{name}.ext").write_text("subjectAltName=IP:127.0.0.1\n")
+        openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+                "-days", "1", "-out", f"{name}.pem", "-extfile", f"{name}.ext")
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command to make certificates")
+def test_through_a_tls_router_with_per_run_certificates_the_same_rules_hold(tmp_path):
+    """The TLS variant of the router set-up: mutual TLS with certificates of a per-run CA,
+    the access-control subjects by certificate common name; no certificate, no link."""
+    _run_certificates(tmp_path)
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    tls = {"transport/link/tls/root_ca_certificate": str(tmp_path / "ca.pem"), "transport/link/tls/enable_mtls": True}
+
+    def client(name):
+        return {**tls, "transport/link/tls/connect_private_key": str(tmp_path / f"{name}.key"),
+                "transport/link/tls/connect_certificate": str(tmp_path / f"{name}.pem")}
+
+    router = open_session(config=zenoh_config(listen=[endpoint], mode="router", extra={
+        **tls, "transport/link/tls/listen_private_key": str(tmp_path / "router.key"),
+        "transport/link/tls/listen_certificate": str(tmp_path / "router.pem"),
+        "access_control": access_control(RUN, {"controller": "controller", "bridge": "bridge"},
+                                         subject="cert_common_names")}))
+    with router, open_session(config=zenoh_config(connect=[endpoint], mode="client", extra=client("bridge"))) as bridge, \
+            open_session(config=zenoh_config(connect=[endpoint], mode="client", extra=client("controller"))) as controller:
+        with pytest.raises(zenoh.ZError):  # no client certificate: refused by the router
+            zenoh.open(zenoh_config(connect=[endpoint], mode="client", extra={"transport/link/tls/root_ca_certificate":
+                                                                              str(tmp_path / "ca.pem")}))
         token = bridge.liveliness().declare_token(K.bridge)
         assert _reaches(controller, bridge, {"command", "hello"}) == {"command", "hello"}
         assert _reaches(bridge, controller, {"sensors", "status"}) == {"sensors", "status"}
