@@ -1,0 +1,135 @@
+"""``hil bench link``: what the link's authentication and access control cost per tick.
+
+The zenoh round trip of one tick, between this process (the bridge's side: publish a
+sensors-sized payload, block on a queue fed by the command subscriber, as the lockstep loop
+does) and a responder in its own process (the controller's side: answer from the sensors
+callback, as ``ControllerNode`` does), over three links on loopback: open (no
+authentication, no access control), user/password authentication alone, and authentication
+with the run's access control (what every run uses).  The links take turns in blocks, so
+that the machine's load changes hit all three alike.
+"""
+
+from __future__ import annotations
+
+import queue
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from controller_service.protocol import messages
+from controller_service.protocol.access import (bridge_settings, controller_settings, dictionary_file,
+                                                dump_credentials, load_credentials, new_credentials)
+from controller_service.protocol.keys import keys
+from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session, zenoh_config
+from io_bridge.analysis.metrics import percentiles
+from io_bridge.bench.machine import machine
+
+LINKS = ("open", "auth", "auth+acl")
+RUN_ID = "bench-link"
+
+
+def _sensors_payload() -> bytes:
+    """A Stewart sensors message of the real size (six legs, 18 ADC readings, a reference)."""
+    six = [0.1] * 6
+    reference = messages.StewartReference(pose=six, pose_rate=six, pose_accel=six, leg=six, leg_rate=six,
+                                          leg_accel=six)
+    return messages.encode(messages.StewartSensors(seq=1, time=1e-3, leg_length=six, leg_velocity=six, p1=six,
+                                                   p2=six, raw_volts=[0.5] * 18, reference=reference))
+
+
+def _settings(link: str, side: str, credentials, users=None) -> dict:
+    if link == "open":
+        return {}
+    if side == "controller":
+        return controller_settings(credentials)
+    settings = bridge_settings(RUN_ID, credentials, users)
+    if link == "auth":
+        del settings["access_control"]
+    return settings
+
+
+class _Link:
+    """One bridge-side session and its responder process, over link ``link``."""
+
+    def __init__(self, link: str):
+        self.endpoint = loopback_endpoint(free_tcp_port())
+        credentials = new_credentials()
+        with dictionary_file(credentials) as users:
+            self.session = open_session(config=zenoh_config(listen=[self.endpoint],
+                                                            extra=_settings(link, "bridge", credentials, users)))
+        k = keys(RUN_ID)
+        self.answers: queue.SimpleQueue = queue.SimpleQueue()
+        self.subscriber = self.session.declare_subscriber(k.command, lambda s: self.answers.put(s.payload.to_bytes()))
+        self.publisher = self.session.declare_publisher(k.sensors)
+        self.responder = subprocess.Popen([sys.executable, "-m", "io_bridge.bench.link", link, self.endpoint],
+                                          stdin=subprocess.PIPE, text=True)
+        self.responder.stdin.write(dump_credentials(credentials))
+        self.responder.stdin.close()
+
+    def round_trips(self, payload: bytes, n: int, timeout: float = 30.0) -> np.ndarray:
+        """``n`` round trips [s]; the first ones wait for the responder to come up."""
+        out = np.empty(n)
+        for i in range(n):
+            began = time.perf_counter()
+            self.publisher.put(payload)
+            while True:
+                try:
+                    self.answers.get(timeout=0.1)
+                    break
+                except queue.Empty:
+                    if time.perf_counter() - began > timeout:
+                        raise RuntimeError(f"no answer from the responder at {self.endpoint}") from None
+                    self.publisher.put(payload)  # before the responder's subscription arrived
+            out[i] = time.perf_counter() - began
+        return out
+
+    def close(self) -> None:
+        self.responder.terminate()
+        self.responder.wait(10)
+        self.subscriber.undeclare()
+        self.session.close()
+
+
+def bench_link(round_trips: int = 20_000, blocks: int = 10) -> dict:
+    """Round trips per link (``round_trips`` each, in ``blocks`` turns); prints a table."""
+    payload = _sensors_payload()
+    links = {name: _Link(name) for name in LINKS}
+    try:
+        for link in links.values():
+            link.round_trips(payload, 200)  # warm up: the responder comes up, the routes settle
+        times = {name: [] for name in LINKS}
+        for _ in range(blocks):
+            for name, link in links.items():
+                times[name].append(link.round_trips(payload, round_trips // blocks))
+    finally:
+        for link in links.values():
+            link.close()
+    figures = {name: {k: v * 1e6 for k, v in percentiles(np.concatenate(t)).items()} for name, t in times.items()}
+    for f, t in zip(figures.values(), times.values()):
+        f["mean"] = float(np.mean(np.concatenate(t))) * 1e6
+    print(f"Link benchmark: zenoh round trip of one tick ({len(payload)}-byte sensors out, a command back), "
+          f"{round_trips} per link in {blocks} turns ({machine()})")
+    print("| link | round trip p50 / p99 / max | mean | mean - open |\n|---|---|---|---|")
+    for name, f in figures.items():
+        print(f"| {name} | {f['p50']:.0f} / {f['p99']:.0f} / {f['max']:.0f} us | {f['mean']:.1f} us "
+              f"| {f['mean'] - figures['open']['mean']:+.1f} us |")
+    return figures
+
+
+def respond(link: str, endpoint: str) -> None:
+    """The responder: answer every sensors payload with a command, from the callback."""
+    credentials = load_credentials("-") if link != "open" else None
+    session = open_session(config=zenoh_config(connect=[endpoint],
+                                               extra=_settings(link, "controller", credentials)))
+    k = keys(RUN_ID)
+    publisher = session.declare_publisher(k.command)
+    command = messages.encode(messages.command("stewart", 1, [0.5] * 6, 0, 1e-4))
+    subscriber = session.declare_subscriber(k.sensors, lambda _sample: publisher.put(command))
+    while subscriber:
+        time.sleep(3600)  # until terminated
+
+
+if __name__ == "__main__":
+    respond(sys.argv[1], sys.argv[2])
