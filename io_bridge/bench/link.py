@@ -1,12 +1,13 @@
 """``hil bench link``: what the link's authentication and access control cost per tick.
 
 The zenoh round trip of one tick, between this process (the bridge's side: publish a
-sensors-sized payload, block on a queue fed by the command subscriber, as the lockstep loop
-does) and a responder in its own process (the controller's side: answer from the sensors
-callback, as ``ControllerNode`` does), over three links on loopback: open (no
+sensors message of tick k, block on a queue fed by the command subscriber until the command
+answering k, as the lockstep loop does) and a responder in its own process (the controller's
+side: decode the sensors and answer from the callback, as ``ControllerNode`` does), over
+three links on loopback: open (no
 authentication, no access control), user/password authentication alone, and authentication
-with the run's access control (what every run uses).  The links take turns in blocks, so
-that the machine's load changes hit all three alike.
+with the run's access control (what every run uses).  The links take turns in blocks, each
+block led by another, so that the machine's load changes hit all three alike.
 """
 
 from __future__ import annotations
@@ -30,13 +31,13 @@ LINKS = ("open", "auth", "auth+acl")
 RUN_ID = "bench-link"
 
 
-def _sensors_payload() -> bytes:
+def _sensors(seq: int) -> bytes:
     """A Stewart sensors message of the real size (six legs, 18 ADC readings, a reference)."""
     six = [0.1] * 6
     reference = messages.StewartReference(pose=six, pose_rate=six, pose_accel=six, leg=six, leg_rate=six,
                                           leg_accel=six)
-    return messages.encode(messages.StewartSensors(seq=1, time=1e-3, leg_length=six, leg_velocity=six, p1=six,
-                                                   p2=six, raw_volts=[0.5] * 18, reference=reference))
+    return messages.encode(messages.StewartSensors(seq=seq, time=seq * 1e-3, leg_length=six, leg_velocity=six,
+                                                   p1=six, p2=six, raw_volts=[0.5] * 18, reference=reference))
 
 
 def _settings(link: str, side: str, credentials, users=None) -> dict:
@@ -63,21 +64,25 @@ class _Link:
         self.answers: queue.SimpleQueue = queue.SimpleQueue()
         self.subscriber = self.session.declare_subscriber(k.command, lambda s: self.answers.put(s.payload.to_bytes()))
         self.publisher = self.session.declare_publisher(k.sensors)
+        self.seq = 0
         self.responder = subprocess.Popen([sys.executable, "-m", "io_bridge.bench.link", link, self.endpoint],
                                           stdin=subprocess.PIPE, text=True)
         self.responder.stdin.write(dump_credentials(credentials))
         self.responder.stdin.close()
 
-    def round_trips(self, payload: bytes, n: int, timeout: float = 30.0) -> np.ndarray:
-        """``n`` round trips [s]; the first ones wait for the responder to come up."""
+    def round_trips(self, n: int, timeout: float = 30.0) -> np.ndarray:
+        """``n`` round trips [s], each until the command answering its tick; the first ones
+        wait for the responder to come up."""
         out = np.empty(n)
         for i in range(n):
+            self.seq += 1
+            payload = _sensors(self.seq)
             began = time.perf_counter()
             self.publisher.put(payload)
             while True:
                 try:
-                    self.answers.get(timeout=0.1)
-                    break
+                    if messages.decode(messages.StewartCommand, self.answers.get(timeout=0.1)).seq == self.seq:
+                        break
                 except queue.Empty:
                     if time.perf_counter() - began > timeout:
                         raise RuntimeError(f"no answer from the responder at {self.endpoint}") from None
@@ -94,39 +99,41 @@ class _Link:
 
 def bench_link(round_trips: int = 20_000, blocks: int = 10) -> dict:
     """Round trips per link (``round_trips`` each, in ``blocks`` turns); prints a table."""
-    payload = _sensors_payload()
     links = {name: _Link(name) for name in LINKS}
     try:
         for link in links.values():
-            link.round_trips(payload, 200)  # warm up: the responder comes up, the routes settle
+            link.round_trips(200)  # warm up: the responder comes up, the routes settle
         times = {name: [] for name in LINKS}
-        for _ in range(blocks):
-            for name, link in links.items():
-                times[name].append(link.round_trips(payload, round_trips // blocks))
+        for block in range(blocks):
+            for name in LINKS[block % 3:] + LINKS[:block % 3]:  # each link first in turn
+                times[name].append(links[name].round_trips(round_trips // blocks))
     finally:
         for link in links.values():
             link.close()
     figures = {name: {k: v * 1e6 for k, v in percentiles(np.concatenate(t)).items()} for name, t in times.items()}
     for f, t in zip(figures.values(), times.values()):
         f["mean"] = float(np.mean(np.concatenate(t))) * 1e6
-    print(f"Link benchmark: zenoh round trip of one tick ({len(payload)}-byte sensors out, a command back), "
+    print(f"Link benchmark: zenoh round trip of one tick ({len(_sensors(1))}-byte sensors out, a command back), "
           f"{round_trips} per link in {blocks} turns ({machine()})")
-    print("| link | round trip p50 / p99 / max | mean | mean - open |\n|---|---|---|---|")
+    print("| link | round trip p50 / p99 / max | mean | p50 / mean - open's |\n|---|---|---|---|")
     for name, f in figures.items():
         print(f"| {name} | {f['p50']:.0f} / {f['p99']:.0f} / {f['max']:.0f} us | {f['mean']:.1f} us "
-              f"| {f['mean'] - figures['open']['mean']:+.1f} us |")
+              f"| {f['p50'] - figures['open']['p50']:+.1f} / {f['mean'] - figures['open']['mean']:+.1f} us |")
     return figures
 
 
 def respond(link: str, endpoint: str) -> None:
-    """The responder: answer every sensors payload with a command, from the callback."""
+    """The responder: answer every sensors message with a command of its seq, from the callback."""
     credentials = load_credentials("-") if link != "open" else None
     session = open_session(config=zenoh_config(connect=[endpoint],
                                                extra=_settings(link, "controller", credentials)))
     k = keys(RUN_ID)
     publisher = session.declare_publisher(k.command)
-    command = messages.encode(messages.command("stewart", 1, [0.5] * 6, 0, 1e-4))
-    subscriber = session.declare_subscriber(k.sensors, lambda _sample: publisher.put(command))
+    def answer(sample) -> None:
+        seq = messages.decode(messages.StewartSensors, sample.payload.to_bytes()).seq
+        publisher.put(messages.encode(messages.command("stewart", seq, [0.5] * 6, 0, 1e-4)))
+
+    subscriber = session.declare_subscriber(k.sensors, answer)
     while subscriber:
         time.sleep(3600)  # until terminated
 
