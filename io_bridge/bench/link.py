@@ -6,8 +6,9 @@ answering k, as the lockstep loop does) and a responder in its own process (the 
 side: decode the sensors and answer from the callback, as ``ControllerNode`` does), over
 three links on loopback: open (no
 authentication, no access control), user/password authentication alone, and authentication
-with the run's access control (what every run uses).  The links take turns in blocks, each
-block led by another, so that the machine's load changes hit all three alike.
+with the run's access control (what every run uses).  The links take turns, one round trip
+at a time, so that the machine's load hits all three alike, and each link's round trip is
+compared with the open link's of the same turn.
 """
 
 from __future__ import annotations
@@ -97,28 +98,32 @@ class _Link:
         self.session.close()
 
 
-def bench_link(round_trips: int = 20_000, blocks: int = 10) -> dict:
-    """Round trips per link (``round_trips`` each, in ``blocks`` turns); prints a table."""
+def bench_link(round_trips: int = 20_000) -> dict:
+    """``round_trips`` round trips per link, the links taking turns one round trip at a time
+    (each turn led by another); prints a table."""
     links = {name: _Link(name) for name in LINKS}
     try:
         for link in links.values():
             link.round_trips(200)  # warm up: the responder comes up, the routes settle
-        times = {name: [] for name in LINKS}
-        for block in range(blocks):
-            for name in LINKS[block % 3:] + LINKS[:block % 3]:  # each link first in turn
-                times[name].append(links[name].round_trips(round_trips // blocks))
+        times = {name: np.empty(round_trips) for name in LINKS}
+        for turn in range(round_trips):
+            for name in LINKS[turn % 3:] + LINKS[:turn % 3]:
+                times[name][turn] = links[name].round_trips(1)[0]
     finally:
         for link in links.values():
             link.close()
-    figures = {name: {k: v * 1e6 for k, v in percentiles(np.concatenate(t)).items()} for name, t in times.items()}
-    for f, t in zip(figures.values(), times.values()):
-        f["mean"] = float(np.mean(np.concatenate(t))) * 1e6
+    figures = {}
+    for name, t in times.items():
+        figures[name] = {k: v * 1e6 for k, v in percentiles(t).items()}
+        figures[name]["mean"] = float(np.mean(t)) * 1e6
+        # paired within each turn, so that what the machine does at that moment cancels out
+        figures[name]["minus_open_paired"] = float(np.median(t - times["open"])) * 1e6
     print(f"Link benchmark: zenoh round trip of one tick ({len(_sensors(1))}-byte sensors out, a command back), "
-          f"{round_trips} per link in {blocks} turns ({machine()})")
-    print("| link | round trip p50 / p99 / max | mean | p50 / mean - open's |\n|---|---|---|---|")
+          f"{round_trips} per link, the links taking turns ({machine()})")
+    print("| link | round trip p50 / p99 / max | mean | minus open's, median over the turns |\n|---|---|---|---|")
     for name, f in figures.items():
         print(f"| {name} | {f['p50']:.0f} / {f['p99']:.0f} / {f['max']:.0f} us | {f['mean']:.1f} us "
-              f"| {f['p50'] - figures['open']['p50']:+.1f} / {f['mean'] - figures['open']['mean']:+.1f} us |")
+              f"| {f['minus_open_paired']:+.1f} us |")
     return figures
 
 
