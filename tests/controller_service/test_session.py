@@ -56,7 +56,8 @@ def test_zenoh_default_config_would_not_pass():
 
 @pytest.mark.parametrize("ep", ["tcp/0.0.0.0:7447", "tcp/192.168.1.2:7447", "tcp/[::]:0",
                                 "udp/127.0.0.1:7447", "tcp/localhost:7447", "tcp/10.0.0.1:1",
-                                "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "127.0.0.1:7447"])
+                                "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "127.0.0.1:7447", "tls/10.0.0.1:7447",
+                                "quic/127.0.0.1:7447"])
 def test_non_loopback_endpoints_refused(ep):
     with pytest.raises(TransportConfigError):
         zenoh_config(listen=[ep])
@@ -67,6 +68,10 @@ def test_non_loopback_endpoints_refused(ep):
 def test_multi_host_is_explicit_opt_in():
     with pytest.raises(TransportConfigError):
         zenoh_config(mode="client", connect=["tcp/ROUTER:7447"])
+    with pytest.raises(TransportConfigError):
+        zenoh_config(mode="client", connect=["tls/ROUTER:7447"])
+    assert config_value(zenoh_config(mode="client", connect=["tls/ROUTER:7447"], allow_remote=True),
+                        "connect/endpoints") == ["tls/ROUTER:7447"]
     cfg = zenoh_config(mode="client", connect=["tcp/ROUTER:7447"], allow_remote=True)
     assert config_value(cfg, "mode") == "client"
     assert config_value(cfg, "connect/endpoints") == ["tcp/ROUTER:7447"]
