@@ -11,7 +11,7 @@ import sys
 from testkit import CONFIGS, ENV, ROOT, SUPPORT, HilRun, data_messages, hil_run, log_path, running
 
 from io_bridge.analysis.metrics import metrics_from_log
-from io_bridge.log.rundata import read_run
+from io_bridge.log.reader import read_run_log
 from io_bridge.run.controller import ControllerProcess
 from io_bridge.run.launch import run
 
@@ -36,10 +36,10 @@ def test_an_outsider_can_neither_read_nor_drive_nor_end_a_run(tmp_path):
             outsider.kill()
     assert code == 0, stdout + stderr
     attacked_log = log_path(stdout)
-    attacked = read_run(attacked_log)
+    attacked = read_run_log(attacked_log)
     got = json.loads(report.read_text())
     print("outsider:", json.dumps(got))
-    assert got["run_id"] == attacked.log.metadata["run"]["run_id"]  # it attacked this run
+    assert got["run_id"] == attacked.metadata["run"]["run_id"]  # it attacked this run
     # every attempt was made, for as long as the controller lived
     assert got["client_sessions_tried"] == 2 and got["peer_sessions"] == 2
     assert got["commands_injected"] >= 2000 and got["status_spoofed"] >= 100
@@ -49,7 +49,7 @@ def test_an_outsider_can_neither_read_nor_drive_nor_end_a_run(tmp_path):
     assert got["transports_seen"] == 0
     assert got["received"] == 0, got["received_keys"]
     # nothing reached the bridge, nothing was applied, the controller did not quit
-    status = attacked.log.metadata["run_status"]
+    status = attacked.metadata["run_status"]
     assert status["status"] == "completed"
     assert {c: status[c] for c in COUNTERS} == {c: "0" for c in COUNTERS}
     a, b = data_messages(alone_log), data_messages(attacked_log)
@@ -69,7 +69,7 @@ def test_commands_ahead_of_the_tick_are_counted_logged_and_not_applied(tmp_path)
     assert result.ok
     assert result.counters["ahead_commands"] == 1000 // 25
     assert result.counters["rejected_commands"] == result.counters["missing_commands"] == 0
-    log = read_run(result.log).log
+    log = read_run_log(result.log)
     ahead = [e for e in log.topics["/events"] if e.kind == "ahead_command"]
     assert [e.seq for e in ahead] == [k for k in range(1000) if k % 25 == 24]
     assert "answers tick 29, ahead of tick 24" in ahead[0].detail
