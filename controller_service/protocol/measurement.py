@@ -80,6 +80,7 @@ class _Layout:
 _LAYOUTS = [_Layout(StewartMeasurement, StewartSensors), _Layout(ArmMeasurement, ArmSensors)]
 _BY_MEASUREMENT = {layout.measurement: layout for layout in _LAYOUTS}
 _BY_MESSAGE = {layout.message: layout for layout in _LAYOUTS}
+_BY_NAME = {layout.message.DESCRIPTOR.full_name: layout for layout in _LAYOUTS}
 
 
 def to_sensors(m: StewartMeasurement | ArmMeasurement) -> StewartSensors | ArmSensors:
@@ -91,6 +92,14 @@ def to_sensors(m: StewartMeasurement | ArmMeasurement) -> StewartSensors | ArmSe
     reference = layout.reference(**{r: np.asarray(getattr(m, n), dtype=float).tolist()
                                     for n, r in layout.references})
     return layout.message(reference=reference, **values)
+
+
+def set_reference(msg: StewartSensors | ArmSensors, row) -> None:
+    """Fill ``msg.reference`` from one row of the reference (the ``ref_`` fields in order)."""
+    layout = _BY_NAME[msg.DESCRIPTOR.full_name]  # a log reader's classes are built from the log's schema
+    msg.ClearField("reference")
+    for (_, r), v in zip(layout.references, row):
+        getattr(msg.reference, r).extend(np.asarray(v, dtype=float).tolist())
 
 
 def from_sensors(msg: StewartSensors | ArmSensors) -> StewartMeasurement | ArmMeasurement:

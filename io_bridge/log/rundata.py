@@ -1,6 +1,8 @@
 """A run read back from its MCAP log alone, in one streaming pass, in memory independent of the
 run's length: the resolved config, per-tick arrays of reference, ground truth and timing
-thinned to at most ``max_rows`` rows (for plots), and the run's events.  A function of
+thinned to at most ``max_rows`` rows (for plots), and the run's events.  The reference of a
+``/sensors`` record that does not carry it (every log since issue 12) is recomputed from the
+logged config by the bridge's own code (``io_bridge.run.rig.reference_blocks``).  A function of
 ``on_tick_of`` sees every complete tick (``io_bridge.analysis.metrics`` computes the metrics
 there)."""
 
@@ -15,7 +17,9 @@ import numpy as np
 from mcap.exceptions import McapError
 
 from io_bridge.errors import LogError
+from controller_service.protocol.measurement import set_reference
 from io_bridge.log.reader import LogInfo, RunLog, field_value, read_run_log, stream_log
+from io_bridge.run.rig import reference_blocks
 from plant_fmu import plant
 
 TRUTH_FIELDS = {
@@ -94,7 +98,7 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
     called with ``(time, sensors, truth)`` of every complete tick.  LogError for a file that
     is missing, not MCAP, or not a run log of this project."""
     info = LogInfo(Path(path))
-    run = rows = on_tick = None
+    run = rows = on_tick = reference = None
     pending, last_status = {}, None
     try:
         for topic, _, msg in stream_log(path, None, info):
@@ -107,6 +111,9 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
                             "reference": _Rows(REFERENCE_FIELDS[run.kind], capacity, "reference."),
                             "timing": _Rows(["seq", *TIMING_FIELDS.values()], capacity)}
             if topic == "/sensors":
+                if not msg.HasField("reference"):  # logs since issue 12: recomputed, as the bridge sent it
+                    reference = reference or reference_blocks(run.config)
+                    set_reference(msg, reference.row(msg.seq))
                 pending = {msg.seq: msg}  # its truth follows before the next tick's sensors
             elif topic == "/truth":
                 sensors = pending.pop(msg.seq, None)

@@ -5,7 +5,7 @@
 FileDescriptorSet) and channel on first use, so Foxglove and rerun open the file without
 project code.
 
-- Chunks are zstd-compressed and about :data:`DEFAULT_CHUNK_SIZE` bytes uncompressed,
+- No per-message index records (:data:`INDEX_TYPES`); chunks are zstd-compressed and about :data:`DEFAULT_CHUNK_SIZE` bytes uncompressed,
   about 45 ticks of a 1 kHz Stewart run (~1.4 kB of records per tick).  Closing a chunk
   (message indexes, zstd, which holds the GIL) stalls the caller in proportion to its size:
   measured 0.55 ms at 64 kB against 19.8 ms at 2 MB, for 1 % more bytes.
@@ -35,8 +35,11 @@ from typing import Any, Mapping, Sequence
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import Message as _PbMessage
-from mcap.writer import CompressionType
-from mcap_protobuf.writer import Writer as _ProtobufWriter
+from mcap.well_known import MessageEncoding
+from mcap.writer import CompressionType, IndexType
+from mcap.writer import Writer as _McapWriter
+from mcap_protobuf.schema import register_schema
+from mcap_protobuf.writer import _library_identifier
 
 from io_bridge.errors import HilError
 from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_scene_update
@@ -46,6 +49,11 @@ from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_sce
 DEFAULT_CHUNK_SIZE = 64 * 1024
 RUN_STATUS = "run_status"
 PROFILE = ""  # no ROS profile: plain protobuf channels
+
+#: Indexes written: chunk, metadata and attachment indexes, no per-message indexes (optional in
+#: MCAP; 16 bytes per message, uncompressed: 7 % of a Stewart run's file).  Readers find a
+#: chunk by its time range in the chunk index and scan it.
+INDEX_TYPES = IndexType.CHUNK | IndexType.METADATA | IndexType.ATTACHMENT
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
@@ -113,13 +121,14 @@ class RunLogWriter:
         self.path = Path(path)
         self._file = _WriteThroughFile(self.path)
         try:
-            self._writer = _ProtobufWriter(self._file, chunk_size=chunk_size,
-                                           compression=_COMPRESSION[compression],
-                                           profile=PROFILE)
+            self._writer = _McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression],
+                                       index_types=INDEX_TYPES)
+            self._writer.start(profile=PROFILE, library=_library_identifier())
         except BaseException:
             self._file.close()
             raise
         self._sequence: dict[str, int] = defaultdict(int)
+        self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, message type name)
         self.message_count = 0
         self.status: str | None = None
         self.error: LogWriteError | None = None
@@ -149,14 +158,26 @@ class RunLogWriter:
             raise ValueError(f"log time must be >= 0 ns, got {log_time_ns}")
         seq = self._sequence[topic]
         try:
-            self._writer.write_message(
-                topic, message, log_time=log_time_ns,
+            self._writer.add_message(
+                self._channel(topic, message), log_time=log_time_ns, data=message.SerializeToString(),
                 publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
                 sequence=seq & 0xFFFFFFFF)
         except OSError as exc:
             raise self._broken(exc) from None
         self._sequence[topic] = seq + 1
         self.message_count += 1
+
+    def _channel(self, topic: str, message: _PbMessage) -> int:
+        """The channel id of ``topic``, registering its schema and channel on first use."""
+        name = message.DESCRIPTOR.full_name
+        known = self._channels.get(topic)
+        if known is None:
+            schema_id = register_schema(self._writer, type(message))
+            known = self._channels[topic] = (self._writer.register_channel(
+                topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=schema_id), name)
+        elif known[1] != name:
+            raise ValueError(f"topic '{topic}' has type {known[1]}, cannot write a {name}")
+        return known[0]
 
     def write_frame_transform(self, pose: Sequence[float], log_time_ns: int, *,
                               parent: str = "base", child: str = "top",

@@ -7,7 +7,8 @@ Tick k (period h, simulated time t_k = k h):
      deadlines) takes the newest received, which should answer k - 1 (one period to
      compute, as on the rig), holds the last one otherwise and counts k - 1 late;
   3. command -> filter, saturation, DAC -> FMU input, step the FMU from t_k to t_k + h;
-  4. log sensors, command, ground truth and timing of tick k.
+  4. log sensors (without the reference, a function of the config and time that readers
+     recompute), command, ground truth and timing of tick k.
 SIGINT and SIGTERM (``interrupts``, a flag set by io_bridge.run.interrupts) are looked at
 between ticks and while the bridge waits; a log the disk refuses (``LogWriteError``) ends the
 run the same way, with the rest of the log left as it stands.
@@ -330,6 +331,7 @@ class Bridge:
         """Records of tick k; ``command`` is (seq, volts) of the command applied in it."""
         t_ns = int(round(t * 1e9))
         log = self.log
+        sensors.ClearField("reference")  # published already; a reader recomputes it (rig.reference_blocks)
         log.write("/sensors", sensors, t_ns)
         if command is not None:
             log.write("/command", self._command_msg(*command), int(round(command[0] * self.period * 1e9)))

@@ -50,6 +50,18 @@ class ReferenceBlocks:
         return tuple(a[seq - first] for a in self._rows)
 
 
+def reference_blocks(config) -> ReferenceBlocks:
+    """The run's reference, tick by tick, from its config (a RunConfig or the logged config's
+    dict): what the bridge sends to the controller, and what a reader of a log recomputes
+    (the log's /sensors records do not carry it)."""
+    row, period = plant(config["plant"]["model"]), float(config["run"]["period"])
+    reference = config["reference"]
+    if row.kind == "stewart":
+        trajectory, params = TRAJECTORIES[reference["trajectory"]], row.params.of_plant(config["plant"]["parameters"])
+        return ReferenceBlocks(lambda t: (*trajectory.pose(t), *trajectory.legs(t, params)), period)
+    return ReferenceBlocks(lambda t: arm_reference(reference, t), period)
+
+
 class _Rig:
     """What both rigs share: the plant's row of the plant table (``plant``: kind, FMU input,
     channels), commands out through the I/O chain, and the watchdog's safe output, 0 V on
@@ -76,9 +88,7 @@ class _Rig:
 class StewartRig(_Rig):
     def __init__(self, config):
         super().__init__(config)
-        trajectory = TRAJECTORIES[config.reference.trajectory]
-        self.reference = ReferenceBlocks(lambda t: (*trajectory.pose(t), *trajectory.legs(t, self.params)),
-                                         config.run.period)
+        self.reference = reference_blocks(config)
         self._in_stop = np.zeros(6, dtype=bool)
         self.base = base_joints(self.params)
 
@@ -115,7 +125,7 @@ class StewartRig(_Rig):
 class ArmRig(_Rig):
     def __init__(self, config):
         super().__init__(config)
-        self.reference = ReferenceBlocks(lambda t: arm_reference(config.reference, t), config.run.period)
+        self.reference = reference_blocks(config)
 
     def start(self, outputs: dict) -> None:
         self.io.reset(outputs["theta"], outputs["omega"])
