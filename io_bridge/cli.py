@@ -44,6 +44,10 @@ def _bench(args) -> int:
         from io_bridge.bench.link import bench_link
 
         bench_link(args.round_trips)
+    elif args.what == "log":
+        from io_bridge.bench.log import bench_log
+
+        bench_log(args.duration or 5.0)
     else:
         from io_bridge.bench.runtime import bench_runtime
 
@@ -136,7 +140,7 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link", "log"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
     bench.add_argument("--round-trips", type=int, default=20_000, help="link: zenoh round trips per link")

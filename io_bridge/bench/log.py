@@ -1,0 +1,61 @@
+"""``hil bench log``: what the run log costs per tick and per simulated second.
+
+A lockstep in-process PI run (Stewart Trajectory 1, ideal) writes its log; its records are then
+written again, tick by tick in the file's order, through a fresh :class:`RunLogWriter` and timed
+per tick: the bridge's per-tick log cost (serialise, chunk, compress, write), chunk closes included."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from io_bridge.log.reader import stream_log
+from io_bridge.log.writer import RunLogWriter
+
+
+def replay(path: str | Path, out_dir: str | Path) -> dict:
+    """Write the records of log ``path`` again, grouped by tick (log time), into ``out_dir``;
+    per-tick wall time [us] percentiles, mean, and the new file's kB per simulated second."""
+    ticks: list[list] = []
+    last = None
+    for topic, log_time, msg in stream_log(path):
+        if log_time != last:
+            ticks.append([])
+            last = log_time
+        ticks[-1].append((topic, msg, log_time))
+    out = Path(out_dir) / "replay.mcap"
+    writer = RunLogWriter(out)
+    cost = np.empty(len(ticks))
+    for i, records in enumerate(ticks):
+        start = time.perf_counter()
+        for topic, msg, log_time in records:
+            writer.write(topic, msg, log_time)
+        cost[i] = time.perf_counter() - start
+    writer.close()
+    seconds = max(t[0][2] for t in ticks if t) * 1e-9 + 1e-3
+    us = cost * 1e6
+    return {"ticks": len(ticks), "p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
+            "max_us": float(us.max()), "mean_us": float(us.mean()),
+            "kB_per_sim_s": out.stat().st_size / 1e3 / seconds}
+
+
+def bench_log(duration: float = 5.0) -> dict:
+    """A ``duration`` s run's log written again and timed per tick; prints a table."""
+    from hil_configs import bundled
+    from io_bridge.bench.inprocess import InProcessController
+    from io_bridge.run.launch import run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run(bundled("stewart_pi_traj1_ideal"), [f"run.duration={duration}", f'run.log_dir="{tmp}"'],
+                     quiet=True, out=None, controller=InProcessController())
+        figures = replay(result.log, tmp)
+    print(f"Run log cost, PI Stewart Trajectory 1 ideal, {figures['ticks']} ticks written again")
+    print("| figure | value |\n|---|---|")
+    print(f"| writer cost per tick p50 / p99 / max | {figures['p50_us']:.1f} / {figures['p99_us']:.1f} / "
+          f"{figures['max_us']:.0f} us |")
+    print(f"| writer cost per tick, mean (chunk closes included) | {figures['mean_us']:.1f} us |")
+    print(f"| MCAP size | {figures['kB_per_sim_s']:.0f} kB per simulated second |")
+    return figures
