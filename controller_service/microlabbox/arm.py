@@ -1,6 +1,7 @@
 """The I/O chain of the 2-DOF arm (SPEC 3): joint encoders, a tachometer velocity with white
 noise through the ADC, and the torque command through saturation, the 16-bit DAC and the
-motor amplifier."""
+motor amplifier.  In numpy, the reference: runs use its compiled twin,
+:class:`~controller_service.microlabbox.compiled.CompiledArmIO`."""
 
 from __future__ import annotations
 

@@ -1,11 +1,11 @@
-"""The I/O chain of a run's plant, built from its settings: :func:`make_io`."""
+"""The I/O chain of a run's plant, built from its settings: :func:`make_io` (the compiled
+chain; the numpy classes it is built on are the reference)."""
 
 from __future__ import annotations
 
 from typing import Any, Mapping
 
-from controller_service.microlabbox.arm import ArmIO
-from controller_service.microlabbox.stewart import StewartIO
+from controller_service.microlabbox.compiled import CompiledArmIO, CompiledStewartIO
 from plant_fmu import plant
 
 
@@ -18,8 +18,8 @@ def _param(params, name: str, default: float) -> float:
 
 
 def make_io(name: str, settings: Mapping[str, Any] | None = None, params=None, seed: int = 0,
-            dt: float = 0.001) -> StewartIO | ArmIO:
-    """Build the I/O chain of plant ``name`` (``"stewart"``/``"arm"`` or the FMU model name).
+            dt: float = 0.001) -> CompiledStewartIO | CompiledArmIO:
+    """Build the compiled I/O chain of plant ``name`` (``"stewart"``/``"arm"`` or the FMU model name).
 
     ``settings``: optional ``"preset"`` (default ``"microlabbox"``) plus overrides of
     :data:`controller_service.microlabbox.settings.SETTINGS`; ``params``: mapping or object with ``l_min``, ``l_max`` (Stewart;
@@ -28,6 +28,6 @@ def make_io(name: str, settings: Mapping[str, Any] | None = None, params=None, s
     """
     kind = plant(name).kind
     if kind == "stewart":
-        return StewartIO(settings, l_min=_param(params, "l_min", 0.534),
-                         l_max=_param(params, "l_max", 0.834), dt=dt, seed=seed)
-    return ArmIO(settings, dt=dt, seed=seed)
+        return CompiledStewartIO(settings, l_min=_param(params, "l_min", 0.534),
+                                 l_max=_param(params, "l_max", 0.834), dt=dt, seed=seed)
+    return CompiledArmIO(settings, dt=dt, seed=seed)

@@ -1,8 +1,8 @@
 """Signal elements of the MicroLabBox stand-in (SPEC 2.6, seed S-6.1.3 and S-7.2).
 
-Small, stateful where needed, vectorised over channels with numpy, and cheap enough to be
-called once per 1 ms tick from Python (each call is a handful of numpy ufuncs on a short
-vector, a few microseconds).
+Small, stateful where needed, vectorised over channels with numpy: the reference of the
+compiled chain (``io_chain.c``, which runs these operations in the same order and is tested
+against them bit for bit).
 
 - :class:`Adc`, :class:`Dac`: mid-tread quantizers over a voltage span (14 and 16 bit over
   -10..+10 V on the MicroLabBox).
@@ -260,13 +260,18 @@ class Noise:
         self._buf = np.empty((0, self._std.size))
         self._i = 0
 
+    def block(self) -> np.ndarray:
+        """The noise of the next ``block`` ticks, one row per tick (C order)."""
+        z = self._rng.standard_normal((self._block, self._std.size))
+        if self._trunc is not None:
+            np.clip(z, -self._trunc, self._trunc, out=z)
+        z *= self._std
+        return z
+
     def next(self) -> np.ndarray:
+        """The noise of the next tick (one row of the current block)."""
         if self._i >= self._buf.shape[0]:
-            z = self._rng.standard_normal((self._block, self._std.size))
-            if self._trunc is not None:
-                np.clip(z, -self._trunc, self._trunc, out=z)
-            z *= self._std
-            self._buf = z
+            self._buf = self.block()
             self._i = 0
         r = self._buf[self._i]
         self._i += 1

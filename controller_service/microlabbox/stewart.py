@@ -1,7 +1,8 @@
 """The MicroLabBox I/O chain of the hydraulic Stewart platform (S-6.1.3, S-7.2, SPEC 2.6):
 six position sensors and twelve pressure sensors through conditioning, noise, offsets,
 the 14-bit ADC and the filters, and the velocity estimator; six valve commands through
-the command filter, saturation and the 16-bit DAC."""
+the command filter, saturation and the 16-bit DAC.  In numpy, the reference: runs use its
+compiled twin, :class:`~controller_service.microlabbox.compiled.CompiledStewartIO`."""
 
 from __future__ import annotations
 
