@@ -6,12 +6,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from testkit import CONFIGS, ENV, ROOT, SUPPORT, hil, log_path
+from testkit import CONFIGS, ENV, ROOT, SUPPORT, data_messages, hil, log_path, process_tree, wait_until_ticking
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.log.reader import read_run_log
@@ -47,14 +45,6 @@ def test_hil_metrics_gives_exactly_what_the_run_printed(pi_traj1_ideal):
         assert as_json[key] == metrics_from_log(path)[key]
 
 
-def data_messages(path: Path) -> dict[str, list[bytes]]:
-    with open(path, "rb") as f:
-        out: dict[str, list[bytes]] = {}
-        for _, channel, message in make_reader(f).iter_messages(topics=["/sensors", "/command", "/truth", "/events"]):
-            out.setdefault(channel.topic, []).append((message.log_time, message.data))
-    return out
-
-
 def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
     args = ["run.duration=1.0", f"run.log_dir={json.dumps(str(tmp_path))}"]
     for preset in ("ideal", "microlabbox"):
@@ -75,10 +65,13 @@ def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
 @pytest.mark.parametrize("fault", ["DiesMidRun", "StallsMidRun", "SendsOnlyBadValues"])
 def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
     """Lockstep: a dead controller is seen at once, a hung one after run.stall_timeout (wall
-    clock), one sending only unusable commands after run.watchdog_timeout of simulated time."""
+    clock), one sending only unusable commands after run.watchdog_timeout of simulated time.
+    The stall timeout is shortened only where a stall is the fault: on a loaded machine a
+    controller starved of the CPU for 0.4 s is common (seen once in 5 rounds)."""
+    stall = 2.0 if fault == "StallsMidRun" else 10.0
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "3", "--log-dir", str(tmp_path),
                "--quiet", "--set", f'controller.name="fault_controllers:{fault}"', "--set", "run.watchdog_timeout=0.3",
-               "--set", "run.stall_timeout=0.4")
+               "--set", f"run.stall_timeout={stall}")
     print(done.stdout)
     assert done.returncode == 1
     log = read_run_log(log_path(done.stdout))
@@ -188,10 +181,8 @@ def test_ctrl_c_finalises_the_log(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"),
                              "--log-dir", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=ENV, cwd=ROOT)
-    deadline = time.monotonic() + 60
-    while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(2.0)  # well into the run
+    wait_until_ticking(tmp_path)
+    time.sleep(0.5)  # well into the run
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 1, stderr
@@ -227,10 +218,8 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
            "--quiet", "--set", "run.stall_timeout=0.5"]
     run_dir = tmp_path / "stopped"
     bridge = subprocess.Popen([*cmd, "--log-dir", str(run_dir)], stdout=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
-    while not list(run_dir.glob("*.mcap")) or next(run_dir.glob("*.mcap")).stat().st_size < 300_000:
-        time.sleep(0.05)  # the ticks run (the log's first chunks are out)
-    (controller,) = {int(c) for task in Path(f"/proc/{bridge.pid}/task").iterdir()
-                     for c in (task / "children").read_text().split()}
+    wait_until_ticking(run_dir)
+    (controller,) = process_tree(bridge.pid) - {bridge.pid}
     stops = 0
     try:
         for stops in range(1, 4):
