@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controller_service.microlabbox.signals import Adc, Dac, LowPass, Quantizer, Saturation, VelocityEstimator, butter1
+from controller_service.microlabbox.signals import (Adc, Dac, LowPass, Noise, Quantizer, Saturation, VelocityEstimator,
+                                                    butter1)
 
 DT = 1e-3
 
@@ -193,3 +194,17 @@ def test_saturation():
                                   [-10, -10, -3, 0, 9.99, 10, 10])
     with pytest.raises(ValueError):
         Saturation(0.0)
+
+
+# ---------------------------------------------------------------- Noise
+def test_noise_is_the_same_stream_whatever_the_block():
+    """Drawn one tick at a time, in blocks of 256 (the runs) or of 1000: the same numbers,
+    each tick's row a per-tick draw of the seeded generator, clipped and scaled."""
+    std, seed = np.linspace(1e-3, 2.0, 18), np.random.SeedSequence(5)
+    rows = {block: np.array([n.next() for _ in range(1100)])
+            for block in (1, 256, 1000) for n in [Noise(seed, std, truncation=4.0, block=block)]}
+    rng = np.random.default_rng(seed)
+    per_tick = np.array([np.clip(rng.standard_normal(18), -4.0, 4.0) * std for _ in range(1100)])
+    for block, r in rows.items():
+        assert r.tobytes() == per_tick.tobytes(), block
+    assert np.abs(per_tick / std).max() == 4.0  # the clip acts
