@@ -36,6 +36,10 @@ def _bench(args) -> int:
         from io_bridge.bench.design import bench_design
 
         bench_design(args.samples)
+    elif args.what == "io":
+        from io_bridge.bench.io import bench_io
+
+        bench_io(args.steps)
     elif args.what == "memory":
         from io_bridge.bench.memory import bench_memory
 
@@ -136,9 +140,10 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link",
+                                        "io"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
-    bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
+    bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case; io: ticks per pass")
     bench.add_argument("--round-trips", type=int, default=20_000, help="link: zenoh round trips per link")
     bench.add_argument("--duration", type=float, help="runtime: realtime run length [s] (default 60); "
                                                        "controller: lockstep CT run length [s] (default 20); "
