@@ -8,11 +8,16 @@ import math
 import numpy as np
 import pytest
 
+from controller_service.controllers.base import Rig
+from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.microlabbox.arm import ArmIO
 from controller_service.microlabbox.chain import make_io
 from controller_service.microlabbox.compiled import CompiledArmIO, CompiledStewartIO
 from controller_service.microlabbox.stewart import StewartIO
 from controller_service.trajectories import arm_excitation
+from hil_configs import bundled, names
+from io_bridge.config.load import load_config
+from io_bridge.run.rig import make_rig
 
 BAR = 1e5
 L_MIN, L_MAX = 0.534, 0.834
@@ -167,3 +172,15 @@ def test_runs_use_the_compiled_chain():
     assert type(make_io("stewart", {"preset": "ideal"})) is CompiledStewartIO
     assert type(make_io("StewartHydraulic")) is CompiledStewartIO
     assert type(make_io("arm")) is CompiledArmIO
+
+
+def test_every_bundled_rig_and_the_leg_observer_run_the_compiled_chain():
+    """The bridge's rig of every bundled config, and stewart-ct's leg observer built as the
+    controller process builds it (its parameters and the rig's I/O settings), run the
+    compiled chain, not the numpy reference."""
+    for name in set(names()) - {"stewart_identified"}:  # that one is an overlay, not a run
+        config = load_config(bundled(name))
+        assert type(make_rig(config).io) in (CompiledStewartIO, CompiledArmIO), name
+    config = load_config(bundled("stewart_ct_observer_traj1_microlabbox"))
+    ct = StewartCT(config.controller.parameters.to_dict(), Rig(config.run.period, config.io_settings()))
+    assert type(ct._observer._io) is CompiledStewartIO
