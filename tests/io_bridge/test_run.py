@@ -215,7 +215,7 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
     import time
 
     cmd = [sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "6",
-           "--quiet", "--set", "run.stall_timeout=0.5"]
+           "--quiet", "--set", "run.stall_timeout=2"]
     run_dir = tmp_path / "stopped"
     bridge = subprocess.Popen([*cmd, "--log-dir", str(run_dir)], stdout=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
     wait_until_ticking(run_dir)
@@ -226,7 +226,7 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
             os.kill(controller, signal.SIGSTOP)
             time.sleep(0.05)  # the bridge now waits for the stopped controller's answer
             os.kill(bridge.pid, signal.SIGSTOP)
-            time.sleep(1.0)
+            time.sleep(3.0)  # past the stall timeout: old code counted it and tripped
             os.kill(bridge.pid, signal.SIGCONT)
             time.sleep(0.01)
             os.kill(controller, signal.SIGCONT)
