@@ -1,5 +1,5 @@
 """``python -m controller_service NAME --run-id ID --connect ENDPOINT [--credentials -|FILE]
-[--parameters JSON] [--rig JSON]``: one controller process against a run (``hil run`` starts
+[--parameters JSON] [--rig JSON] [--scheduling pin,fifo,gc]``: one controller process against a run (``hil run`` starts
 it and writes the run's credentials to its stdin; ``hil controller`` is an alias)."""
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ import argparse
 import json
 import sys
 
+from controller_service import realtime
 from controller_service.controllers.base import Rig
 from controller_service.node import serve
 from controller_service.protocol.access import load_credentials
@@ -29,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "from stdin (default, as hil run passes them), else a file of mode 0600")
     p.add_argument("--parameters", default="{}", help="controller parameters as JSON")
     p.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
+    p.add_argument("--scheduling", default="", metavar="pin,fifo,gc",
+                   help="what this process gets (controller_service.realtime): pin (to core 1), fifo "
+                        "(SCHED_FIFO where permitted), gc (frozen, off in the loop); default none")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,8 +42,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"controller {args.name}: {exc}", file=sys.stderr)
         return 2
     rig = json.loads(args.rig) if args.rig else {}
+    options = [o for o in args.scheduling.split(",") if o]
+    unknown = sorted(set(options) - set(realtime.OPTIONS))
+    if unknown:
+        print(f"controller {args.name}: unknown --scheduling {', '.join(unknown)}: known {', '.join(realtime.OPTIONS)}",
+              file=sys.stderr)
+        return 2
     return serve(args.name, args.run_id, args.connect, credentials, json.loads(args.parameters),
-                 Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})))
+                 Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})),
+                 scheduling=realtime.Scheduling.of(options, realtime.CONTROLLER_CPU))
 
 
 def main(argv=None) -> int:

@@ -14,25 +14,31 @@ import traceback
 
 import zenoh
 
+from controller_service import realtime
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import resolve
 from controller_service.protocol import messages
 from controller_service.protocol.access import Credentials, controller_settings
 from controller_service.protocol.keys import keys
+from controller_service.protocol.mailbox import Mailbox, loop_publisher
 from controller_service.protocol.measurement import from_sensors
 from controller_service.protocol.session import open_session, zenoh_config
 
 VERSION = "0.1.0"
+HOUSEKEEPING = 0.2  # s between hellos (until the run starts) and checks for a silent bridge
 
 
 class ControllerNode:
     """A controller attached to a run's keys on a zenoh session: answers each sensors
     message with a command and notes when the bridge reports the end of the run.
 
-    Callbacks run on zenoh's threads; :meth:`close` waits for the one running, and the ones
-    after it return at once, so nothing uses the session once it is closed."""
+    Sensors come to :meth:`on_sensors`, a callback on zenoh's thread, or with ``main_thread``
+    to a :class:`Mailbox` that :meth:`answer` reads in the caller's thread (one hand-off
+    less; the controller process does this).  Callbacks run on zenoh's threads; :meth:`close`
+    waits for the one running, and the ones after it return at once, so nothing uses the
+    session once it is closed."""
 
-    def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session):
+    def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session, main_thread: bool = False):
         self.name, self.run_id = name, run_id
         self.controller = resolve(name)(parameters, rig)
         self.controller.reset()
@@ -40,25 +46,35 @@ class ControllerNode:
         self._sensors_type = messages.sensors_type(self.kind)
         self.keys = keys(run_id)
         self.session = session
-        self.publisher = session.declare_publisher(self.keys.command)
+        self.publisher = loop_publisher(session, self.keys.command)
         self.ended = threading.Event()
         self.started = threading.Event()
         self.failure: list[str] = []
         self.last_seen = time.monotonic()
         self._lock = threading.Lock()  # held by a callback, and by close() to end them
         self._closed = False
-        self.subscribers = [session.declare_subscriber(self.keys.sensors, self.on_sensors),
+        self.mailbox = Mailbox(session, self.keys.sensors) if main_thread else None
+        self.subscribers = [self.mailbox or session.declare_subscriber(self.keys.sensors, self.on_sensors),
                             session.declare_subscriber(self.keys.status, self.on_status)]
 
+    def answer(self, timeout: float) -> None:
+        """With ``main_thread``: answer the next sensors message, if one comes within ``timeout`` s."""
+        got = self.mailbox.get(timeout)
+        if got is not None:
+            self._answer(got[1], got[0])
+
     def on_sensors(self, sample) -> None:
-        began = time.perf_counter()
+        self._answer(sample.payload.to_bytes(), time.perf_counter())
+
+    def _answer(self, payload: bytes, began: float) -> None:
+        """Decode, step the controller, publish the command; ``began``: when the sensors came [s]."""
         with self._lock:
             if self._closed:
                 return
             self.started.set()
             self.last_seen = time.monotonic()
             try:
-                msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
+                msg = messages.decode(self._sensors_type, payload)
                 cmd = self.controller.step(from_sensors(msg))
                 out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began,
                                        cmd.estimates)
@@ -100,25 +116,35 @@ class ControllerNode:
 
 
 def serve(name: str, run_id: str, connect: str, credentials: Credentials, parameters: dict, rig: Rig,
-          idle_timeout: float = 30.0) -> int:
+          idle_timeout: float = 30.0, scheduling: realtime.Scheduling = realtime.Scheduling()) -> int:
     """Run controller ``name`` against the bridge at ``connect``, authenticated with the
-    run's ``credentials``, until the run ends.  Returns the process exit code (0 when the
-    bridge reported the end of the run)."""
-    sys.setswitchinterval(50e-6)  # the zenoh callback thread computes; the main thread only waits
+    run's ``credentials``, until the run ends, its threads scheduled as ``scheduling`` says.
+    Returns the process exit code (0 when the bridge reported the end of the run)."""
+    sys.setswitchinterval(50e-6)  # zenoh's callback threads get in quickly while the main thread computes
     try:
         session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
     except zenoh.ZError as exc:
         print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
         return 1
-    node = ControllerNode(name, run_id, parameters, rig, session)
+    node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True)
     node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge, history=True))
+    realtime.apply(scheduling, f"controller {name}")
+    looked = 0.0
     try:
-        while not node.ended.wait(0.2):
-            if not node.started.is_set():
-                node.say_hello()
-            if time.monotonic() - node.last_seen > idle_timeout:
-                node.failure.append(f"no word from the bridge for {idle_timeout} s")
-                break
+        with realtime.Loop(scheduling) as gc_loop:
+            answered = 0
+            while not node.ended.is_set():
+                node.answer(HOUSEKEEPING)
+                answered += 1
+                gc_loop.collect(answered)
+                if time.monotonic() - looked < HOUSEKEEPING:
+                    continue
+                looked = time.monotonic()
+                if not node.started.is_set():
+                    node.say_hello()
+                if time.monotonic() - node.last_seen > idle_timeout:
+                    node.failure.append(f"no word from the bridge for {idle_timeout} s")
+                    break
     except KeyboardInterrupt:
         node.failure.append("interrupted")
     node.close()

@@ -44,10 +44,18 @@ def _bench(args) -> int:
         from io_bridge.bench.link import bench_link
 
         bench_link(args.round_trips)
-    else:
-        from io_bridge.bench.runtime import bench_runtime
+    elif args.what == "transport":
+        from io_bridge.bench.transport import bench_transport
 
-        bench_runtime(args.duration or 60.0)
+        bench_transport(args.round_trips if args.round_trips != 20_000 else 5000)
+    elif args.what == "scheduling":
+        from io_bridge.bench.runtime import DURATION, bench_scheduling
+
+        bench_scheduling(args.duration or DURATION)
+    else:
+        from io_bridge.bench.runtime import DURATION, bench_runtime
+
+        bench_runtime(args.duration or DURATION)
     return 0
 
 
@@ -136,11 +144,12 @@ def parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
-    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link"])
+    bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link",
+                                          "transport", "scheduling"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case")
-    bench.add_argument("--round-trips", type=int, default=20_000, help="link: zenoh round trips per link")
-    bench.add_argument("--duration", type=float, help="runtime: realtime run length [s] (default 60); "
+    bench.add_argument("--round-trips", type=int, default=20_000, help="link: zenoh round trips per link (transport: per variant, default 5000)")
+    bench.add_argument("--duration", type=float, help="runtime, scheduling: each run's length [s] (default 5; runtime takes about 2-4 min); "
                                                        "controller: lockstep CT run length [s] (default 20); "
                                                        "memory: lockstep run length [s] (default 600); "
                                                        "campaign: each run's length [s] (default 5)")

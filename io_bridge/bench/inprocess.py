@@ -5,11 +5,13 @@ always use real zenoh sessions."""
 
 from __future__ import annotations
 
+import queue
+
 from controller_service.controllers.base import Rig
 from controller_service.node import ControllerNode
 
 
-class _Payload:
+class _Bytes:
     def __init__(self, data: bytes):
         self._data = data
 
@@ -18,38 +20,67 @@ class _Payload:
 
 
 class _Sample:
-    def __init__(self, data: bytes):
-        self.payload = _Payload(data)
+    def __init__(self, data: bytes, attachment: bytes | None):
+        self.payload = _Bytes(data)
+        self.attachment = None if attachment is None else _Bytes(attachment)
+
+
+class _Channel:
+    """A subscriber declared with a handler: samples queued, taken by ``recv``/``try_recv``."""
+
+    def __init__(self):
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.put = self._queue.put
+
+    def recv(self):
+        return self._queue.get()
+
+    def try_recv(self):
+        try:
+            return self._queue.get_nowait()
+        except queue.Empty:
+            return None
+
+    def undeclare(self) -> None:
+        pass
 
 
 class InProcessSession:
-    """The in-process link: ``declare_publisher``, ``declare_subscriber`` and ``put`` as on a
-    zenoh session."""
+    """The in-process link: ``declare_publisher``, ``declare_subscriber`` (a callback, or a
+    handler: then the subscriber queues) and ``put`` as on a zenoh session; publisher options
+    (congestion control, priority, locality) mean nothing here."""
 
     def __init__(self):
         self._subscribers: dict[str, list] = {}
 
-    def declare_publisher(self, key: str):
+    def declare_publisher(self, key: str, **options):
         session = self
 
         class Publisher:
-            def put(self, payload: bytes) -> None:
-                session.put(key, payload)
+            def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+                session.put(key, payload, attachment)
 
-        return Publisher()
-
-    def declare_subscriber(self, key: str, callback):
-        self._subscribers.setdefault(key, []).append(callback)
-
-        class Subscriber:
             def undeclare(self) -> None:
                 pass
 
-        return Subscriber()
+        return Publisher()
 
-    def put(self, key: str, payload: bytes) -> None:
+    def declare_subscriber(self, key: str, handler):
+        if callable(handler):
+            self._subscribers.setdefault(key, []).append(handler)
+
+            class Subscriber:
+                def undeclare(self) -> None:
+                    pass
+
+            return Subscriber()
+        channel = _Channel()
+        self._subscribers.setdefault(key, []).append(channel.put)
+        return channel
+
+    def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         for callback in self._subscribers.get(key, []):
-            callback(_Sample(bytes(payload)))
+            callback(_Sample(bytes(payload), attachment))
 
 
 class InProcessController:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import resource
@@ -23,10 +24,11 @@ def rss_mb(who: int) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
-def machine_floor(seconds: float = 5.0) -> dict:
+def machine_floor(seconds: float = 5.0, busy: bool = True) -> dict:
     """What this machine does to a loop with no work at all, the floor under every realtime
-    figure: the jitter [us] of a bare loop sleeping to absolute 1 ms deadlines, and the gaps
-    of a busy loop reading the clock (a gap over 2 ms is the host taking the CPU away)."""
+    figure: the jitter [us] of a bare loop sleeping to absolute 1 ms deadlines and the fraction
+    of them it overran by more than one period (``overrun_fraction``), and the gaps
+    of a busy loop reading the clock (a gap over 2 ms is the host taking the CPU away; ``busy`` False: no busy loop)."""
     n = int(seconds * 1e3)
     jitter = np.empty(n)
     t0 = time.perf_counter() + 0.01
@@ -37,12 +39,13 @@ def machine_floor(seconds: float = 5.0) -> dict:
             time.sleep(remaining)
         jitter[k] = time.perf_counter() - deadline
     gaps, last = [], time.perf_counter()
-    end = last + seconds
+    end = last + (seconds if busy else 0.0)
     while last < end:
         now = time.perf_counter()
         if now - last > 2e-3:
             gaps.append(now - last)
         last = now
     return {"sleep_jitter_us": {k: v * 1e6 for k, v in percentiles(jitter).items()},
+            "overrun_fraction": float(np.mean(jitter > 1e-3)),
             "busy_gaps_over_2ms": len(gaps), "busy_gap_max_ms": max(gaps, default=0.0) * 1e3,
-            "busy_lost_fraction": sum(gaps) / seconds}
+            "busy_lost_fraction": sum(gaps) / seconds if busy else math.nan}

@@ -23,7 +23,6 @@ simulated seconds so the log shows what the rig did, and the run ends aborted.
 from __future__ import annotations
 
 import math
-import queue
 import sys
 import threading
 import time
@@ -31,19 +30,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
+from controller_service import realtime
 from controller_service.protocol import messages
 from controller_service.protocol.keys import keys
+from controller_service.protocol.mailbox import CallbackInbox, Mailbox, loop_publisher
 from io_bridge.log import log_pb2
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.commands import decode_command
 from io_bridge.run.plant import PlantError, PlantFMU
-from io_bridge.run.ticks import RING, RecentTicks, TimingStat
+from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
 LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
 LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
 GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread in quickly while the loop logs
+#: the stages of a tick in their order, each timed from the end of the one before
+#: (StageClock): sense the plant, encode the sensors, publish them, log the previous tick's
+#: records, take the command (lockstep: ``wait`` for it, then decode it; realtime: decode the
+#: newest received, before the log, which records its lateness), actuate (filter, DAC, FMU
+#: input), the FMU step, read its outputs and events
+STAGES = {"lockstep": ("sense", "encode", "publish", "log", "wait", "command", "actuate", "step", "outputs"),
+          "realtime": ("sense", "encode", "publish", "command", "log", "actuate", "step", "outputs")}
 Status = messages.BridgeStatus
 
 
@@ -56,6 +64,8 @@ class RunResult:
     startup_time: float  # s of wall clock until the controller said hello
     counters: dict[str, int] = field(default_factory=dict)
     timing: dict[str, TimingStat] = field(default_factory=dict)  # jitter, latency, step, compute [s]
+    stages: dict[str, TimingStat] = field(default_factory=dict)  # STAGES and work (outside the wait) [s]
+    scheduling: list[str] = field(default_factory=list)  # what the bridge got of run.scheduling
     log: Path | None = None  # the run's MCAP log (set by io_bridge.run.launch)
 
     @property
@@ -90,16 +100,18 @@ class Bridge:
         self.keys = keys(run_id)
         self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0,
                              ahead_commands=0)
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._hello = threading.Event()
         self._hello_msg = None
         self._session = session
-        self._sensor_pub = session.declare_publisher(self.keys.sensors)
+        self._sensor_pub = loop_publisher(session, self.keys.sensors)
         self._status_pub = session.declare_publisher(self.keys.status)
-        self._subs = [
-            session.declare_subscriber(self.keys.command, self._on_command),
-            session.declare_subscriber(self.keys.hello, self._on_hello),
-        ]
+        # lockstep blocks on the answer: taken in this thread (one hand-off less); realtime
+        # sleeps between looks: stamped on arrival by zenoh's thread
+        self._inbox = (CallbackInbox if self.realtime else Mailbox)(session, self.keys.command)
+        self._subs = [self._inbox, session.declare_subscriber(self.keys.hello, self._on_hello)]
+        self.scheduling = realtime.Scheduling.of(config.run.scheduling, realtime.BRIDGE_CPU,
+                                                 fifo_allowed=self.realtime)
+        self._clock = StageClock(STAGES[config.run.mode], wait=None if self.realtime else "wait")
         self.timing = {name: TimingStat() for name in ("jitter", "latency", "step", "compute")}
         self._ticks = RecentTicks()
         self._answers = 0  # ticks that got an answer
@@ -108,9 +120,6 @@ class Bridge:
         self._start: float | None = None  # perf_counter time of tick 0
 
     # ---- zenoh callbacks (zenoh's threads) ----
-
-    def _on_command(self, sample) -> None:
-        self._inbox.put((time.perf_counter(), sample.payload.to_bytes()))
 
     def _on_hello(self, sample) -> None:
         try:
@@ -197,16 +206,15 @@ class Bridge:
         waited = 0.0  # s of wall clock; a wait that overran its poll by far counts as two polls
         while True:
             before = time.perf_counter()
-            try:
-                received, payload = self._inbox.get(timeout=min(max(self.stall_timeout - waited, 0.0), LIVENESS_POLL))
-            except queue.Empty:
+            got = self._inbox.get(timeout=min(max(self.stall_timeout - waited, 0.0), LIVENESS_POLL))
+            if got is None:
                 waited += min(time.perf_counter() - before, 2 * LIVENESS_POLL)
                 self._check_interrupts()
                 if waited >= self.stall_timeout or not self.controller_alive():
                     return None
                 continue
             waited += min(time.perf_counter() - before, 2 * LIVENESS_POLL)
-            answer = self._accept(received, payload, k)
+            answer = self._accept(*got, k)
             if answer is not None and answer[0] == k:
                 return answer
 
@@ -214,11 +222,10 @@ class Bridge:
         """Realtime: the newest command received so far that answers a tick before k."""
         newest = None
         while True:
-            try:
-                received, payload = self._inbox.get_nowait()
-            except queue.Empty:
+            got = self._inbox.get_nowait()
+            if got is None:
                 return newest
-            answer = self._accept(received, payload, k)
+            answer = self._accept(*got, k)
             if answer is not None and answer[0] < k and (newest is None or answer[0] > newest[0]):
                 newest = answer
 
@@ -227,13 +234,17 @@ class Bridge:
     def run(self) -> RunResult:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         began, self._start = time.perf_counter(), None
+        normal = realtime.current()
+        got, notes = realtime.apply(self.scheduling, "bridge")
         try:
             hello = self.wait_for_controller()
             self._start = time.perf_counter()  # tick 0: TickTiming.wall_time and RunResult.wall_time count from here
             self.log.write_metadata("controller", {"name": hello.controller, "version": hello.version,
                                                    "pid": str(hello.pid)})
+            self.log.write_metadata("scheduling", {"bridge": ",".join(got), "notes": "; ".join(notes)})
             self._status(Status.RUNNING, 0)
-            self._loop()
+            with realtime.Loop(self.scheduling) as gc_loop:
+                self._loop(gc_loop)
             status, reason = "completed", f"{self.n_ticks} ticks"
             self._status(Status.COMPLETED, self._tick, reason)
         except (Aborted, LogWriteError) as exc:
@@ -254,17 +265,21 @@ class Bridge:
             sub.undeclare()
         self.counters["missing_commands"] = min(self._tick, self.n_ticks) - self._answers
         end = time.perf_counter()
+        realtime.restore(normal)
+        self._clock.fold()
         loop_start = end if self._start is None else self._start  # None: no hello, the loop never ran
         return RunResult(status, reason, self._tick, end - loop_start, loop_start - began, dict(self.counters),
-                         self.timing)
+                         self.timing, self._clock.stats, got)
 
-    def _loop(self) -> None:
-        plant, rig, h = self.plant, self.rig, self.period
+    def _loop(self, gc_loop: realtime.Loop) -> None:
+        plant, rig, h, clock = self.plant, self.rig, self.period, self._clock
+        now = time.perf_counter
         outputs = plant.outputs()
         rig.start(outputs)
         hold = rig.safe_input()
-        last_valid = time.perf_counter() if self.realtime else 0.0  # on the run's clock
-        t0 = time.perf_counter() + 0.01
+        last_valid = now() if self.realtime else 0.0  # on the run's clock
+        spin = self.scheduling.spin
+        t0 = now() + 0.01
         for k in range(self.n_ticks):
             self._tick = k
             self._check_interrupts()
@@ -272,41 +287,59 @@ class Bridge:
             jitter = math.nan
             if self.realtime:
                 deadline = t0 + k * h
-                self._sleep_until(deadline)
-                jitter = time.perf_counter() - deadline
+                realtime.sleep_until(deadline, spin)
+                began = now()
+                jitter = began - deadline
+            else:
+                began = now()
+            clock.begin(began)
             sensors = rig.sensors(k, t, outputs)
-            self._ticks.start(k, time.perf_counter(), jitter)
-            self._sensor_pub.put(sensors.SerializeToString())
+            clock.stamp(now())
+            payload = sensors.SerializeToString()
+            clock.stamp(now())
+            self._ticks.start(k, now(), jitter)
+            self._sensor_pub.put(payload)
+            clock.stamp(now())
             if self.realtime:  # zero-order hold of the newest command; the answer to k - 1 is due now
                 answer = self._newest_answer(k)
                 if k > 0 and (answer is None or answer[0] != k - 1):
                     self._ticks.late[(k - 1) % RING] = True
                     self.counters["late_commands"] += 1
+                clock.stamp(now())
                 self._flush_log()  # tick k - 1, now with its answer's timing and lateness
-                if time.perf_counter() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
+                if now() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
                     raise Aborted(self._watchdog_reason(k))
             else:  # lockstep: wait for the answer to this very tick
                 self._flush_log()  # the previous tick's records, written while the controller computes
+                clock.stamp(now())
                 answer = self._await_answer(k)
                 if answer is None:
                     raise Aborted(self._stall_reason(k))
+                clock.stamp(answer[2])  # the wait ends as the answer arrives; then its decoding
                 if answer[1] is None and t - last_valid > self.watchdog:
                     raise Aborted(self._watchdog_reason(k))
+            clock.stamp(now())
             command = None
             if answer is not None and answer[1] is not None:
                 command = answer[:2]
                 hold = rig.actuate(answer[1])
                 last_valid = answer[2] if self.realtime else t
             plant.set_input(rig.plant.input, hold)
-            before = time.perf_counter()
+            before = now()
+            clock.stamp(before)
             plant.step(t, h)
-            self._ticks.step[k % RING] = time.perf_counter() - before
+            after = now()
+            clock.stamp(after)
+            self._ticks.step[k % RING] = after - before
             self._pending = (k, t, sensors, command, outputs, hold)
             outputs = plant.outputs()
             for kind, detail in rig.events(outputs):
                 self._event(k + 1, kind, detail)
+            clock.stamp(now())
+            clock.end()
             if self.progress and k % 1000 == 0:
                 self.progress(k, self.n_ticks)
+            gc_loop.collect(k)
         self._tick = self.n_ticks
         self._flush_log()
 
@@ -368,10 +401,3 @@ class Bridge:
             except PlantError:
                 return
             outputs = self.plant.outputs()
-
-    @staticmethod
-    def _sleep_until(deadline: float) -> None:
-        """Sleep to an absolute deadline (no spinning: the controller needs the other core)."""
-        remaining = deadline - time.perf_counter()
-        if remaining > 0:
-            time.sleep(remaining)

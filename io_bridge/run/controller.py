@@ -29,7 +29,15 @@ def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
     rig_description = {"period": config.run.period, "io": rig.io.settings}
     return [sys.executable, "-m", "controller_service", config.controller.name, "--run-id", run_id,
             "--connect", endpoint, "--parameters", json.dumps(config.controller.parameters.to_dict()),
-            "--rig", json.dumps(rig_description, default=list)]
+            "--rig", json.dumps(rig_description, default=list),
+            "--scheduling", ",".join(controller_scheduling(config))]
+
+
+def controller_scheduling(config) -> list[str]:
+    """What the controller process gets of ``run.scheduling``: SCHED_FIFO in realtime runs only
+    (a lockstep run at SCHED_FIFO would take a core from every other job for its whole length),
+    no spin (it waits for sensors, not deadlines)."""
+    return [o for o in config.run.scheduling if o in ("pin", "gc") or (o == "fifo" and config.run.mode == "realtime")]
 
 
 class ControllerProcess:

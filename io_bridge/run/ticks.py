@@ -37,6 +37,18 @@ class TimingStat:
         if not value <= self.max:
             self.max = value
 
+    def add_many(self, values: np.ndarray) -> None:
+        """:meth:`add` of each of ``values`` [s] at once (NaN not counted)."""
+        values = values[values == values]
+        if not len(values):
+            return
+        i = np.where(values > self.LOW, np.log(np.maximum(values, self.LOW) / self.LOW) * self._scale + 1, 0)
+        np.add.at(self.counts, np.minimum(i.astype(np.int64), len(self.counts) - 1), 1)
+        self.n += len(values)
+        top = float(values.max())
+        if not top <= self.max:
+            self.max = top
+
     def percentile(self, q: float) -> float:
         """The q-th percentile [s] (the geometric middle of its bin), NaN without values."""
         if self.n == 0:
@@ -77,3 +89,48 @@ class RecentTicks:
         """The slot of tick ``seq`` if it has begun and is still remembered, else None."""
         i = seq % RING
         return i if self._seq[i] == seq else None
+
+
+class StageClock:
+    """Where a tick's time goes, at the cost of one ``perf_counter()`` stored per stage: tick
+    k calls :meth:`stamp` at the end of each stage, in the order of ``stages``, after
+    :meth:`begin`; every BLOCK ticks the durations [s] go, vectorised, into one
+    :class:`TimingStat` per stage and one for ``work``, the tick's time minus ``wait``."""
+
+    BLOCK = 256  # ticks folded at once (about 0.1 ms of numpy, every 0.256 s at 1 kHz)
+
+    def __init__(self, stages: tuple[str, ...], wait: str | None = None):
+        self.stages, self._wait = stages, (stages.index(wait) if wait else None)
+        self.stats = {name: TimingStat() for name in (*stages, "work")}
+        self._width = len(stages) + 1
+        self._buf = [math.nan] * (self.BLOCK * self._width)
+        self._i = 0  # next stamp's index in _buf
+        self._row = 0
+
+    def begin(self, now: float) -> None:
+        """A tick's first stamp (the end of its wait for the deadline, or its start)."""
+        self._i = self._row * self._width
+        self._buf[self._i] = now
+        self._i += 1
+
+    def stamp(self, now: float) -> None:
+        self._buf[self._i] = now
+        self._i += 1
+
+    def end(self) -> None:
+        """The tick is done (all its stamps made); folds every BLOCK ticks."""
+        self._row += 1
+        if self._row == self.BLOCK:
+            self.fold()
+
+    def fold(self) -> None:
+        rows = np.asarray(self._buf, dtype=float).reshape(self.BLOCK, self._width)[:self._row]
+        durations = np.diff(rows, axis=1)
+        for j, name in enumerate(self.stages):
+            self.stats[name].add_many(durations[:, j])
+        work = rows[:, -1] - rows[:, 0]
+        if self._wait is not None:
+            work = work - durations[:, self._wait]
+        self.stats["work"].add_many(work)
+        self._row = 0
+        self._buf = [math.nan] * (self.BLOCK * self._width)

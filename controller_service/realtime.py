@@ -1,0 +1,136 @@
+"""Scheduling of the loop's two processes: pinned to different cores, raised to SCHED_FIFO
+where the machine permits it (else left as they are, with one printed note), the garbage
+collector frozen after set-up and off in the loop, and waits that sleep to a margin before
+a deadline and spin the rest.
+
+The bridge takes core 0 and its controller core 1 (``BRIDGE_CPU``, ``CONTROLLER_CPU``, modulo
+the cores this process may use).  A setting applies to every thread of the process (zenoh's too) and to the
+threads they start afterwards.
+"""
+
+from __future__ import annotations
+
+import errno
+import gc
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+BRIDGE_CPU, CONTROLLER_CPU = 0, 1
+FIFO_PRIORITY = 10  # of 1..99: above every normal process, below the kernel's own RT threads
+SPIN = 150e-6  # s: a wait sleeps to this long before its deadline, then spins
+OPTIONS = ("pin", "fifo", "gc", "spin")  # what run.scheduling may name
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """What to apply: ``cpu`` (None: not pinned), ``fifo`` (SCHED_FIFO at FIFO_PRIORITY),
+    ``gc`` (freeze after set-up, off in the loop), ``spin`` [s] before a deadline (0: sleep)."""
+
+    cpu: int | None = None
+    fifo: bool = False
+    gc: bool = False
+    spin: float = 0.0
+
+    @classmethod
+    def of(cls, options, cpu: int, fifo_allowed: bool = True) -> "Scheduling":
+        """From ``run.scheduling``'s names; ``fifo_allowed`` False drops SCHED_FIFO (lockstep)."""
+        options = set(options)
+        return cls(cpu=cpu if "pin" in options else None, fifo="fifo" in options and fifo_allowed,
+                   gc="gc" in options, spin=SPIN if "spin" in options else 0.0)
+
+    def names(self) -> list[str]:
+        return [name for name, on in (("pin", self.cpu is not None), ("fifo", self.fifo), ("gc", self.gc),
+                                      ("spin", self.spin > 0)) if on]
+
+
+def _threads() -> list[int]:
+    """This process's thread ids (zenoh's among them)."""
+    return [int(tid) for tid in os.listdir("/proc/self/task")]
+
+
+def current() -> dict[int, tuple]:
+    """Every thread's (affinity, policy, priority), for :func:`restore`."""
+    state = {}
+    for tid in _threads():
+        try:
+            state[tid] = (os.sched_getaffinity(tid), os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+        except OSError:  # the thread ended meanwhile
+            pass
+    return state
+
+
+def restore(state: dict[int, tuple]) -> None:
+    """Put back what :func:`current` saw, on the threads still there."""
+    for tid, (affinity, policy, priority) in state.items():
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+            os.sched_setaffinity(tid, affinity)
+        except OSError:
+            pass
+
+
+def apply(scheduling: Scheduling, who: str = "", quiet: bool = False) -> tuple[list[str], list[str]]:
+    """Pin and raise every thread of this process (and the ones they start later) as
+    ``scheduling`` says.  Returns (the names of what it got, notes on what could not be done);
+    the notes, unless ``quiet``, are printed once to stderr (the run goes on without it)."""
+    notes = set()
+    cpus = sorted(os.sched_getaffinity(0))
+    for tid in _threads():
+        try:
+            if scheduling.cpu is not None:
+                os.sched_setaffinity(tid, {cpus[scheduling.cpu % len(cpus)]})
+        except OSError as exc:
+            if exc.errno != errno.ESRCH:
+                notes.add(f"pin: not pinned to a core ({exc.strerror})")
+        try:
+            if scheduling.fifo:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+        except OSError as exc:
+            if exc.errno != errno.ESRCH:
+                notes.add(f"fifo: SCHED_FIFO not permitted here ({exc.strerror}): normal priority")
+    if notes and not quiet:
+        print(f"{who or 'hil'}: " + "; ".join(sorted(notes)), file=sys.stderr)
+    failed = {note.split(":")[0] for note in notes}
+    return [name for name in scheduling.names() if name not in failed], sorted(notes)
+
+
+class Loop:
+    """The garbage collector around a loop: frozen and off inside ``with Loop(scheduling):``
+    when ``scheduling.gc`` (a long run collects once a second between ticks instead,
+    see :meth:`collect`), as it was afterwards."""
+
+    COLLECT_EVERY = 1000  # ticks between young-generation collections in the loop
+
+    def __init__(self, scheduling: Scheduling):
+        self.on = scheduling.gc
+        self._was_enabled = gc.isenabled()
+
+    def __enter__(self):
+        if self.on:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        return self
+
+    def collect(self, tick: int) -> None:
+        """Every COLLECT_EVERY ticks, the youngest generation (tens of us, off the deadline)."""
+        if self.on and tick % self.COLLECT_EVERY == 0:
+            gc.collect(0)
+
+    def __exit__(self, *exc):
+        if self.on:
+            gc.unfreeze()
+            if self._was_enabled:
+                gc.enable()
+
+
+def sleep_until(deadline: float, spin: float = 0.0) -> None:
+    """Wait to ``deadline`` (time.perf_counter() [s]): sleep to ``spin`` s before it, then spin."""
+    remaining = deadline - time.perf_counter() - spin
+    if remaining > 0:
+        time.sleep(remaining)
+    if spin > 0:
+        while time.perf_counter() < deadline:
+            pass
