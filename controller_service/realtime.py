@@ -14,11 +14,13 @@ import errno
 import gc
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
 BRIDGE_CPU, CONTROLLER_CPU = 0, 1
-FIFO_PRIORITY = 10  # of 1..99: above every normal process, below the kernel's own RT threads
+FIFO_PRIORITY = 10  # of 1..99, the loop's thread: above every normal process, below the kernel's RT threads
+IO_PRIORITY = 11  # the process's other threads (zenoh's I/O): they preempt the loop to take a sample in
 SPIN = 150e-6  # s: a wait sleeps to this long before its deadline, then spins
 OPTIONS = ("pin", "fifo", "gc", "spin")  # what run.scheduling may name
 
@@ -73,10 +75,12 @@ def restore(state: dict[int, tuple]) -> None:
 
 def apply(scheduling: Scheduling, who: str = "", quiet: bool = False) -> tuple[list[str], list[str]]:
     """Pin and raise every thread of this process (and the ones they start later) as
-    ``scheduling`` says.  Returns (the names of what it got, notes on what could not be done);
+    ``scheduling`` says; under SCHED_FIFO the calling thread (the loop's) gets FIFO_PRIORITY,
+    the others IO_PRIORITY.  Returns (the names of what it got, notes on what could not be done);
     the notes, unless ``quiet``, are printed once to stderr (the run goes on without it)."""
     notes = set()
     cpus = sorted(os.sched_getaffinity(0))
+    me = threading.get_native_id()
     for tid in _threads():
         try:
             if scheduling.cpu is not None:
@@ -86,7 +90,7 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False) -> tuple[l
                 notes.add(f"pin: not pinned to a core ({exc.strerror})")
         try:
             if scheduling.fifo:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY if tid == me else IO_PRIORITY))
         except OSError as exc:
             if exc.errno != errno.ESRCH:
                 notes.add(f"fifo: SCHED_FIFO not permitted here ({exc.strerror}): normal priority")

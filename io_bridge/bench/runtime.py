@@ -104,8 +104,8 @@ def bench_runtime(duration: float = DURATION, configs=CONFIGS) -> dict:
     return results
 
 
-SCHEDULINGS = {"none": [], "pin": ["pin"], "fifo": ["fifo"], "gc": ["gc"], "spin": ["spin"],
-               "all (default)": ["pin", "fifo", "gc", "spin"]}
+SCHEDULINGS = {"none": [], "fifo": ["fifo"], "fifo, pin": ["fifo", "pin"], "fifo, gc": ["fifo", "gc"],
+               "fifo, spin": ["fifo", "spin"], "all (default)": ["pin", "fifo", "gc", "spin"]}
 
 
 def bench_scheduling(duration: float = DURATION, name: str = "stewart_ct_traj1_ideal") -> dict:

@@ -186,7 +186,8 @@ class Bridge:
         ticks, i = self._ticks, self._ticks.slot(seq)
         if i is None:  # a tick not yet published, or too long ago to matter
             return None
-        if not ticks.answered[i]:
+        first = not ticks.answered[i]
+        if first:
             ticks.answered[i] = True
             self._answers += 1
         ticks.flags[i] = result.command.flags
@@ -195,6 +196,9 @@ class Bridge:
             self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
         ticks.latency[i] = received - ticks.published[i]
         ticks.compute[i] = result.command.compute_time
+        if first:  # counted here, not as logged: an answer after its tick's log counts too
+            self.timing["latency"].add(ticks.latency[i])
+            self.timing["compute"].add(ticks.compute[i])
         return seq, result.values, received
 
     def _await_answer(self, k: int):
@@ -372,7 +376,7 @@ class Bridge:
             seq=k, wall_time=time.perf_counter() - self._start, step_duration=ticks.step[i],
             tick_jitter=ticks.jitter[i], latency=ticks.latency[i], late=ticks.late[i],
             controller_compute=ticks.compute[i]), t_ns)
-        for name in ("jitter", "latency", "step", "compute"):  # as logged
+        for name in ("jitter", "step"):
             self.timing[name].add(getattr(ticks, name)[i])
         if k % SCENE_EVERY == 0 and self.rig.plant.kind == "stewart":
             log.write_frame_transform(outputs["pose"], t_ns)

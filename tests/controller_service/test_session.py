@@ -187,3 +187,34 @@ def test_pubsub_between_two_processes_on_loopback():
         if child.poll() is None:
             child.kill()
             child.wait()
+
+
+def test_mailbox_takes_samples_in_the_callers_thread_and_times_out():
+    """Two real sessions on loopback: a Mailbox gets what the other publishes, in order; its
+    waker's samples never show and never leave the session; get times out."""
+    from controller_service.protocol.mailbox import Mailbox, loop_publisher
+
+    endpoint = transport.loopback_endpoint(free_tcp_port())
+    a = transport.open_session(listen=[endpoint])
+    b = transport.open_session(connect=[endpoint])
+    try:
+        seen_by_b = []
+        spy = b.declare_subscriber("t/mail", lambda s: seen_by_b.append(s.payload.to_bytes()))
+        box = Mailbox(a, "t/mail", poll=0.05)
+        pub = loop_publisher(b, "t/mail")
+        began = time.perf_counter()
+        assert box.get(0.3) is None  # only wake-ups meanwhile
+        assert 0.3 <= time.perf_counter() - began < 1.0
+        time.sleep(0.5)  # the route settles
+        for i in range(5):
+            pub.put(bytes([i]))
+        got = [box.get(5.0) for _ in range(5)]
+        assert [g[1] for g in got] == [bytes([i]) for i in range(5)]
+        assert all(isinstance(g[0], float) for g in got)
+        assert box.get_nowait() is None
+        assert b"" not in seen_by_b  # the waker's samples stayed in a's session
+        box.undeclare()
+        spy.undeclare()
+    finally:
+        b.close()
+        a.close()

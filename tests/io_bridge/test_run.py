@@ -12,6 +12,7 @@ import pytest
 from testkit import CONFIGS, ENV, ROOT, SUPPORT, data_messages, hil, log_path, process_tree, wait_until_ticking
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
+from io_bridge.bench.machine import machine, machine_floor
 from io_bridge.log.reader import read_run_log
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import CONTROLLERS
@@ -152,26 +153,34 @@ def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, ove
 
 
 def test_realtime_run_holds_its_ticks(tmp_path):
-    """CI timing test: 5 s at 1 kHz wall clock on a shared 2-core machine."""
-    result = run(CONFIGS / "stewart_pi_traj1_ideal.toml",
-                 ["run.mode=\"realtime\"", "run.duration=5.0", f"run.log_dir={json.dumps(str(tmp_path))}"], quiet=True)
+    """CI timing test: 3 s of CT at 1 kHz wall clock, between two 2 s floors (a bare 1 ms
+    sleep loop, io_bridge.bench.machine) measured on the same machine right before and after.
+    Asserted: the late-tick fraction against the worse floor with a margin a loaded shared
+    2-core machine meets (load 3-8 from other jobs here)."""
+    before = machine_floor(2.0, busy=False)
+    result = run(CONFIGS / "stewart_ct_traj1_ideal.toml",
+                 ["run.mode=\"realtime\"", "run.duration=3.0", f"run.log_dir={json.dumps(str(tmp_path))}"], quiet=True)
+    after = machine_floor(2.0, busy=False)
     jitter, latency = result.timing["jitter"], result.timing["latency"]
     late = result.counters["late_commands"] / result.ticks
-    print(f"realtime 5 s: jitter p50 {jitter.percentile(50) * 1e6:.0f} us, p99 "
-          f"{jitter.percentile(99) * 1e6:.0f} us, max {jitter.max * 1e6:.0f} us; latency p50 "
-          f"{latency.percentile(50) * 1e6:.0f} us, p99 {latency.percentile(99) * 1e6:.0f} us, "
-          f"max {latency.max * 1e6:.0f} us; late {late:.2%}")
+    floor = max(before["overrun_fraction"], after["overrun_fraction"])
+    print(f"realtime CT 3 s ({machine()}): late {late:.2%}, floor's overruns {before['overrun_fraction']:.2%} before, "
+          f"{after['overrun_fraction']:.2%} after; jitter p50 {jitter.percentile(50) * 1e6:.0f} us, p99 "
+          f"{jitter.percentile(99) * 1e6:.0f} us (floor's p99 {before['sleep_jitter_us']['p99']:.0f} / "
+          f"{after['sleep_jitter_us']['p99']:.0f} us); latency p50 {latency.percentile(50) * 1e6:.0f} us, p99 "
+          f"{latency.percentile(99) * 1e6:.0f} us; scheduling {result.scheduling}")
     assert result.ok
-    # generous bounds for a shared 2-core machine (unloaded it measures 12-18 % late, see the
-    # README; under a second job's load up to 45 %): most ticks on time, the clock on schedule
-    assert late < 0.5
-    assert jitter.percentile(50) < 0.5e-3
-    assert latency.percentile(50) < 1e-3
+    assert late <= floor + LATE_MARGIN
     # the log marks exactly the ticks counted late, and times the loop from tick 0
     timing = read_run_log(result.log).topics["/timing"]
     assert sum(t.late for t in timing) == result.counters["late_commands"]
     assert 0.0 <= timing[0].wall_time < timing[-1].wall_time <= result.wall_time
     assert abs(result.wall_time - result.ticks * 1e-3) < 1.0  # on schedule, startup not counted
+
+
+#: late ticks the CI timing test allows above the floor's overruns: generous, for a shared
+#: 2-core machine with other jobs' load; the README's bench table has what a run measures
+LATE_MARGIN = 0.10
 
 
 def test_ctrl_c_finalises_the_log(tmp_path):

@@ -9,7 +9,7 @@ import pytest
 
 from controller_service.trajectories import TRAJECTORY_1, arm_reference
 from io_bridge.run.rig import ReferenceBlocks
-from io_bridge.run.ticks import RING, RecentTicks, TimingStat
+from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 from plant_fmu.params import StewartParams
 
 
@@ -49,3 +49,27 @@ def test_the_reference_in_blocks_is_the_whole_runs(block):
     for seq, row in zip((0, 1500, 2499), zip(*(a[[0, 1500, 2499]] for a in arm_reference(arm, times)))):
         for got, want in zip(arm_blocks.row(seq), row):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+
+
+def test_add_many_counts_as_add_does():
+    values = np.array([3e-6, 5e-5, math.nan, 2e-4, 1e-9, 7e-3, 5e-5])
+    one, many = TimingStat(), TimingStat()
+    for v in values:
+        one.add(float(v))
+    many.add_many(values)
+    assert np.array_equal(one.counts, many.counts) and one.n == many.n == 6 and one.max == many.max
+
+
+def test_stage_clock_times_each_stage_and_the_work_outside_the_wait():
+    clock = StageClock(("a", "wait", "b"), wait="wait")
+    for k in range(StageClock.BLOCK + 10):  # one fold on the way, one at the end
+        clock.begin(k * 1.0)
+        clock.stamp(k + 1e-4)  # a: 100 us
+        clock.stamp(k + 1e-4 + 5e-4)  # wait: 500 us
+        clock.stamp(k + 1e-4 + 5e-4 + 2e-5)  # b: 20 us
+        clock.end()
+    clock.fold()
+    stats = clock.stats
+    assert stats["a"].n == stats["work"].n == StageClock.BLOCK + 10
+    for name, expected in (("a", 1e-4), ("wait", 5e-4), ("b", 2e-5), ("work", 1.2e-4)):
+        assert abs(stats[name].percentile(50) / expected - 1) < 0.01, name
