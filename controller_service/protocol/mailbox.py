@@ -28,6 +28,11 @@ def loop_publisher(session, key: str):
                                      priority=zenoh.Priority.REAL_TIME)
 
 
+def blocking_publisher(session, key: str):
+    """A publisher whose puts wait for room rather than drop (zenoh's default drops when congested)."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 class Mailbox:
     """Samples of ``key`` on ``session``, taken by the caller: :meth:`get` (blocking, with a
     timeout of ``poll`` granularity) and :meth:`get_nowait`, each (received perf_counter [s],

@@ -33,7 +33,7 @@ from pathlib import Path
 from controller_service import realtime
 from controller_service.protocol import messages
 from controller_service.protocol.keys import keys
-from controller_service.protocol.mailbox import CallbackInbox, Mailbox, loop_publisher
+from controller_service.protocol.mailbox import CallbackInbox, Mailbox, blocking_publisher, loop_publisher
 from io_bridge.log import log_pb2
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.commands import decode_command
@@ -104,7 +104,7 @@ class Bridge:
         self._hello_msg = None
         self._session = session
         self._sensor_pub = loop_publisher(session, self.keys.sensors)
-        self._status_pub = session.declare_publisher(self.keys.status)
+        self._status_pub = blocking_publisher(session, self.keys.status)  # a final status must not be dropped
         # lockstep blocks on the answer: taken in this thread (one hand-off less); realtime
         # sleeps between looks: stamped on arrival by zenoh's thread
         self._inbox = (CallbackInbox if self.realtime else Mailbox)(session, self.keys.command)
