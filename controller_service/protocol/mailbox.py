@@ -1,13 +1,15 @@
 """A subscriber read from the caller's own thread (a FIFO handler and ``recv()``, as zenoh's
 ``z_ping``), with a timeout zenoh's ``recv()`` lacks.
 
-``hil bench transport`` measured this against a Python callback feeding a queue: one thread
-hand-off and one GIL hand-off fewer per message, 10-15 us less per round trip (median of
-paired turns).  A waker thread puts an empty sample with attachment ``WAKE`` on the same key,
+``hil bench transport`` measured this against a Python callback feeding a queue (round trips
+of the run's secured loopback link, variants taking turns, load 8-10 on 2 cores): 14-35 us
+less at the median of paired turns in two runs of three; pinning and SCHED_FIFO
+(``controller_service.realtime``) took 200 us off the median and cut p99 from 11-16 ms to
+0.7-0.8 ms.  A waker thread puts an empty sample with attachment ``WAKE`` on the same key,
 delivered to this session only (``Locality.SESSION_LOCAL``: it never reaches the link), every
 ``poll`` seconds, so that a blocked :meth:`Mailbox.get` returns to look at its timeout.
-Publishers of the loop use :func:`loop_publisher`: ``CongestionControl.BLOCK``, express (no
-batching) and ``Priority.REAL_TIME``.
+Publishers of the loop use :func:`loop_publisher`: ``CongestionControl.BLOCK`` and
+``Priority.REAL_TIME``; express (no batching) measured +8 to +100 us, so it is off.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ DEPTH = 1024  # samples a FIFO handler holds (about a second of commands at 1 kH
 
 
 def loop_publisher(session, key: str):
-    """A publisher of the loop's messages: blocking congestion control, express, real-time priority."""
-    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK, express=True,
+    """A publisher of the loop's messages: blocking congestion control, real-time priority."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
                                      priority=zenoh.Priority.REAL_TIME)
 
 

@@ -10,7 +10,7 @@ the machine's load hits all alike:
   the payload in a queue its main thread blocks on; the responder answers from the callback);
 - ``recv``: a FIFO handler on both sides, ``recv()`` in the main thread (zenoh's ``z_ping``);
 - ``+express``: publishers with ``CongestionControl.BLOCK`` and ``express=True`` (no batching);
-- ``+priority``: and ``Priority.REAL_TIME``;
+- ``+priority``: and ``Priority.REAL_TIME`` (``recv+priority``: without express);
 - ``+sched``: and both processes pinned to different cores at SCHED_FIFO (the responder from
   its start, this side during its turns; every thread of each, zenoh's too).
 """
@@ -42,7 +42,9 @@ VARIANTS = {
     "recv": (True, False, False, False),
     "recv+express": (True, True, False, False),
     "recv+express+priority": (True, True, True, False),
+    "recv+priority": (True, False, True, False),
     "recv+express+priority+sched": (True, True, True, True),
+    "recv+priority+sched": (True, False, True, True),
 }
 
 
