@@ -25,10 +25,10 @@ class _Recording(InProcessSession):
         super().__init__()
         self.sensors: list[bytes] = []
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         if key.endswith("/sensors"):
             self.sensors.append(bytes(payload))
-        super().put(key, payload)
+        super().put(key, payload, attachment)
 
 
 class _RecordingController(InProcessController):
