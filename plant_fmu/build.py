@@ -1,7 +1,8 @@
-"""Build the plant FMUs from C source: header and modelDescription.xml from model.toml,
-shared library with the machine's C compiler, then the .fmu archive with its sources/.
+"""Build the plant FMUs from C source: headers and modelDescription.xml from model.toml,
+shared library with the machine's C compiler, then the .fmu archive with its sources/, in
+FMI 2.0 and FMI 3.0.
 
-    python -m plant_fmu.build [OUT_DIR]
+    python -m plant_fmu.build [OUT_DIR]     # OUT_DIR/*.fmu (2.0), OUT_DIR/fmi3/*.fmu (3.0)
 """
 
 from __future__ import annotations
@@ -14,24 +15,19 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
-from plant_fmu.plants import BUILD_DIR, PLANTS, Plant
+from plant_fmu.descriptions import build_description3, model_description2, model_description3
+from plant_fmu.plants import BUILD_DIR, FMI_VERSIONS, PLANTS, Plant, fmu_dir
 from plant_fmu.variables import PACKAGE_DIR, ModelTable, Variable, load
 
 COMMON_DIR = PACKAGE_DIR / "common"
 
 
 def fmi_headers_dir() -> Path:
-    """The FMI 2.0 headers (2-clause BSD) that FMPy ships."""
+    """The FMI 2.0 and 3.0 headers (2-clause BSD) that FMPy ships."""
     import fmpy
 
     return Path(fmpy.__file__).parent / "c-code"
-
-
-def platform_dir() -> str:
-    system = {"Linux": "linux", "Darwin": "darwin", "Windows": "win"}[platform.system()]
-    return system + ("64" if sys.maxsize > 2**32 else "32")
 
 
 def _c_value(v: Variable) -> str:
@@ -65,6 +61,12 @@ def model_header(table: ModelTable) -> str:
             if v.base not in seen:
                 seen.add(v.base)
                 lines.append(f"#define {prefix}{v.base} {v.vr}")
+    lines += ["", "/* position of the first element of each state in state order */"]
+    seen = set()
+    for i, v in enumerate(states):
+        if v.base not in seen:
+            seen.add(v.base)
+            lines.append(f"#define STATE_{v.base} {i}")
     causality_code = {"parameter": 0, "input": 1, "output": 2, "local": 3}
     lines += [
         "",
@@ -77,6 +79,7 @@ def model_header(table: ModelTable) -> str:
         "static const int INTEGER_START[N_INTEGER] = {" + (", ".join(_c_value(v) for v in ints) or "0") + "};",
         "static const int BOOLEAN_START[N_BOOLEAN] = {" + (", ".join(_c_value(v) for v in bools) or "0") + "};",
         "static const unsigned STATE_VR[N_STATES] = {" + ", ".join(str(v.vr) for v in states) + "};",
+        "static const double STATE_NOMINAL[N_STATES] = {" + ", ".join(repr(float(v.nominal)) for v in states) + "};",
         "static const unsigned DERIVATIVE_VR[N_STATES] = {"
         + ", ".join(str(d.vr) for s in states for d in table.variables if d.derivative_of == s.name)
         + "};",
@@ -86,125 +89,90 @@ def model_header(table: ModelTable) -> str:
     return "\n".join(lines)
 
 
-def model_description(table: ModelTable) -> str:
-    """FMI 2.0 modelDescription.xml offering Co-Simulation and Model Exchange."""
-    name = table.name
-    units = sorted({v.unit for v in table.variables if v.unit})
-    out = [
-        '<?xml version="1.0" encoding="UTF-8"?>',
-        f'<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{table.guid}"',
-        f"  description={quoteattr(table.description)} generationTool=\"plant_fmu/build.py\"",
-        '  variableNamingConvention="structured" numberOfEventIndicators="0">',
-        f'  <ModelExchange modelIdentifier="{name}" canGetAndSetFMUstate="false"'
-        ' canSerializeFMUstate="false" providesDirectionalDerivative="false"/>',
-        f'  <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"'
-        ' canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>',
-        "  <UnitDefinitions>",
-        *[f"    <Unit name={quoteattr(u)}/>" for u in units],
-        "  </UnitDefinitions>",
-    ]
-    if table.enums:
-        out.append("  <TypeDefinitions>")
-        for enum, items in table.enums.items():
-            out.append(f'    <SimpleType name="{enum}"><Enumeration>')
-            out += [f'      <Item name="{item}" value="{i + 1}"/>' for i, item in enumerate(items)]
-            out.append("    </Enumeration></SimpleType>")
-        out.append("  </TypeDefinitions>")
-    out += [
-        "  <LogCategories>",
-        '    <Category name="logStatusError" description="errors: bad input, bad parameters, solver failure"/>',
-        '    <Category name="logStatusWarning" description="warnings: end stops"/>',
-        "  </LogCategories>",
-        '  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.001"/>',
-        "  <ModelVariables>",
-    ]
-    state_index = {v.name: v.index for v in table.states()}
-    for v in table.variables:
-        attrs = f'name="{v.name}" valueReference="{v.vr}" causality="{v.causality}" variability="{v.variability}"'
-        calculated = v.section in ("state", "output", "local")
-        if calculated:
-            attrs += ' initial="calculated"'
-        out.append(f"    <ScalarVariable {attrs} description={quoteattr(v.description)}>")
-        inner = []
-        if v.type == "Real":
-            if v.unit:
-                inner.append(f'unit="{v.unit}"')
-            if v.derivative_of:
-                inner.append(f'derivative="{state_index[v.derivative_of]}"')
-        elif v.type == "Enumeration":
-            inner.append(f'declaredType="{v.enum}"')
-        if not calculated:
-            start = v.start
-            if v.type == "Boolean":
-                start = "true" if start else "false"
-            inner.append(f'start="{start}"')
-        out.append(f"      <{v.type} {' '.join(inner)}/>")
-        out.append("    </ScalarVariable>")
-    outputs = [v for v in table.variables if v.causality == "output"]
-    derivatives = [v for v in table.variables if v.derivative_of]
-    initial_unknowns = sorted(
-        {v.index for v in outputs} | {v.index for v in derivatives} | {v.index for v in table.states()}
-    )
-    out += [
-        "  </ModelVariables>",
-        "  <ModelStructure>",
-        "    <Outputs>",
-        *[f'      <Unknown index="{v.index}"/>' for v in outputs],
-        "    </Outputs>",
-        "    <Derivatives>",
-        *[f'      <Unknown index="{v.index}"/>' for v in derivatives],
-        "    </Derivatives>",
-        "    <InitialUnknowns>",
-        *[f'      <Unknown index="{i}"/>' for i in initial_unknowns],
-        "    </InitialUnknowns>",
-        "  </ModelStructure>",
-        "</fmiModelDescription>",
+def fmi3_header(table: ModelTable) -> str:
+    """C header of the FMI 3.0 wrapper: each FMI 3.0 value reference (an array or a scalar)
+    -> its type and its first element and size in Model.real / .integer / .boolean."""
+    codes = {"Real": "TYPE_FLOAT64", "Integer": "TYPE_INT32", "Enumeration": "TYPE_ENUMERATION",
+             "Boolean": "TYPE_BOOLEAN"}
+    rows = ["{TYPE_TIME, 0, 1}"] + [f"{{{codes[e[0].type]}, {e[0].vr}, {len(e)}}}" for e in table.arrays()]
+    return "\n".join([
+        f"/* Generated by plant_fmu/build.py from {table.name}'s model.toml; do not edit. */",
+        "#ifndef FMI3_VARIABLES_H",
+        "#define FMI3_VARIABLES_H",
+        "enum { TYPE_TIME, TYPE_FLOAT64, TYPE_INT32, TYPE_ENUMERATION, TYPE_BOOLEAN };",
+        "typedef struct { unsigned char type; unsigned short first, size; } Variable3;",
+        f"#define N_VARIABLES3 {len(rows)}",
+        "static const Variable3 VARIABLES3[N_VARIABLES3] = {" + ", ".join(rows) + "};",
+        "#endif",
         "",
-    ]
-    return "\n".join(out)
+    ])
 
 
-def source_files(plant: Plant) -> dict[str, Path]:
-    """The C sources that go into the FMU's sources/ folder (name in archive -> file)."""
-    headers = fmi_headers_dir()
-    files = {
-        "fmu_wrapper.c": COMMON_DIR / "fmu_wrapper.c",
-        "model.h": COMMON_DIR / "model.h",
-        "model.c": plant.directory / "model.c",
-    }
-    for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
-        files[h] = headers / h
+WRAPPERS = {2: "fmu_wrapper.c", 3: "fmi3_wrapper.c"}
+FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+               3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+
+
+def c_sources(fmi_version: int) -> list[str]:
+    """The C files compiled into the binary, as listed in the FMU's SourceFiles."""
+    return [WRAPPERS[fmi_version], "instance.c", "cosimulation.c", "model.c"]
+
+
+def source_files(plant: Plant, fmi_version: int = 2) -> dict[str, Path]:
+    """The sources that go into the FMU's sources/ folder (name in archive -> file), besides
+    the generated headers."""
+    files = {name: COMMON_DIR / name for name in c_sources(fmi_version) if name != "model.c"}
+    files["model.c"] = plant.directory / "model.c"
+    for header in ("model.h", "instance.h", "cosimulation.h"):
+        files[header] = COMMON_DIR / header
+    for header in FMI_HEADERS[fmi_version]:
+        files[header] = fmi_headers_dir() / header
     return files
 
 
-def compile_shared_library(src_dir: Path, out: Path, cc: str | None = None) -> None:
-    """Compile fmu_wrapper.c + model.c in ``src_dir`` into the shared library ``out``."""
+def compile_shared_library(src_dir: Path, out: Path, sources: list[str], cc: str | None = None) -> None:
+    """Compile ``sources`` in ``src_dir`` into the shared library ``out``; only the FMI
+    functions are exported (-fvisibility=hidden; model.h also hides the rest in source).
+    -O3 as CMake's Release build of fmpy.build.build_platform_binary: the same bits, and
+    15 % faster than -O2, which also gives the same bits (no fast-math, no FMA)."""
     cc = cc or os.environ.get("CC", "cc")
-    cmd = [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra",
-           f"-I{src_dir}", str(src_dir / "fmu_wrapper.c"), str(src_dir / "model.c"),
-           "-o", str(out), "-lm"]
+    cmd = [cc, "-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
+           f"-I{src_dir}", *[str(src_dir / s) for s in sources], "-o", str(out), "-lm"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
         raise RuntimeError(f"compiling {out.name} failed:\n{' '.join(cmd)}\n{result.stderr}")
 
 
-def build_fmu(plant: Plant, out_dir: Path) -> Path:
-    """Build ``<out_dir>/<model>.fmu`` of ``plant`` and return its path."""
+def binary_dir(fmi_version: int = 2) -> str:
+    """binaries/ subfolder of this platform: FMI 2.0 names (linux64), FMI 3.0 tuples (x86_64-linux)."""
+    import fmpy
+
+    return fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
+
+
+def build_fmu(plant: Plant, out_dir: Path, fmi_version: int = 2) -> Path:
+    """Build ``<out_dir>/<model>.fmu`` of ``plant`` in FMI version 2 or 3 and return its path."""
     model = plant.model
     table = load(plant.folder)
     out_dir.mkdir(parents=True, exist_ok=True)
+    sources = c_sources(fmi_version)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        for arcname, path in source_files(plant).items():
+        for arcname, path in source_files(plant, fmi_version).items():
             shutil.copy(path, src / arcname)
         (src / "model_variables.h").write_text(model_header(table))
-        (tmp / "modelDescription.xml").write_text(model_description(table))
-        lib_dir = tmp / "binaries" / platform_dir()
+        if fmi_version == 2:
+            (tmp / "modelDescription.xml").write_text(model_description2(table, sources))
+        else:
+            (src / "fmi3_variables.h").write_text(fmi3_header(table))
+            (src / "buildDescription.xml").write_text(build_description3(table, sources))
+            (tmp / "modelDescription.xml").write_text(model_description3(table))
+        lib_dir = tmp / "binaries" / binary_dir(fmi_version)
         lib_dir.mkdir(parents=True)
         suffix = {"Linux": ".so", "Darwin": ".dylib", "Windows": ".dll"}[platform.system()]
-        compile_shared_library(src, lib_dir / f"{model}{suffix}")
+        compile_shared_library(src, lib_dir / f"{model}{suffix}", sources)
         fmu = out_dir / f"{model}.fmu"
         partial = fmu.with_suffix(".fmu.partial")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
@@ -216,7 +184,8 @@ def build_fmu(plant: Plant, out_dir: Path) -> Path:
 
 
 def build_all(out_dir: Path) -> list[Path]:
-    return [build_fmu(p, out_dir) for p in PLANTS.values()]
+    """Both models in both FMI versions: FMI 2.0 in out_dir, FMI 3.0 in out_dir / "fmi3"."""
+    return [build_fmu(p, fmu_dir(out_dir, v), v) for v in FMI_VERSIONS for p in PLANTS.values()]
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ __all__ = [
     "ArmParams",
     "FlowModel",
     "FrictionModel",
+    "Solver",
     "StewartParams",
 ]
 
@@ -43,7 +44,14 @@ class FrictionModel(enum.IntEnum):
     VISCOUS = 3  # b_viscous v
 
 
-_ENUMS: dict[str, type[enum.IntEnum]] = {"FlowModel": FlowModel, "FrictionModel": FrictionModel}
+class Solver(enum.IntEnum):
+    """Co-Simulation solver of the FMUs (enumeration ``Solver`` of the toml)."""
+
+    RK4 = 1  # classical Runge-Kutta 4
+    ROSENBROCK = 2  # linearly implicit W-method ROS34PW2, stiff terms implicit
+
+
+_ENUMS: dict[str, type[enum.IntEnum]] = {"FlowModel": FlowModel, "FrictionModel": FrictionModel, "Solver": Solver}
 
 
 def _coerce(entry: Mapping[str, Any], value: Any) -> Any:
@@ -208,6 +216,8 @@ class StewartParams(_TableParams):
     P2_start: float
     # solver
     step_size: float
+    solver: Solver
+    tolerance: float
     # single-actuator test bench (0: the platform)
     test_bench_leg: int
 
@@ -250,3 +260,5 @@ class ArmParams(_TableParams):
     w_stick: float
     theta_start: tuple[float, float]
     step_size: float
+    solver: Solver
+    tolerance: float

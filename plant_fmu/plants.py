@@ -15,6 +15,12 @@ from plant_fmu.params import ArmParams, StewartParams
 from plant_fmu.variables import PACKAGE_DIR
 
 BUILD_DIR = PACKAGE_DIR / "build"
+FMI_VERSIONS = (2, 3)
+
+
+def fmu_dir(root: Path, fmi_version: int) -> Path:
+    """Where the FMUs of an FMI version live under a build folder: FMI 2.0 in it, 3.0 in fmi3/."""
+    return root if fmi_version == 2 else root / "fmi3"
 
 
 @dataclass(frozen=True)
@@ -32,9 +38,11 @@ class Plant:
     def directory(self) -> Path:
         return PACKAGE_DIR / self.folder
 
-    def fmu(self) -> Path:
-        """The built ``<model>.fmu``; FileNotFoundError if it was not built."""
-        path = BUILD_DIR / f"{self.model}.fmu"
+    def fmu(self, fmi_version: int = 2) -> Path:
+        """The built ``<model>.fmu`` of FMI version 2 or 3; FileNotFoundError if it was not built."""
+        if fmi_version not in FMI_VERSIONS:
+            raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+        path = fmu_dir(BUILD_DIR, fmi_version) / f"{self.model}.fmu"
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing: install the project (pip install .) "
                                     "or run `python -m plant_fmu.build`")

@@ -42,6 +42,9 @@ class Variable:
     vr: int = -1
     index: int = -1  # 1-based position in ModelVariables
     derivative_of: str | None = None  # name of the state this is the derivative of
+    nominal: float = 1.0  # typical magnitude of a state (FMI nominal), in its unit
+    size: int | None = None  # elements of the array variable (None: a scalar)
+    depends: list[str] = field(default_factory=list)  # an output's knowns: "x" all of x, "x[i]" its own element
 
 
 @dataclass
@@ -60,6 +63,33 @@ class ModelTable:
 
     def states(self) -> list[Variable]:
         return [v for v in self.variables if v.section == "state"]
+
+    def arrays(self) -> list[list[Variable]]:
+        """The variables as FMI 3.0 has them: each array (or scalar) once, its elements in order."""
+        out: list[list[Variable]] = []
+        for v in self.variables:
+            if v.element == 0:
+                out.append([])
+            out[-1].append(v)
+        return out
+
+    def dependencies(self, v: Variable) -> list[Variable]:
+        """The known variables (states) that output element ``v`` depends on, in table order."""
+        known = []
+        for d in v.depends:
+            if d.endswith("[i]"):
+                known.append(self.by_name(f"{d[:-3]}[{v.element + 1}]"))
+            else:
+                known += [k for k in self.variables if k.base == d]
+        return sorted(known, key=lambda k: k.index)
+
+
+def _depends(entry: dict, section: str, name: str) -> list[str]:
+    """The states an output depends on, as model.toml gives them; a state that is an output
+    depends on itself."""
+    if section == "state" and entry.get("causality") == "output":
+        return [f"{entry['name']}[i]" if "size" in entry else entry["name"]]
+    return list(entry.get("depends", []))
 
 
 def _expand(entry: dict, section: str) -> list[Variable]:
@@ -89,6 +119,9 @@ def _expand(entry: dict, section: str) -> list[Variable]:
                 description=entry.get("description", ""),
                 section=section,
                 enum=entry.get("enum"),
+                nominal=float(entry.get("nominal", 1.0)),
+                size=size,
+                depends=_depends(entry, section, name),
             )
         )
     return out

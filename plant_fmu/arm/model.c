@@ -11,8 +11,13 @@
 #define P(name) (m->real[VR_##name])
 #define P_AT(name, i) (m->real[VR_##name + (i)])
 
+/* The stiff terms of the last model_evaluate, for the linearly implicit solver: the joint
+ * friction, stiff in its regularised stick region, T = -M^-1 diag(damping) on omega. */
 struct ModelData {
-    int unused; /* the arm needs no derived constants */
+    double mass[2][2];  /* M(theta) [kg m2] */
+    double damping[2];  /* d f_i / d omega_i [N m s/rad] */
+    double w[2][2];     /* M + g diag(damping) of the last model_stiff_prepare */
+    double g;           /* step times gamma of the last model_stiff_prepare [s] */
 };
 
 size_t model_data_size(void) { return sizeof(ModelData); }
@@ -35,7 +40,6 @@ int model_check_parameters(Model *m) {
         if (!(P_AT(v_viscous, i) >= 0)) return reject(m, VR_v_viscous + i, "must not be negative (N m s/rad)");
     }
     if (!(P(w_stick) > 0)) return reject(m, VR_w_stick, "must be positive (rad/s)");
-    if (!(P(step_size) > 0)) return reject(m, VR_step_size, "must be positive (s)");
     return 0;
 }
 
@@ -46,7 +50,14 @@ void model_initialize(Model *m) {
     P_AT(omega, 1) = 0.0;
 }
 
+/* d(c tanh(w / w_stick) + v w)/dw */
+static double friction_slope(const Model *m, int i, double w) {
+    const double t = tanh(w / P(w_stick));
+    return P_AT(v_viscous, i) + P_AT(c_coulomb, i) / P(w_stick) * (1.0 - t * t);
+}
+
 int model_evaluate(Model *m) {
+    ModelData *d = m->data;
     const double l1 = P(l1), l2 = P(l2), m1 = P(m1), m2 = P(m2), ag = P(a_g);
     const double th1 = P_AT(theta, 0), th2 = P_AT(theta, 1);
     const double w1 = P_AT(omega, 0), w2 = P_AT(omega, 1);
@@ -72,10 +83,48 @@ int model_evaluate(Model *m) {
     P_AT(alpha, 1) = (M11 * r2 - M12 * r1) / det;
     P_AT(tip, 0) = l1 * c1 + l2 * c12; /* */
     P_AT(tip, 1) = y2;                  /* */
+    d->mass[0][0] = M11;
+    d->mass[0][1] = d->mass[1][0] = M12;
+    d->mass[1][1] = M22;
+    d->damping[0] = friction_slope(m, 0, w1);
+    d->damping[1] = friction_slope(m, 1, w2);
     P(energy) = 0.5 * (M11 * w1 * w1 + 2.0 * M12 * w1 * w2 + M22 * w2 * w2) + ag * (m1 * y1 + m2 * y2);
     if (!isfinite(P_AT(alpha, 0)) || !isfinite(P_AT(alpha, 1))) {
         snprintf(m->message, MESSAGE_SIZE, "joint acceleration is not finite at t = %g s", m->time);
         return 1;
     }
+    return 0;
+}
+
+/* W = I - g T with T = [[0, I], [0, -M^-1 diag(damping)]] (theta, omega): W k = r gives
+ * (M + g diag(damping)) k_omega = M r_omega and k_theta = r_theta + g k_omega. */
+int model_stiff_prepare(Model *m, double g) {
+    ModelData *d = m->data;
+    d->g = g;
+    d->w[0][0] = d->mass[0][0] + g * d->damping[0];
+    d->w[0][1] = d->w[1][0] = d->mass[0][1];
+    d->w[1][1] = d->mass[1][1] + g * d->damping[1];
+    if (d->w[0][0] * d->w[1][1] - d->w[0][1] * d->w[1][0] == 0.0) {
+        snprintf(m->message, MESSAGE_SIZE, "singular implicit solver matrix at t = %g s", m->time);
+        return 1;
+    }
+    return 0;
+}
+
+void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STATES]) {
+    const ModelData *d = m->data;
+    const double *rt = r + STATE_theta, *rw = r + STATE_omega;
+    const double b0 = d->mass[0][0] * rw[0] + d->mass[0][1] * rw[1], b1 = d->mass[1][0] * rw[0] + d->mass[1][1] * rw[1];
+    const double det = d->w[0][0] * d->w[1][1] - d->w[0][1] * d->w[1][0];
+    x[STATE_omega] = (d->w[1][1] * b0 - d->w[0][1] * b1) / det;
+    x[STATE_omega + 1] = (d->w[0][0] * b1 - d->w[1][0] * b0) / det;
+    x[STATE_theta] = rt[0] + d->g * x[STATE_omega];
+    x[STATE_theta + 1] = rt[1] + d->g * x[STATE_omega + 1];
+}
+
+/* The arm's equations are smooth (the Coulomb term is regularised): no switches. */
+int model_switches(const Model *m, double z[MAX_SWITCHES]) {
+    (void)m;
+    (void)z;
     return 0;
 }

@@ -15,6 +15,7 @@
  * the legs kinematically: J X_dd = q_dd - J_dot X_d. */
 #include <math.h>
 #include <stdio.h>
+#include <string.h>
 
 #include "model.h"
 
@@ -26,28 +27,43 @@
 enum { FLOW_VARIABLE = 1, FLOW_CONSTANT = 2 };
 enum { FRICTION_STRIBECK = 1, FRICTION_COULOMB = 2, FRICTION_VISCOUS = 3 };
 
+/* The stiff terms of the last model_evaluate, per leg, for the linearly implicit solver:
+ * the rod friction and end stops (stiff in the stick region and in contact) and the oil
+ * columns (the 80 Hz mode) with their orifices. */
+typedef struct {
+    double jac[LEGS][6];    /* J */
+    double mass[6][6];      /* M + m_p J^T J (platform) */
+    double velocity[LEGS], acceleration[LEGS]; /* rod velocity [m/s] and acceleration [m/s2] */
+    double stick[LEGS];     /* slope of the regularised friction at zero velocity [N s/m] */
+    double damping[LEGS];   /* -d(leg force)/d(rod velocity) apart from stick: viscous + end-stop [N s/m] */
+    double stiffness[LEGS]; /* -d(leg force)/d(piston position): end-stop stiffness [N/m] */
+    /* chambers 1 and 2: P rate = bulk (q -+ A v) (S-4.16, S-4.17) */
+    double bulk[2][LEGS];     /* beta_c / V [Pa/m3] */
+    double leak[2][LEGS];     /* d q / d P of the chamber's orifice [m3/(s Pa)], <= 0 */
+    double coupling[2][LEGS]; /* d q / d v -+ A: volume rate per rod velocity [m2] */
+} StiffTerms;
+
+/* W = I - g T, reduced to the six pose-rate components (see model_stiff_prepare). */
+typedef struct {
+    double g;                   /* step times gamma [s] */
+    double lu[6][6];            /* LU factors of the reduced matrix */
+    int pivot[6];
+    double gain[2][LEGS];       /* 1 / (1 - g d(P rate)/dP) of chambers 1 and 2 */
+    double bench_gain;          /* 1 / (1 + w_N / m_p) of the bench leg N */
+} StiffFactor;
+
 struct ModelData {
     double base[LEGS][3]; /* B_i, base frame (S-3.1) */
     double top[LEGS][3];  /* T_i, top frame (S-3.2 with erratum, SPEC 7) */
     double mass;          /* m + payload_mass */
     double stroke;        /* c = l_max - l_min */
+    StiffTerms stiff;     /* of the last model_evaluate */
+    StiffFactor w;        /* of the last model_stiff_prepare */
 };
 
 size_t model_data_size(void) { return sizeof(ModelData); }
 
 /* ---- small linear algebra ---- */
-
-static void mat3_mul(const double a[3][3], const double b[3][3], double out[3][3]) {
-    int i, j;
-    for (i = 0; i < 3; i++)
-        for (j = 0; j < 3; j++) out[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
-}
-
-static void mat3_mul3(const double a[3][3], const double b[3][3], const double c[3][3], double out[3][3]) {
-    double ab[3][3];
-    mat3_mul(a, b, ab);
-    mat3_mul(ab, c, out);
-}
 
 static void mat3_vec(const double a[3][3], const double v[3], double out[3]) {
     int i;
@@ -56,10 +72,17 @@ static void mat3_vec(const double a[3][3], const double v[3], double out[3]) {
 
 static double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
-/* Solve a x = b for 6x6 a by Gaussian elimination with partial pivoting (a, b destroyed).
- * Returns nonzero if a is singular. */
-static int solve6(double a[6][6], double b[6], double x[6]) {
+static void cross3(const double a[3], const double b[3], double out[3]) {
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* LU factorisation of the 6x6 matrix a in place, with partial pivoting (row i of the
+ * factors came from row pivot[i]).  Returns nonzero if a is singular. */
+static int lu6(double a[6][6], int pivot[6]) {
     int i, j, k, p;
+    for (k = 0; k < 6; k++) pivot[k] = k;
     for (k = 0; k < 6; k++) {
         p = k;
         for (i = k + 1; i < 6; i++)
@@ -67,26 +90,59 @@ static int solve6(double a[6][6], double b[6], double x[6]) {
         if (a[p][k] == 0.0) return 1;
         if (p != k) {
             double t;
+            int tp = pivot[k];
+            pivot[k] = pivot[p];
+            pivot[p] = tp;
             for (j = 0; j < 6; j++) {
                 t = a[k][j];
                 a[k][j] = a[p][j];
                 a[p][j] = t;
             }
-            t = b[k];
-            b[k] = b[p];
-            b[p] = t;
         }
         for (i = k + 1; i < 6; i++) {
             const double f = a[i][k] / a[k][k];
-            for (j = k; j < 6; j++) a[i][j] -= f * a[k][j];
-            b[i] -= f * b[k];
+            a[i][k] = f;
+            for (j = k + 1; j < 6; j++) a[i][j] -= f * a[k][j];
         }
     }
-    for (i = 5; i >= 0; i--) {
-        double s = b[i];
-        for (j = i + 1; j < 6; j++) s -= a[i][j] * x[j];
-        x[i] = s / a[i][i];
+    return 0;
+}
+
+/* x = a^-1 b from the factors of lu6. */
+static void lu6_solve(const double lu[6][6], const int pivot[6], const double b[6], double x[6]) {
+    int i, j;
+    for (i = 0; i < 6; i++) {
+        double s = b[pivot[i]];
+        for (j = 0; j < i; j++) s -= lu[i][j] * x[j];
+        x[i] = s;
     }
+    for (i = 5; i >= 0; i--) {
+        double s = x[i];
+        for (j = i + 1; j < 6; j++) s -= lu[i][j] * x[j];
+        x[i] = s / lu[i][i];
+    }
+}
+
+/* a += J^T diag(weight) J for the leg Jacobian J (rows: legs) and a symmetric a. */
+static void add_leg_weights(const double jac[6][6], const double weight[6], double a[6][6]) {
+    double wj[6][6];
+    int r, i, j;
+    for (r = 0; r < 6; r++)
+        for (i = 0; i < 6; i++) wj[r][i] = weight[r] * jac[r][i];
+    for (i = 0; i < 6; i++)
+        for (j = i; j < 6; j++) {
+            double s = 0.0;
+            for (r = 0; r < 6; r++) s += wj[r][i] * jac[r][j];
+            a[i][j] += s;
+            a[j][i] = a[i][j];
+        }
+}
+
+/* Solve a x = b for 6x6 a (a destroyed).  Returns nonzero if a is singular. */
+static int solve6(double a[6][6], const double b[6], double x[6]) {
+    int pivot[6];
+    if (lu6(a, pivot)) return 1;
+    lu6_solve(a, pivot, b, x);
     return 0;
 }
 
@@ -100,79 +156,70 @@ typedef struct {
     double up[LEGS];         /* u_i,z: vertical direction cosine of each leg */
 } Kinematics;
 
-/* Elementary rotation about `axis` (0 x, 1 y, 2 z) by angle a, and its first and second
- * derivatives with respect to a. */
-static void rotations(double a, int axis, double rx[3][3], double drx[3][3], double ddrx[3][3]) {
-    const double c = cos(a), s = sin(a);
-    int i, j;
-    const int p = (axis + 1) % 3, q = (axis + 2) % 3;
-    for (i = 0; i < 3; i++)
-        for (j = 0; j < 3; j++) rx[i][j] = drx[i][j] = ddrx[i][j] = 0.0;
-    rx[axis][axis] = 1.0;
-    rx[p][p] = c;
-    rx[p][q] = -s;
-    rx[q][p] = s;
-    rx[q][q] = c;
-    drx[p][p] = -s;
-    drx[p][q] = -c;
-    drx[q][p] = c;
-    drx[q][q] = -s;
-    ddrx[p][p] = -c;
-    ddrx[p][q] = s;
-    ddrx[q][p] = -s;
-    ddrx[q][q] = -c;
+/* R = Rx(alpha) Ry(beta) Rz(gamma) (S-3.9) and the three rotation axes in the base frame,
+ * e_x, Rx e_y and Rx Ry e_z: d(R T)/d(angle j) = axis_j x (R T), so that the angular
+ * velocity is omega = sum_j axis_j angle_j_dot and the rotational columns of J are
+ * u . (axis_j x R T) (S-3.14..S-3.32). */
+static void rotation(const double X[6], double R[3][3], double axis[3][3]) {
+    const double ca = cos(X[3]), sa = sin(X[3]), cb = cos(X[4]), sb = sin(X[4]), cg = cos(X[5]), sg = sin(X[5]);
+    R[0][0] = cb * cg;
+    R[0][1] = -cb * sg;
+    R[0][2] = sb;
+    R[1][0] = ca * sg + sa * sb * cg;
+    R[1][1] = ca * cg - sa * sb * sg;
+    R[1][2] = -sa * cb;
+    R[2][0] = sa * sg - ca * sb * cg;
+    R[2][1] = sa * cg + ca * sb * sg;
+    R[2][2] = ca * cb;
+    axis[0][0] = 1.0;
+    axis[0][1] = axis[0][2] = 0.0;
+    axis[1][0] = 0.0;
+    axis[1][1] = ca;
+    axis[1][2] = sa;
+    axis[2][0] = sb;
+    axis[2][1] = -sa * cb;
+    axis[2][2] = ca * cb;
 }
 
 static void kinematics(const ModelData *d, const double X[6], const double Xd[6], Kinematics *k) {
-    double rx[3][3], ry[3][3], rz[3][3], drx[3][3], dry[3][3], drz[3][3], ddrx[3][3], ddry[3][3], ddrz[3][3];
-    double R[3][3], Ra[3][3], Rb[3][3], Rg[3][3], Rquad[3][3], t1[3][3], t2[3][3], t3[3][3];
-    const double wa = Xd[3], wb = Xd[4], wg = Xd[5];
-    int i, r, c;
-    rotations(X[3], 0, rx, drx, ddrx);
-    rotations(X[4], 1, ry, dry, ddry);
-    rotations(X[5], 2, rz, drz, ddrz);
-    mat3_mul3(rx, ry, rz, R);
-    mat3_mul3(drx, ry, rz, Ra);
-    mat3_mul3(rx, dry, rz, Rb);
-    mat3_mul3(rx, ry, drz, Rg);
-    /* R_ddot at zero angular accelerations: sum_jk (d2R / dth_j dth_k) w_j w_k */
-    mat3_mul3(ddrx, ry, rz, t1);
-    mat3_mul3(rx, ddry, rz, t2);
-    mat3_mul3(rx, ry, ddrz, t3);
-    for (r = 0; r < 3; r++)
-        for (c = 0; c < 3; c++) Rquad[r][c] = t1[r][c] * wa * wa + t2[r][c] * wb * wb + t3[r][c] * wg * wg;
-    mat3_mul3(drx, dry, rz, t1);
-    mat3_mul3(drx, ry, drz, t2);
-    mat3_mul3(rx, dry, drz, t3);
-    for (r = 0; r < 3; r++)
-        for (c = 0; c < 3; c++)
-            Rquad[r][c] += 2.0 * (t1[r][c] * wa * wb + t2[r][c] * wa * wg + t3[r][c] * wb * wg);
+    double R[3][3], axis[3][3], omega[3], omega_dot[3], spin[3], t1[3], t2[3];
+    const double *w = &Xd[3];
+    int i, r;
+    rotation(X, R, axis);
+    /* omega, and its rate at zero angular accelerations: the axes turn with the frames
+     * before them (axis_1 with w_a e_x, axis_2 with w_a e_x + w_b axis_1) */
+    for (r = 0; r < 3; r++) {
+        omega[r] = axis[0][r] * w[0] + axis[1][r] * w[1] + axis[2][r] * w[2];
+        spin[r] = axis[0][r] * w[0] + axis[1][r] * w[1];
+    }
+    cross3(axis[0], axis[1], t1);
+    cross3(spin, axis[2], t2);
+    for (r = 0; r < 3; r++) omega_dot[r] = w[0] * w[1] * t1[r] + w[2] * t2[r];
 
     for (i = 0; i < LEGS; i++) {
-        double rt[3], rat[3], rbt[3], rgt[3], rqt[3], s[3], sd[3], u[3], len, ud;
+        double rt[3], s[3], sd[3], sdd[3], u[3], lever[3], len, ud;
         mat3_vec(R, d->top[i], rt);
-        mat3_vec(Ra, d->top[i], rat);
-        mat3_vec(Rb, d->top[i], rbt);
-        mat3_vec(Rg, d->top[i], rgt);
-        mat3_vec(Rquad, d->top[i], rqt);
+        cross3(omega, rt, t1);
+        cross3(omega, t1, t2);
+        cross3(omega_dot, rt, sdd);
         for (r = 0; r < 3; r++) {
-            s[r] = rt[r] + X[r] - d->base[i][r];                                /* S-3.12 */
-            sd[r] = Xd[r] + rat[r] * wa + rbt[r] * wb + rgt[r] * wg;            /* S_i dot */
+            s[r] = rt[r] + X[r] - d->base[i][r];   /* S-3.12 */
+            sd[r] = Xd[r] + t1[r];                  /* S_i dot */
+            sdd[r] += t2[r];                        /* S_i ddot at X_dd = 0 */
         }
-        len = sqrt(dot3(s, s));                                                 /* S-3.13 */
+        len = sqrt(dot3(s, s));                     /* S-3.13 */
         for (r = 0; r < 3; r++) u[r] = s[r] / len;
+        cross3(rt, u, lever);                       /* u . (axis x rt) = axis . (rt x u) */
         k->length[i] = len;
         k->up[i] = u[2];
         k->jac[i][0] = u[0];
         k->jac[i][1] = u[1];
         k->jac[i][2] = u[2];
-        k->jac[i][3] = dot3(u, rat);
-        k->jac[i][4] = dot3(u, rbt);
-        k->jac[i][5] = dot3(u, rgt);
+        for (r = 0; r < 3; r++) k->jac[i][3 + r] = dot3(axis[r], lever);
         ud = dot3(u, sd);
         k->rate[i] = ud;
-        /* L_dd = u . S_dd + (|S_d|^2 - (u . S_d)^2) / L, with S_dd = R_quad T at X_dd = 0 */
-        k->jdot_xdot[i] = dot3(u, rqt) + (dot3(sd, sd) - ud * ud) / len;
+        /* L_dd = u . S_dd + (|S_d|^2 - (u . S_d)^2) / L */
+        k->jdot_xdot[i] = dot3(u, sdd) + (dot3(sd, sd) - ud * ud) / len;
     }
 }
 
@@ -203,8 +250,22 @@ static void rotational_inertia(const Model *m, double beta, double gamma, double
 /* ---- actuator (S-4.3) ---- */
 
 /* Sign-preserving orifice root, linear below dp_laminar so that the flow stays smooth and
- * finite when a chamber passes the supply or return pressure (SPEC 2.3). */
-static double orifice_root(double dp, double dp_laminar) { return dp / sqrt(sqrt(dp * dp + dp_laminar * dp_laminar)); }
+ * finite when a chamber passes the supply or return pressure (SPEC 2.3); *slope is its
+ * derivative with respect to dp. */
+static double orifice_root(double dp, double dp_laminar, double *slope) {
+    const double r2 = dp * dp + dp_laminar * dp_laminar, r4 = sqrt(sqrt(r2));
+    *slope = (0.5 * dp * dp + dp_laminar * dp_laminar) / (r2 * r4);
+    return dp / r4;
+}
+
+/* A leg the test bench holds: its valve is ignored. */
+static int is_held(const Model *m, int i) { return m->integer[VI_test_bench_leg] > 0 && i != m->integer[VI_test_bench_leg] - 1; }
+
+/* The voltage that opens the valve of leg i: the spool with valve_dynamics, else the input. */
+static double valve_input(const Model *m, int i) {
+    if (is_held(m, i)) return 0.0;
+    return m->boolean[VB_valve_dynamics] ? AT(spool, i) : AT(valve_voltage, i);
+}
 
 static double dead_zone(const Model *m, double u) { /* S-4.3.7 */
     if (u > P(zmd)) return P(md) * (u - P(zmd));
@@ -212,26 +273,50 @@ static double dead_zone(const Model *m, double u) { /* S-4.3.7 */
     return 0.0;
 }
 
-static double flow_coefficient(const Model *m, int j, double speed) { /* S-6.11..S-6.14, Table S-6.5 */
+/* Flow coefficient c_(j+1) at rod speed |v| (S-6.11..S-6.14, Table S-6.5), and its slope
+ * d c / d|v|. */
+static double flow_coefficient(const Model *m, int j, double speed, double *slope) {
+    *slope = 0.0;
     if (m->integer[VI_flow_model] == FLOW_CONSTANT) return AT(c_const, j);
+    if (speed < AT(c_vsat, j)) *slope = AT(c_slope, j);
     return AT(c_slope, j) * fmin(speed, AT(c_vsat, j)) + AT(c_zero, j);
+}
+
+/* Flow into a chamber through its orifice, q = c_(j+1)(|v|) ue root(dp) (S-4.9, S-4.10), with
+ * ue the dead-zoned valve voltage as it opens this chamber (chamber 2 takes -ue), v the rod
+ * velocity and dp the drop across the orifice, d dp / d P_chamber = dp_dchamber (+-1).
+ * Also d q / d P_chamber (<= 0) and d q / d v. */
+static double orifice_flow(const Model *m, int j, double ue, double v, double dp, double dp_dchamber,
+                           double *dq_dp, double *dq_dv) {
+    double dc, root_slope;
+    const double cu = flow_coefficient(m, j, fabs(v), &dc) * ue;
+    const double root = orifice_root(dp, P(dp_laminar), &root_slope);
+    *dq_dp = cu * root_slope * dp_dchamber;
+    *dq_dv = (v > 0.0 ? dc : v < 0.0 ? -dc : 0.0) * ue * root;
+    return cu * root;
 }
 
 /* Friction on rod i at rod velocity v (S-6.3, S-6.4).  The Stribeck level is taken at the
  * remembered speed friction_speed[i], which lags |v| by tau_friction (frictional memory),
- * so that the falling branch cannot feed the 80 Hz oil-column mode. */
-static double friction(Model *m, int i, double v) {
+ * so that the falling branch cannot feed the 80 Hz oil-column mode.  The slope is
+ * dF/dv = stick sech^2(v / v_stick) + viscous. */
+static double friction(Model *m, int i, double v, double *stick, double *viscous) {
     AT(der_friction_speed, i) = 0.0;
+    *stick = *viscous = 0.0;
     switch (m->integer[VI_friction_model]) {
     case FRICTION_COULOMB:
+        *stick = P(F_coulomb) / P(v_stick);
         return P(F_coulomb) * tanh(v / P(v_stick));
     case FRICTION_VISCOUS:
+        *viscous = P(b_viscous);
         return P(b_viscous) * v;
     default: {
-        const double decay = exp(-fabs(AT(friction_speed, i)) / P(v_stribeck));
+        /* 1 + expm1, not exp: glibc's exp (2.29) would raise the glibc the binary needs */
+        const double decay = 1.0 + expm1(-fabs(AT(friction_speed, i)) / P(v_stribeck));
         const double level = v >= 0.0 ? P(F_c_pos) + (P(F_s_pos) - P(F_c_pos)) * decay
                                        : P(F_c_neg) + (P(F_s_neg) - P(F_c_neg)) * decay;
         AT(der_friction_speed, i) = (fabs(v) - AT(friction_speed, i)) / P(tau_friction);
+        *stick = level / P(v_stick);
         return level * tanh(v / P(v_stick));
     }
     }
@@ -315,8 +400,7 @@ int model_check_parameters(Model *m) {
     int i;
     static const unsigned positive[] = {VR_r_b, VR_r_t, VR_l_min, VR_m, VR_I_x, VR_I_y, VR_I_z, VR_A_1, VR_A_2,
                                         VR_V_10, VR_V_20, VR_beta_c, VR_dp_laminar, VR_md, VR_me, VR_omega_v,
-                                        VR_xi_v, VR_v_stribeck, VR_v_stick, VR_tau_friction, VR_k_stop,
-                                        VR_step_size};
+                                        VR_xi_v, VR_v_stribeck, VR_v_stick, VR_tau_friction, VR_k_stop};
     static const unsigned non_negative[] = {VR_payload_mass, VR_payload_step_mass, VR_payload_step_time, VR_g,
                                             VR_m_p, VR_P_r, VR_zmd, VR_zme, VR_F_c_pos, VR_F_s_pos, VR_F_c_neg,
                                             VR_F_s_neg, VR_F_coulomb, VR_b_viscous, VR_d_stop};
@@ -403,37 +487,56 @@ static int finite_derivatives(Model *m) {
     return 0;
 }
 
+/* Rod accelerations L_dd = J X_dd + J_dot X_d, kept for the stiff terms. */
+static void keep_leg_accelerations(Model *m, const Kinematics *k) {
+    int i, j;
+    for (i = 0; i < LEGS; i++) {
+        double a = k->jdot_xdot[i];
+        for (j = 0; j < 6; j++) a += k->jac[i][j] * AT(pose_acceleration, j);
+        m->data->stiff.acceleration[i] = a;
+    }
+}
+
 int model_evaluate(Model *m) {
-    const ModelData *d = m->data;
+    ModelData *d = m->data;
+    StiffTerms *st = &d->stiff;
     const double *X = &AT(pose, 0), *Xd = &AT(pose_rate, 0);
     const double c = d->stroke;
-    double leg_force[LEGS], a[6][6], rhs[6], mr[3][3], db[3][3], dg[3][3], mw[3], dbw[3], dgw[3];
+    double leg_force[LEGS], rod_mass[LEGS], a[6][6], rhs[6], mr[3][3], db[3][3], dg[3][3], mw[3], dbw[3], dgw[3];
     const double *w = &Xd[3];
     Kinematics k;
     int i, j, r;
 
     kinematics(d, X, Xd, &k);
+    memcpy(st->jac, k.jac, sizeof st->jac);
     for (i = 0; i < LEGS; i++) {
-        const double x = k.length[i] - P(l_min), v = k.rate[i], speed = fabs(v);
-        const int held = bench_leg(m) > 0 && i != bench_leg(m) - 1; /* a held bench leg: valve ignored */
-        const double u = held ? 0.0 : m->boolean[VB_valve_dynamics] ? AT(spool, i) : AT(valve_voltage, i);
-        const double ue = dead_zone(m, u);
+        const double x = k.length[i] - P(l_min), v = k.rate[i];
+        const int held = is_held(m, i);
+        const double ue = dead_zone(m, valve_input(m, i));
         const double v1 = P(V_10) + x * P(A_1), v2 = P(V_20) + (c - x) * P(A_2); /* S-4.14, S-4.15 */
-        double q1, q2, stop = 0.0;
-        if (ue >= 0.0) { /* S-4.9, S-4.10 */
-            q1 = flow_coefficient(m, 0, speed) * ue * orifice_root(P(P_s) - AT(P1, i), P(dp_laminar));
-            q2 = -flow_coefficient(m, 2, speed) * ue * orifice_root(AT(P2, i) - P(P_r), P(dp_laminar));
-        } else {
-            q1 = flow_coefficient(m, 1, speed) * ue * orifice_root(AT(P1, i) - P(P_r), P(dp_laminar));
-            q2 = -flow_coefficient(m, 3, speed) * ue * orifice_root(P(P_s) - AT(P2, i), P(dp_laminar));
+        const int contact = x < 0.0 || x > c;
+        double q1, q2, dq1_dv, dq2_dv, viscous, stop = 0.0;
+        if (ue >= 0.0) { /* S-4.9, S-4.10: P_s -> chamber 1, chamber 2 -> P_r */
+            q1 = orifice_flow(m, 0, ue, v, P(P_s) - AT(P1, i), -1.0, &st->leak[0][i], &dq1_dv);
+            q2 = orifice_flow(m, 2, -ue, v, AT(P2, i) - P(P_r), 1.0, &st->leak[1][i], &dq2_dv);
+        } else { /* chamber 1 -> P_r, P_s -> chamber 2 */
+            q1 = orifice_flow(m, 1, ue, v, AT(P1, i) - P(P_r), 1.0, &st->leak[0][i], &dq1_dv);
+            q2 = orifice_flow(m, 3, -ue, v, P(P_s) - AT(P2, i), -1.0, &st->leak[1][i], &dq2_dv);
         }
         AT(der_P1, i) = P(beta_c) / v1 * (q1 - P(A_1) * v);  /* S-4.12, S-4.16 */
         AT(der_P2, i) = P(beta_c) / v2 * (q2 + P(A_2) * v);  /* S-4.13, S-4.17 */
         if (x < 0.0) stop = -P(k_stop) * x - P(d_stop) * v;
         if (x > c) stop = -P(k_stop) * (x - c) - P(d_stop) * v;
         AT(hydraulic_force, i) = AT(P1, i) * P(A_1) - AT(P2, i) * P(A_2); /* S-4.18 */
-        AT(friction_force, i) = friction(m, i, v);
-        AT(end_stop, i) = (x < 0.0 || x > c) ? 1.0 : 0.0;
+        AT(friction_force, i) = friction(m, i, v, &st->stick[i], &viscous);
+        AT(end_stop, i) = contact ? 1.0 : 0.0;
+        st->velocity[i] = v;
+        st->damping[i] = viscous + (contact ? P(d_stop) : 0.0);
+        st->stiffness[i] = contact ? P(k_stop) : 0.0;
+        st->bulk[0][i] = P(beta_c) / v1;
+        st->bulk[1][i] = P(beta_c) / v2;
+        st->coupling[0][i] = dq1_dv - P(A_1);
+        st->coupling[1][i] = dq2_dv + P(A_2);
         AT(leg_length, i) = k.length[i];
         AT(leg_velocity, i) = v;
         leg_force[i] = AT(hydraulic_force, i) - AT(friction_force, i) -
@@ -451,6 +554,7 @@ int model_evaluate(Model *m) {
             snprintf(m->message, MESSAGE_SIZE, "singular Jacobian on the test bench at t = %g s", m->time);
             return 1;
         }
+        keep_leg_accelerations(m, &k);
         return finite_derivatives(m);
     }
 
@@ -458,18 +562,16 @@ int model_evaluate(Model *m) {
     rotational_inertia(m, X[4], X[5], mr, db, dg);
     for (i = 0; i < 6; i++) {
         double s = 0.0;
-        for (j = 0; j < 6; j++) {
-            double jtj = 0.0;
-            for (r = 0; r < LEGS; r++) jtj += k.jac[r][i] * k.jac[r][j];
-            a[i][j] = P(m_p) * jtj;
-        }
+        for (j = 0; j < 6; j++) a[i][j] = 0.0;
         for (r = 0; r < LEGS; r++) s += k.jac[r][i] * (leg_force[r] - P(m_p) * k.jdot_xdot[r]);
         rhs[i] = s;
+        rod_mass[i] = P(m_p);
     }
     for (i = 0; i < 3; i++) {
-        a[i][i] += top_mass(m);
-        for (j = 0; j < 3; j++) a[3 + i][3 + j] += mr[i][j];
+        a[i][i] = top_mass(m);
+        for (j = 0; j < 3; j++) a[3 + i][3 + j] = mr[i][j];
     }
+    add_leg_weights(k.jac, rod_mass, a);
     rhs[2] -= top_mass(m) * P(g);
     /* C X_d = M_dot X_d - 1/2 d(X_d^T M X_d)/dX, from the Christoffel symbols (S-3.51, S-3.52) */
     mat3_vec(db, w, dbw);
@@ -479,9 +581,139 @@ int model_evaluate(Model *m) {
     rhs[4] -= mw[1] - 0.5 * dot3(w, dbw);
     rhs[5] -= mw[2] - 0.5 * dot3(w, dgw);
 
+    memcpy(st->mass, a, sizeof st->mass);
     if (solve6(a, rhs, &AT(pose_acceleration, 0))) {
         snprintf(m->message, MESSAGE_SIZE, "singular mass matrix at t = %g s", m->time);
         return 1;
     }
+    keep_leg_accelerations(m, &k);
     return finite_derivatives(m);
+}
+
+/* ---- the stiff terms for the linearly implicit solver ---- */
+
+/* T, the Jacobian of the stiff terms, lives in leg space.  With the leg force f_i (rod
+ * friction, end stop, hydraulic force A_1 P1 - A_2 P2, S-4.18), piston position x_i and rod
+ * velocity v_i = (J X_d)_i of the last evaluation, and chamber k = 1, 2 with area
+ * a_1 = A_1, a_2 = -A_2 in the leg force:
+ *   df/dx = -stiffness, df/dv = -damping, df/dP_k = a_k,
+ *   d(P_k rate)/dP_k = bulk_k leak_k, d(P_k rate)/dv = bulk_k coupling_k (S-4.16, S-4.17),
+ * the pose acceleration is (M + m_p J^T J)^-1 J^T f (platform) or J^-1 e_N f_N / m_p (bench
+ * leg N), and the friction memory (-1 / tau_friction) and the spool (S-4.1) are linear.
+ * Eliminating pose, pressures, memory and spool from W k = r leaves six equations for the
+ * pose-rate part k_v, with gain_k = 1 / (1 - g bulk_k leak_k) and the leg weights and loads
+ *   w_i = g damping + g^2 stiffness - g^2 sum_k a_k bulk_k coupling_k gain_k,
+ *   s_i = -g stiffness (J r_x)_i + g sum_k a_k gain_k r_P_k:
+ *   platform: (M + m_p J^T J + J^T diag(w) J) k_v = (M + m_p J^T J) r_v + J^T s,
+ *   bench:    J k_v = y, y_i = (J r_v)_i for a held leg, y_N = ((J r_v)_N + s_N / m_p) bench_gain;
+ * then k_x = r_x + g k_v and k_P_k = gain_k (r_P_k + g bulk_k coupling_k (J k_v)). */
+
+/* The slope of the regularised friction of rod i where it is steepest on the step ahead:
+ * at the velocity nearest zero along v + a t, 0 <= t <= step_size.  A rod that slips into
+ * its stick region within the step is then treated as stiff from the step's start. */
+static double stick_slope(const Model *m, int i) {
+    const StiffTerms *st = &m->data->stiff;
+    const double v0 = st->velocity[i], v1 = v0 + st->acceleration[i] * P(step_size);
+    const double nearest = (v0 > 0.0) != (v1 > 0.0) ? 0.0 : fabs(v0) < fabs(v1) ? v0 : v1;
+    const double t = tanh(nearest / P(v_stick));
+    return st->stick[i] * (1.0 - t * t);
+}
+
+int model_stiff_prepare(Model *m, double g) {
+    ModelData *d = m->data;
+    const StiffTerms *st = &d->stiff;
+    StiffFactor *w = &d->w;
+    const double area[2] = {P(A_1), -P(A_2)};
+    double weight[LEGS];
+    int i, k;
+    w->g = g;
+    for (i = 0; i < LEGS; i++) {
+        weight[i] = g * (st->damping[i] + stick_slope(m, i)) + g * g * st->stiffness[i];
+        for (k = 0; k < 2; k++) {
+            w->gain[k][i] = 1.0 / (1.0 - g * st->bulk[k][i] * st->leak[k][i]);
+            weight[i] -= g * g * area[k] * st->bulk[k][i] * st->coupling[k][i] * w->gain[k][i];
+        }
+    }
+    if (bench_leg(m) > 0) {
+        memcpy(w->lu, st->jac, sizeof w->lu);
+        w->bench_gain = 1.0 / (1.0 + weight[bench_leg(m) - 1] / P(m_p));
+    } else {
+        memcpy(w->lu, st->mass, sizeof w->lu);
+        add_leg_weights(st->jac, weight, w->lu);
+    }
+    if (lu6(w->lu, w->pivot)) {
+        snprintf(m->message, MESSAGE_SIZE, "singular implicit solver matrix at t = %g s", m->time);
+        return 1;
+    }
+    return 0;
+}
+
+void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STATES]) {
+    const ModelData *d = m->data;
+    const StiffTerms *st = &d->stiff;
+    const StiffFactor *w = &d->w;
+    const double g = w->g, area[2] = {P(A_1), -P(A_2)};
+    const double *rx = r + STATE_pose, *rv = r + STATE_pose_rate, *rp[2] = {r + STATE_P1, r + STATE_P2};
+    double s[LEGS], b[6], jkv[LEGS], *kv = x + STATE_pose_rate, *kp[2] = {x + STATE_P1, x + STATE_P2};
+    const int bench = bench_leg(m);
+    int i, j, k;
+    memcpy(x, r, N_STATES * sizeof *x); /* the terms outside T: explicit */
+    for (i = 0; i < LEGS; i++) {
+        double jrx = 0.0;
+        for (j = 0; j < 6; j++) jrx += st->jac[i][j] * rx[j];
+        s[i] = -g * st->stiffness[i] * jrx;
+        for (k = 0; k < 2; k++) s[i] += g * area[k] * w->gain[k][i] * rp[k][i];
+    }
+    for (i = 0; i < 6; i++) {
+        b[i] = 0.0;
+        if (bench > 0)
+            for (j = 0; j < 6; j++) b[i] += st->jac[i][j] * rv[j];
+        else
+            for (j = 0; j < 6; j++) b[i] += st->mass[i][j] * rv[j] + st->jac[j][i] * s[j];
+    }
+    if (bench > 0) b[bench - 1] = (b[bench - 1] + s[bench - 1] / P(m_p)) * w->bench_gain;
+    lu6_solve(w->lu, w->pivot, b, kv);
+    for (i = 0; i < LEGS; i++) {
+        jkv[i] = 0.0;
+        for (j = 0; j < 6; j++) jkv[i] += st->jac[i][j] * kv[j];
+    }
+    for (i = 0; i < 6; i++) {
+        x[STATE_pose + i] = rx[i] + g * kv[i];
+        for (k = 0; k < 2; k++) kp[k][i] = w->gain[k][i] * (rp[k][i] + g * st->bulk[k][i] * st->coupling[k][i] * jkv[i]);
+        if (m->integer[VI_friction_model] == FRICTION_STRIBECK)
+            x[STATE_friction_speed + i] = r[STATE_friction_speed + i] / (1.0 + g / P(tau_friction));
+    }
+    if (m->boolean[VB_valve_dynamics]) { /* spool'' = omega_v^2 (u - spool) - 2 xi_v omega_v spool' (S-4.1) */
+        const double om = P(omega_v), denominator = 1.0 + 2.0 * g * P(xi_v) * om + g * g * om * om;
+        for (i = 0; i < LEGS; i++) {
+            if (bench > 0 && i != bench - 1) continue; /* a held bench leg: no spool dynamics */
+            x[STATE_spool_rate + i] = (r[STATE_spool_rate + i] - g * om * om * r[STATE_spool + i]) / denominator;
+            x[STATE_spool + i] = r[STATE_spool + i] + g * x[STATE_spool_rate + i];
+        }
+    }
+}
+
+/* Where the equations have a kink or a jump, per leg: the rod velocity (|v| in the flow
+ * coefficients, the friction branch), the piston at either end stop, the rod speed at the
+ * saturation of the two flow coefficients in use, and, with valve_dynamics, the spool at the
+ * edges of the dead zone. */
+int model_switches(const Model *m, double z[MAX_SWITCHES]) {
+    const ModelData *d = m->data;
+    int i, n = 0;
+    for (i = 0; i < LEGS; i++) {
+        const double v = AT(leg_velocity, i), x = AT(leg_length, i) - P(l_min);
+        z[n++] = v;
+        z[n++] = x;
+        z[n++] = x - d->stroke;
+        if (m->integer[VI_flow_model] == FLOW_VARIABLE) {
+            const int extending = dead_zone(m, valve_input(m, i)) >= 0.0;
+            z[n++] = fabs(v) - AT(c_vsat, extending ? 0 : 1);
+            z[n++] = fabs(v) - AT(c_vsat, extending ? 2 : 3);
+        }
+        if (m->boolean[VB_valve_dynamics] && !is_held(m, i)) {
+            z[n++] = AT(spool, i) - P(zmd);
+            z[n++] = AT(spool, i) + P(zme);
+        }
+    }
+    return n;
 }

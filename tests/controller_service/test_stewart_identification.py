@@ -63,7 +63,8 @@ def identified_dead_zone(result: dict) -> tuple[float, float, str]:
 
 def _bench(parameters: dict, volts, ticks: int):
     with PlantFMU("StewartHydraulic") as plant:
-        plant.set_parameters({"test_bench_leg": 2, "friction_model": 2, "step_size": 2.5e-5, **parameters})
+        plant.set_parameters({"test_bench_leg": 2, "friction_model": 2, "solver": "rk4", "step_size": 2.5e-5,
+                              **parameters})  # as the hil_configs/stewart_ident_*.toml
         plant.initialize()
         first = plant.outputs()
         for k in range(ticks):

@@ -43,9 +43,9 @@ def test_initial_state_equilibrium_elsewhere_and_with_valve_dynamics():
     s = plant.initial_state(p)
     ds = plant.state_derivative(s, np.zeros(6), p)
     assert np.max(np.abs(ds)) < 1e-6
-    # a short run at rest stays at rest (RK4 at the FMU's step: the tanh friction is stiff near 0)
+    # a short run at rest stays at rest (RK4 at 0.1 ms: the tanh friction is stiff near 0)
     for _ in range(100):
-        s = plant.rk4_step(s, np.zeros(6), p.step_size, p)
+        s = plant.rk4_step(s, np.zeros(6), 1e-4, p)
     np.testing.assert_allclose(s[:6], pose, atol=1e-12)
     np.testing.assert_allclose(s[6:12], 0.0, atol=1e-10)
 
@@ -135,8 +135,8 @@ def test_run_into_end_stop_stays_finite_and_is_flagged():
     u = np.full(6, 5.0)
     flagged = False
     L_max_seen = 0.0
-    for _ in range(400):  # 40 ms
-        s = plant.rk4_step(s, u, p.step_size, p)
+    for _ in range(400):  # 40 ms of RK4 at 0.1 ms
+        s = plant.rk4_step(s, u, 1e-4, p)
         out = plant.outputs(s, u, p)
         flagged |= bool(out["end_stop"].any())
         L_max_seen = max(L_max_seen, out["leg_length"].max())
