@@ -14,7 +14,7 @@ from io_bridge.errors import HilError
 def _fmu_export(args) -> int:
     from plant_fmu.export import export
 
-    for path in export(args.out):
+    for path in export(args.out, args.fmi):
         print(path)
     return 0
 
@@ -119,6 +119,7 @@ def parser() -> argparse.ArgumentParser:
     fmu = sub.add_parser("fmu", help="the plant FMUs").add_subparsers(dest="action", required=True)
     export = fmu.add_parser("export", help="write StewartHydraulic.fmu and PlanarArm2DOF.fmu (with sources/)")
     export.add_argument("--out", required=True, help="directory to write the .fmu files into")
+    export.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
     export.set_defaults(func=_fmu_export)
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")

@@ -44,6 +44,8 @@ SCHEMA = Table({
     "description": Field("str", "free text, stored in the log", ""),
     "plant": Table({
         "model": Field("str", "plant FMU", choices=tuple(PLANTS)),
+        "fmi_version": Field("int", "FMI version of the plant FMU: 2 (FMI 2.0) or 3 (FMI 3.0, array "
+                                    "variables); both are built at install and simulate identically", 2, ge=2, le=3),
         "parameters": Field("params", "FMU parameter overrides, name = number | bool | enumeration item "
                                       "| list of numbers; names are checked against the FMU's "
                                       "modelDescription, values by the FMU at initialisation", {}),

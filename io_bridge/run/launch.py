@@ -52,7 +52,7 @@ def prepare(config_path: str | Path, overrides=()):
     if getattr(controller, "kind", None) != config.plant_kind:
         raise ConfigError([("controller.name", f"{config.controller.name} controls a {controller.kind} plant, "
                                                f"not {config.plant.model}")])
-    plant = PlantFMU(config.plant.model)
+    plant = PlantFMU(config.plant.model, fmi_version=config.plant.fmi_version)
     try:
         plant.set_parameters(dict(config.plant.parameters))
         plant.initialize()
