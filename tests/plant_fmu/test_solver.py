@@ -1,0 +1,142 @@
+"""The Stewart FMU's Co-Simulation solver (issue 13): the linearly implicit ROS34PW2 at the
+default parameters against a tight reference, the classical Runge-Kutta 4 of the same FMU at
+1e-5 s, under an open-loop input and under the commands of a PI run; and its order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller_service.controllers.base import Rig, StewartMeasurement
+from controller_service.controllers.stewart_pi import StewartPI
+from controller_service.trajectories import TRAJECTORY_1
+from io_bridge.run.plant import PlantError, PlantFMU
+from plant_fmu.params import StewartParams
+
+REFERENCE = {"solver": "rk4", "step_size": 1e-5}
+OLD = {"solver": "rk4", "step_size": 1e-4}  # the solver before issue 13
+LEG_TOLERANCE = 0.01e-3  # m, issue 13
+PRESSURE_TOLERANCE = 0.05e5  # Pa, issue 13
+
+
+def open_loop_input(k):
+    """Valve volts of tick k: phase-shifted 0.5 Hz sines, biased so that extending is faster
+    (the legs reverse every second, so stiction acts on each of them)."""
+    s = np.sin(2 * np.pi * 0.5 * k * 1e-3 + np.arange(6))
+    return 1.5 * s - 0.3 * (s > 0)
+
+
+def replay(volts, parameters=None):
+    """Leg lengths (n, 6) [m] and pressures (n, 12) [Pa] at the start of each 1 ms tick when
+    the valves get volts[k] over tick k."""
+    legs, pressures = np.empty((len(volts), 6)), np.empty((len(volts), 12))
+    with PlantFMU("StewartHydraulic") as plant:
+        plant.set_parameters(parameters or {})
+        plant.initialize()
+        for k, u in enumerate(volts):
+            out = plant.outputs()
+            legs[k], pressures[k] = out["leg_length"], np.r_[out["P1"], out["P2"]]
+            plant.set_input("valve_voltage", u)
+            plant.step(k * 1e-3, 1e-3)
+    return legs, pressures
+
+
+def pi_run(seconds, parameters):
+    """The seed's PI on Trajectory 1 (ideal I/O: the true legs) in closed loop with the FMU;
+    returns the valve volts of each tick and the legs and pressures as replay() does."""
+    p = StewartParams.defaults()
+    pi = StewartPI({}, Rig())
+    n = int(round(seconds * 1e3))
+    volts, legs, pressures = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 12))
+    q, q_dot, q_dd = TRAJECTORY_1.legs(np.arange(n) * 1e-3, p)
+    X, X_dot, X_dd = TRAJECTORY_1.pose(np.arange(n) * 1e-3)
+    with PlantFMU("StewartHydraulic") as plant:
+        plant.set_parameters(parameters)
+        plant.initialize()
+        for k in range(n):
+            out = plant.outputs()
+            legs[k], pressures[k] = out["leg_length"], np.r_[out["P1"], out["P2"]]
+            m = StewartMeasurement(k, k * 1e-3, out["leg_length"], out["leg_velocity"], out["P1"], out["P2"],
+                                   X[k], X_dot[k], X_dd[k], q[k], q_dot[k], q_dd[k])
+            volts[k] = pi.step(m).volts
+            plant.set_input("valve_voltage", volts[k])
+            plant.step(k * 1e-3, 1e-3)
+    return volts, legs, pressures
+
+
+@pytest.fixture(scope="module")
+def pi_reference():
+    """3 s of the PI run on the reference solver: the start at -10 V, breakaway and the
+    first reversals with stick-slip."""
+    return pi_run(3.0, REFERENCE)
+
+
+def deviation(run, reference):
+    legs, pressures = run
+    return np.abs(legs - reference[0]).max(), np.abs(pressures - reference[1]).max()
+
+
+def test_rosenbrock_follows_the_reference_in_open_loop():
+    volts = [open_loop_input(k) for k in range(3000)]
+    reference = replay(volts, REFERENCE)
+    d_leg, d_p = deviation(replay(volts), reference)
+    old_leg, old_p = deviation(replay(volts, OLD), reference)
+    print(f"open loop, 3 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
+          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.5f} mm, {old_p / 1e5:.5f} bar)")
+    assert np.ptp(reference[0], axis=0).min() > 0.01  # every leg really moved
+    assert d_leg < LEG_TOLERANCE and d_p < PRESSURE_TOLERANCE
+
+
+def test_rosenbrock_follows_the_reference_under_pi_commands(pi_reference):
+    """The PI's commands of the reference run, replayed: the plant's own integration error,
+    without the closed loop's amplification of it at stick-slip."""
+    volts, *reference = pi_reference
+    d_leg, d_p = deviation(replay(volts), reference)
+    old_leg, old_p = deviation(replay(volts, OLD), reference)
+    print(f"PI commands, 3 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
+          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.5f} mm, {old_p / 1e5:.5f} bar); "
+          f"valves {volts.min():.1f} .. {volts.max():.1f} V")
+    assert volts.min() == -10.0  # the start saturates the valves: the hardest transient of a run
+    assert d_leg < LEG_TOLERANCE and d_p < PRESSURE_TOLERANCE
+
+
+def test_rosenbrock_is_of_third_order():
+    """With smooth equations (viscous friction, constant flow coefficients, no dead-zone
+    crossing) and every step at step_size (tolerance out of the way), halving the step divides
+    the error by about 2^3."""
+    smooth = {"friction_model": "viscous", "flow_model": "constant"}
+    volts = [np.full(6, 1.0) + 0.2 * np.sin(k * 1e-3 * 20 + np.arange(6)) for k in range(200)]
+    reference = replay(volts, {**smooth, **REFERENCE})
+    errors = [deviation(replay(volts, {**smooth, "tolerance": 1e9, "step_size": h}), reference)[1]
+              for h in (1e-3, 5e-4, 2.5e-4)]
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    print(f"pressure error at steps 1, 0.5, 0.25 ms: {[f'{e:.3g} Pa' for e in errors]}, ratios {ratios}")
+    assert all(6.0 < r < 10.0 for r in ratios)
+
+
+def test_the_arm_offers_the_same_solver():
+    """The arm's rosenbrock at 1 ms steps against its RK4 at 5e-6 s under torque sines."""
+    def angles(parameters):
+        with PlantFMU("PlanarArm2DOF") as arm:
+            arm.set_parameters(parameters)
+            arm.initialize()
+            rows = []
+            for k in range(2000):
+                arm.set_input("torque", [2.0 * np.sin(5e-3 * k), np.sin(7e-3 * k + 1.0)])
+                arm.step(k * 1e-3, 1e-3)
+                rows.append(arm.outputs()["theta"])
+        return np.array(rows)
+
+    reference = angles({"solver": "rk4", "step_size": 5e-6})
+    error = np.abs(angles({"solver": "rosenbrock", "step_size": 1e-3}) - reference).max()
+    print(f"arm, 2 s: rosenbrock at 1 ms {error:.2e} rad from RK4 at 5e-6 s (swing {np.ptp(reference):.2f} rad)")
+    assert np.ptp(reference) > 0.5 and error < 1e-6
+
+
+@pytest.mark.parametrize("parameters,named", [({"solver": 7}, "solver = 7"), ({"step_size": 0.0}, "step_size = 0"),
+                                              ({"tolerance": -1e-5}, "tolerance = -1e-05")])
+def test_bad_solver_parameters_are_refused_by_name(parameters, named):
+    with PlantFMU("StewartHydraulic") as plant:
+        plant.set_parameters(parameters)
+        with pytest.raises(PlantError, match="invalid parameter: " + named):
+            plant.initialize()
