@@ -112,8 +112,13 @@ static double rosenbrock_step(Model *m, double dt, const double *y0, double *y_n
     return error;
 }
 
-/* The fraction of the last step at which the first switching function changed sign (the
- * secant's zero between z0, at the step's start, and the current switches), or 1. */
+/* A switch this close to a step's start (fraction of the step) does not end the step. */
+#define SWITCH_MARGIN 0.01
+
+/* The fraction of the last step at which the first switching function changed sign beyond
+ * SWITCH_MARGIN (the secant's zero between z0, at the step's start, and the current
+ * switches), or 1.  A switch within the margin, such as the velocity of a rod at rest
+ * hovering about zero, hides none further in. */
 static double first_switch(const Model *m, const double *z0, int n0) {
     double z1[MAX_SWITCHES], theta = 1.0;
     const int n1 = model_switches(m, z1);
@@ -121,7 +126,7 @@ static double first_switch(const Model *m, const double *z0, int n0) {
     for (i = 0; i < n0 && i < n1; i++) {
         if (z0[i] != 0.0 && (z0[i] < 0.0) != (z1[i] < 0.0)) {
             const double at = z0[i] / (z0[i] - z1[i]);
-            if (at < theta) theta = at;
+            if (at > SWITCH_MARGIN && at < theta) theta = at;
         }
     }
     return theta;
@@ -164,7 +169,7 @@ static int rosenbrock_advance(Model *m, double h) {
         m->time = last ? t_end : t0 + step;
         if (move_to(m, y1)) return 1;
         theta = first_switch(m, z0, n0);
-        if (theta > 0.01 && theta < 1.0) { /* a kink inside: end the step there */
+        if (theta < 1.0) { /* a kink inside: end the step there */
             step *= theta;
             m->time = t0;
             if (move_to(m, y0) || rosenbrock_step(m, step, y0, y1) < 0.0) return 1;
