@@ -128,3 +128,9 @@ int model_switches(const Model *m, double z[MAX_SWITCHES]) {
     (void)z;
     return 0;
 }
+
+/* Nothing of the arm depends on time: no time events. */
+double model_time_event(const Model *m) {
+    (void)m;
+    return INFINITY;
+}

@@ -7,11 +7,16 @@
  *   Rosenbrock-W method of order 3, L-stable and stiffly accurate.  Being a W-method it
  *   keeps its order whatever matrix T stands in for the Jacobian, so the model supplies T
  *   for its stiff terms only (model_stiff_prepare, model_stiff_solve) and every other term
- *   is integrated explicitly.  The inputs are held over a step, so the models are
- *   autonomous within it and no time derivative enters the stages.  Its embedded
- *   second-order solution sets the step (at most step_size) for the tolerance, and a step
- *   ends where one of the model's switching functions changes sign: at a kink of the
- *   equations the method would lose its order. */
+ *   is integrated explicitly.  Its embedded second-order solution sets the step (at most
+ *   step_size) for the tolerance, and a step ends where one of the model's switching
+ *   functions changes sign: at a kink of the equations the method would lose its order.
+ *
+ * Time enters a model only through jumps at known times, its time events (the Stewart
+ * payload step): both solvers end a step exactly at the next one (as at the end of a
+ * communication step), and the inputs and the time-dependent terms are held over a step
+ * at their value at its start.  So the models are autonomous within a step, no time
+ * derivative enters the stages, and a step that ends at a jump integrates the side before
+ * it: its last stage, at the jump's time, does not see the other side. */
 #include <math.h>
 #include <stdio.h>
 
@@ -19,10 +24,9 @@
 
 enum { SOLVER_RK4 = 1, SOLVER_ROSENBROCK = 2 };
 
-/* One classical Runge-Kutta step of length dt. */
-static int rk4_step(Model *m, double dt) {
+/* One classical Runge-Kutta step of length dt, ending at time t1 [s]. */
+static int rk4_step(Model *m, double dt, double t1) {
     double x0[N_STATES], x[N_STATES], k[N_STATES], sum[N_STATES];
-    const double t0 = m->time;
     int i;
     model_get_states(m, x0);
     model_get_derivatives(m, k); /* k1 */
@@ -31,7 +35,6 @@ static int rk4_step(Model *m, double dt) {
         x[i] = x0[i] + 0.5 * dt * k[i];
     }
     model_set_states(m, x);
-    m->time = t0 + 0.5 * dt;
     if (model_evaluate(m)) return 1;
     model_get_derivatives(m, k); /* k2 */
     for (i = 0; i < N_STATES; i++) {
@@ -46,12 +49,24 @@ static int rk4_step(Model *m, double dt) {
         x[i] = x0[i] + dt * k[i];
     }
     model_set_states(m, x);
-    m->time = t0 + dt;
     if (model_evaluate(m)) return 1;
     model_get_derivatives(m, k); /* k4 */
     for (i = 0; i < N_STATES; i++) x[i] = x0[i] + dt / 6.0 * (sum[i] + k[i]);
     model_set_states(m, x);
+    m->time = t1;
     return model_evaluate(m);
+}
+
+/* Advance to t_end [s] in ceil((t_end - time) / step_size) equal RK4 steps. */
+static int rk4_advance(Model *m, double t_end) {
+    const double t0 = m->time, h = t_end - t0;
+    int n = (int)ceil(h / m->real[VR_step_size] - 1e-9), i;
+    double dt;
+    if (n < 1) n = 1;
+    dt = h / n;
+    for (i = 0; i < n; i++)
+        if (rk4_step(m, dt, i == n - 1 ? t_end : t0 + (i + 1) * dt)) return 1;
+    return 0;
 }
 
 /* ROS34PW2 in the transformed form of Hairer & Wanner (IV.7.25) that needs no products
@@ -62,7 +77,6 @@ static int rk4_step(Model *m, double dt) {
  * second-order solution. */
 #define STAGES 4
 static const double GAMMA = 0.435866521508459;
-static const double STAGE_TIME[STAGES] = {0.0, 0.87173304301691801, 0.73157995778885238, 1.0};
 static const double A[STAGES][STAGES] = {{0.0},
                                          {2.0},
                                          {1.4192173174557647, -0.25923221167296971},
@@ -80,7 +94,7 @@ static const double E[STAGES] = {0.27774994764796811, -1.403239895175999, 1.7726
  * left at the last stage. */
 static double rosenbrock_step(Model *m, double dt, const double *y0, double *y_new) {
     double y[N_STATES], r[N_STATES], u[STAGES][N_STATES], error = 0.0;
-    const double t0 = m->time, g = dt * GAMMA, tol = m->real[VR_tolerance];
+    const double g = dt * GAMMA, tol = m->real[VR_tolerance];
     int s, j, i;
     if (model_stiff_prepare(m, g)) return -1.0;
     for (s = 0; s < STAGES; s++) {
@@ -89,7 +103,6 @@ static double rosenbrock_step(Model *m, double dt, const double *y0, double *y_n
             for (j = 0; j < s; j++)
                 for (i = 0; i < N_STATES; i++) y[i] += A[s][j] * u[j][i];
             model_set_states(m, y);
-            m->time = t0 + STAGE_TIME[s] * dt;
             if (model_evaluate(m)) return -1.0;
         }
         model_get_derivatives(m, r);
@@ -108,7 +121,6 @@ static double rosenbrock_step(Model *m, double dt, const double *y0, double *y_n
         e = fabs(e) / (tol * (STATE_NOMINAL[i] + fabs(y_new[i])));
         if (e > error) error = e;
     }
-    m->time = t0;
     return error;
 }
 
@@ -141,13 +153,13 @@ static int move_to(Model *m, const double *y) {
     return model_evaluate(m);
 }
 
-/* Advance by h with ROS34PW2 steps of at most step_size, each short enough for the
+/* Advance to t_end [s] with ROS34PW2 steps of at most step_size, each short enough for the
  * tolerance (a step that is not is repeated shorter) and ended at the first switch inside
  * it (the rest of the step follows).  The step carries over to the next call in
  * m->solver_step. */
-static int rosenbrock_advance(Model *m, double h) {
+static int rosenbrock_advance(Model *m, double t_end) {
     double y0[N_STATES], y1[N_STATES], z0[MAX_SWITCHES];
-    const double t_end = m->time + h, h_max = m->real[VR_step_size];
+    const double h_max = m->real[VR_step_size];
     double dt = m->solver_step > 0.0 && m->solver_step < h_max ? m->solver_step : h_max;
     while (m->time < t_end) {
         const double t0 = m->time, remaining = t_end - t0;
@@ -200,15 +212,11 @@ int cosimulation_check_parameters(Model *m) {
 }
 
 int cosimulation_advance(Model *m, double h) {
-    const double t0 = m->time;
-    int n, i;
-    double dt;
-    if (m->integer[VI_solver] == SOLVER_ROSENBROCK) return rosenbrock_advance(m, h);
-    n = (int)ceil(h / m->real[VR_step_size] - 1e-9);
-    if (n < 1) n = 1;
-    dt = h / n;
-    for (i = 0; i < n; i++)
-        if (rk4_step(m, dt)) return 1;
-    m->time = t0 + h;
+    const double t_end = m->time + h;
+    while (m->time < t_end) { /* up to the next time event, then on */
+        const double t_stop = fmin(t_end, model_time_event(m));
+        if (m->integer[VI_solver] == SOLVER_ROSENBROCK ? rosenbrock_advance(m, t_stop) : rk4_advance(m, t_stop))
+            return 1;
+    }
     return 0;
 }

@@ -3,6 +3,7 @@
  * array (fmi3_variables.h: its type, first element and size in Model.real, .integer or
  * .boolean); 0 is the time.  Clocks, Scheduled Execution, event mode in Co-Simulation and
  * intermediate updates are not offered. */
+#include <math.h>
 #include <string.h>
 
 #include "fmi3Functions.h"
@@ -428,13 +429,13 @@ fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *update_needed, fmi3Boolean *terminate,
                                     fmi3Boolean *nominals_changed, fmi3Boolean *values_changed,
                                     fmi3Boolean *next_time_defined, fmi3Float64 *next_time) {
-    (void)instance;
+    const double next = instance_next_time_event(instance);
     *update_needed = fmi3False;
     *terminate = fmi3False;
     *nominals_changed = fmi3False;
     *values_changed = fmi3False;
-    *next_time_defined = fmi3False;
-    *next_time = 0.0;
+    *next_time_defined = isfinite(next) ? fmi3True : fmi3False;
+    *next_time = isfinite(next) ? next : 0.0;
     return fmi3OK;
 }
 

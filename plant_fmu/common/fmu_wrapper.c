@@ -1,6 +1,8 @@
 /* FMI 2.0 Co-Simulation and Model Exchange over one model.c: the FMI 2.0 API translated to
  * the version-independent instance (instance.h).  Value references are the indices of
  * Model.real, .integer and .boolean. */
+#include <math.h>
+
 #include "fmi2Functions.h"
 #include "instance.h"
 
@@ -206,13 +208,13 @@ fmi2Status fmi2EnterEventMode(fmi2Component comp) {
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info) {
-    (void)comp;
+    const double next = instance_next_time_event(comp);
     info->newDiscreteStatesNeeded = fmi2False;
     info->terminateSimulation = fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False;
     info->valuesOfContinuousStatesChanged = fmi2False;
-    info->nextEventTimeDefined = fmi2False;
-    info->nextEventTime = 0.0;
+    info->nextEventTimeDefined = isfinite(next) ? fmi2True : fmi2False;
+    info->nextEventTime = isfinite(next) ? next : 0.0;
     return fmi2OK;
 }
 

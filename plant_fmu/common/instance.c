@@ -199,6 +199,8 @@ Status instance_get_nominals(Instance *c, double *nominals, size_t n) {
     return STATUS_OK;
 }
 
+double instance_next_time_event(const Instance *c) { return model_time_event(&c->model); }
+
 /* ---- saved FMU states ---- */
 
 struct Snapshot {

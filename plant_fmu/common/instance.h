@@ -64,6 +64,8 @@ Status instance_set_states(Instance *c, const double *x, size_t n);
 Status instance_get_states(Instance *c, double *x, size_t n);
 Status instance_get_derivatives(Instance *c, double *dx, size_t n);
 Status instance_get_nominals(Instance *c, double *nominals, size_t n);
+/* The model's next time event [s] (model_time_event), or INFINITY. */
+double instance_next_time_event(const Instance *c);
 
 /* Saved states: get (into *state, allocated if NULL), set, free, and serialize to bytes
  * that this binary can read back (on the same platform). */

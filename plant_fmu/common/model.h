@@ -3,9 +3,9 @@
  * their FMI 2.0 value reference; the generated model_variables.h names them (VR_* for Reals,
  * VI_* for Integers and Enumerations, VB_* for Booleans), lists which Reals are the
  * continuous states and their derivatives, and gives each state's position (STATE_*).
- * The wrappers own the FMI state machine and input checks, cosimulation.c the fixed-step
- * solvers of Co-Simulation; the model only evaluates its equations and, for the linearly
- * implicit solver, solves with the Jacobian of its stiff terms. */
+ * The wrappers own the FMI state machine and input checks, cosimulation.c the solvers of
+ * Co-Simulation; the model only evaluates its equations, says where they have kinks and
+ * jumps and, for the linearly implicit solver, solves with the Jacobian of its stiff terms. */
 #ifndef MODEL_H
 #define MODEL_H
 
@@ -61,6 +61,11 @@ void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STAT
  * there.  Returns their number (at most MAX_SWITCHES). */
 #define MAX_SWITCHES 64
 int model_switches(const Model *m, double z[MAX_SWITCHES]);
+
+/* The first time after m->time [s] at which the equations jump by time alone (a time event,
+ * e.g. a load that lands at a set time), or INFINITY.  The Co-Simulation solvers end a step
+ * exactly there; Model Exchange importers are told it as the next event time. */
+double model_time_event(const Model *m);
 
 /* The continuous states and their derivatives, copied to or from x in state order. */
 static inline void model_get_states(const Model *m, double *x) {

@@ -717,3 +717,8 @@ int model_switches(const Model *m, double z[MAX_SWITCHES]) {
     }
     return n;
 }
+
+/* The payload step is the one time event: the top's mass jumps at payload_step_time. */
+double model_time_event(const Model *m) {
+    return P(payload_step_mass) != 0.0 && m->time < P(payload_step_time) ? P(payload_step_time) : INFINITY;
+}
