@@ -113,15 +113,24 @@ FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.
                3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 
 
-def c_sources(fmi_version: int) -> list[str]:
+def plant_c_files(plant: Plant, suffix: str) -> list[str]:
+    """The plant's own C files besides model.c (e.g. the Stewart platform's platform.c and
+    platform.h, shared with the CT controller's compiled tick), by name in its folder."""
+    return sorted(f.name for f in plant.directory.glob(f"*{suffix}") if f.name != "model.c")
+
+
+def c_sources(fmi_version: int, plant: Plant | None = None) -> list[str]:
     """The C files compiled into the binary, as listed in the FMU's SourceFiles."""
-    return [WRAPPERS[fmi_version], "instance.c", "cosimulation.c", "model.c"]
+    own = plant_c_files(plant, ".c") if plant is not None else []
+    return [WRAPPERS[fmi_version], "instance.c", "cosimulation.c", *own, "model.c"]
 
 
 def source_files(plant: Plant, fmi_version: int = 2) -> dict[str, Path]:
     """The sources that go into the FMU's sources/ folder (name in archive -> file), besides
     the generated headers."""
     files = {name: COMMON_DIR / name for name in c_sources(fmi_version) if name != "model.c"}
+    for name in plant_c_files(plant, ".c") + plant_c_files(plant, ".h"):
+        files[name] = plant.directory / name
     files["model.c"] = plant.directory / "model.c"
     for header in ("model.h", "instance.h", "cosimulation.h"):
         files[header] = COMMON_DIR / header
@@ -130,14 +139,16 @@ def source_files(plant: Plant, fmi_version: int = 2) -> dict[str, Path]:
     return files
 
 
-def compile_shared_library(src_dir: Path, out: Path, sources: list[str], cc: str | None = None) -> None:
+def compile_shared_library(src_dir: Path, out: Path, sources: list[str], cc: str | None = None,
+                           flags: tuple[str, ...] = ()) -> None:
     """Compile ``sources`` in ``src_dir`` into the shared library ``out``; only the FMI
     functions are exported (-fvisibility=hidden; model.h also hides the rest in source).
     -O3 as CMake's Release build of fmpy.build.build_platform_binary: the same bits, and
-    15 % faster than -O2, which also gives the same bits (no fast-math, no FMA)."""
+    15 % faster than -O2, which also gives the same bits (no fast-math, no FMA).  ``flags`` are
+    added (e.g. -ffp-contract=off)."""
     cc = cc or os.environ.get("CC", "cc")
     cmd = [cc, "-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
-           f"-I{src_dir}", *[str(src_dir / s) for s in sources], "-o", str(out), "-lm"]
+           *flags, f"-I{src_dir}", *[str(src_dir / s) for s in sources], "-o", str(out), "-lm"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
         raise RuntimeError(f"compiling {out.name} failed:\n{' '.join(cmd)}\n{result.stderr}")
@@ -155,7 +166,7 @@ def build_fmu(plant: Plant, out_dir: Path, fmi_version: int = 2) -> Path:
     model = plant.model
     table = load(plant.folder)
     out_dir.mkdir(parents=True, exist_ok=True)
-    sources = c_sources(fmi_version)
+    sources = c_sources(fmi_version, plant)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"

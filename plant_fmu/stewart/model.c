@@ -18,8 +18,8 @@
 #include <string.h>
 
 #include "model.h"
+#include "platform.h"
 
-#define LEGS 6
 #define P(name) (m->real[VR_##name])
 #define AT(name, i) (m->real[VR_##name + (i)])
 #define DEG 0.017453292519943295 /* rad per degree */
@@ -65,64 +65,6 @@ size_t model_data_size(void) { return sizeof(ModelData); }
 
 /* ---- small linear algebra ---- */
 
-static void mat3_vec(const double a[3][3], const double v[3], double out[3]) {
-    int i;
-    for (i = 0; i < 3; i++) out[i] = a[i][0] * v[0] + a[i][1] * v[1] + a[i][2] * v[2];
-}
-
-static double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-
-static void cross3(const double a[3], const double b[3], double out[3]) {
-    out[0] = a[1] * b[2] - a[2] * b[1];
-    out[1] = a[2] * b[0] - a[0] * b[2];
-    out[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-/* LU factorisation of the 6x6 matrix a in place, with partial pivoting (row i of the
- * factors came from row pivot[i]).  Returns nonzero if a is singular. */
-static int lu6(double a[6][6], int pivot[6]) {
-    int i, j, k, p;
-    for (k = 0; k < 6; k++) pivot[k] = k;
-    for (k = 0; k < 6; k++) {
-        p = k;
-        for (i = k + 1; i < 6; i++)
-            if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
-        if (a[p][k] == 0.0) return 1;
-        if (p != k) {
-            double t;
-            int tp = pivot[k];
-            pivot[k] = pivot[p];
-            pivot[p] = tp;
-            for (j = 0; j < 6; j++) {
-                t = a[k][j];
-                a[k][j] = a[p][j];
-                a[p][j] = t;
-            }
-        }
-        for (i = k + 1; i < 6; i++) {
-            const double f = a[i][k] / a[k][k];
-            a[i][k] = f;
-            for (j = k + 1; j < 6; j++) a[i][j] -= f * a[k][j];
-        }
-    }
-    return 0;
-}
-
-/* x = a^-1 b from the factors of lu6. */
-static void lu6_solve(const double lu[6][6], const int pivot[6], const double b[6], double x[6]) {
-    int i, j;
-    for (i = 0; i < 6; i++) {
-        double s = b[pivot[i]];
-        for (j = 0; j < i; j++) s -= lu[i][j] * x[j];
-        x[i] = s;
-    }
-    for (i = 5; i >= 0; i--) {
-        double s = x[i];
-        for (j = i + 1; j < 6; j++) s -= lu[i][j] * x[j];
-        x[i] = s / lu[i][i];
-    }
-}
-
 /* a += J^T diag(weight) J for the leg Jacobian J (rows: legs) and a symmetric a. */
 static void add_leg_weights(const double jac[6][6], const double weight[6], double a[6][6]) {
     double wj[6][6];
@@ -146,106 +88,8 @@ static int solve6(double a[6][6], const double b[6], double x[6]) {
     return 0;
 }
 
-/* ---- kinematics (S-3.1..S-3.32) ---- */
-
-typedef struct {
-    double jac[LEGS][6];     /* J: q_dot = J X_dot */
-    double length[LEGS];     /* L_i */
-    double rate[LEGS];       /* L_i dot = J X_dot */
-    double jdot_xdot[LEGS];  /* J_dot X_dot: leg acceleration at X_dd = 0 */
-    double up[LEGS];         /* u_i,z: vertical direction cosine of each leg */
-} Kinematics;
-
-/* R = Rx(alpha) Ry(beta) Rz(gamma) (S-3.9) and the three rotation axes in the base frame,
- * e_x, Rx e_y and Rx Ry e_z: d(R T)/d(angle j) = axis_j x (R T), so that the angular
- * velocity is omega = sum_j axis_j angle_j_dot and the rotational columns of J are
- * u . (axis_j x R T) (S-3.14..S-3.32). */
-static void rotation(const double X[6], double R[3][3], double axis[3][3]) {
-    const double ca = cos(X[3]), sa = sin(X[3]), cb = cos(X[4]), sb = sin(X[4]), cg = cos(X[5]), sg = sin(X[5]);
-    R[0][0] = cb * cg;
-    R[0][1] = -cb * sg;
-    R[0][2] = sb;
-    R[1][0] = ca * sg + sa * sb * cg;
-    R[1][1] = ca * cg - sa * sb * sg;
-    R[1][2] = -sa * cb;
-    R[2][0] = sa * sg - ca * sb * cg;
-    R[2][1] = sa * cg + ca * sb * sg;
-    R[2][2] = ca * cb;
-    axis[0][0] = 1.0;
-    axis[0][1] = axis[0][2] = 0.0;
-    axis[1][0] = 0.0;
-    axis[1][1] = ca;
-    axis[1][2] = sa;
-    axis[2][0] = sb;
-    axis[2][1] = -sa * cb;
-    axis[2][2] = ca * cb;
-}
-
-static void kinematics(const ModelData *d, const double X[6], const double Xd[6], Kinematics *k) {
-    double R[3][3], axis[3][3], omega[3], omega_dot[3], spin[3], t1[3], t2[3];
-    const double *w = &Xd[3];
-    int i, r;
-    rotation(X, R, axis);
-    /* omega, and its rate at zero angular accelerations: the axes turn with the frames
-     * before them (axis_1 with w_a e_x, axis_2 with w_a e_x + w_b axis_1) */
-    for (r = 0; r < 3; r++) {
-        omega[r] = axis[0][r] * w[0] + axis[1][r] * w[1] + axis[2][r] * w[2];
-        spin[r] = axis[0][r] * w[0] + axis[1][r] * w[1];
-    }
-    cross3(axis[0], axis[1], t1);
-    cross3(spin, axis[2], t2);
-    for (r = 0; r < 3; r++) omega_dot[r] = w[0] * w[1] * t1[r] + w[2] * t2[r];
-
-    for (i = 0; i < LEGS; i++) {
-        double rt[3], s[3], sd[3], sdd[3], u[3], lever[3], len, ud;
-        mat3_vec(R, d->top[i], rt);
-        cross3(omega, rt, t1);
-        cross3(omega, t1, t2);
-        cross3(omega_dot, rt, sdd);
-        for (r = 0; r < 3; r++) {
-            s[r] = rt[r] + X[r] - d->base[i][r];   /* S-3.12 */
-            sd[r] = Xd[r] + t1[r];                  /* S_i dot */
-            sdd[r] += t2[r];                        /* S_i ddot at X_dd = 0 */
-        }
-        len = sqrt(dot3(s, s));                     /* S-3.13 */
-        for (r = 0; r < 3; r++) u[r] = s[r] / len;
-        cross3(rt, u, lever);                       /* u . (axis x rt) = axis . (rt x u) */
-        k->length[i] = len;
-        k->up[i] = u[2];
-        k->jac[i][0] = u[0];
-        k->jac[i][1] = u[1];
-        k->jac[i][2] = u[2];
-        for (r = 0; r < 3; r++) k->jac[i][3 + r] = dot3(axis[r], lever);
-        ud = dot3(u, sd);
-        k->rate[i] = ud;
-        /* L_dd = u . S_dd + (|S_d|^2 - (u . S_d)^2) / L */
-        k->jdot_xdot[i] = dot3(u, sdd) + (dot3(sd, sd) - ud * ud) / len;
-    }
-}
-
-/* ---- rigid body (S-3.53..S-3.75) ---- */
-
-/* Rotational block of M (S-3.67) and its partial derivatives with respect to beta, gamma. */
-static void rotational_inertia(const Model *m, double beta, double gamma, double mr[3][3], double db[3][3],
-                               double dg[3][3]) {
-    const double Ix = P(I_x), Iy = P(I_y), Iz = P(I_z);
-    const double cb = cos(beta), sb = sin(beta), cg = cos(gamma), sg = sin(gamma);
-    mr[0][0] = Ix * cb * cb * cg * cg + Iy * cb * cb * sg * sg + Iz * sb * sb;
-    mr[0][1] = mr[1][0] = (Ix - Iy) * cb * cg * sg;
-    mr[0][2] = mr[2][0] = Iz * sb;
-    mr[1][1] = Ix * sg * sg + Iy * cg * cg;
-    mr[1][2] = mr[2][1] = 0.0;
-    mr[2][2] = Iz;
-    db[0][0] = -2.0 * cb * sb * (Ix * cg * cg + Iy * sg * sg) + 2.0 * Iz * sb * cb;
-    db[0][1] = db[1][0] = -(Ix - Iy) * sb * cg * sg;
-    db[0][2] = db[2][0] = Iz * cb;
-    db[1][1] = db[1][2] = db[2][1] = db[2][2] = 0.0;
-    dg[0][0] = 2.0 * cb * cb * sg * cg * (Iy - Ix);
-    dg[0][1] = dg[1][0] = (Ix - Iy) * cb * (cg * cg - sg * sg);
-    dg[0][2] = dg[2][0] = 0.0;
-    dg[1][1] = 2.0 * sg * cg * (Ix - Iy);
-    dg[1][2] = dg[2][1] = dg[2][2] = 0.0;
-}
+/* Kinematics (S-3.1..S-3.32), the rotational inertia (S-3.67) and lu6: platform.c, shared with
+ * the CT controller's compiled tick. */
 
 /* ---- actuator (S-4.3) ---- */
 
@@ -379,7 +223,7 @@ static int static_leg_forces(Model *m, const double X[6], double f[LEGS]) {
     double jt[6][6], rhs[6] = {0, 0, 0, 0, 0, 0};
     Kinematics k;
     int i, j;
-    kinematics(d, X, zero, &k);
+    platform_kinematics(d->base, d->top, X, zero, &k);
     if (bench_leg(m) > 0) { /* every piston holds its own rod, vertical */
         for (i = 0; i < LEGS; i++) f[i] = P(m_p) * P(g);
         return 0;
@@ -434,7 +278,7 @@ int model_check_parameters(Model *m) {
     if (!(P(P2_start) >= P(P_r) && P(P2_start) <= P(P_s)))
         return reject(m, VR_P2_start, "must lie between P_r and P_s");
     setup(m);
-    kinematics(d, &AT(pose_start, 0), zero, &k);
+    platform_kinematics(d->base, d->top, &AT(pose_start, 0), zero, &k);
     for (i = 0; i < LEGS; i++) {
         if (k.length[i] < P(l_min) || k.length[i] > P(l_max)) {
             snprintf(m->message, MESSAGE_SIZE, "pose_start puts leg %d at %.4f m, outside [l_min, l_max]", i + 1,
@@ -507,7 +351,7 @@ int model_evaluate(Model *m) {
     Kinematics k;
     int i, j, r;
 
-    kinematics(d, X, Xd, &k);
+    platform_kinematics(d->base, d->top, X, Xd, &k);
     memcpy(st->jac, k.jac, sizeof st->jac);
     for (i = 0; i < LEGS; i++) {
         const double x = k.length[i] - P(l_min), v = k.rate[i];
@@ -559,7 +403,7 @@ int model_evaluate(Model *m) {
     }
 
     /* a = M + m_p J^T J;  rhs = J^T (leg force - m_p J_dot X_d) - C X_d - G */
-    rotational_inertia(m, X[4], X[5], mr, db, dg);
+    platform_rotational_inertia(P(I_x), P(I_y), P(I_z), X[4], X[5], mr, db, dg);
     for (i = 0; i < 6; i++) {
         double s = 0.0;
         for (j = 0; j < 6; j++) a[i][j] = 0.0;
