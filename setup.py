@@ -1,5 +1,6 @@
-"""Install-time builds: the plant FMUs from C (plant_fmu/build.py) and the protobuf modules
-of the wire protocol and the log (controller_service/protocol/codegen.py)."""
+"""Install-time builds: the plant FMUs from C (plant_fmu/build.py), the CT controller's
+compiled tick (controller_service/controllers/native/build.py) and the protobuf modules of
+the wire protocol and the log (controller_service/protocol/codegen.py)."""
 
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ PROTOS = ("controller_service/protocol/wire.proto", "io_bridge/log/log.proto")
 
 class BuildPyWithFMUs(build_py):
     def run(self):
+        from controller_service.controllers.native.build import build as build_ct
         from controller_service.protocol.codegen import generate
         from plant_fmu.build import build_all
 
@@ -23,6 +25,7 @@ class BuildPyWithFMUs(build_py):
         super().run()
         for fmu in build_all(root / "plant_fmu" / "build"):
             print(f"built {fmu}")
+        print(f"built {build_ct(root / 'controller_service' / 'controllers' / 'native' / 'build')}")
 
 
 setup(cmdclass={"build_py": BuildPyWithFMUs})

@@ -78,7 +78,7 @@ F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot); ``
 ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
 ``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter`` = 10;
-``leg_margin`` [m] = 0.01; ``model``, a table of overrides of the controller's model
+``leg_margin`` [m] = 0.01; ``backend`` = "compiled" (the tick in C, below) or "numpy"; ``model``, a table of overrides of the controller's model
 parameters (StewartParams names, e.g. ``model = {payload_mass = 50}``); ``velocity_estimator``
 = "rig" or "observer", with the observer's noise model ``observer_position_noise`` [m] =
 32e-6, ``observer_pressure_noise`` [Pa] = 1e4, ``observer_flow_noise`` [m^3/s] = 5e-7,
@@ -96,6 +96,14 @@ than the solves. The per-leg part (McDonell, u_hat, h_hat, dead zone, saturation
 Python floats, because numpy's per-call overhead dominates on six numbers. Tests check each
 against the model functions (``forward_kinematics``, ``joint_space_dynamics``, ``u_hat``,
 ``h_hat``, ``dead_zone_compensation``). ``hil bench controller`` measures the tick.
+
+**Compiled** (``backend = "compiled"``, the default): the whole tick above, from the leg range
+check to the saturation, runs in C (``native/ct.c``, built at install with
+plant_fmu/stewart/platform.c, the FMU's own rotation, leg vectors, J and inertia) in one call;
+the observer and the payload update stay here and take its Mbar, Cbar q_dot + Gbar and Y.  The
+numpy code is the reference: tests compare FK, J, J_dot, M, C, Mbar, Cbar, Gbar and the laws'
+outputs to it to 1e-12 and a lockstep run gives the same metrics.  The controller's state
+(last pose, its J^-1, the tau_d filter) then lives in the C work area.
 """
 
 from __future__ import annotations
@@ -113,7 +121,7 @@ from controller_service.settings import is_number
 from plant_fmu.params import FlowModel, FrictionModel, StewartParams
 from plant_fmu.stewart.actuator import friction_force
 from plant_fmu.stewart.dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from plant_fmu.stewart.kinematics import forward_kinematics, jacobian_dot, leg_kinematics
+from plant_fmu.stewart.kinematics import base_joints, forward_kinematics, jacobian_dot, leg_kinematics, top_joints
 
 __all__ = ["StewartCT"]
 
@@ -179,7 +187,7 @@ class StewartCT:
                   "tau_d_dot_cutoff", "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model",
                   "velocity_estimator", "observer_position_noise", "observer_pressure_noise", "observer_flow_noise",
                   "observer_flow_speed_noise", "observer_disturbance_noise", "payload", "payload_gain",
-                  "payload_bounds")
+                  "payload_bounds", "backend")
 
     def __init__(self, parameters: dict, rig: Rig):
         check_names(parameters, "stewart-ct", self.PARAMETERS)
@@ -244,7 +252,50 @@ class StewartCT:
         # dead-zone compensation (S-4.30)
         zmd, zme, md, me = p.zmd, abs(p.zme), p.md, p.me
         self._dz = (1.0 / me, zme, (zme + self.l_c / me) / self.l_c, (zmd + self.l_c / md) / self.l_c, 1.0 / md, zmd)
+        backend = setting(parameters, "backend", "str", "compiled", choices=("compiled", "numpy"))
+        self._native = self._native_work() if backend == "compiled" else None
         self.reset()
+
+    def _native_work(self):
+        """The compiled tick's work area with this controller's model and gains."""
+        from controller_service.controllers.native.ctwork import NativeCT
+
+        p, fr, n = self.model, self._friction_model, NativeCT()
+        n.set(base=base_joints(p), top=top_joints(p), mass=p.m + p.payload_mass, inertia=(p.I_x, p.I_y, p.I_z),
+              m_p=p.m_p, g=p.g, home=self._home, leg_lo=self._leg_lo, leg_hi=self._leg_hi, k_d=self.k_d,
+              k_t=self.k_t, k_a=self.k_a, lam=self.lam, b_friction=self.b_friction,
+              stribeck=(fr.F_c_pos, fr.F_s_pos, fr.F_c_neg, fr.F_s_neg, fr.v_stribeck, fr.v_stick),
+              fa=self._fa, fb=self._fb or 0.0, filtered=self._fb is not None, inv_dt=self._inv_dt, A1=self._A1,
+              A2=self._A2, Ps=self._Ps, Pr=self._Pr, dl2=self._dl2, bA1=self._bA1, bA2=self._bA2, bA11=self._bA11,
+              bA22=self._bA22, V10=self._V10_lmin, V20=self._V20_lmax, c_slope=self._c_slope, c_vsat=self._c_vsat,
+              c_zero=self._c_zero, dz=self._dz, l_c=self.l_c, u_limit=self.u_limit, u_hat_min=self.u_hat_min,
+              fk_tol=self.fk_tol, fk_max_iter=self.fk_max_iter, use_stribeck=self._stribeck,
+              reference_velocity=self._reference_velocity, observer=self._observer is not None,
+              adaptive=self._adaptation is not None)
+        self._native_in = tuple(n.view(name) for name in ("q", "q_dot", "P1", "P2", "ref_leg", "ref_rate",
+                                                          "ref_accel", "ref_pose"))
+        self._native_out = {name: n.view(name) for name in ("u", "X", "X_dot", "tau_d", "s", "Y", "tdot", "F_h",
+                                                            "u_hat", "h_hat", "u_d", "J_dot", "obs_mass",
+                                                            "obs_load")}
+        return n
+
+    @property
+    def backend(self) -> str:
+        """ "compiled" or "numpy": where the tick runs."""
+        return "numpy" if self._native is None else "compiled"
+
+    @property
+    def last(self) -> dict:
+        """Intermediate values of the last good tick (pose, pose_rate, tau_d, tau_d_dot, F_h,
+        u_hat, h_hat, u_d, fk_iterations, J_dot, and the estimates), for tests."""
+        if self._last is None:  # the compiled tick's: copied out on demand
+            o = self._native_out
+            self._last = {"pose": o["X"].copy(), "pose_rate": o["X_dot"].copy(), "tau_d": o["tau_d"].copy(),
+                          "tau_d_dot": o["tdot"].tolist(), "F_h": o["F_h"].tolist(), "u_hat": o["u_hat"].tolist(),
+                          "h_hat": o["h_hat"].tolist(), "u_d": o["u_d"].tolist(),
+                          "fk_iterations": self._native.work.steps, "J_dot": o["J_dot"].copy(),
+                          **self._last_estimates}
+        return self._last
 
     # ------------------------------------------------------------------ state
 
@@ -256,7 +307,10 @@ class StewartCT:
         self._tau_prev = None  # tau_d of the last good tick
         self._diff_prev = [0.0] * 6  # backward difference of the last good tick
         self._tau_dot = [0.0] * 6  # filtered tau_d_dot
-        self.last = {}  # intermediate values of the last tick (tau_d, tau_d_dot, F_h, u_hat, ...), for tests
+        self._last = {}  # intermediate values of the last tick (``last``); None: the compiled tick's
+        self._last_estimates = {}
+        if self._native is not None:
+            self._native.set(pose=self._home, locked=0, has_prev=0, diff_prev=0.0, tau_dot=0.0)
         if self._observer is not None:
             self._observer.reset()
         if self._adaptation is not None:
@@ -265,6 +319,8 @@ class StewartCT:
     def _safe(self) -> Command:
         self._locked = False
         self._tau_prev = None
+        if self._native is not None:
+            self._native.work.locked = self._native.work.has_prev = 0
         return Command(self._safe_volts.copy(), FLAG_FK_FAILED)
 
     # ------------------------------------------------------------------ pieces
@@ -367,6 +423,8 @@ class StewartCT:
 
     def _control(self, m: StewartMeasurement, q, q_dot, P1, P2) -> Command:
         """CT from legs q [m], leg velocities q_dot [m/s], chamber pressures P1, P2 [Pa] (6,)."""
+        if self._native is not None:
+            return self._control_compiled(m, q, q_dot, P1, P2)
         q_l, qd_l, P1_l, P2_l = q.tolist(), q_dot.tolist(), P1.tolist(), P2.tolist()
         # NaN fails the range check; a non-finite reference reaches u, which is checked at the end
         if not (q.min() >= self._leg_lo and q.max() <= self._leg_hi
@@ -448,7 +506,7 @@ class StewartCT:
 
         self._pose, self._Ji, self._q, self._locked = X, Ji, q, True
         self._tau_prev, self._diff_prev, self._tau_dot = tau_l, diff_l, tdot_l
-        self.last = {"pose": X, "pose_rate": X_dot, "tau_d": tau_d, "tau_d_dot": tdot_l, "F_h": fh_l,
+        self._last = {"pose": X, "pose_rate": X_dot, "tau_d": tau_d, "tau_d_dot": tdot_l, "F_h": fh_l,
                      "u_hat": uh_l, "h_hat": hh_l, "u_d": ud_l, "fk_iterations": steps,
                      "J_dot": J_dot}
         estimates = {}
@@ -457,5 +515,30 @@ class StewartCT:
         if self._adaptation is not None:
             estimates["payload_mass"] = m_hat
             self._adaptation.update(Y, s)
-        self.last.update(estimates)
+        self._last.update(estimates)
         return Command(np.array(u_l), estimates=estimates or None)
+
+    def _control_compiled(self, m: StewartMeasurement, q, q_dot, P1, P2) -> Command:
+        """``_control`` in one call of the compiled tick (native/ct.c); the observer and the
+        payload update here, on its outputs."""
+        v_q, v_qd, v_p1, v_p2, v_rl, v_rr, v_ra, v_rp = self._native_in
+        v_q[:], v_qd[:], v_p1[:], v_p2[:] = q, q_dot, P1, P2
+        v_rl[:], v_rr[:], v_ra[:], v_rp[:] = m.ref_leg, m.ref_leg_rate, m.ref_leg_accel, m.ref_pose
+        adaptation = self._adaptation
+        if adaptation is not None:
+            m_hat = adaptation.mass
+            self._native.work.m_hat = m_hat
+        code = self._native.step()  # 1: good, 0: failed, -1: failed after the pose (as _control)
+        o = self._native_out
+        if code != 0 and self._observer is not None:  # the observer's mechanics at this pose
+            self._observer.dynamics(np.linalg.inv(o["obs_mass"]), o["obs_load"].copy())
+        if code != 1:
+            return self._safe()
+        estimates = {}
+        if self._observer is not None:
+            estimates.update(leg_length=q, leg_velocity=q_dot, p1=P1, p2=P2)
+        if adaptation is not None:
+            estimates["payload_mass"] = m_hat
+            adaptation.update(o["Y"].copy(), o["s"].copy())
+        self._last, self._last_estimates = None, estimates
+        return Command(o["u"].copy(), estimates=estimates or None)

@@ -1,0 +1,35 @@
+"""Build the CT controller's compiled tick at install (setup.py), as the FMUs are built:
+ct.c and plant_fmu/stewart/platform.c into ``build/libstewart_ct.so`` with the machine's C
+compiler, -ffp-contract=off so that no fused multiply-add separates it from numpy.
+
+    python -m controller_service.controllers.native.build [OUT_DIR]
+"""
+
+from __future__ import annotations
+
+import platform
+import sys
+from pathlib import Path
+
+from plant_fmu.build import compile_shared_library
+from plant_fmu.variables import PACKAGE_DIR
+
+HERE = Path(__file__).parent
+PLATFORM_DIR = PACKAGE_DIR / "stewart"  # platform.c / platform.h, shared with the FMU
+SUFFIX = {"Linux": ".so", "Darwin": ".dylib", "Windows": ".dll"}[platform.system()]
+LIBRARY = f"libstewart_ct{SUFFIX}"
+BUILD_DIR = HERE / "build"
+
+
+def build(out_dir: Path = BUILD_DIR) -> Path:
+    """Compile the library into ``out_dir`` and return its path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / LIBRARY
+    partial = out.with_name(out.name + ".partial")
+    compile_shared_library(PLATFORM_DIR, partial, ["platform.c", str(HERE / "ct.c")], flags=("-ffp-contract=off",))
+    partial.replace(out)
+    return out
+
+
+if __name__ == "__main__":
+    print(build(Path(sys.argv[1]) if len(sys.argv) > 1 else BUILD_DIR))
