@@ -1,13 +1,18 @@
 """The Stewart FMU's Co-Simulation solver (issue 13): the linearly implicit ROS34PW2 at the
 default parameters against a tight reference, the classical Runge-Kutta 4 of the same FMU at
-1e-5 s, under an open-loop input and under the commands of a PI run; and its order."""
+1e-5 s, over 20 s of an open-loop input, of the commands of a PI run replayed, and of the PI
+and CT runs of Trajectory 1 in closed loop; its order; ``hil bench fmu``."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
+from testkit import hil
 
 from controller_service.controllers.base import Rig, StewartMeasurement
+from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.controllers.stewart_pi import StewartPI
 from controller_service.trajectories import TRAJECTORY_1
 from io_bridge.run.plant import PlantError, PlantFMU
@@ -41,11 +46,17 @@ def replay(volts, parameters=None):
     return legs, pressures
 
 
-def pi_run(seconds, parameters):
-    """The seed's PI on Trajectory 1 (ideal I/O: the true legs) in closed loop with the FMU;
-    returns the valve volts of each tick and the legs and pressures as replay() does."""
+CONTROLLERS = {  # the parameters of hil_configs/stewart_{pi,ct}_traj1_ideal.toml
+    "pi": lambda: StewartPI({"kp": 500.0, "ki": 5.0}, Rig()),
+    "ct": lambda: StewartCT({"k_d": 500.0, "k_t": 200.0, "k_a": 50.0, "lam": 300.0, "b_friction": 1500.0}, Rig()),
+}
+
+
+def closed_loop(controller, seconds, parameters):
+    """The seed's PI or CT on Trajectory 1 (ideal I/O: the true legs) in closed loop with the
+    FMU; returns the valve volts of each tick and the legs and pressures as replay() does."""
     p = StewartParams.defaults()
-    pi = StewartPI({}, Rig())
+    control = CONTROLLERS[controller]()
     n = int(round(seconds * 1e3))
     volts, legs, pressures = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 12))
     q, q_dot, q_dd = TRAJECTORY_1.legs(np.arange(n) * 1e-3, p)
@@ -58,7 +69,7 @@ def pi_run(seconds, parameters):
             legs[k], pressures[k] = out["leg_length"], np.r_[out["P1"], out["P2"]]
             m = StewartMeasurement(k, k * 1e-3, out["leg_length"], out["leg_velocity"], out["P1"], out["P2"],
                                    X[k], X_dot[k], X_dd[k], q[k], q_dot[k], q_dd[k])
-            volts[k] = pi.step(m).volts
+            volts[k] = control.step(m).volts
             plant.set_input("valve_voltage", volts[k])
             plant.step(k * 1e-3, 1e-3)
     return volts, legs, pressures
@@ -66,9 +77,9 @@ def pi_run(seconds, parameters):
 
 @pytest.fixture(scope="module")
 def pi_reference():
-    """3 s of the PI run on the reference solver: the start at -10 V, breakaway and the
-    first reversals with stick-slip."""
-    return pi_run(3.0, REFERENCE)
+    """The 20 s PI run of Trajectory 1 on the reference solver: the start at -10 V, breakaway,
+    the reversals with stick-slip."""
+    return closed_loop("pi", 20.0, REFERENCE)
 
 
 def deviation(run, reference):
@@ -77,12 +88,12 @@ def deviation(run, reference):
 
 
 def test_rosenbrock_follows_the_reference_in_open_loop():
-    volts = [open_loop_input(k) for k in range(3000)]
+    volts = [open_loop_input(k) for k in range(20000)]
     reference = replay(volts, REFERENCE)
     d_leg, d_p = deviation(replay(volts), reference)
     old_leg, old_p = deviation(replay(volts, OLD), reference)
-    print(f"open loop, 3 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
-          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.5f} mm, {old_p / 1e5:.5f} bar)")
+    print(f"open loop, 20 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
+          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.2g} mm, {old_p / 1e5:.2g} bar)")
     assert np.ptp(reference[0], axis=0).min() > 0.01  # every leg really moved
     assert d_leg < LEG_TOLERANCE and d_p < PRESSURE_TOLERANCE
 
@@ -93,11 +104,68 @@ def test_rosenbrock_follows_the_reference_under_pi_commands(pi_reference):
     volts, *reference = pi_reference
     d_leg, d_p = deviation(replay(volts), reference)
     old_leg, old_p = deviation(replay(volts, OLD), reference)
-    print(f"PI commands, 3 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
+    print(f"PI commands, 20 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
           f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.5f} mm, {old_p / 1e5:.5f} bar); "
           f"valves {volts.min():.1f} .. {volts.max():.1f} V")
     assert volts.min() == -10.0  # the start saturates the valves: the hardest transient of a run
     assert d_leg < LEG_TOLERANCE and d_p < PRESSURE_TOLERANCE
+
+
+@pytest.fixture(scope="module")
+def ct_reference():
+    """The 20 s CT run of Trajectory 1 on the reference solver."""
+    return closed_loop("ct", 20.0, REFERENCE)
+
+
+def joint_rmse(legs):
+    """Joint RMSE [m] over 2..20 s of leg lengths [m] against Trajectory 1's (Table 7.6)."""
+    q = TRAJECTORY_1.legs(np.arange(len(legs)) * 1e-3, StewartParams.defaults())[0]
+    return np.sqrt(np.mean((q - legs)[2000:] ** 2))
+
+
+# What the default achieves point by point in closed loop (max over 20 s, legs [m], pressures
+# [Pa]), about twice the measured 0.78 mm / 24 bar (PI) and 0.0027 mm / 0.11 bar (CT)
+CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, 0.25e5)}
+
+
+@pytest.mark.parametrize("controller", ["pi", "ct"])
+def test_closed_loop_trajectory1_against_the_reference(controller, pi_reference, ct_reference):
+    """Point by point a closed loop drifts from the reference wherever a leg hunts in stick-slip
+    (the PI on Trajectory 1, at about 15 Hz): the limit cycle's phase takes up any integration
+    error, and the discontinuous stick-slip amplifies it. Shown on the old solver, whose error
+    under the replayed commands is 100 times below the issue's 0.01 mm and which misses that
+    in closed loop all the same. Held: the bounds above, and the Table 7.6 joint RMSE within
+    1 um (a tenth of its printed digit) of the reference's."""
+    volts, *reference = {"pi": pi_reference, "ct": ct_reference}[controller]
+    today, old = closed_loop(controller, 20.0, {})[1:], closed_loop(controller, 20.0, OLD)[1:]
+    d_leg, d_p = deviation(today, reference)
+    old_leg, old_p = deviation(old, reference)
+    old_replayed = deviation(replay(volts, OLD), reference)[0]
+    rmse = [joint_rmse(legs) * 1e3 for legs in (reference[0], today[0], old[0])]
+    print(f"{controller.upper()}, Trajectory 1, closed loop, 20 s, against RK4 at 1e-5 s: default solver legs "
+          f"{d_leg * 1e3:.5f} mm, pressures {d_p / 1e5:.4f} bar; RK4 at 1e-4 s {old_leg * 1e3:.5f} mm, "
+          f"{old_p / 1e5:.4f} bar (under the replayed commands {old_replayed * 1e3:.5f} mm); joint RMSE reference "
+          f"{rmse[0]:.6f} mm, default {rmse[1]:.6f} mm, RK4 at 1e-4 s {rmse[2]:.6f} mm")
+    bound_leg, bound_p = CLOSED_LOOP_BOUND[controller]
+    assert d_leg < bound_leg and d_p < bound_p
+    assert abs(rmse[1] - rmse[0]) < 1e-3 and abs(rmse[2] - rmse[0]) < 1e-3
+    if controller == "pi":
+        assert old_replayed < LEG_TOLERANCE / 100 < LEG_TOLERANCE < old_leg
+
+
+def test_hil_bench_fmu_prints_the_new_solver_beside_the_old():
+    """``hil bench fmu``: both plants, the Stewart FMU's default and the old RK4 at 0.1 ms
+    measured in the same run; the default's C step at least 3 times cheaper (measured 6x)."""
+    done = hil("bench", "fmu", "--steps", "1000")
+    print(done.stdout)
+    assert done.returncode == 0, done.stderr
+    rows = {tuple(cells[:2]): [float(x) for x in re.findall(r"[\d.]+", " ".join(cells[2:]))]
+            for cells in (line.strip("| ").split(" | ") for line in done.stdout.splitlines())
+            if cells[0] in ("StewartHydraulic", "PlanarArm2DOF")}
+    assert set(rows) == {("StewartHydraulic", "defaults"), ("StewartHydraulic", "solver=rk4, step_size=0.0001"),
+                         ("PlanarArm2DOF", "defaults"), ("PlanarArm2DOF", "solver=rosenbrock, step_size=0.001")}
+    assert all(len(v) == 4 and min(v) > 0 for v in rows.values())  # C p50 (mean), fmpy p50 (mean)
+    assert 3 * rows["StewartHydraulic", "defaults"][0] < rows["StewartHydraulic", "solver=rk4, step_size=0.0001"][0]
 
 
 def test_rosenbrock_is_of_third_order():
