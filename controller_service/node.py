@@ -1,6 +1,8 @@
-"""A controller as its own process: subscribes to the run's sensors over zenoh, answers
-each tick with a command, says hello until the bridge starts, stops when the bridge
-reports the run's end (``python -m controller_service NAME --run-id ID --connect ENDPOINT``)."""
+"""A controller as its own process: joins the run's link with the run's credentials,
+subscribes to the run's sensors over zenoh, answers each tick with a command, says hello
+until the bridge starts, stops when the bridge reports the run's end or its liveliness token
+goes away (``python -m controller_service NAME --run-id ID --connect ENDPOINT``, credentials
+on stdin)."""
 
 from __future__ import annotations
 
@@ -10,19 +12,25 @@ import threading
 import time
 import traceback
 
+import zenoh
+
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import resolve
 from controller_service.protocol import messages
+from controller_service.protocol.access import Credentials, controller_settings
 from controller_service.protocol.keys import keys
 from controller_service.protocol.measurement import from_sensors
-from controller_service.protocol.session import open_session
+from controller_service.protocol.session import open_session, zenoh_config
 
 VERSION = "0.1.0"
 
 
 class ControllerNode:
     """A controller attached to a run's keys on a zenoh session: answers each sensors
-    message with a command and notes when the bridge reports the end of the run."""
+    message with a command and notes when the bridge reports the end of the run.
+
+    Callbacks run on zenoh's threads; :meth:`close` waits for the one running, and the ones
+    after it return at once, so nothing uses the session once it is closed."""
 
     def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session):
         self.name, self.run_id = name, run_id
@@ -37,49 +45,73 @@ class ControllerNode:
         self.started = threading.Event()
         self.failure: list[str] = []
         self.last_seen = time.monotonic()
+        self._lock = threading.Lock()  # held by a callback, and by close() to end them
+        self._closed = False
         self.subscribers = [session.declare_subscriber(self.keys.sensors, self.on_sensors),
                             session.declare_subscriber(self.keys.status, self.on_status)]
 
     def on_sensors(self, sample) -> None:
         began = time.perf_counter()
-        self.started.set()
-        self.last_seen = time.monotonic()
-        try:
-            msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
-            cmd = self.controller.step(from_sensors(msg))
-            out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began,
-                                   cmd.estimates)
-            self.publisher.put(out.SerializeToString())
-        except Exception:
-            self.failure.append(traceback.format_exc())
-            self.ended.set()
+        with self._lock:
+            if self._closed:
+                return
+            self.started.set()
+            self.last_seen = time.monotonic()
+            try:
+                msg = messages.decode(self._sensors_type, sample.payload.to_bytes())
+                cmd = self.controller.step(from_sensors(msg))
+                out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began,
+                                       cmd.estimates)
+                self.publisher.put(out.SerializeToString())
+            except Exception:
+                self.failure.append(traceback.format_exc())
+                self.ended.set()
 
     def on_status(self, sample) -> None:
         try:
             status = messages.decode(messages.BridgeStatus, sample.payload.to_bytes())
         except messages.WireError:
             return
-        self.last_seen = time.monotonic()
-        if status.state in messages.FINAL_STATES:
+        with self._lock:
+            if self._closed:
+                return
+            self.last_seen = time.monotonic()
+            if status.state in messages.FINAL_STATES:
+                self.ended.set()
+            elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
+                self.say_hello()  # the bridge is waiting for its controller
+
+    def on_bridge(self, sample) -> None:
+        """A change of the bridge's liveliness token: its going away before the run's end
+        means the bridge is gone (killed, or its host lost)."""
+        if sample.kind == zenoh.SampleKind.DELETE and not self.ended.is_set():
+            self.failure.append("lost the bridge: its liveliness token went away before the run's end")
             self.ended.set()
-        elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
-            self.say_hello()  # the bridge is waiting for its controller
 
     def say_hello(self) -> None:
         hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid())
         self.session.put(self.keys.hello, hello.SerializeToString())
 
     def close(self) -> None:
+        with self._lock:
+            self._closed = True
         for sub in self.subscribers:
             sub.undeclare()
 
 
-def serve(name: str, run_id: str, connect: str, parameters: dict, rig: Rig, idle_timeout: float = 30.0) -> int:
-    """Run controller ``name`` against the bridge at ``connect`` until the run ends.
-    Returns the process exit code (0 when the bridge reported the end of the run)."""
+def serve(name: str, run_id: str, connect: str, credentials: Credentials, parameters: dict, rig: Rig,
+          idle_timeout: float = 30.0) -> int:
+    """Run controller ``name`` against the bridge at ``connect``, authenticated with the
+    run's ``credentials``, until the run ends.  Returns the process exit code (0 when the
+    bridge reported the end of the run)."""
     sys.setswitchinterval(50e-6)  # the zenoh callback thread computes; the main thread only waits
-    session = open_session(connect=[connect])
+    try:
+        session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
+    except zenoh.ZError as exc:
+        print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
+        return 1
     node = ControllerNode(name, run_id, parameters, rig, session)
+    node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge, history=True))
     try:
         while not node.ended.wait(0.2):
             if not node.started.is_set():

@@ -62,6 +62,25 @@ def prepare(config_path: str | Path, overrides=()):
     return config, plant
 
 
+def _check_controller_parameters(config, rig, plant) -> None:
+    """The controller's own parameter checks, before its process starts (ConfigError, the
+    plant closed)."""
+    try:
+        resolve(config.controller.name)(config.controller.parameters.to_dict(), Rig(config.run.period, rig.io.settings))
+    except (ValueError, TypeError, KeyError) as exc:
+        plant.close()
+        raise ConfigError([("controller.parameters", str(exc))]) from None
+
+
+def check(config_path: str | Path, overrides=()):
+    """Every check :func:`run` makes before anything starts (config, controller, plant and
+    controller parameters), starting nothing; the validated config."""
+    config, plant = prepare(config_path, overrides)
+    _check_controller_parameters(config, make_rig(config), plant)
+    plant.close()
+    return config
+
+
 def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, controller=None) -> RunResult:
     """One run.  ``controller``: the controller side (default :class:`ControllerProcess`, the
     configured controller in its own process).  ``out`` receives the report (metrics read back
@@ -71,11 +90,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
     (``Interrupts``): the bridge ends the run as an abort, and the log is finalised."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
-    try:  # the controller's own parameter checks, before its process starts
-        resolve(config.controller.name)(config.controller.parameters.to_dict(), Rig(config.run.period, rig.io.settings))
-    except (ValueError, TypeError, KeyError) as exc:
-        plant.close()
-        raise ConfigError([("controller.parameters", str(exc))]) from None
+    _check_controller_parameters(config, rig, plant)
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     try:
         log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}", int(round(config.run.duration / config.run.period)))
@@ -166,7 +181,7 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
     c = result.counters
     if c:
         lines.append(f"late {c['late_commands']}, missing {c['missing_commands']}, rejected {c['rejected_commands']}, "
-                     f"clamped {c['clamped_commands']} commands of {result.ticks} ticks")
+                     f"clamped {c['clamped_commands']}, ahead {c['ahead_commands']} commands of {result.ticks} ticks")
     return lines
 
 
