@@ -41,7 +41,11 @@ CT_VARIANTS = {  # stewart-ct options measured by bench_controller, as controlle
     'velocity_estimator = "observer"': {"velocity_estimator": "observer"},
     'payload = "adaptive"': {"payload": "adaptive"},
     "observer + adaptive": {"velocity_estimator": "observer", "payload": "adaptive"},
+    'plain CT, backend = "numpy"': {"backend": "numpy"},  # in its process: the reference's figure beside the compiled
 }
+
+
+BACKENDS = ("numpy", "compiled")  # stewart-ct's backend: the numpy reference and the compiled tick (native/ct.c)
 
 
 def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
@@ -49,7 +53,8 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     for each, a lockstep CT run on Trajectory 1 (ideal I/O; controller in its own process over
     zenoh) gives its compute per tick there and the run's speed, and its ``step()`` alone is
     timed ``passes`` times replaying the /sensors messages of the plain CT run through a fresh
-    controller.  Prints a table."""
+    controller, with each backend (numpy and compiled) in turn.  The lockstep runs use the
+    default backend (compiled).  Prints a table."""
     config = bundled("stewart_ct_traj1_ideal")
     base = load_config(config)
     figures: dict = {}
@@ -73,30 +78,35 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
     gc.collect()  # the log's objects are garbage now: collected here, not inside a timed step
     rig = Rig(base.run.period, base.io_settings())
     for name, options in CT_VARIANTS.items():
-        parameters = {**dict(base.controller.parameters), **options}
-        rows = []
-        for _ in range(passes):
-            controller = StewartCT(parameters, rig)
-            controller.reset()
-            ts = np.empty(len(measurements))
-            for k, m in enumerate(measurements):
-                began = time.perf_counter()
-                controller.step(m)
-                ts[k] = time.perf_counter() - began
-            rows.append({k: v * 1e6 for k, v in percentiles(ts).items()})
-        figures[name]["step_isolated_us"] = rows
+        if "backend" in options:  # timed alone under both backends in its own row already
+            continue
+        for backend in BACKENDS:
+            parameters = {**dict(base.controller.parameters), **options, "backend": backend}
+            rows = []
+            for _ in range(passes):
+                controller = StewartCT(parameters, rig)
+                controller.reset()
+                ts = np.empty(len(measurements))
+                for k, m in enumerate(measurements):
+                    began = time.perf_counter()
+                    controller.step(m)
+                    ts[k] = time.perf_counter() - began
+                rows.append({k: v * 1e6 for k, v in percentiles(ts).items()})
+            figures[name][f"step_isolated_us_{backend}"] = rows
     noise = _fixed_workload_us(len(measurements))
     figures["fixed_workload_us"] = {"p50": float(np.percentile(noise, 50)), "p99": float(np.percentile(noise, 99))}
     print(f"Controller benchmark, stewart-ct, Stewart Trajectory 1 ideal, {duration:g} s ({machine()})")
     print(f"step() alone: {passes} passes replaying the plain run's {len(measurements)} sensor messages; "
           "in its process: decode + step + encode, over zenoh in a lockstep run")
-    print("| variant | step() alone p50 / p99 [us], each pass | in its process p50 / p99 [us] | lockstep speed |\n"
-          "|---|---|---|---|")
+    print("| variant | step() alone p50 / p99 [us], each pass: numpy | compiled | in its process p50 / p99 [us] "
+          "| lockstep speed |\n|---|---|---|---|---|")
     for name in CT_VARIANTS:
         f = figures[name]
-        alone = ", ".join(f"{r['p50']:.0f} / {r['p99']:.0f}" for r in f["step_isolated_us"])
+        alone = [", ".join(f"{r['p50']:.0f} / {r['p99']:.0f}" for r in f.get(f"step_isolated_us_{b}", ())) or "-"
+                 for b in BACKENDS]
         c = f["compute_in_process_us"]
-        print(f"| {name} | {alone} | {c['p50']:.0f} / {c['p99']:.0f} | {f['lockstep_processes_x_realtime']:.2f}x real time |")
+        print(f"| {name} | {alone[0]} | {alone[1]} | {c['p50']:.0f} / {c['p99']:.0f} | "
+              f"{f['lockstep_processes_x_realtime']:.2f}x real time |")
     n = figures["fixed_workload_us"]
     print(f"same machine, a fixed numpy workload: p50 / p99 {n['p50']:.0f} / {n['p99']:.0f} us "
           "(its p99/p50 is scheduling noise)")
