@@ -1,6 +1,7 @@
-"""Install-time builds: the plant FMUs from C (plant_fmu/build.py), the compiled MicroLabBox
-I/O chain (controller_service/microlabbox/build.py) and the protobuf modules of the wire
-protocol and the log (controller_service/protocol/codegen.py)."""
+"""Install-time builds: the plant FMUs from C (plant_fmu/build.py), the compiled C of the
+controller side (the MicroLabBox I/O chain, controller_service/microlabbox/build.py, and the
+CT controller's tick, controller_service/controllers/native/build.py) and the protobuf
+modules of the wire protocol and the log (controller_service/protocol/codegen.py)."""
 
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ PROTOS = ("controller_service/protocol/wire.proto", "io_bridge/log/log.proto")
 
 class BuildPyWithFMUs(build_py):
     def run(self):
+        from controller_service.controllers.native.build import build as build_ct
         from controller_service.microlabbox.build import build as build_io_chain
         from controller_service.protocol.codegen import generate
         from plant_fmu.build import build_all
@@ -26,6 +28,7 @@ class BuildPyWithFMUs(build_py):
         for fmu in build_all(root / "plant_fmu" / "build"):
             print(f"built {fmu}")
         print(f"built {build_io_chain(root / 'controller_service' / 'microlabbox' / 'build')}")
+        print(f"built {build_ct(root / 'controller_service' / 'controllers' / 'native' / 'build')}")
 
 
 setup(cmdclass={"build_py": BuildPyWithFMUs})

@@ -11,6 +11,8 @@
 
 #include <math.h>
 
+#define EXPORT __attribute__((visibility("default"))) /* built with -fvisibility=hidden */
+
 #define N_LEGS 6
 #define N_SENSORS (3 * N_LEGS) /* 6 leg lengths, 6 p1, 6 p2 */
 #define N_JOINTS 2
@@ -133,7 +135,7 @@ static void stewart_start(StewartChain *c, const double *meas, const double *vel
 
 /* in: L, leg velocity, p1, p2 (6 each) of the plant; every filter in steady state at their
  * noiseless measurement, the estimator at that velocity, the command filter at command (6) [V] */
-void stewart_reset(StewartChain *c, const double *in, const double *command) {
+EXPORT void stewart_reset(StewartChain *c, const double *in, const double *command) {
     double eng[N_SENSORS], raw[N_SENSORS], meas[N_SENSORS];
     for (int i = 0; i < N_LEGS; i++) {
         eng[i] = in[i];
@@ -148,7 +150,7 @@ void stewart_reset(StewartChain *c, const double *in, const double *command) {
 /* in: L [m], leg velocity [m/s], p1, p2 [Pa] (6 each); out: measured L, leg velocity, p1,
  * p2 (6 each, SI), then the raw ADC volts (18).  Returns 1 when the noise block is used up
  * (a new one is due before the next call), else 0. */
-int stewart_sense(StewartChain *c, const double *in, double *out) {
+EXPORT int stewart_sense(StewartChain *c, const double *in, double *out) {
     double eng[N_SENSORS];
     double *meas = out, *velocity = out + N_LEGS, *pressures = out + 2 * N_LEGS, *raw = out + 4 * N_LEGS;
     for (int i = 0; i < N_LEGS; i++) {
@@ -182,7 +184,7 @@ int stewart_sense(StewartChain *c, const double *in, double *out) {
 }
 
 /* valve command volts (6) -> volts applied to the valves (6) */
-void stewart_actuate(StewartChain *c, const double *volts, double *out) {
+EXPORT void stewart_actuate(StewartChain *c, const double *volts, double *out) {
     for (int i = 0; i < N_LEGS; i++) {
         double u = volts[i];
         if (c->command_lp.on) u = low_pass(&c->command_lp, i, u);
@@ -207,7 +209,7 @@ typedef struct {
 
 /* in: theta [rad], theta_dot [rad/s] (2 each); out: measured theta, theta_dot (2 each),
  * then raw: encoder counts (2), velocity volts (2).  Returns as stewart_sense. */
-int arm_sense(ArmChain *c, const double *in, double *out) {
+EXPORT int arm_sense(ArmChain *c, const double *in, double *out) {
     const double *noise = c->noise.row;
     for (int i = 0; i < N_JOINTS; i++) {
         double counts = in[i] * c->counts_per_rad, theta = in[i];
@@ -235,7 +237,7 @@ int arm_sense(ArmChain *c, const double *in, double *out) {
 }
 
 /* command volts (2) -> joint torques [N m] (2): saturation, DAC, amplifier gain */
-void arm_actuate(ArmChain *c, const double *volts, double *torque) {
+EXPORT void arm_actuate(ArmChain *c, const double *volts, double *torque) {
     for (int i = 0; i < N_JOINTS; i++) {
         double u = saturate(c->saturation, c->saturation_limit, volts[i]);
         if (c->dac.on) u = quantize(&c->dac, u);
