@@ -92,6 +92,14 @@ class _Rows:
         return {n: a[:self.count, 0] if self._scalar[n] else a[:self.count] for n, a in self._arrays.items()}
 
 
+def sensors_as_sent(path: str | Path) -> list:
+    """The /sensors message of every complete tick of the run logged at ``path``, as the
+    bridge sent it to the controller (the reference filled back in)."""
+    sent: list = []
+    read_run(path, max_rows=0, on_tick_of=lambda run: lambda time, sensors, truth: sent.append(sensors))
+    return sent
+
+
 def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None) -> RunData:
     """The run logged at ``path``; ``max_rows`` (None: every tick, 0: none) bounds the rows of
     the arrays; ``on_tick_of(run)``, called once the run's config is read, gives the function

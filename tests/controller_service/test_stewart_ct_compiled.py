@@ -21,7 +21,7 @@ from controller_service.protocol.messages import StewartSensors
 from hil_configs import bundled
 from io_bridge.analysis.metrics import metrics_of
 from io_bridge.config.load import load_config
-from io_bridge.log.reader import read_run_log
+from io_bridge.log.rundata import sensors_as_sent
 from plant_fmu.params import StewartParams
 from plant_fmu.stewart import dynamics, kinematics
 
@@ -97,8 +97,7 @@ def microlabbox_sensors(tmp_path_factory):
     the velocity filter), numpy backend: what the controller saw, tick by tick."""
     _, _, path = hil_run("stewart_ct_traj1_microlabbox", tmp_path_factory.mktemp("ct_np"), duration=4.0,
                          *['controller.parameters.backend="numpy"'])
-    log = read_run_log(path, topics=["/sensors"])
-    return [from_sensors(StewartSensors.FromString(m.SerializeToString())) for m in log.topics["/sensors"]]
+    return [from_sensors(StewartSensors.FromString(m.SerializeToString())) for m in sensors_as_sent(path)]
 
 
 OPTIONS = [{}, {"velocity_estimator": "observer"}, {"payload": "adaptive"},

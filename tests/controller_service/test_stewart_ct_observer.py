@@ -18,6 +18,7 @@ from controller_service.protocol.measurement import from_sensors as measurement
 from controller_service.protocol import wire_pb2
 from io_bridge.analysis.metrics import metrics_of
 from io_bridge.log.reader import read_run_log
+from io_bridge.log.rundata import sensors_as_sent
 from testkit import events, hil, hil_run, joint_rmse
 
 CONFIG = "stewart_ct_observer_traj1_microlabbox"
@@ -83,8 +84,7 @@ def test_the_logged_commands_replay_bit_for_bit(observer_run):
     config = run.config
     io = {k: v for k, v in config["io"].items() if k != "seed"}
     ct = StewartCT(config["controller"]["parameters"], Rig(config["run"]["period"], io))
-    log = read_run_log(run.path, topics=["/sensors", "/command"])
-    sensors, commands = log.topics["/sensors"], log.topics["/command"]
+    sensors, commands = sensors_as_sent(run.path), read_run_log(run.path, topics=["/command"]).topics["/command"]
     assert len(commands) == len(sensors) == 6000
     for logged_sensors, logged in zip(sensors, commands):
         cmd = ct.step(measurement(wire_pb2.StewartSensors.FromString(logged_sensors.SerializeToString())))

@@ -14,7 +14,7 @@ from testkit import CONFIGS
 from controller_service.protocol import messages
 from io_bridge.bench.inprocess import InProcessController, InProcessSession
 from io_bridge.log.reader import read_run_log
-from io_bridge.log.rundata import read_run
+from io_bridge.log.rundata import sensors_as_sent
 from io_bridge.run.launch import run
 
 
@@ -47,8 +47,7 @@ def test_the_log_gives_back_every_sensors_message_the_controller_got(tmp_path, c
     assert result.ok and len(controller.session.sensors) == result.ticks == 1200
     raw = read_run_log(result.log, topics=["/sensors"]).topics["/sensors"]
     assert not any(m.HasField("reference") for m in raw)  # the log does not carry it ...
-    got = []
-    read_run(result.log, max_rows=0, on_tick_of=lambda run: lambda t, sensors, truth: got.append(sensors))
+    got = sensors_as_sent(result.log)
     assert len(got) == 1200
     kind = "arm" if config.startswith("arm") else "stewart"
     for payload, logged in zip(controller.session.sensors, got):  # ... and gives it back bit for bit
