@@ -1,17 +1,24 @@
-"""What the tests share: the paths of the checkout and the ``hil`` command run as a user
-runs it (a real process), with ``tests/support`` importable by the controller processes it
-starts (fault controllers named ``fault_controllers:Class`` live here)."""
+"""What the tests share: the paths of the checkout, the ``hil`` command run as a user runs it
+(a real process), with ``tests/support`` importable by the controller processes it starts
+(fault controllers named ``fault_controllers:Class`` live here), and the sockets a process
+tree holds (``ss``) and the addresses it connects to (``strace``), to check that they stay
+on loopback."""
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import re
+import shutil
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
 from google.protobuf.descriptor import FieldDescriptor
+from mcap.reader import make_reader
 
 from hil_configs import DIRECTORY as CONFIGS  # noqa: F401  (re-exported: the bundled configs)
 from io_bridge.analysis.metrics import run_with_metrics
@@ -22,17 +29,31 @@ TESTS = SUPPORT.parent
 ROOT = TESTS.parent
 DATA = TESTS / "data"
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SUPPORT), str(ROOT), os.environ.get("PYTHONPATH", "")])}
+HIL = [sys.executable, "-m", "io_bridge.cli"]
 
 
-def hil(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    """``hil ARGS...`` in its own process; stdout and stderr captured as text."""
-    return subprocess.run([sys.executable, "-m", "io_bridge.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=ENV, cwd=ROOT)
+def hil(*args: str, timeout: float = 600, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``hil ARGS...`` in its own process (``env``: variables added to ENV); stdout and stderr
+    captured as text."""
+    return subprocess.run([*HIL, *args], capture_output=True, text=True, timeout=timeout, env={**ENV, **(env or {})},
+                          cwd=ROOT)
 
 
 def log_path(stdout: str) -> Path:
     """The log a ``hil run`` printed (its ``log: PATH`` line)."""
     return Path(re.search(r"^log: (.+)$", stdout, re.M).group(1))
+
+
+def wait_until_ticking(log_dir: Path, timeout: float = 120.0) -> Path:
+    """The log of the run writing into ``log_dir``, once its ticks run (past its first 300 kB:
+    the controller's start-up, which takes seconds on a loaded machine, is over)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        logs = list(log_dir.glob("*.mcap"))
+        if logs and logs[0].stat().st_size > 300_000:
+            return logs[0]
+        time.sleep(0.05)
+    raise TimeoutError(f"no run ticking in {log_dir} after {timeout} s")
 
 
 def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
@@ -46,6 +67,72 @@ def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = Non
     assert done.returncode == 0, done.stdout + done.stderr
     path = log_path(done.stdout)
     return done.stdout, run_with_metrics(path, max_rows=None), path
+
+
+def data_messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+    """(log time, raw bytes) of every /sensors, /command, /truth and /events record of a log."""
+    with open(path, "rb") as f:
+        out: dict[str, list[tuple[int, bytes]]] = {}
+        for _, channel, message in make_reader(f).iter_messages(topics=["/sensors", "/command", "/truth", "/events"]):
+            out.setdefault(channel.topic, []).append((message.log_time, message.data))
+    return out
+
+
+def running(pid: int) -> bool:
+    """Whether process ``pid`` exists and has not exited (a zombie has)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid``, from /proc."""
+    out = []
+    for entry in os.listdir("/proc"):
+        try:
+            if entry.isdigit() and int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+        except OSError:
+            continue
+    return out
+
+
+class HilRun:
+    """``hil run ARGS...`` in its own process and session (progress shown: ``t = 1.0 / ...``
+    on stderr), for tests that signal it mid-run."""
+
+    def __init__(self, *args: str):
+        self.process = subprocess.Popen([sys.executable, "-m", "io_bridge.cli", "run", *args], stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, env=ENV, cwd=ROOT, start_new_session=True)
+        self.stderr = b""
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        while chunk := os.read(self.process.stderr.fileno(), 4096):
+            self.stderr += chunk
+
+    def wait_for_time(self, seconds: float, timeout: float = 120) -> None:
+        """Until the run's progress shows ``seconds`` of simulated time."""
+        mark = f"t = {seconds:6.1f} /".encode()
+        deadline = time.monotonic() + timeout
+        while mark not in self.stderr:
+            assert self.process.poll() is None, f"hil run ended early:\n{self.stderr.decode()}"
+            assert time.monotonic() < deadline, f"no {mark!r} within {timeout} s"
+            time.sleep(0.01)
+
+    def controller(self) -> int:
+        """The pid of the run's controller process."""
+        (pid,) = children(self.process.pid)
+        return pid
+
+    def finish(self, timeout: float = 120) -> tuple[int, str, str]:
+        """(exit code, stdout, stderr) once ``hil run`` has ended."""
+        stdout = self.process.stdout.read()
+        self.process.wait(timeout)
+        self._reader.join(timeout)
+        return self.process.returncode, stdout.decode(), self.stderr.decode()
 
 
 def filled(msg, seed: int = 1):
@@ -84,3 +171,59 @@ def joint_rmse(run, t0: float, t1: float) -> float:
 def events(run, kind: str) -> list:
     """The run's /events records of ``kind``, read from its log."""
     return [e for e in read_run_log(run.path, topics=["/events"]).topics["/events"] if e.kind == kind]
+
+
+def process_tree(pid: int) -> set[int]:
+    """``pid`` and every process below it, now (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(stat.parent.name))
+    tree, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        tree.add(p)
+        todo += children.get(p, [])
+    return tree
+
+
+def sockets_of(pids: set[int]) -> set[tuple[str, str, str, str, str]]:
+    """(protocol, state, local address, peer address, process name) of every TCP and UDP
+    socket the processes ``pids`` hold, as ``ss -tanp`` / ``ss -uanp`` list them."""
+    out = set()
+    for proto in ("tcp", "udp"):
+        listing = subprocess.run(["ss", f"-{proto[0]}anpH"], capture_output=True, text=True, check=True).stdout
+        for line in listing.splitlines():
+            users = re.findall(r'\("([^"]*)",pid=(\d+)', line)
+            if any(int(pid) in pids for _, pid in users):
+                state, _, _, local, peer = line.split()[:5]
+                out.add((proto, state, local, peer, users[0][0]))
+    return out
+
+
+def on_loopback(address: str) -> bool:
+    """Whether an ``ss`` address (``127.0.0.1:80``, ``[::ffff:127.0.0.1]:80``, ``*:80``) is in
+    127.0.0.0/8 or ::1."""
+    host = address.rsplit(":", 1)[0].strip("[]").split("%")[0]
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return (getattr(ip, "ipv4_mapped", None) or ip).is_loopback
+
+
+STRACE = shutil.which("strace")
+
+
+def traced(command: list[str], trace: Path) -> list[str]:
+    """``command`` under strace, every ``connect()`` of it and its descendants written to ``trace``."""
+    return [STRACE, "-f", "-qq", "--seccomp-bpf", "-e", "trace=connect", "-e", "signal=none", "-o", str(trace), *command]
+
+
+def connected_addresses(trace: Path) -> list[str]:
+    """The IPv4 and IPv6 addresses of every ``connect()`` in an strace log of :func:`traced`."""
+    text = trace.read_text()
+    return [a or b for a, b in re.findall(r'inet_addr\("([^"]+)"\)|inet_pton\(AF_INET6, "([^"]+)"', text)]
