@@ -49,7 +49,7 @@ def printed(m):
 
 # Leg observer on MicroLabBox I/O: quantised, noisy measurements fed to a high-gain estimator,
 # so a difference far below the sensors' resolution changes the run. No solver fixes their
-# maxima (the old RK4 at 0.1 ms is up to 48 % off the reference's, measured); held: the
+# maxima (the old RK4 at 0.1 ms is up to 47 % off the reference's, measured); held: the
 # translation and joint RMSE within 10 % of the reference's (measured: up to 8.6 %)
 SENSITIVE = {"stewart_ct_observer_traj1_microlabbox", "stewart_ct_observer_traj2_microlabbox",
              "stewart_ct_observer_adaptive_traj1_microlabbox_200kg"}
