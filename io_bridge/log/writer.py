@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -39,7 +40,6 @@ from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as _McapWriter
 from mcap_protobuf.schema import register_schema
-from mcap_protobuf.writer import _library_identifier
 
 from io_bridge.errors import HilError
 from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_scene_update
@@ -49,6 +49,7 @@ from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_sce
 DEFAULT_CHUNK_SIZE = 64 * 1024
 RUN_STATUS = "run_status"
 PROFILE = ""  # no ROS profile: plain protobuf channels
+LIBRARY = f"hil-cosim/{version('hil-cosim')} mcap-python/{version('mcap')}"  # the header's writer field
 
 #: Indexes written: chunk, metadata and attachment indexes, no per-message indexes (optional in
 #: MCAP; 16 bytes per message, uncompressed: 7 % of a Stewart run's file).  Readers find a
@@ -123,7 +124,7 @@ class RunLogWriter:
         try:
             self._writer = _McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression],
                                        index_types=INDEX_TYPES)
-            self._writer.start(profile=PROFILE, library=_library_identifier())
+            self._writer.start(profile=PROFILE, library=LIBRARY)
         except BaseException:
             self._file.close()
             raise
