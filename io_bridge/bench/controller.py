@@ -19,7 +19,7 @@ from io_bridge.analysis.metrics import percentiles
 from io_bridge.bench.machine import machine
 from io_bridge.config.load import load_config
 from io_bridge.errors import ExperimentError
-from io_bridge.log.reader import read_run_log
+from io_bridge.log.rundata import sensors_as_sent
 from io_bridge.run.launch import run
 
 
@@ -70,11 +70,9 @@ def bench_controller(duration: float = 20.0, passes: int = 3) -> dict:
             figures[name] = {"lockstep_processes_x_realtime": lock.ticks * 1e-3 / lock.wall_time,
                              "compute_in_process_us": {k: v * 1e6 for k, v in lock.timing["compute"].percentiles().items()}}
             if measurements is None:
-                log = read_run_log(lock.log, topics=["/sensors"])
-                # the logged messages are decoded with the log's own schema: re-parse them as the wire type
+                # as the controller got them; decoded with the log's own schema: re-parsed as the wire type
                 measurements = [from_sensors(StewartSensors.FromString(m.SerializeToString()))
-                                for m in log.topics["/sensors"]]
-                del log
+                                for m in sensors_as_sent(lock.log)]
     gc.collect()  # the log's objects are garbage now: collected here, not inside a timed step
     rig = Rig(base.run.period, base.io_settings())
     for name, options in CT_VARIANTS.items():
