@@ -71,6 +71,16 @@ void platform_rotation(const double X[6], double R[3][3], double axis[3][3]) {
     axis[2][2] = ca * cb;
 }
 
+/* omega = axis_0 w_a + axis_1 w_b + axis_2 w_g, and spin = its first two terms (what axis_2
+ * turns with) */
+static void body_rates(const double axis[3][3], const double w[3], double omega[3], double spin[3]) {
+    int r;
+    for (r = 0; r < 3; r++) {
+        omega[r] = axis[0][r] * w[0] + axis[1][r] * w[1] + axis[2][r] * w[2];
+        spin[r] = axis[0][r] * w[0] + axis[1][r] * w[1];
+    }
+}
+
 void platform_kinematics(const double base[LEGS][3], const double top[LEGS][3], const double X[6],
                          const double Xd[6], Kinematics *k) {
     double R[3][3], axis[3][3], omega[3], omega_dot[3], spin[3], t1[3], t2[3];
@@ -79,10 +89,7 @@ void platform_kinematics(const double base[LEGS][3], const double top[LEGS][3], 
     platform_rotation(X, R, axis);
     /* omega, and its rate at zero angular accelerations: the axes turn with the frames
      * before them (axis_1 with w_a e_x, axis_2 with w_a e_x + w_b axis_1) */
-    for (r = 0; r < 3; r++) {
-        omega[r] = axis[0][r] * w[0] + axis[1][r] * w[1] + axis[2][r] * w[2];
-        spin[r] = axis[0][r] * w[0] + axis[1][r] * w[1];
-    }
+    body_rates(axis, w, omega, spin);
     cross3(axis[0], axis[1], t1);
     cross3(spin, axis[2], t2);
     for (r = 0; r < 3; r++) omega_dot[r] = w[0] * w[1] * t1[r] + w[2] * t2[r];
@@ -120,11 +127,8 @@ void platform_jacobian_dot(const double base[LEGS][3], const double top[LEGS][3]
     const double *w = &Xd[3];
     int i, r;
     platform_rotation(X, R, axis);
-    for (r = 0; r < 3; r++) {
-        omega[r] = axis[0][r] * w[0] + axis[1][r] * w[1] + axis[2][r] * w[2];
-        spin[r] = axis[0][r] * w[0] + axis[1][r] * w[1];
-        ex_w[r] = axis[0][r] * w[0];
-    }
+    body_rates(axis, w, omega, spin);
+    for (r = 0; r < 3; r++) ex_w[r] = axis[0][r] * w[0];
     /* the axes' rates: axis_0 = e_x is fixed, axis_1 turns with w_a e_x, axis_2 with spin */
     axis_dot[0][0] = axis_dot[0][1] = axis_dot[0][2] = 0.0;
     cross3(ex_w, axis[1], axis_dot[1]);
