@@ -18,7 +18,8 @@ from io_bridge.campaign.execute import execute
 from io_bridge.campaign.progress import show_progress
 from io_bridge.campaign.report import write_report
 from io_bridge.campaign.spec import Campaign, check_points, load_campaign
-from io_bridge.errors import ConfigError, HilError
+from io_bridge.config.load import file_or_bundled
+from io_bridge.errors import HilError
 from io_bridge.run.launch import check
 
 
@@ -28,13 +29,7 @@ class CampaignError(HilError):
 
 def campaign_path(name: str | Path) -> Path:
     """A campaign file: a path, or the name of a bundled campaign (``stewart_payload``)."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    try:
-        return bundled_campaign(str(name))
-    except LookupError as exc:
-        raise ConfigError(f"{name}: no such file; {exc}") from None
+    return file_or_bundled(name, bundled_campaign)
 
 
 def points_table(campaign: Campaign) -> str:

@@ -252,16 +252,22 @@ def loads_config(text: str, overrides: Iterable[str] = (), known_parameters: Kno
     return validate_config(apply_overrides(raw, overrides), known_parameters, source=source, overrides=overrides)
 
 
-def config_path(config: str | Path) -> Path:
-    """The file of ``hil run CONFIG``: a path if it is a file, else the bundled config of that
-    name (``stewart_pi_traj1_ideal``); a ConfigError naming both when it is neither."""
-    path = Path(config)
+def file_or_bundled(name: str | Path, lookup) -> Path:
+    """``name`` if it is a file, else ``lookup(name)`` (a bundled file of that name); a
+    ConfigError naming both when it is neither."""
+    path = Path(name)
     if path.is_file():
         return path
     try:
-        return bundled(str(config))
+        return lookup(str(name))
     except LookupError as exc:
-        raise ConfigError(f"{config}: no such file; {exc}") from None
+        raise ConfigError(f"{name}: no such file; {exc}") from None
+
+
+def config_path(config: str | Path) -> Path:
+    """The file of ``hil run CONFIG``: a path, or the bundled config of that name
+    (``stewart_pi_traj1_ideal``)."""
+    return file_or_bundled(config, bundled)
 
 
 def load_config(path, overrides: Iterable[str] = (), known_parameters: KnownParameters = None) -> RunConfig:
