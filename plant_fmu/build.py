@@ -156,6 +156,16 @@ def compile_shared_library(src_dir: Path, out: Path, sources: list[str], cc: str
         raise RuntimeError(f"compiling {out.name} failed:\n{' '.join(cmd)}\n{result.stderr}")
 
 
+def install_shared_library(src_dir: Path, out: Path, sources: list[str], flags: tuple[str, ...] = ()) -> Path:
+    """:func:`compile_shared_library` into ``out`` through a partial file replaced in one step
+    (a running process keeps the library it loaded); returns ``out``."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.name + ".partial")
+    compile_shared_library(src_dir, partial, sources, flags=flags)
+    partial.replace(out)
+    return out
+
+
 def binary_dir(fmi_version: int = 2) -> str:
     """binaries/ subfolder of this platform: FMI 2.0 names (linux64), FMI 3.0 tuples (x86_64-linux)."""
     import fmpy

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from plant_fmu.build import SHARED_LIBRARY_SUFFIX, compile_shared_library
+from plant_fmu.build import SHARED_LIBRARY_SUFFIX, install_shared_library
 
 SOURCE = Path(__file__).parent / "io_chain.c"
 LIBRARY_NAME = f"libio_chain{SHARED_LIBRARY_SUFFIX}"
@@ -22,12 +22,7 @@ def build(out_dir: Path = BUILD_DIR) -> Path:
 
     ``-ffp-contract=off``: no fused multiply-adds, so that every operation rounds as numpy's
     does and the chain equals the numpy reference bit for bit."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / LIBRARY_NAME
-    partial = out.with_name(out.name + ".partial")  # replaced in one step: running processes keep theirs
-    compile_shared_library(SOURCE.parent, partial, [SOURCE.name], flags=("-ffp-contract=off",))
-    partial.replace(out)
-    return out
+    return install_shared_library(SOURCE.parent, out_dir / LIBRARY_NAME, [SOURCE.name], flags=("-ffp-contract=off",))
 
 
 if __name__ == "__main__":

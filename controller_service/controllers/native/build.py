@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from plant_fmu.build import SHARED_LIBRARY_SUFFIX, compile_shared_library
+from plant_fmu.build import SHARED_LIBRARY_SUFFIX, install_shared_library
 from plant_fmu.variables import PACKAGE_DIR
 
 HERE = Path(__file__).parent
@@ -21,12 +21,8 @@ BUILD_DIR = HERE / "build"
 
 def build(out_dir: Path = BUILD_DIR) -> Path:
     """Compile the library into ``out_dir`` and return its path."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / LIBRARY
-    partial = out.with_name(out.name + ".partial")
-    compile_shared_library(PLATFORM_DIR, partial, ["platform.c", str(HERE / "ct.c")], flags=("-ffp-contract=off",))
-    partial.replace(out)
-    return out
+    return install_shared_library(PLATFORM_DIR, out_dir / LIBRARY, ["platform.c", str(HERE / "ct.c")],
+                                  flags=("-ffp-contract=off",))
 
 
 if __name__ == "__main__":
