@@ -60,6 +60,17 @@ s^2/m^2 was tuned on Trajectory 1 with ideal I/O and the identified Stribeck mod
 also takes up the friction the model misses (its levels differ by direction): at 200 kg it
 wanders between 170 and 299 kg, mean 223 kg, after 5 s (README).
 
+**Adapted friction** (``friction_compensation = "adaptive"``): the Stribeck curve of the model's
+shape (v_stribeck, v_stick) with its four levels estimated online from 0, and with ``payload =
+"adaptive"`` the payload beside them, by the composite law of ``composite_adaptation`` (the
+Slotine-Li tracking term plus a prediction error of the leg balance from the measured
+pressures, with a least-squares gain).  The gains: ``payload_gain`` and ``friction_gain`` bound
+the gain from above, ``adaptation_forgetting`` lambda = 10 1/s, ``adaptation_weight`` R = 0.1,
+``adaptation_cutoff`` 50 rad/s, tuned once on Trajectory 1 with ideal I/O at 200 kg: the
+estimate is within 2.5 % from 5 s on (195.0-203.5 kg) and the levels within 3 % of the plant's;
+the joint RMSE is 0.04 mm at 200 kg as at 0 kg (README).  Estimates logged:
+``estimates.payload_mass`` and ``estimates.friction_levels``.
+
 **Failure**: FK does not converge within ``fk_max_iter`` Newton steps to ``fk_tol``, or it
 converges to a pose that is not one of this machine (top below the base, |alpha| or |beta|
 at or beyond 1.5 rad), or J is (near) singular (|J^-1| > 100 or |X_dot| > 50), or an input is
@@ -73,8 +84,12 @@ controller's model. The controller never returns NaN.
 **Parameters** (``[controller.parameters]``; unknown names are an error): ``k_d`` [N s/m] =
 500, ``k_t`` [N/m] = 200, ``k_a`` [1/s] = 50, ``lam`` [1/s] = 300 (each a number, i.e. times
 identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500;
-``friction_compensation`` = "viscous" (the seed's B q_dot) or "stribeck" (the model's F_c_pos,
-F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot); ``l_c`` [V] = 0.05;
+``friction_compensation`` = "viscous" (the seed's B q_dot), "stribeck" (the model's F_c_pos,
+F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot) or "adaptive" (the
+same curve, its levels estimated: above), with ``friction_gain`` [N/m] = 2e4, ``friction_high``
+[N] = 2000 (each level within [0, friction_high]), ``adaptation_forgetting`` [1/s] = 10,
+``adaptation_weight`` [1/(N^2 s)] = 0.1 and ``adaptation_cutoff`` [rad/s] = 50 (each > 0);
+``l_c`` [V] = 0.05;
 ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
 ``fk_tol`` [m] = 1e-6 (below the 37 um ADC step of the position); ``fk_max_iter`` = 10;
@@ -100,7 +115,8 @@ against the model functions (``forward_kinematics``, ``joint_space_dynamics``, `
 **Compiled** (``backend = "compiled"``, the default): the whole tick above, from the leg range
 check to the saturation, runs in C (``native/ct.c``, built at install with
 plant_fmu/stewart/platform.c, the FMU's own rotation, leg vectors, J and inertia) in one call;
-the observer and the payload update stay here and take its Mbar, Cbar q_dot + Gbar and Y.  The
+the observer and the adaptation laws stay here and take its Mbar, Cbar q_dot + Gbar, Y and F_h
+(the adapted levels go into its Stribeck curve before each tick).  The
 numpy code is the reference: tests compare FK, J, J_dot, M, C, Mbar, Cbar, Gbar and the laws'
 outputs to it to 1e-12 and a lockstep run gives the same metrics.  The controller's state
 (last pose, its J^-1, the tau_d filter) then lives in the C work area.
@@ -115,11 +131,12 @@ import numpy as np
 
 from controller_service.controllers.base import (FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names,
                                                  parameter, setting)
+from controller_service.controllers.composite_adaptation import CompositeAdaptation, stribeck_regressor
 from controller_service.controllers.leg_observer import LegObserver, ObserverNoise
 from controller_service.controllers.payload_adaptation import PayloadAdaptation, payload_regressor
 from controller_service.settings import is_number
 from plant_fmu.params import FlowModel, FrictionModel, StewartParams
-from plant_fmu.stewart.actuator import friction_force
+from plant_fmu.stewart.actuator import stribeck_level
 from plant_fmu.stewart.dynamics import coriolis_matrix, gravity_vector, mass_matrix
 from plant_fmu.stewart.kinematics import base_joints, forward_kinematics, jacobian_dot, leg_kinematics, top_joints
 
@@ -129,6 +146,11 @@ _MAX_POSE_RATE = 50.0  # m/s or rad/s: beyond this X_dot = J^-1 q_dot means J is
 _MAX_JINV = 100.0  # max |(J^-1)_ij| [1/1, rad/m]: at most 1.35 on Trajectories 1 and 2; beyond, near singular
 PAYLOAD_GAIN = 200.0  # kg s^2/m^2, gamma of payload = "adaptive" (tuned: see the module docstring)
 PAYLOAD_BOUNDS = (0.0, 500.0)  # kg: an empty top .. the rig's rating
+FRICTION_GAIN = 2e4  # N/m, Gamma of the levels of friction_compensation = "adaptive" (tuned: module docstring)
+FRICTION_HIGH = 2000.0  # N, the upper bound of each adapted friction level
+ADAPTATION_FORGETTING = 10.0  # 1/s, lambda of the composite law
+ADAPTATION_WEIGHT = 0.1  # 1/(N^2 s), R of the composite law
+ADAPTATION_CUTOFF = 50.0  # rad/s, the low-pass of the composite law's prediction error
 
 
 def _diagonal(parameters: dict, name: str, default: float) -> np.ndarray:
@@ -171,6 +193,25 @@ def _payload_adaptation(parameters: dict, initial: float, period: float) -> Payl
     return PayloadAdaptation(gain, (float(bounds[0]), float(bounds[1])), initial, period)
 
 
+def _composite_adaptation(parameters: dict, compensation: str, payload: PayloadAdaptation | None,
+                          period: float) -> CompositeAdaptation | None:
+    """The composite estimate of ``friction_compensation = "adaptive"`` (the four levels, and
+    the payload first when ``payload`` is adaptive), or None."""
+    if compensation != "adaptive":
+        return None
+    gain = setting(parameters, "friction_gain", "float", FRICTION_GAIN, gt=0.0)
+    high = setting(parameters, "friction_high", "float", FRICTION_HIGH, gt=0.0)
+    gains, low, highs, initial = [gain] * 4, [0.0] * 4, [high] * 4, [0.0] * 4
+    if payload is not None:
+        gains, low, highs = [payload.gain] + gains, [payload.low] + low, [payload.high] + highs
+        initial = [payload.initial] + initial
+    return CompositeAdaptation(
+        gains, low, highs, initial, period=period,
+        forgetting=setting(parameters, "adaptation_forgetting", "float", ADAPTATION_FORGETTING, gt=0.0),
+        weight=setting(parameters, "adaptation_weight", "float", ADAPTATION_WEIGHT, gt=0.0),
+        cutoff=setting(parameters, "adaptation_cutoff", "float", ADAPTATION_CUTOFF, gt=0.0))
+
+
 def task_motion(Ji: np.ndarray, J_dot: np.ndarray, q_dd: np.ndarray, q_d: np.ndarray):
     """(a, b): the top's X_dot = b = J^-1 q_d and X_dd = a = J^-1 (q_dd - J_dot b) for leg rates
     q_d [m/s] and accelerations q_dd [m/s^2] (S-3.14 and its derivative)."""
@@ -187,7 +228,8 @@ class StewartCT:
                   "tau_d_dot_cutoff", "actuator_velocity", "fk_tol", "fk_max_iter", "leg_margin", "model",
                   "velocity_estimator", "observer_position_noise", "observer_pressure_noise", "observer_flow_noise",
                   "observer_flow_speed_noise", "observer_disturbance_noise", "payload", "payload_gain",
-                  "payload_bounds", "backend")
+                  "payload_bounds", "friction_gain", "friction_high", "adaptation_forgetting", "adaptation_weight",
+                  "adaptation_cutoff", "backend")
 
     def __init__(self, parameters: dict, rig: Rig):
         check_names(parameters, "stewart-ct", self.PARAMETERS)
@@ -210,15 +252,20 @@ class StewartCT:
             raise ValueError("controller.parameters: fk_max_iter must be >= 1, tau_d_dot_cutoff and leg_margin >= 0")
         velocity = setting(parameters, "actuator_velocity", "str", "measured", choices=("measured", "reference"))
         self._reference_velocity = velocity == "reference"
-        compensation = setting(parameters, "friction_compensation", "str", "viscous", choices=("viscous", "stribeck"))
-        self._stribeck = compensation == "stribeck"
+        compensation = setting(parameters, "friction_compensation", "str", "viscous",
+                               choices=("viscous", "stribeck", "adaptive"))
+        self._stribeck = compensation != "viscous"
         model = parameters.get("model", {})
         if not isinstance(model, dict):
             raise ValueError("controller.parameters.model must be a table of model parameter overrides")
         p = StewartParams.defaults(**model)
         self._adaptation = _payload_adaptation(parameters, p.payload_mass, rig.period)
-        if self._adaptation is not None:  # the payload is the estimate's, not the model's
+        self._composite = _composite_adaptation(parameters, compensation, self._adaptation, rig.period)
+        self._payload_adaptive = self._adaptation is not None
+        if self._payload_adaptive:  # the payload is the estimate's, not the model's
             p = p.replace(payload_mass=0.0)
+        if self._composite is not None:  # the payload, if adaptive, is the composite law's
+            self._adaptation = None
         self.model = p
         self._friction_model = p.replace(friction_model=FrictionModel.STRIBECK)
         self._observer = _leg_observer(parameters, p, rig)
@@ -271,9 +318,12 @@ class StewartCT:
               c_zero=self._c_zero, dz=self._dz, l_c=self.l_c, u_limit=self.u_limit, u_hat_min=self.u_hat_min,
               fk_tol=self.fk_tol, fk_max_iter=self.fk_max_iter, use_stribeck=self._stribeck,
               reference_velocity=self._reference_velocity, observer=self._observer is not None,
-              adaptive=self._adaptation is not None)
+              adaptive=self._payload_adaptive)
+        if self._composite is not None:  # the leg balance's Mbar0, Cbar0 q_dot + Gbar0 (obs_mass, obs_load)
+            n.work.observer = 1
         self._native_in = tuple(n.view(name) for name in ("q", "q_dot", "P1", "P2", "ref_leg", "ref_rate",
                                                           "ref_accel", "ref_pose"))
+        self._native_levels = n.view("stribeck")[:4]  # F_c_pos, F_s_pos, F_c_neg, F_s_neg [N]
         self._native_out = {name: n.view(name) for name in ("u", "X", "X_dot", "tau_d", "s", "Y", "tdot", "F_h",
                                                             "u_hat", "h_hat", "u_d", "J_dot", "obs_mass",
                                                             "obs_load")}
@@ -315,10 +365,13 @@ class StewartCT:
             self._observer.reset()
         if self._adaptation is not None:
             self._adaptation.reset()
+        if self._composite is not None:
+            self._composite.reset()
+        self._qd_prev = None  # q_dot of the last good tick, for the composite law's q_dd
 
     def _safe(self) -> Command:
         self._locked = False
-        self._tau_prev = None
+        self._tau_prev = self._qd_prev = None
         if self._native is not None:
             self._native.work.locked = self._native.work.has_prev = 0
         return Command(self._safe_volts.copy(), FLAG_FK_FAILED)
@@ -398,15 +451,15 @@ class StewartCT:
         M and C (S-3.67, S-3.51) at its pose."""
         return (M @ a + C @ b + self._G) @ Ji + self._m_p * q_dd + self._m_p_g * J[:, 2]
 
-    def _observer_dynamics(self, M, C, J, Ji, J_dot, q_dot) -> None:
-        """The observer's mechanics at this pose: Mbar^-1 and Cbar q_dot + Gbar (S-5.11 ..
-        S-5.13) of the controller's model.  Without the payload estimate: fed back into the
-        observer it closed a loop through s that drove the estimate into its bounds (MicroLabBox,
-        +200 kg); the observer's d takes up a payload instead."""
+    def _joint_dynamics(self, M, C, J, Ji, J_dot, q_dot):
+        """(Mbar [kg], Cbar q_dot + Gbar [N]) at this pose (S-5.11 .. S-5.13) of the controller's
+        model, without the payload estimate: for the observer's mechanics (fed back into the
+        observer, the estimate closed a loop through s that drove it into its bounds:
+        MicroLabBox, +200 kg; the observer's d takes up a payload instead) and the composite
+        law's leg balance."""
         zero = np.zeros(6)
         mass = Ji.T @ M @ Ji + self._rod_masses
-        load = self._leg_forces(M, C, J, Ji, *task_motion(Ji, J_dot, zero, q_dot), zero)
-        self._observer.dynamics(np.linalg.inv(mass), load)
+        return mass, self._leg_forces(M, C, J, Ji, *task_motion(Ji, J_dot, zero, q_dot), zero)
 
     # ------------------------------------------------------------------ the tick
 
@@ -435,24 +488,28 @@ class StewartCT:
             return self._safe()
         X, X_dot, J, Ji, J_dot, steps = kinematics
         M, C = mass_matrix(X, self.model), coriolis_matrix(X, X_dot, self.model)
-        if self._observer is not None:
-            self._observer_dynamics(M, C, J, Ji, J_dot, q_dot)
+        if self._observer is not None or self._composite is not None:
+            mass, load = self._joint_dynamics(M, C, J, Ji, J_dot, q_dot)
+            if self._observer is not None:
+                self._observer.dynamics(np.linalg.inv(mass), load)
 
         # Slotine-Li (S-5.15 .. S-5.20)
         qd_d = m.ref_leg_rate
         nu = qd_d - self.lam * (q - m.ref_leg)  # e = q - q_d
         nu_dot = m.ref_leg_accel - self.lam * (q_dot - qd_d)
         s = q_dot - nu
-        if self._stribeck:  # the model's steady Stribeck curve (S-6.3)
-            f_a = friction_force(q_dot, self._friction_model)
+        if self._stribeck:  # the steady Stribeck curve (S-6.3) with the model's or the estimated levels
+            levels = self._stribeck_levels()
+            fr = self._friction_model
+            f_a = stribeck_level(q_dot, np.abs(q_dot), *levels, fr.v_stribeck) * np.tanh(q_dot / fr.v_stick)
         else:
             f_a = self.b_friction * q_dot
         a, b = task_motion(Ji, J_dot, nu_dot, nu)
         tau_d = self._leg_forces(M, C, J, Ji, a, b, nu_dot) + f_a - self.k_d * s
-        if self._adaptation is not None:  # + Y m_hat, the payload's part of S-5.19
+        Y = None
+        if self._payload_adaptive:  # + Y m_hat, the payload's part of S-5.19
             Y = payload_regressor(Ji, a, self.model.g)
-            m_hat = self._adaptation.mass
-            tau_d += m_hat * Y
+            tau_d += self._payload_estimate() * Y
 
         # From here on per leg, in plain Python floats: for six numbers that is several times
         # faster than numpy's per-call overhead.
@@ -512,9 +569,8 @@ class StewartCT:
         estimates = {}
         if self._observer is not None:
             estimates.update(leg_length=q, leg_velocity=q_dot, p1=P1, p2=P2)
-        if self._adaptation is not None:
-            estimates["payload_mass"] = m_hat
-            self._adaptation.update(Y, s)
+        balance = None if self._composite is None else (mass, load, Ji, J_dot, np.array(fh_l))
+        self._adapt(estimates, q_dot, Y, s, balance)
         self._last.update(estimates)
         return Command(np.array(u_l), estimates=estimates or None)
 
@@ -524,10 +580,10 @@ class StewartCT:
         v_q, v_qd, v_p1, v_p2, v_rl, v_rr, v_ra, v_rp = self._native_in
         v_q[:], v_qd[:], v_p1[:], v_p2[:] = q, q_dot, P1, P2
         v_rl[:], v_rr[:], v_ra[:], v_rp[:] = m.ref_leg, m.ref_leg_rate, m.ref_leg_accel, m.ref_pose
-        adaptation = self._adaptation
-        if adaptation is not None:
-            m_hat = adaptation.mass
-            self._native.work.m_hat = m_hat
+        if self._payload_adaptive:
+            self._native.work.m_hat = self._payload_estimate()
+        if self._composite is not None:
+            self._native_levels[:] = self._composite.theta[-4:]
         code = self._native.step()  # 1: good, 0: failed, -1: failed after the pose (as _control)
         o = self._native_out
         if code != 0 and self._observer is not None:  # the observer's mechanics at this pose
@@ -537,8 +593,46 @@ class StewartCT:
         estimates = {}
         if self._observer is not None:
             estimates.update(leg_length=q, leg_velocity=q_dot, p1=P1, p2=P2)
-        if adaptation is not None:
-            estimates["payload_mass"] = m_hat
-            adaptation.update(o["Y"].copy(), o["s"].copy())
+        balance = None if self._composite is None else (
+            o["obs_mass"], o["obs_load"], self._native.view("Jinv"), o["J_dot"], o["F_h"])
+        self._adapt(estimates, q_dot, o["Y"].copy(), o["s"].copy(), balance)
         self._last, self._last_estimates = None, estimates
         return Command(o["u"].copy(), estimates=estimates or None)
+
+    def _payload_estimate(self) -> float:
+        """m_hat [kg] of ``payload = "adaptive"``: the Slotine-Li law's, or the composite law's."""
+        return self._adaptation.mass if self._adaptation is not None else float(self._composite.theta[0])
+
+    def _stribeck_levels(self):
+        """[F_c_pos, F_s_pos, F_c_neg, F_s_neg] [N] of the friction compensation: the estimate's,
+        or the model's."""
+        if self._composite is not None:
+            return self._composite.theta[-4:].tolist()
+        fr = self._friction_model
+        return [fr.F_c_pos, fr.F_s_pos, fr.F_c_neg, fr.F_s_neg]
+
+    def _adapt(self, estimates: dict, q_dot, Y, s, balance) -> None:
+        """After a good tick: log the estimates it used, then update them along s [m/s]: the
+        payload's by Slotine-Li on Y [N/kg]; the composite law's on the control regressor
+        [Y, Phi(q_dot)] and the tick's leg balance ``balance`` = (Mbar0, Cbar0 q_dot + Gbar0,
+        J^-1, J_dot, F_h) (None without the composite law)."""
+        if self._payload_adaptive:
+            estimates["payload_mass"] = self._payload_estimate()
+        if self._adaptation is not None:
+            self._adaptation.update(Y, s)
+        composite = self._composite
+        if composite is None:
+            return
+        estimates["friction_levels"] = composite.theta[-4:].copy()
+        fr = self._friction_model
+        phi = stribeck_regressor(q_dot, fr.v_stribeck, fr.v_stick)
+        if self._qd_prev is not None:  # q_dd by the backward difference; no update on the first tick
+            mass, load, Ji, J_dot, F_h = balance
+            q_dd = (q_dot - self._qd_prev) * self._inv_dt
+            y = F_h - (mass @ q_dd + load)
+            W, control = phi, phi
+            if self._payload_adaptive:
+                Y_motion = payload_regressor(Ji, task_motion(Ji, J_dot, q_dd, q_dot)[0], self.model.g)
+                W, control = np.column_stack((Y_motion, phi)), np.column_stack((Y, phi))
+            composite.update(control, s, W, y)
+        self._qd_prev = np.array(q_dot, dtype=float)

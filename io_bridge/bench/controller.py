@@ -41,6 +41,7 @@ CT_VARIANTS = {  # stewart-ct options measured by bench_controller, as controlle
     'velocity_estimator = "observer"': {"velocity_estimator": "observer"},
     'payload = "adaptive"': {"payload": "adaptive"},
     "observer + adaptive": {"velocity_estimator": "observer", "payload": "adaptive"},
+    'payload and friction_compensation = "adaptive"': {"payload": "adaptive", "friction_compensation": "adaptive"},
     'plain CT, backend = "numpy"': {"backend": "numpy"},  # in its process: the reference's figure beside the compiled
 }
 

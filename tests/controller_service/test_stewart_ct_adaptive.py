@@ -91,7 +91,8 @@ def test_bad_payload_parameters_are_refused_naming_the_key(bad, key, why):
 @pytest.mark.parametrize("config", ["stewart_ct_observer_traj1_microlabbox", "stewart_ct_observer_traj2_microlabbox",
                                     "stewart_ct_adaptive_traj1_ideal_200kg",
                                     "stewart_ct_adaptive_stribeck_traj1_ideal_200kg",
-                                    "stewart_ct_observer_adaptive_traj1_microlabbox_200kg"])
+                                    "stewart_ct_observer_adaptive_traj1_microlabbox_200kg",
+                                    "stewart_ct_adaptive_friction_traj1_ideal_200kg"])
 def test_the_bundled_configs_load_and_their_controller_takes_them(config):
     """The issue-15 rows' configs: valid, the plant accepts its parameters, stewart-ct its own."""
     from io_bridge.run.rig import make_rig
@@ -103,4 +104,5 @@ def test_the_bundled_configs_load_and_their_controller_takes_them(config):
     finally:
         plant.close()
     assert (ct._observer is not None) == ("observer" in config)
-    assert (ct._adaptation is not None) == ("adaptive" in config)
+    assert ct._payload_adaptive == ("adaptive" in config)
+    assert (ct._composite is not None) == ("friction" in config)

@@ -103,7 +103,8 @@ def microlabbox_sensors(tmp_path_factory):
 OPTIONS = [{}, {"velocity_estimator": "observer"}, {"payload": "adaptive"},
            {"friction_compensation": "stribeck", "lam": [300, 280, 260, 300, 320, 300]},
            {"actuator_velocity": "reference", "tau_d_dot_cutoff": 0.0},
-           {"velocity_estimator": "observer", "payload": "adaptive"}]
+           {"velocity_estimator": "observer", "payload": "adaptive"}, {"friction_compensation": "adaptive"},
+           {"friction_compensation": "adaptive", "payload": "adaptive"}]
 
 
 @pytest.mark.parametrize("options", OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "plain")
@@ -120,7 +121,7 @@ def test_the_tick_matches_the_numpy_reference_over_a_real_run(microlabbox_sensor
     ref, com = (StewartCT({**parameters, "backend": b}, rig) for b in ("numpy", "compiled"))
     # observer + adaptive: two recursions on the controller's own outputs (the observer learns the
     # commands, m_hat integrates Y^T s) carry the rounding from tick to tick: 5e-12 after 4 s
-    rtol = 2e-11 if len(options) == 2 and "payload" in options else RTOL
+    rtol = 2e-11 if options.get("velocity_estimator") == "observer" and "payload" in options else RTOL
     worst = {}
     for m in microlabbox_sensors:
         a, b = ref.step(m), com.step(m)

@@ -13,7 +13,8 @@ def test_bench_controller_times_every_variant_and_the_compiled_tick_is_cheaper()
     rows = re.findall(r"^\| ([^|]+?) \| ([\d.]+) / [\d.]+, .*? \| ([\d.]+) / [\d.]+, .*? \| [\d.]+ / [\d.]+ \| "
                       r"[\d.]+x real time \|$", done.stdout, re.M)
     assert [name for name, _, _ in rows] == ["plain CT (the seed's law)", 'velocity_estimator = "observer"',
-                                             'payload = "adaptive"', "observer + adaptive"], done.stdout
+                                             'payload = "adaptive"', "observer + adaptive",
+                                             'payload and friction_compensation = "adaptive"'], done.stdout
     for name, numpy_p50, compiled_p50 in rows:  # about 20x for plain CT; the observer stays Python
         assert float(compiled_p50) < float(numpy_p50), name
     assert re.search(r'^\| plain CT, backend = "numpy" \| - \| - \| [\d.]+ / [\d.]+ \| [\d.]+x real time \|$',
