@@ -65,10 +65,10 @@ shape (v_stribeck, v_stick) with its four levels estimated online from 0, and wi
 "adaptive"`` the payload beside them, by the composite law of ``composite_adaptation`` (the
 Slotine-Li tracking term plus a prediction error of the leg balance from the measured
 pressures, with a least-squares gain).  The gains: ``payload_gain`` and ``friction_gain`` bound
-the gain from above, ``adaptation_forgetting`` lambda = 10 1/s, ``adaptation_weight`` R = 0.1,
+the gain from above, ``adaptation_forgetting`` lambda = 10 1/s, ``adaptation_weight`` R = 0.05,
 ``adaptation_cutoff`` 50 rad/s, tuned once on Trajectory 1 with ideal I/O at 200 kg: the
-estimate is within 2.5 % from 5 s on (195.0-203.5 kg) and the levels within 3 % of the plant's;
-the joint RMSE is 0.04 mm at 200 kg as at 0 kg (README).  Estimates logged:
+estimate is within 1.7 % from 5 s on (196.6-203.0 kg) and the levels within 3 % of the plant's;
+the joint RMSE is 0.0373 mm at 200 kg against 0.0360 mm at 0 kg (README).  Estimates logged:
 ``estimates.payload_mass`` and ``estimates.friction_levels``.
 
 **Failure**: FK does not converge within ``fk_max_iter`` Newton steps to ``fk_tol``, or it
@@ -88,7 +88,7 @@ identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500;
 F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot) or "adaptive" (the
 same curve, its levels estimated: above), with ``friction_gain`` [N/m] = 2e4, ``friction_high``
 [N] = 2000 (each level within [0, friction_high]), ``adaptation_forgetting`` [1/s] = 10,
-``adaptation_weight`` [1/(N^2 s)] = 0.1 and ``adaptation_cutoff`` [rad/s] = 50 (each > 0);
+``adaptation_weight`` [1/(N^2 s)] = 0.05 and ``adaptation_cutoff`` [rad/s] = 50 (each > 0);
 ``l_c`` [V] = 0.05;
 ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
@@ -149,7 +149,7 @@ PAYLOAD_BOUNDS = (0.0, 500.0)  # kg: an empty top .. the rig's rating
 FRICTION_GAIN = 2e4  # N/m, Gamma of the levels of friction_compensation = "adaptive" (tuned: module docstring)
 FRICTION_HIGH = 2000.0  # N, the upper bound of each adapted friction level
 ADAPTATION_FORGETTING = 10.0  # 1/s, lambda of the composite law
-ADAPTATION_WEIGHT = 0.1  # 1/(N^2 s), R of the composite law
+ADAPTATION_WEIGHT = 0.05  # 1/(N^2 s), R of the composite law
 ADAPTATION_CUTOFF = 50.0  # rad/s, the low-pass of the composite law's prediction error
 
 

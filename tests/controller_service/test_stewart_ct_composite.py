@@ -18,7 +18,7 @@ from plant_fmu.params import FrictionModel, StewartParams
 from plant_fmu.stewart.actuator import friction_force
 from plant_fmu.stewart.dynamics import coriolis_matrix, mass_matrix
 from plant_fmu.stewart.kinematics import jacobian, jacobian_dot
-from testkit import events, hil_run, joint_rmse
+from testkit import events, hil_run
 
 CONFIG = "stewart_ct_adaptive_friction_traj1_ideal_200kg"
 PAYLOAD = 200.0  # kg, the config's
@@ -29,8 +29,15 @@ LEVELS = np.array([PLANT.F_c_pos, PLANT.F_s_pos, PLANT.F_c_neg, PLANT.F_s_neg])
 
 @pytest.fixture(scope="module")
 def loaded_run(tmp_path_factory):
-    """The bundled config, 6 s: 200 kg and the friction the controller starts without."""
-    return hil_run(CONFIG, tmp_path_factory.mktemp("loaded"), duration=6.0)
+    """The bundled config as a user runs it (20 s): 200 kg and the friction the controller
+    starts without."""
+    return hil_run(CONFIG, tmp_path_factory.mktemp("loaded"))
+
+
+@pytest.fixture(scope="module")
+def empty_run(tmp_path_factory):
+    """The same controller at 0 kg."""
+    return hil_run(CONFIG, tmp_path_factory.mktemp("empty"), "plant.parameters.payload_mass=0")
 
 
 @pytest.fixture(scope="module")
@@ -94,9 +101,17 @@ def test_the_estimates_converge_to_the_plants_payload_and_friction(loaded_run):
           f"levels at {t[-1]:.1f} s {np.round(levels[-1], 1).tolist()} N for {LEVELS.tolist()}")
     assert np.all(np.abs(mass[settled] - PAYLOAD) < 0.05 * PAYLOAD)  # issue 15: within 5 % after 5 s
     np.testing.assert_allclose(levels[-1], LEVELS, rtol=0.10)
-    print(f"joints RMSE 3..6 s {joint_rmse(run, 3.0, 6.0) * 1e3:.3f} mm")
-    assert joint_rmse(run, 3.0, 6.0) < 0.1e-3  # the identified-Stribeck row's target, without identification
     assert not events(run, "fk_failure") and not run.truth["end_stop"][run.time >= 1.0].any()
+
+
+def test_tracking_at_200_kg_is_within_10_percent_of_the_same_controller_at_0_kg(loaded_run, empty_run):
+    """Issue 15's row, as ``hil metrics`` computes it (joints RMSE over 2-20 s)."""
+    loaded, empty = (run.metrics["joint_rmse_m"] for _, run, _ in (loaded_run, empty_run))
+    _, mass, _ = estimates(empty_run[1])
+    print(f"joints RMSE {loaded * 1e3:.4f} mm at {PAYLOAD:g} kg, {empty * 1e3:.4f} mm at 0 kg "
+          f"({loaded / empty - 1:+.1%}); the estimate at 0 kg {mass.min():.2f} .. {mass.max():.2f} kg")
+    assert loaded < 1.10 * empty
+    assert 0.0 <= mass.min() and mass.max() < 0.05 * PAYLOAD
 
 
 def test_the_estimate_stays_near_zero_without_payload_and_follows_a_step(step_run):
