@@ -67,11 +67,11 @@ class CompositeAdaptation:
 
     def __init__(self, gains, low, high, initial, *, forgetting: float, weight: float, cutoff: float,
                  period: float):
-        self.gains = np.asarray(gains, dtype=float)  # Gamma's diagonal: [kg^2/(N s)] for m_L, [N/m] for the levels
+        self.gains = np.asarray(gains, dtype=float)  # Gamma's diagonal: [kg s^2/m^2] for m_L, [N/m] for the levels
         self.low, self.high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
         self.initial = np.asarray(initial, dtype=float)
         self.forgetting = forgetting  # lambda [1/s]
-        self.weight = weight  # R [1/(N^2 s)] times identity
+        self.weight = weight  # R [m/(N s)] times identity
         self.period = period  # s
         self._filter = math.exp(-cutoff * period)  # y_f, W_f: first-order low-pass at cutoff [rad/s]
         self.reset()

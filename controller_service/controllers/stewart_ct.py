@@ -88,7 +88,7 @@ identity, or 6 numbers for a diagonal); ``b_friction`` [N s/m] = 1500;
 F_s_pos, F_c_neg, F_s_neg, v_stribeck, regularised by its v_stick, at q_dot) or "adaptive" (the
 same curve, its levels estimated: above), with ``friction_gain`` [N/m] = 2e4, ``friction_high``
 [N] = 2000 (each level within [0, friction_high]), ``adaptation_forgetting`` [1/s] = 10,
-``adaptation_weight`` [1/(N^2 s)] = 0.05 and ``adaptation_cutoff`` [rad/s] = 50 (each > 0);
+``adaptation_weight`` [m/(N s)] = 0.05 and ``adaptation_cutoff`` [rad/s] = 50 (each > 0);
 ``l_c`` [V] = 0.05;
 ``u_limit`` [V] = 10; ``u_hat_min`` [N/(s V)] = 1000 (2.6 % of u_hat at rest at mid-stroke,
 38.7 kN/(s V)); ``tau_d_dot_cutoff`` [rad/s] = 1000; ``actuator_velocity`` = "measured";
@@ -149,7 +149,7 @@ PAYLOAD_BOUNDS = (0.0, 500.0)  # kg: an empty top .. the rig's rating
 FRICTION_GAIN = 2e4  # N/m, Gamma of the levels of friction_compensation = "adaptive" (tuned: module docstring)
 FRICTION_HIGH = 2000.0  # N, the upper bound of each adapted friction level
 ADAPTATION_FORGETTING = 10.0  # 1/s, lambda of the composite law
-ADAPTATION_WEIGHT = 0.05  # 1/(N^2 s), R of the composite law
+ADAPTATION_WEIGHT = 0.05  # m/(N s), R of the composite law
 ADAPTATION_CUTOFF = 50.0  # rad/s, the low-pass of the composite law's prediction error
 
 
@@ -317,10 +317,9 @@ class StewartCT:
               bA22=self._bA22, V10=self._V10_lmin, V20=self._V20_lmax, c_slope=self._c_slope, c_vsat=self._c_vsat,
               c_zero=self._c_zero, dz=self._dz, l_c=self.l_c, u_limit=self.u_limit, u_hat_min=self.u_hat_min,
               fk_tol=self.fk_tol, fk_max_iter=self.fk_max_iter, use_stribeck=self._stribeck,
-              reference_velocity=self._reference_velocity, observer=self._observer is not None,
-              adaptive=self._payload_adaptive)
-        if self._composite is not None:  # the leg balance's Mbar0, Cbar0 q_dot + Gbar0 (obs_mass, obs_load)
-            n.work.observer = 1
+              reference_velocity=self._reference_velocity, adaptive=self._payload_adaptive,
+              # obs_mass, obs_load: Mbar and Cbar q_dot + Gbar for the observer and the composite law's leg balance
+              observer=self._observer is not None or self._composite is not None)
         self._native_in = tuple(n.view(name) for name in ("q", "q_dot", "P1", "P2", "ref_leg", "ref_rate",
                                                           "ref_accel", "ref_pose"))
         self._native_levels = n.view("stribeck")[:4]  # F_c_pos, F_s_pos, F_c_neg, F_s_neg [N]
