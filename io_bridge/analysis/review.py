@@ -22,6 +22,11 @@ Arm: ``world/arm`` (links from forward kinematics of the true angles), ``world/r
 (the same at the reference angles, pale), ``world/joints``; ``angles/theta_<i>`` and
 ``velocities/omega_<i>``: [desired, actual]; ``errors/joint``; ``torque``.
 
+``estimates/<field>``, when the controller sent estimates with its commands (stewart-ct's
+observer and adaptation): each field the commands carry, in the units of its series names,
+and where the plant has the same quantity the true one beside it: ``estimates/leg_velocity``
+[mm/s] as [estimated, true] per leg, ``estimates/payload_mass`` [kg], ``estimates/friction_levels`` [N].
+
 Both: ``timing/*`` (controller compute, sensor-to-command latency, tick jitter, FMU step, in
 us, from /timing), ``events`` (TextLog: /events records and /status changes), and
 ``run/summary`` (TextDocument: status, metrics table, timing, notes, config).  A truncated
@@ -53,6 +58,12 @@ LEG_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148
 DESIRED = (110, 110, 110)
 ACTUAL = (31, 119, 180)
 GHOST = (60, 200, 90)
+#: StewartEstimates fields (wire.proto): (scale, unit, line names or the per-leg stem, the true /truth field)
+ESTIMATES = {"leg_length": (1e3, "mm", "L", "leg_length"), "leg_velocity": (1e3, "mm/s", "v", "leg_velocity"),
+             "p1": (1e-5, "bar", "p1 leg ", "p1"), "p2": (1e-5, "bar", "p2 leg ", "p2"),
+             "payload_mass": (1.0, "kg", ["payload mass"], None),
+             "friction_levels": (1.0, "N", ["F_c extending", "F_s extending", "F_c retracting", "F_s retracting"],
+                                 None)}
 
 def force_colors(forces: np.ndarray, scale: float) -> np.ndarray:
     """RGBA uint8 (..., 4) of forces on the scale the MCAP scene uses (scene.force_colors)."""
@@ -179,6 +190,30 @@ def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
     send.series("hydraulics/p1", tr["p1"] / 1e5, [f"p1 leg {i + 1} [bar]" for i in range(6)])
     send.series("hydraulics/p2", tr["p2"] / 1e5, [f"p2 leg {i + 1} [bar]" for i in range(6)])
     send.series("hydraulics/force", tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
+    _log_estimates(send, run)
+
+
+def _log_estimates(send: _Sender, run: RunData) -> None:
+    """``estimates/<field>`` of every estimate the commands carried (module docstring); a per-leg
+    quantity the plant has, as one entity per leg with [estimated, true] (the truth of the same
+    tick: commands and truth are thinned alike, by seq)."""
+    est = run.estimates
+    if not est:
+        return
+    tick = np.searchsorted(run.time, est["time"])  # the kept truth rows of the estimates' ticks
+    tick = np.minimum(tick, max(len(run.time) - 1, 0))
+    for name, values in est.items():
+        if name == "time" or name not in ESTIMATES:
+            continue
+        scale, unit, names, true = ESTIMATES[name]
+        if true is None:
+            send.series(f"estimates/{name}", values * scale, [f"{n} [{unit}]" for n in names], time=est["time"])
+            continue
+        for i in range(values.shape[1]):
+            send.series(f"estimates/{name}/leg_{i + 1}",
+                        np.stack([values[:, i], run.truth[true][tick, i]], axis=1) * scale,
+                        [f"{names}{i + 1} estimated [{unit}]", f"{names}{i + 1} true [{unit}]"], [ACTUAL, DESIRED],
+                        time=est["time"])
 
 
 def _note_scene(notes: list[str], every: int, frames: int, rows: int, stride: int) -> bool:
@@ -287,9 +322,10 @@ def summary_markdown(run: RunData, status: runinfo.Status, notes: list[str]) -> 
     return "\n".join(lines)
 
 
-def blueprint(kind: str, realtime: bool = False):
+def blueprint(kind: str, realtime: bool = False, estimates=()):
     """The default layout: tabs overview (3D and key plots), pose/legs or velocities,
-    errors, hydraulics, timing, run (summary document and event log)."""
+    errors, hydraulics, the controller's ``estimates`` (names of the fields it sent, if any),
+    timing, run (summary document and event log)."""
     import rerun.blueprint as rrb
 
     def ts(origin, name):
@@ -317,6 +353,8 @@ def blueprint(kind: str, realtime: bool = False):
                 rrb.Vertical(ts("valves/voltage", "valve voltage [V]"), ts("hydraulics/p1", "p1 [bar]"),
                              ts("hydraulics/p2", "p2 [bar]"), ts("hydraulics/force", "hydraulic force [N]"),
                              name="hydraulics"),
+                *([rrb.Grid(*[ts(f"estimates/{name}", name) for name in estimates if name in ESTIMATES],
+                            name="estimates")] if estimates else []),
                 timing, run_tab]
     else:
         overview = rrb.Horizontal(
@@ -359,7 +397,8 @@ def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool
     run = run_with_metrics(log_path, max_rows=MAX_ROWS)
     recording_id = run.info.metadata.get("run", {}).get("run_id") or log_path.stem
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id, send_properties=True)
-    rec.save(out, default_blueprint=blueprint(run.kind, run.config["run"]["mode"] == "realtime"))
+    rec.save(out, default_blueprint=blueprint(run.kind, run.config["run"]["mode"] == "realtime",
+                                              [name for name in run.estimates if name != "time"]))
     rec.send_recording_name(log_path.stem)
     status = record(run, rec)
     rec.flush()

@@ -1,6 +1,7 @@
 """A run read back from its MCAP log alone, in one streaming pass, in memory independent of the
 run's length: the resolved config, per-tick arrays of reference, ground truth and timing
-thinned to at most ``max_rows`` rows (for plots), and the run's events.  The reference of a
+thinned to at most ``max_rows`` rows (for plots), what the controller estimated (the
+``estimates`` its commands carry, e.g. stewart-ct's observer and adaptation), and the run's events.  The reference of a
 ``/sensors`` record that does not carry it (every log since issue 12) is recomputed from the
 logged config by the bridge's own code (``io_bridge.run.rig.reference_blocks``).  A function of
 ``on_tick_of`` sees every complete tick (``io_bridge.analysis.metrics`` computes the metrics
@@ -45,6 +46,7 @@ class RunData:
     truth: dict[str, np.ndarray] = field(default_factory=dict)
     reference: dict[str, np.ndarray] = field(default_factory=dict)
     timing: dict[str, np.ndarray] = field(default_factory=dict)  # "time" and TIMING_FIELDS' keys, s
+    estimates: dict[str, np.ndarray] = field(default_factory=dict)  # "time" [s] and the commands' estimates fields
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (time [s], kind, detail)
     events_left_out: int = 0
     metrics: dict | None = None  # set by io_bridge.analysis.metrics.run_with_metrics
@@ -136,6 +138,8 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
                     rows["reference"].add(sensors)
             elif topic == "/timing" and rows is not None and msg.seq % run.stride == 0:
                 rows["timing"].add(msg)
+            elif topic == "/command" and rows is not None and msg.seq % run.stride == 0:
+                _add_estimates(rows, msg)
             elif topic == "/events":
                 _event(run, (float(msg.time), msg.kind, msg.detail))
             elif topic == "/status":
@@ -155,10 +159,26 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
         timing = rows["timing"].arrays()
         run.timing = {"time": timing.get("seq", np.zeros(0)) * run.period,
                       **{key: timing.get(f, np.zeros(0)) for key, f in TIMING_FIELDS.items()}}
+        if "estimates" in rows:
+            estimates = rows["estimates"].arrays()
+            run.estimates = {"time": estimates.pop("seq") * run.period,
+                             **{name.removeprefix("estimates."): a for name, a in estimates.items()}}
     else:
         run.timing = {key: np.zeros(0) for key in ("time", *TIMING_FIELDS)}
     run.events.sort(key=lambda e: e[0])
     return run
+
+
+def _add_estimates(rows: dict, command) -> None:
+    """A row of the estimates a command carries: the fields of the first command that carried
+    any (a command without them, or with other fields, e.g. a safe one, adds none)."""
+    if "estimates" not in command.DESCRIPTOR.fields_by_name or not command.HasField("estimates"):
+        return
+    names = ["seq", *(f"estimates.{fd.name}" for fd, _ in command.estimates.ListFields())]
+    if "estimates" not in rows:
+        rows["estimates"] = _Rows(names, rows["timing"].capacity)
+    if rows["estimates"].names == names:
+        rows["estimates"].add(command)
 
 
 def config_of(info: LogInfo) -> dict:

@@ -25,6 +25,7 @@ import rerun as rr
 
 from io_bridge import cli
 from io_bridge.analysis.metrics import format_arm_row, format_stewart_row, metrics_from_log
+from io_bridge.log.reader import read_run_log
 from io_bridge.log.rundata import read_run
 from io_bridge.run.launch import run
 
@@ -253,3 +254,31 @@ def test_truncated_log_reviews_and_reports_marked_incomplete(logs, tmp_path):
             assert saved[label] is None and "No metrics: the log holds no complete tick." in md
             assert "none: the log holds no complete tick" in md
     assert ticks[0.9] > 0, f"the 90 % cut holds no whole chunk: {ticks}"
+
+
+def test_review_shows_the_controllers_estimates_beside_the_truth(tmp_path, rerun_cli):
+    """A CT run that sends every estimate there is (leg observer, adaptive payload and friction,
+    MicroLabBox I/O, 1 s): one series per estimate, with the values of the logged commands and,
+    per leg, the plant's true value of the same tick beside it."""
+    result = run(CONFIGS / "stewart_ct_observer_adaptive_traj1_microlabbox_200kg.toml",
+                 ["run.duration=1.0", 'controller.parameters.friction_compensation="adaptive"',
+                  f"run.log_dir={json.dumps(str(tmp_path))}"], quiet=True, out=None)
+    assert result.ok, result.reason
+    (log,) = tmp_path.glob("*.mcap")
+    data = read_run(log)
+    commands = [c for c in read_run_log(log, topics=["/command"]).topics["/command"] if c.HasField("estimates")]
+    assert len(commands) == len(data.estimates["time"]) > 900  # the commands that carried estimates
+    rrd = review(log, tmp_path / "run.rrd")
+    seq = [c.seq for c in commands]
+    np.testing.assert_allclose(rrd.times("/estimates/payload_mass"), np.array(seq) * 1e-3, atol=1e-9)
+    np.testing.assert_array_equal(np.array(rrd.column("/estimates/payload_mass", "Scalars:scalars"))[:, 0],
+                                  [c.estimates.payload_mass for c in commands])
+    np.testing.assert_array_equal(rrd.column("/estimates/friction_levels", "Scalars:scalars"),
+                                  [list(c.estimates.friction_levels) for c in commands])
+    velocity = np.array(rrd.column("/estimates/leg_velocity/leg_3", "Scalars:scalars"))
+    np.testing.assert_allclose(velocity[:, 0], [c.estimates.leg_velocity[2] * 1e3 for c in commands], rtol=1e-12)
+    np.testing.assert_allclose(velocity[:, 1], data.truth["leg_velocity"][seq, 2] * 1e3, rtol=1e-12)
+    assert rrd.static["/estimates/leg_velocity/leg_3"]["SeriesLines:names"] == ["v3 estimated [mm/s]",
+                                                                                 "v3 true [mm/s]"]
+    for name in ("leg_length", "p1", "p2"):
+        assert all(f"/estimates/{name}/leg_{i}" in rrd.entities() for i in range(1, 7)), name
