@@ -25,6 +25,19 @@ def _units(table: ModelTable) -> list[str]:
     return ["  <UnitDefinitions>", *[f"    <Unit name={quoteattr(u)}/>" for u in units], "  </UnitDefinitions>"]
 
 
+def _type_definitions(table: ModelTable, open_tag: str, close_tag: str) -> list[str]:
+    """<TypeDefinitions> of the model's enumerations (none without any), each type opened by
+    ``open_tag`` (its name in {}) and closed by ``close_tag``: FMI 2.0 and 3.0 spell them apart."""
+    if not table.enums:
+        return []
+    out = ["  <TypeDefinitions>"]
+    for enum, items in table.enums.items():
+        out.append("    " + open_tag.format(enum))
+        out += [f'      <Item name="{item}" value="{i + 1}"/>' for i, item in enumerate(items)]
+        out.append("    " + close_tag)
+    return out + ["  </TypeDefinitions>"]
+
+
 def _calculated(v: Variable) -> bool:
     return v.section in ("state", "output", "local")
 
@@ -66,13 +79,7 @@ def model_description2(table: ModelTable, sources: list[str]) -> str:
         *files, "  </CoSimulation>",
         *_units(table),
     ]
-    if table.enums:
-        out.append("  <TypeDefinitions>")
-        for enum, items in table.enums.items():
-            out.append(f'    <SimpleType name="{enum}"><Enumeration>')
-            out += [f'      <Item name="{item}" value="{i + 1}"/>' for i, item in enumerate(items)]
-            out.append("    </Enumeration></SimpleType>")
-        out.append("  </TypeDefinitions>")
+    out += _type_definitions(table, '<SimpleType name="{}"><Enumeration>', "</Enumeration></SimpleType>")
     out += [*LOG_CATEGORIES, "  <ModelVariables>"]
     state_index = {v.name: v.index for v in table.states()}
     for v in table.variables:
@@ -136,13 +143,7 @@ def model_description3(table: ModelTable) -> str:
         f'  <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true" {capabilities}/>',
         *_units(table),
     ]
-    if table.enums:
-        out.append("  <TypeDefinitions>")
-        for enum, items in table.enums.items():
-            out.append(f'    <EnumerationType name="{enum}">')
-            out += [f'      <Item name="{item}" value="{i + 1}"/>' for i, item in enumerate(items)]
-            out.append("    </EnumerationType>")
-        out.append("  </TypeDefinitions>")
+    out += _type_definitions(table, '<EnumerationType name="{}">', "</EnumerationType>")
     out += [
         *LOG_CATEGORIES,
         "  <ModelVariables>",

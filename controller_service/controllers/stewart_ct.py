@@ -136,7 +136,7 @@ from controller_service.controllers.leg_observer import LegObserver, ObserverNoi
 from controller_service.controllers.payload_adaptation import PayloadAdaptation, payload_regressor
 from controller_service.settings import is_number
 from plant_fmu.params import FlowModel, FrictionModel, StewartParams
-from plant_fmu.stewart.actuator import stribeck_level
+from plant_fmu.stewart.actuator import stribeck_friction
 from plant_fmu.stewart.dynamics import coriolis_matrix, gravity_vector, mass_matrix
 from plant_fmu.stewart.kinematics import base_joints, forward_kinematics, jacobian_dot, leg_kinematics, top_joints
 
@@ -259,13 +259,12 @@ class StewartCT:
         if not isinstance(model, dict):
             raise ValueError("controller.parameters.model must be a table of model parameter overrides")
         p = StewartParams.defaults(**model)
-        self._adaptation = _payload_adaptation(parameters, p.payload_mass, rig.period)
-        self._composite = _composite_adaptation(parameters, compensation, self._adaptation, rig.period)
-        self._payload_adaptive = self._adaptation is not None
+        payload = _payload_adaptation(parameters, p.payload_mass, rig.period)
+        self._composite = _composite_adaptation(parameters, compensation, payload, rig.period)
+        self._adaptation = payload if self._composite is None else None  # else the composite law has it
+        self._payload_adaptive = payload is not None
         if self._payload_adaptive:  # the payload is the estimate's, not the model's
             p = p.replace(payload_mass=0.0)
-        if self._composite is not None:  # the payload, if adaptive, is the composite law's
-            self._adaptation = None
         self.model = p
         self._friction_model = p.replace(friction_model=FrictionModel.STRIBECK)
         self._observer = _leg_observer(parameters, p, rig)
@@ -498,9 +497,8 @@ class StewartCT:
         nu_dot = m.ref_leg_accel - self.lam * (q_dot - qd_d)
         s = q_dot - nu
         if self._stribeck:  # the steady Stribeck curve (S-6.3) with the model's or the estimated levels
-            levels = self._stribeck_levels()
             fr = self._friction_model
-            f_a = stribeck_level(q_dot, np.abs(q_dot), *levels, fr.v_stribeck) * np.tanh(q_dot / fr.v_stick)
+            f_a = stribeck_friction(q_dot, np.abs(q_dot), self._stribeck_levels(), fr.v_stribeck, fr.v_stick)
         else:
             f_a = self.b_friction * q_dot
         a, b = task_motion(Ji, J_dot, nu_dot, nu)

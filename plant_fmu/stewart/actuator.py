@@ -24,6 +24,7 @@ __all__ = [
     "pressure_rates",
     "hydraulic_force",
     "friction_force",
+    "stribeck_friction",
     "stribeck_level",
     "friction_speed_rate",
     "end_stop_force",
@@ -156,11 +157,16 @@ def friction_force(x_d, p: StewartParams, speed=None):
     model = p.friction_model
     if model == FrictionModel.VISCOUS:
         return p.b_viscous * x_d
-    reg = np.tanh(x_d / p.v_stick)
     if model == FrictionModel.COULOMB:
-        return p.F_coulomb * reg
+        return p.F_coulomb * np.tanh(x_d / p.v_stick)
     s = np.abs(x_d) if speed is None else np.asarray(speed, dtype=float)
-    return stribeck_level(x_d, s, p.F_c_pos, p.F_s_pos, p.F_c_neg, p.F_s_neg, p.v_stribeck) * reg
+    return stribeck_friction(x_d, s, (p.F_c_pos, p.F_s_pos, p.F_c_neg, p.F_s_neg), p.v_stribeck, p.v_stick)
+
+
+def stribeck_friction(x_d, speed, levels, v_stribeck, v_stick):
+    """The Stribeck friction of S-6.3 [N] (``friction_force``, model 1) for the ``levels``
+    (F_c_pos, F_s_pos, F_c_neg, F_s_neg) [N]: the level at ``speed`` times tanh(x_d / v_stick)."""
+    return stribeck_level(x_d, speed, *levels, v_stribeck) * np.tanh(x_d / v_stick)
 
 
 def stribeck_level(x_d, speed, F_c_pos, F_s_pos, F_c_neg, F_s_neg, v_stribeck):
