@@ -21,6 +21,7 @@ from dataclasses import dataclass
 BRIDGE_CPU, CONTROLLER_CPU = 0, 1
 FIFO_PRIORITY = 10  # of 1..99, the loop's thread: above every normal process, below the kernel's RT threads
 IO_PRIORITY = 11  # the process's other threads (zenoh's I/O): they preempt the loop to take a sample in
+BACKGROUND_PRIORITY = 9  # threads that work while the loop waits (the log's writer): never preempt it
 SPIN = 150e-6  # s: a wait sleeps to this long before its deadline, then spins
 OPTIONS = ("pin", "fifo", "gc", "spin")  # what run.scheduling may name
 
@@ -73,11 +74,16 @@ def restore(state: dict[int, tuple]) -> None:
             pass
 
 
-def apply(scheduling: Scheduling, who: str = "", quiet: bool = False) -> tuple[list[str], list[str]]:
+def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
+          background: tuple[int, ...] = ()) -> tuple[list[str], list[str]]:
     """Pin and raise every thread of this process (and the ones they start later) as
     ``scheduling`` says; under SCHED_FIFO the calling thread (the loop's) gets FIFO_PRIORITY,
-    the others IO_PRIORITY.  Returns (the names of what it got, notes on what could not be done);
-    the notes, unless ``quiet``, are printed once to stderr (the run goes on without it)."""
+    the others IO_PRIORITY, the ``background`` ones (thread ids: the log's writer)
+    BACKGROUND_PRIORITY.  Pinned to the loop's core and below it, a background thread runs
+    while the loop sleeps or waits for the GIL, which it then gives back at once (left
+    unpinned at normal priority, the log's writer made 53 % of a realtime CT run's ticks
+    late).  Returns (the names of what it got, notes on what could not be done); the notes,
+    unless ``quiet``, are printed once to stderr (the run goes on without it)."""
     notes = set()
     cpus = sorted(os.sched_getaffinity(0))
     me = threading.get_native_id()
@@ -90,7 +96,8 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False) -> tuple[l
                 notes.add(f"pin: not pinned to a core ({exc.strerror})")
         try:
             if scheduling.fifo:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY if tid == me else IO_PRIORITY))
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(
+                    FIFO_PRIORITY if tid == me else BACKGROUND_PRIORITY if tid in background else IO_PRIORITY))
         except OSError as exc:
             if exc.errno != errno.ESRCH:
                 notes.add(f"fifo: SCHED_FIFO not permitted here ({exc.strerror}): normal priority")

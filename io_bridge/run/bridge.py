@@ -8,7 +8,9 @@ Tick k (period h, simulated time t_k = k h):
      compute, as on the rig), holds the last one otherwise and counts k - 1 late;
   3. command -> filter, saturation, DAC -> FMU input, step the FMU from t_k to t_k + h;
   4. log sensors (without the reference, a function of the config and time that readers
-     recompute), command, ground truth and timing of tick k.
+     recompute), command, ground truth and timing of tick k: lockstep while it waits for the
+     answer to k + 1, realtime at the end of tick k + 1, once the answer to k had its chance;
+     the records are built and written on the log's thread (``RunLogWriter.write_later``).
 SIGINT and SIGTERM (``interrupts``, a flag set by io_bridge.run.interrupts) are looked at
 between ticks and while the bridge waits; a log the disk refuses (``LogWriteError``) ends the
 run the same way, with the rest of the log left as it stands.
@@ -36,6 +38,7 @@ from controller_service.protocol import messages
 from controller_service.protocol.keys import keys
 from controller_service.protocol.mailbox import CallbackInbox, Mailbox, blocking_publisher, loop_publisher
 from io_bridge.log import log_pb2
+from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_scene_update
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.commands import decode_command
 from io_bridge.run.plant import PlantError, PlantFMU
@@ -45,14 +48,16 @@ HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an ab
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
 LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
 LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
-GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread in quickly while the loop logs
+GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread and the log's writer in quickly between the loop's calls
 #: the stages of a tick in their order, each timed from the end of the one before
-#: (StageClock): sense the plant, encode the sensors, publish them, log the previous tick's
-#: records, take the command (lockstep: ``wait`` for it, then decode it; realtime: decode the
-#: newest received, before the log, which records its lateness), actuate (filter, DAC, FMU
-#: input), the FMU step, read its outputs and events
+#: (StageClock): sense the plant, encode the sensors, publish them, take the command
+#: (lockstep: log the previous tick's records, ``wait`` for the answer, then decode it;
+#: realtime: decode the newest received), actuate (filter, DAC, FMU input), the FMU step,
+#: read its outputs and events; realtime logs the previous tick last, with its answer's
+#: timing and lateness, off the path from the command to the FMU.  Either way the records
+#: go to the log's writer thread as one batch just before the loop waits.
 STAGES = {"lockstep": ("sense", "encode", "publish", "log", "wait", "command", "actuate", "step", "outputs"),
-          "realtime": ("sense", "encode", "publish", "command", "log", "actuate", "step", "outputs")}
+          "realtime": ("sense", "encode", "publish", "command", "actuate", "step", "outputs", "log")}
 Status = messages.BridgeStatus
 
 
@@ -117,7 +122,7 @@ class Bridge:
         self._ticks = RecentTicks()
         self._answers = 0  # ticks that got an answer
         self._tick = 0  # the tick being worked on
-        self._pending = None  # arguments of _log_tick for the last stepped tick, not yet written
+        self._pending: list[tuple] = []  # arguments of _log_tick for stepped ticks not yet written
         self._start: float | None = None  # perf_counter time of tick 0
 
     # ---- zenoh callbacks (zenoh's threads) ----
@@ -240,7 +245,7 @@ class Bridge:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         began, self._start = time.perf_counter(), None
         normal = realtime.current()
-        got, notes = realtime.apply(self.scheduling, "bridge")
+        got, notes = realtime.apply(self.scheduling, "bridge", background=(self.log.thread_id,))
         try:
             hello = self.wait_for_controller()
             self._start = time.perf_counter()  # tick 0: TickTiming.wall_time and RunResult.wall_time count from here
@@ -310,8 +315,6 @@ class Bridge:
                 if k > 0 and (answer is None or answer[0] != k - 1):
                     self._ticks.late[(k - 1) % RING] = True
                     self.counters["late_commands"] += 1
-                clock.stamp(now())
-                self._flush_log()  # tick k - 1, now with its answer's timing and lateness
                 if now() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
                     raise Aborted(self._watchdog_reason(k))
             else:  # lockstep: wait for the answer to this very tick
@@ -336,11 +339,14 @@ class Bridge:
             after = now()
             clock.stamp(after)
             self._ticks.step[k % RING] = after - before
-            self._pending = (k, t, sensors, command, outputs, hold)
+            self._pending.append((k, t, sensors, command, outputs, hold))
             outputs = plant.outputs()
             for kind, detail in rig.events(outputs):
                 self._event(k + 1, kind, detail)
             clock.stamp(now())
+            if self.realtime:
+                self._flush_log(keep=1)  # tick k - 1, now with its answer's timing and lateness
+                clock.stamp(now())
             clock.end()
             if self.progress and k % 1000 == 0:
                 self.progress(k, self.n_ticks)
@@ -348,10 +354,12 @@ class Bridge:
         self._tick = self.n_ticks
         self._flush_log()
 
-    def _flush_log(self) -> None:
-        if self._pending is not None:
-            self._log_tick(*self._pending)
-            self._pending = None
+    def _flush_log(self, keep: int = 0) -> None:
+        """Log the pending ticks but the last ``keep``, as one batch."""
+        if len(self._pending) > keep:
+            with self.log.batch():
+                while len(self._pending) > keep:
+                    self._log_tick(*self._pending.pop(0))
 
     def _watchdog_reason(self, k: int) -> str:
         if not self.controller_alive():
@@ -365,34 +373,39 @@ class Bridge:
                 f"outputs set to safe values")
 
     def _log_tick(self, k, t, sensors, command, outputs, applied) -> None:
-        """Records of tick k; ``command`` is (seq, volts) of the command applied in it."""
-        t_ns = int(round(t * 1e9))
-        log = self.log
-        sensors.ClearField("reference")  # published already; a reader recomputes it (rig.reference_blocks)
-        log.write("/sensors", sensors, t_ns)
-        if command is not None:
-            log.write("/command", self._command_msg(*command), int(round(command[0] * self.period * 1e9)))
-        log.write("/truth", self.rig.truth(k, t, outputs, applied), t_ns)
+        """Records of tick k, built on the log's thread (:meth:`_records`) from what is taken
+        here; ``command`` is (seq, volts) of the command applied in it."""
         ticks, i = self._ticks, k % RING
-        log.write("/timing", log_pb2.TickTiming(
-            seq=k, wall_time=time.perf_counter() - self._start, step_duration=ticks.step[i],
-            tick_jitter=ticks.jitter[i], latency=ticks.latency[i], late=ticks.late[i],
-            controller_compute=ticks.compute[i]), t_ns)
+        timing = dict(seq=k, wall_time=time.perf_counter() - self._start, step_duration=ticks.step[i],
+                      tick_jitter=ticks.jitter[i], latency=ticks.latency[i], late=ticks.late[i],
+                      controller_compute=ticks.compute[i])
         for name in ("jitter", "step"):
             self.timing[name].add(getattr(ticks, name)[i])
-        if k % SCENE_EVERY == 0 and self.rig.plant.kind == "stewart":
-            log.write_frame_transform(outputs["pose"], t_ns)
-            base, top, force = self.rig.legs(outputs)
-            log.write_legs(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE)
+        if command is not None:  # with the flags and estimates its answer carried
+            j = command[0] % RING
+            command = (*command, ticks.flags[j], ticks.estimates[j])
+        self.log.write_later(self._records, k, t, sensors, command, outputs, applied, timing)
 
-    def _command_msg(self, k, volts):
-        """The command as applied (after clamping), with the controller's estimates; its
-        timing goes to /timing, so that lockstep runs log identical /command records."""
-        i = k % RING
-        msg = messages.command(self.rig.plant.kind, k, volts, self._ticks.flags[i])
-        if self._ticks.estimates[i] is not None:
-            msg.estimates.CopyFrom(self._ticks.estimates[i])
-        return msg
+    def _records(self, k, t, sensors, command, outputs, applied, timing):
+        """The log's records of tick k, (topic, message, log time [ns]) each (on the log's
+        thread).  The command goes as applied (after clamping), with the controller's
+        estimates; its timing goes to /timing, so that lockstep runs log identical /command
+        records."""
+        t_ns = int(round(t * 1e9))
+        sensors.ClearField("reference")  # published already; a reader recomputes it (rig.reference_blocks)
+        yield "/sensors", sensors, t_ns
+        if command is not None:
+            seq, volts, flags, estimates = command
+            msg = messages.command(self.rig.plant.kind, seq, volts, flags)
+            if estimates is not None:
+                msg.estimates.CopyFrom(estimates)
+            yield "/command", msg, int(round(seq * self.period * 1e9))
+        yield "/truth", self.rig.truth(k, t, outputs, applied), t_ns
+        yield "/timing", log_pb2.TickTiming(**timing), t_ns
+        if k % SCENE_EVERY == 0 and self.rig.plant.kind == "stewart":
+            yield TF_TOPIC, frame_transform(outputs["pose"], t_ns), t_ns
+            base, top, force = self.rig.legs(outputs)
+            yield SCENE_TOPIC, legs_scene_update(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE), t_ns
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""

@@ -1,5 +1,6 @@
 """Run log: write, read back, truncated and killed files, Foxglove helpers, determinism."""
 
+import contextlib
 import io
 import json
 import math
@@ -8,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from controller_service.protocol import messages as wire
 from controller_service.protocol.measurement import StewartMeasurement, to_sensors
 from io_bridge.log import log_pb2
+from io_bridge.log import writer as writer_module
 from io_bridge.log.writer import RunLogWriter
 from io_bridge.log.reader import read_run_log
 from io_bridge.log.scene import (force_colors, frame_transform, legs_scene_update,
@@ -58,19 +61,22 @@ def _tick_messages(k):
     return out
 
 
-def _write_log(path, chunk_size=16 * 1024, n=N_TICKS, status="completed", wall="x"):
+def _write_log(path, chunk_size=16 * 1024, n=N_TICKS, status="completed", wall="x", batches=False):
+    """A log of ``n`` ticks; ``batches``: each tick's records handed over as one batch (as the
+    bridge does), its second half in a nested one."""
     written = {}
     w = RunLogWriter(path, chunk_size=chunk_size)
     w.write_metadata("config", {"plant": "stewart", "wall_start": wall})
     for k in range(n):
         tns = k * 1_000_000
-        for topic, msg in _tick_messages(k):
-            w.write(topic, msg, tns)
-            written.setdefault(topic, []).append(msg)
-        written.setdefault("/tf", []).append(w.write_frame_transform(_pose(k), tns))
-        written.setdefault("/scene", []).append(w.write_legs(
-            np.eye(6, 3), np.eye(6, 3) + [0, 0, 1], np.linspace(-2e4, 2e4, 6), tns,
-            force_scale=2e4))
+        with w.batch() if batches else contextlib.nullcontext():
+            for topic, msg in _tick_messages(k):
+                w.write(topic, msg, tns)
+                written.setdefault(topic, []).append(msg)
+            with w.batch() if batches else contextlib.nullcontext():
+                for topic, msg, _ in _tick_records(k)[-2:]:  # the scene: /tf, /scene
+                    w.write(topic, msg, tns)
+                    written.setdefault(topic, []).append(msg)
     w.write_metadata("software", {"version": "0.1.0"})
     if status is not None:
         w.close(status, ticks=n)
@@ -197,6 +203,7 @@ KILLED = textwrap.dedent("""
     w.write_metadata("config", {"plant": "stewart"})
     for k in range(2000):
         w.write("hil/command", wire.command("stewart", k, [0.1 * k] * 6), k * 1_000_000)
+    time.sleep(0.5)  # the writer thread takes them (within a tick, in a run)
     print(w.message_count, flush=True)
     time.sleep(60)
 """)
@@ -233,6 +240,67 @@ def test_lockstep_runs_have_identical_data(tmp_path):
     ca, cb = chunk_records(a), chunk_records(b)
     assert len(ca) > 5 and ca == cb
     assert read_run_log(a).metadata["config"] != read_run_log(b).metadata["config"]
+
+
+def test_batches_write_the_same_bytes_as_single_writes(tmp_path):
+    """The writer thread takes a tick's records as one hand-over or one by one: the same file."""
+    single, batched = tmp_path / "single.mcap", tmp_path / "batched.mcap"
+    _write_log(single)
+    _write_log(batched, batches=True)
+    assert single.read_bytes() == batched.read_bytes()
+
+
+def test_a_writer_thread_behind_makes_writes_wait_and_loses_nothing(tmp_path, monkeypatch):
+    """A thread slowed to 5 ms a record (a stalled disk): the queue never holds more than
+    MAX_BACKLOG hand-overs, the writes wait for it, and every record is in the file in order."""
+    monkeypatch.setattr(writer_module, "MAX_BACKLOG", 3)
+    w = RunLogWriter(tmp_path / "slow.mcap")
+    add_message = w._writer.add_message
+    w._writer.add_message = lambda *args, **kw: (time.sleep(5e-3), add_message(*args, **kw))
+    peak, began = 0, time.perf_counter()
+    for k in range(40):
+        w.write("hil/command", wire.command("stewart", k, [0.01 * k] * 6), k * 1_000_000)
+        peak = max(peak, w._queue.qsize())
+    waited = time.perf_counter() - began
+    w.close()
+    print(f"peak backlog {peak}, 40 writes took {waited * 1e3:.0f} ms")
+    assert peak <= 3 and waited > (40 - 4) * 5e-3
+    assert [c.seq for c in read_run_log(w.path).topics["hil/command"]] == list(range(40))
+
+
+def _tick_records(k):
+    """Tick k's records as _write_log writes them: (topic, message, log time [ns])."""
+    tns = k * 1_000_000
+    scene = legs_scene_update(np.eye(6, 3), np.eye(6, 3) + [0, 0, 1], np.linspace(-2e4, 2e4, 6), tns,
+                              force_scale=2e4)
+    return [*((topic, msg, tns) for topic, msg in _tick_messages(k)),
+            ("/tf", frame_transform(_pose(k), tns), tns), ("/scene", scene, tns)]
+
+
+def test_records_built_on_the_writer_thread_are_the_same_file(tmp_path):
+    """write_later: the records built by a function on the writer thread give the same bytes
+    as written in place; a function that fails makes the next write raise with its reason,
+    and the file still ends whole with the records before it."""
+    reference, later = tmp_path / "reference.mcap", tmp_path / "later.mcap"
+    _write_log(reference)
+    w = RunLogWriter(later, chunk_size=16 * 1024)
+    w.write_metadata("config", {"plant": "stewart", "wall_start": "x"})
+    for k in range(N_TICKS):
+        w.write_later(_tick_records, k)
+    w.write_metadata("software", {"version": "0.1.0"})
+    w.close("completed", ticks=N_TICKS)
+    assert later.read_bytes() == reference.read_bytes()
+
+    broken = RunLogWriter(tmp_path / "broken.mcap")
+    broken.write("hil/command", wire.command("stewart", 0, [0.0] * 6), 0)
+    broken.write_later(lambda: [("hil/command", wire.command("arm", 1, [0.0, 0.0]), 1)])
+    broken.close("completed")
+    print(broken.error)
+    assert "a record could not be built" in str(broken.error) and "cannot write a hil.v1.ArmCommand" in str(broken.error)
+    with pytest.raises(writer_module.LogWriteError):
+        broken.write("hil/command", wire.command("stewart", 2, [0.0] * 6), 2)
+    log = read_run_log(broken.path)
+    assert log.has_footer and log.status == "completed" and [c.seq for c in log.topics["hil/command"]] == [0]
 
 
 def _rx(a):
@@ -309,35 +377,38 @@ def test_writer_errors(tmp_path):
 
 
 FULL = textwrap.dedent("""
-    import json, resource, sys
+    import json, resource, sys, time
     from controller_service.protocol import messages as wire
     from io_bridge.log.writer import LogWriteError, RunLogWriter
     resource.setrlimit(resource.RLIMIT_FSIZE, (30_000, 30_000))  # the file cannot grow past 30 kB
     w = RunLogWriter(sys.argv[1], chunk_size=4 * 1024)
     w.write_metadata("config", {"plant": "stewart"})
     errors = []
-    for k in range(2000):
+    for k in range(2000):  # ticks of 0.2 ms: the writer thread refuses one, the next write says so
         try:
-            w.write("hil/command", wire.command("stewart", k, [0.1 * k] * 6), k * 1_000_000)
+            with w.batch():
+                w.write("hil/command", wire.command("stewart", k, [0.1 * k] * 6), k * 1_000_000)
         except LogWriteError as exc:
             errors.append((k, str(exc)))
+        time.sleep(2e-4)
     w.close("completed")  # never raises
     print(json.dumps({"errors": len(errors), "first": errors[0][0], "message": errors[0][1],
-                      "all_the_same": all(e == errors[0][1] for _, e in errors), "status": w.status}))
+                      "all_the_same": all(e == errors[0][1] for _, e in errors), "status": w.status,
+                      "kept": str(w.error) == errors[0][1]}))
 """)
 
 
 def test_a_file_that_cannot_grow_breaks_the_writer_once_and_stays_readable(tmp_path):
-    """A full disk, here as a file-size limit: the first refused write raises LogWriteError,
-    every later one the same error without touching the file, close() does not raise, and the
-    file reads back to its last complete record."""
+    """A full disk, here as a file-size limit: the write after the writer thread's refused
+    one raises LogWriteError, every later one the same error without touching the file,
+    close() does not raise, and the file reads back to its last complete record."""
     path = tmp_path / "full.mcap"
     done = subprocess.run([sys.executable, "-c", FULL, str(path)], capture_output=True, text=True, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     print(out)
     assert out["errors"] == 2000 - out["first"] and "File too large" in out["message"] and out["all_the_same"]
-    assert out["status"] == "completed" and path.stat().st_size <= 30_000
+    assert out["status"] == "completed" and out["kept"] and path.stat().st_size <= 30_000
     log = read_run_log(path)
     assert not log.complete and not log.has_footer
     seqs = [c.seq for c in log.topics["hil/command"]]
