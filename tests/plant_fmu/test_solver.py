@@ -123,6 +123,7 @@ def joint_rmse(legs):
     return np.sqrt(np.mean((q - legs)[2000:] ** 2))
 
 
+TIGHT = {"tolerance": 5e-6}  # the Rosenbrock steps' tolerance that brings CT within the issue's bounds
 # What the default achieves point by point in closed loop (max over 20 s, legs [m], pressures
 # [Pa]), about twice the measured 0.78 mm / 24 bar (PI) and 0.0027 mm / 0.11 bar (CT)
 CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, 0.25e5)}
@@ -151,6 +152,10 @@ def test_closed_loop_trajectory1_against_the_reference(controller, pi_reference,
     assert abs(rmse[1] - rmse[0]) < 1e-3 and abs(rmse[2] - rmse[0]) < 1e-3
     if controller == "pi":
         assert old_replayed < LEG_TOLERANCE / 100 < LEG_TOLERANCE < old_leg
+    else:  # CT does not hunt: what it misses by is the default tolerance's, at the breakaways
+        tight_leg, tight_p = deviation(closed_loop(controller, 20.0, TIGHT)[1:], reference)
+        print(f"CT at tolerance {TIGHT['tolerance']:g}: legs {tight_leg * 1e3:.5f} mm, pressures {tight_p / 1e5:.4f} bar")
+        assert tight_leg < LEG_TOLERANCE and tight_p < PRESSURE_TOLERANCE < d_p
 
 
 def test_hil_bench_fmu_prints_the_new_solver_beside_the_old():
