@@ -218,6 +218,8 @@ class StewartParams(_TableParams):
     step_size: float
     solver: Solver
     tolerance: float
+    stick_tolerance: float
+    stick_band: float
     # single-actuator test bench (0: the platform)
     test_bench_leg: int
 

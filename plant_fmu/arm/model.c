@@ -122,6 +122,12 @@ void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STAT
     x[STATE_theta + 1] = rt[1] + d->g * x[STATE_omega + 1];
 }
 
+/* One tolerance for every state. */
+void model_tolerances(const Model *m, double tolerance[N_STATES]) {
+    int i;
+    for (i = 0; i < N_STATES; i++) tolerance[i] = m->real[VR_tolerance];
+}
+
 /* The arm's equations are smooth (the Coulomb term is regularised): no switches. */
 int model_switches(const Model *m, double z[MAX_SWITCHES]) {
     (void)m;

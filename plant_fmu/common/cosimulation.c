@@ -90,12 +90,14 @@ static const double E[STAGES] = {0.27774994764796811, -1.403239895175999, 1.7726
 
 /* One ROS34PW2 step of length dt from the current state y0 (derivatives up to date) to
  * y_new; returns the local error in units of the tolerance (max over states of
- * |error| / (tolerance (nominal + |y|))), or a negative number on failure.  The model is
+ * |error| / (tolerance (nominal + |y|)), each state's tolerance from model_tolerances), or a
+ * negative number on failure.  The model is
  * left at the last stage. */
 static double rosenbrock_step(Model *m, double dt, const double *y0, double *y_new) {
-    double y[N_STATES], r[N_STATES], u[STAGES][N_STATES], error = 0.0;
-    const double g = dt * GAMMA, tol = m->real[VR_tolerance];
+    double y[N_STATES], r[N_STATES], u[STAGES][N_STATES], tol[N_STATES], error = 0.0;
+    const double g = dt * GAMMA;
     int s, j, i;
+    model_tolerances(m, tol);
     if (model_stiff_prepare(m, g)) return -1.0;
     for (s = 0; s < STAGES; s++) {
         if (s > 0) {
@@ -118,7 +120,7 @@ static double rosenbrock_step(Model *m, double dt, const double *y0, double *y_n
             y_new[i] += M[s] * u[s][i];
             e += E[s] * u[s][i];
         }
-        e = fabs(e) / (tol * (STATE_NOMINAL[i] + fabs(y_new[i])));
+        e = fabs(e) / (tol[i] * (STATE_NOMINAL[i] + fabs(y_new[i])));
         if (e > error) error = e;
     }
     return error;

@@ -56,6 +56,11 @@ int model_stiff_prepare(Model *m, double g);
 /* x = W^-1 r for the W of the last model_stiff_prepare; r, x in state order (N_STATES). */
 void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STATES]);
 
+/* The local error each state may take on the adaptive solver's next step from the state of
+ * the last model_evaluate, in units of (its nominal + |value|): the solver's tolerance, or
+ * tighter where the model needs it. */
+void model_tolerances(const Model *m, double tolerance[N_STATES]);
+
 /* The switching functions of the last model_evaluate: where one changes sign between two
  * states, the equations have a kink or a jump in between, and the solver ends its step
  * there.  Returns their number (at most MAX_SWITCHES). */

@@ -244,10 +244,11 @@ int model_check_parameters(Model *m) {
     int i;
     static const unsigned positive[] = {VR_r_b, VR_r_t, VR_l_min, VR_m, VR_I_x, VR_I_y, VR_I_z, VR_A_1, VR_A_2,
                                         VR_V_10, VR_V_20, VR_beta_c, VR_dp_laminar, VR_md, VR_me, VR_omega_v,
-                                        VR_xi_v, VR_v_stribeck, VR_v_stick, VR_tau_friction, VR_k_stop};
+                                        VR_xi_v, VR_v_stribeck, VR_v_stick, VR_tau_friction, VR_k_stop,
+                                        VR_stick_tolerance};
     static const unsigned non_negative[] = {VR_payload_mass, VR_payload_step_mass, VR_payload_step_time, VR_g,
                                             VR_m_p, VR_P_r, VR_zmd, VR_zme, VR_F_c_pos, VR_F_s_pos, VR_F_c_neg,
-                                            VR_F_s_neg, VR_F_coulomb, VR_b_viscous, VR_d_stop};
+                                            VR_F_s_neg, VR_F_coulomb, VR_b_viscous, VR_d_stop, VR_stick_band};
     for (i = 0; i < (int)(sizeof positive / sizeof *positive); i++)
         if (!(m->real[positive[i]] > 0.0)) return reject(m, positive[i], "must be positive");
     for (i = 0; i < (int)(sizeof non_negative / sizeof *non_negative); i++)
@@ -452,15 +453,32 @@ int model_evaluate(Model *m) {
  *   bench:    J k_v = y, y_i = (J r_v)_i for a held leg, y_N = ((J r_v)_N + s_N / m_p) bench_gain;
  * then k_x = r_x + g k_v and k_P_k = gain_k (r_P_k + g bulk_k coupling_k (J k_v)). */
 
-/* The slope of the regularised friction of rod i where it is steepest on the step ahead:
- * at the velocity nearest zero along v + a t, 0 <= t <= step_size.  A rod that slips into
- * its stick region within the step is then treated as stiff from the step's start. */
-static double stick_slope(const Model *m, int i) {
+/* The velocity of rod i nearest zero on the step ahead, along v + a t, 0 <= t <= step_size [m/s]. */
+static double nearest_velocity(const Model *m, int i) {
     const StiffTerms *st = &m->data->stiff;
     const double v0 = st->velocity[i], v1 = v0 + st->acceleration[i] * P(step_size);
-    const double nearest = (v0 > 0.0) != (v1 > 0.0) ? 0.0 : fabs(v0) < fabs(v1) ? v0 : v1;
-    const double t = tanh(nearest / P(v_stick));
-    return st->stick[i] * (1.0 - t * t);
+    return (v0 > 0.0) != (v1 > 0.0) ? 0.0 : fabs(v0) < fabs(v1) ? v0 : v1;
+}
+
+/* The slope of the regularised friction of rod i where it is steepest on the step ahead (at
+ * its nearest_velocity).  A rod that slips into its stick region within the step is then
+ * treated as stiff from the step's start. */
+static double stick_slope(const Model *m, int i) {
+    const double t = tanh(nearest_velocity(m, i) / P(v_stick));
+    return m->data->stiff.stick[i] * (1.0 - t * t);
+}
+
+/* tolerance, and stick_tolerance for the chamber pressures and the friction memory of a leg
+ * whose rod comes within stick_band of rest on the step ahead: where a rod sticks, its
+ * pressures build until it breaks away, and their error sets the breakaway's time (against
+ * RK4 at 1e-5 s, CT on Trajectory 1: 0.108 bar with tolerance alone, 0.025 bar so; see
+ * plant_fmu/README.md). */
+void model_tolerances(const Model *m, double tolerance[N_STATES]) {
+    int i;
+    for (i = 0; i < N_STATES; i++) tolerance[i] = P(tolerance);
+    for (i = 0; i < LEGS; i++)
+        if (fabs(nearest_velocity(m, i)) < P(stick_band))
+            tolerance[STATE_P1 + i] = tolerance[STATE_P2 + i] = tolerance[STATE_friction_speed + i] = P(stick_tolerance);
 }
 
 int model_stiff_prepare(Model *m, double g) {

@@ -123,10 +123,11 @@ def joint_rmse(legs):
     return np.sqrt(np.mean((q - legs)[2000:] ** 2))
 
 
-TIGHT = {"tolerance": 5e-6}  # the Rosenbrock steps' tolerance that brings CT within the issue's bounds
+# The default's tolerance everywhere, without the tighter one of a leg at rest (stick_tolerance)
+ONE_TOLERANCE = {"stick_tolerance": StewartParams.defaults().tolerance}
 # What the default achieves point by point in closed loop (max over 20 s, legs [m], pressures
-# [Pa]), about twice the measured 0.78 mm / 24 bar (PI) and 0.0027 mm / 0.11 bar (CT)
-CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, 0.25e5)}
+# [Pa]): PI about twice the measured 0.78 mm / 24 bar, CT the issue's (measured 0.0027 mm / 0.025 bar)
+CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, PRESSURE_TOLERANCE)}
 
 
 @pytest.mark.parametrize("controller", ["pi", "ct"])
@@ -152,22 +153,25 @@ def test_closed_loop_trajectory1_against_the_reference(controller, pi_reference,
     assert abs(rmse[1] - rmse[0]) < 1e-3 and abs(rmse[2] - rmse[0]) < 1e-3
     if controller == "pi":
         assert old_replayed < LEG_TOLERANCE / 100 < LEG_TOLERANCE < old_leg
-    else:  # CT does not hunt: what it misses by is the default tolerance's, at the breakaways
-        tight_leg, tight_p = deviation(closed_loop(controller, 20.0, TIGHT)[1:], reference)
-        print(f"CT at tolerance {TIGHT['tolerance']:g}: legs {tight_leg * 1e3:.5f} mm, pressures {tight_p / 1e5:.4f} bar")
-        assert tight_leg < LEG_TOLERANCE and tight_p < PRESSURE_TOLERANCE < d_p
+    else:  # CT does not hunt: the breakaways of a rod at rest are what the stick tolerance is for
+        one_leg, one_p = deviation(closed_loop(controller, 20.0, ONE_TOLERANCE)[1:], reference)
+        print(f"CT with one tolerance ({ONE_TOLERANCE['stick_tolerance']:g}) for every state: legs "
+              f"{one_leg * 1e3:.5f} mm, pressures {one_p / 1e5:.4f} bar")
+        assert one_leg < LEG_TOLERANCE and PRESSURE_TOLERANCE < one_p
 
 
 def test_hil_bench_fmu_prints_the_new_solver_beside_the_old():
-    """``hil bench fmu``: both plants, the Stewart FMU's default and the old RK4 at 0.1 ms
-    measured in the same run; the default's C step at least 3 times cheaper (measured 6x)."""
+    """``hil bench fmu``: both plants, the Stewart FMU's default, the default without its stick
+    tolerance and the old RK4 at 0.1 ms measured in the same run; the default's C step at least
+    3 times cheaper than the old (measured 6x)."""
     done = hil("bench", "fmu", "--steps", "1000")
     print(done.stdout)
     assert done.returncode == 0, done.stderr
     rows = {tuple(cells[:2]): [float(x) for x in re.findall(r"[\d.]+", " ".join(cells[2:]))]
             for cells in (line.strip("| ").split(" | ") for line in done.stdout.splitlines())
             if cells[0] in ("StewartHydraulic", "PlanarArm2DOF")}
-    assert set(rows) == {("StewartHydraulic", "defaults"), ("StewartHydraulic", "solver=rk4, step_size=0.0001"),
+    assert set(rows) == {("StewartHydraulic", "defaults"), ("StewartHydraulic", "stick_tolerance=3e-05"),
+                         ("StewartHydraulic", "solver=rk4, step_size=0.0001"),
                          ("PlanarArm2DOF", "defaults"), ("PlanarArm2DOF", "solver=rosenbrock, step_size=0.001")}
     assert all(len(v) == 4 and min(v) > 0 for v in rows.values())  # C p50 (mean), fmpy p50 (mean)
     assert 3 * rows["StewartHydraulic", "defaults"][0] < rows["StewartHydraulic", "solver=rk4, step_size=0.0001"][0]
@@ -180,7 +184,8 @@ def test_rosenbrock_is_of_third_order():
     smooth = {"friction_model": "viscous", "flow_model": "constant"}
     volts = [np.full(6, 1.0) + 0.2 * np.sin(k * 1e-3 * 20 + np.arange(6)) for k in range(200)]
     reference = replay(volts, {**smooth, **REFERENCE})
-    errors = [deviation(replay(volts, {**smooth, "tolerance": 1e9, "step_size": h}), reference)[1]
+    errors = [deviation(replay(volts, {**smooth, "tolerance": 1e9, "stick_tolerance": 1e9, "step_size": h}),
+                        reference)[1]
               for h in (1e-3, 5e-4, 2.5e-4)]
     ratios = [errors[0] / errors[1], errors[1] / errors[2]]
     print(f"pressure error at steps 1, 0.5, 0.25 ms: {[f'{e:.3g} Pa' for e in errors]}, ratios {ratios}")
@@ -207,7 +212,9 @@ def test_the_arm_offers_the_same_solver():
 
 
 @pytest.mark.parametrize("parameters,named", [({"solver": 7}, "solver = 7"), ({"step_size": 0.0}, "step_size = 0"),
-                                              ({"tolerance": -1e-5}, "tolerance = -1e-05")])
+                                              ({"tolerance": -1e-5}, "tolerance = -1e-05"),
+                                              ({"stick_tolerance": 0.0}, "stick_tolerance = 0 must be positive"),
+                                              ({"stick_band": -1e-4}, "stick_band = -0.0001 must not be negative")])
 def test_bad_solver_parameters_are_refused_by_name(parameters, named):
     with PlantFMU("StewartHydraulic") as plant:
         plant.set_parameters(parameters)

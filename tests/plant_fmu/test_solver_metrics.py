@@ -50,9 +50,9 @@ def printed(m):
 # Leg observer on MicroLabBox I/O: quantised, noisy measurements fed to a high-gain estimator,
 # so a difference far below the sensors' resolution changes the run. No solver fixes their
 # maxima (the old RK4 at 0.1 ms is up to 47 % off the reference's, measured); held: the
-# translation and joint RMSE within 10 % of the reference's (measured: up to 8.6 %)
+# translation and joint RMSE within 10 % of the reference's (measured: up to 4.8 %; 8.6 % with one tolerance)
 # The composite adaptation of payload and friction integrates a prediction error of the
-# pressures' leg balance: its maxima follow the solver by up to 3 % (plant_fmu/README.md)
+# pressures' leg balance: its maxima follow the solver by up to 7 % (plant_fmu/README.md)
 SENSITIVE = {"stewart_ct_observer_traj1_microlabbox", "stewart_ct_observer_traj2_microlabbox",
              "stewart_ct_observer_adaptive_traj1_microlabbox_200kg", "stewart_ct_adaptive_friction_traj1_ideal_200kg"}
 SENSITIVE_HELD = ("translation_rmse_m", "joint_rmse_m")

@@ -77,7 +77,7 @@ def sinking(parameters: dict, steps: int = 400):
     return legs, pressures
 
 
-@pytest.mark.parametrize("solver", [{}, {"tolerance": 1e-2}, {"solver": "rk4", "step_size": 1e-4}],
+@pytest.mark.parametrize("solver", [{}, {"tolerance": 1e-2, "stick_tolerance": 1e-2}, {"solver": "rk4", "step_size": 1e-4}],
                          ids=["rosenbrock", "rosenbrock-loose", "rk4"])
 def test_the_solvers_end_a_step_at_the_payload_step(solver):
     """Against RK4 at 1e-5 s, within issue 13's 0.01 mm and 0.05 bar, even at a tolerance
