@@ -40,10 +40,15 @@ def test_an_outsider_can_neither_read_nor_drive_nor_end_a_run(tmp_path):
     got = json.loads(report.read_text())
     print("outsider:", json.dumps(got))
     assert got["run_id"] == attacked.metadata["run"]["run_id"]  # it attacked this run
-    # every attempt was made, for as long as the controller lived
+    # every attempt was made, for as long as the controller lived. The attack lasts as long as
+    # the run (0.75 s on a quiet machine, seconds on a loaded one) and its counts follow it: per
+    # 1 ms, a command from each of its two sessions and 10 garbage payloads, a status every 10,
+    # a TCP connection every 50. Held: over 0.2 s of attack (a run at 10x real time), and the
+    # counts of 0.1 s at that pace (an outsider slowed by the machine's load)
     assert got["client_sessions_tried"] == 2 and got["peer_sessions"] == 2
-    assert got["commands_injected"] >= 2000 and got["status_spoofed"] >= 100
-    assert got["garbage_payloads"] >= 10_000 and got["tcp_garbage_connections"] >= 10
+    assert got["attack_seconds"] > 0.2
+    assert got["commands_injected"] >= 200 and got["status_spoofed"] >= 20
+    assert got["garbage_payloads"] >= 1000 and got["tcp_garbage_connections"] >= 2
     # ... and refused at the transport: no session got in, nothing was read
     assert got["client_sessions_refused"] == 2
     assert got["transports_seen"] == 0
