@@ -5,7 +5,11 @@ a deadline and spin the rest.
 
 The bridge takes core 0 and its controller core 1 (``BRIDGE_CPU``, ``CONTROLLER_CPU``, modulo
 the cores this process may use).  A setting applies to every thread of the process (zenoh's too) and to the
-threads they start afterwards.
+threads they start afterwards.  The bridge's own zenoh threads go to the controller's core
+(``io_cpu``): its put then hands the sensors to a thread on the other core instead of being
+preempted on its own by the send, and the controller waits for those very sensors meanwhile
+(`hil bench runtime`, quiet machine: bridge work p50 115-129 -> 81-101 us, latency p50 175-209
+-> 119-142 us; README).
 """
 
 from __future__ import annotations
@@ -28,20 +32,24 @@ OPTIONS = ("pin", "fifo", "gc", "spin")  # what run.scheduling may name
 
 @dataclass(frozen=True)
 class Scheduling:
-    """What to apply: ``cpu`` (None: not pinned), ``fifo`` (SCHED_FIFO at FIFO_PRIORITY),
-    ``gc`` (freeze after set-up, off in the loop), ``spin`` [s] before a deadline (0: sleep)."""
+    """What to apply: ``cpu`` (None: not pinned), ``io_cpu`` (the core of the process's other
+    threads, zenoh's; None: ``cpu``), ``fifo`` (SCHED_FIFO at FIFO_PRIORITY), ``gc`` (freeze
+    after set-up, off in the loop), ``spin`` [s] before a deadline (0: sleep)."""
 
     cpu: int | None = None
     fifo: bool = False
     gc: bool = False
     spin: float = 0.0
+    io_cpu: int | None = None
 
     @classmethod
-    def of(cls, options, cpu: int, fifo_allowed: bool = True) -> "Scheduling":
-        """From ``run.scheduling``'s names; ``fifo_allowed`` False drops SCHED_FIFO (lockstep)."""
+    def of(cls, options, cpu: int, fifo_allowed: bool = True, io_cpu: int | None = None) -> "Scheduling":
+        """From ``run.scheduling``'s names; ``fifo_allowed`` False drops SCHED_FIFO (lockstep);
+        ``io_cpu`` as the class says, when pinned."""
         options = set(options)
-        return cls(cpu=cpu if "pin" in options else None, fifo="fifo" in options and fifo_allowed,
-                   gc="gc" in options, spin=SPIN if "spin" in options else 0.0)
+        pin = "pin" in options
+        return cls(cpu=cpu if pin else None, fifo="fifo" in options and fifo_allowed,
+                   gc="gc" in options, spin=SPIN if "spin" in options else 0.0, io_cpu=io_cpu if pin else None)
 
     def names(self) -> list[str]:
         return [name for name, on in (("pin", self.cpu is not None), ("fifo", self.fifo), ("gc", self.gc),
@@ -77,7 +85,8 @@ def restore(state: dict[int, tuple]) -> None:
 def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
           background: tuple[int, ...] = ()) -> tuple[list[str], list[str]]:
     """Pin and raise every thread of this process (and the ones they start later) as
-    ``scheduling`` says; under SCHED_FIFO the calling thread (the loop's) gets FIFO_PRIORITY,
+    ``scheduling`` says: the calling thread (the loop's) and the ``background`` ones to ``cpu``,
+    the others to ``io_cpu``; under SCHED_FIFO the calling thread gets FIFO_PRIORITY,
     the others IO_PRIORITY, the ``background`` ones (thread ids: the log's writer)
     BACKGROUND_PRIORITY.  Pinned to the loop's core and below it, a background thread runs
     while the loop sleeps or waits for the GIL, which it then gives back at once (left
@@ -90,7 +99,8 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
     for tid in _threads():
         try:
             if scheduling.cpu is not None:
-                os.sched_setaffinity(tid, {cpus[scheduling.cpu % len(cpus)]})
+                io = tid != me and tid not in background and scheduling.io_cpu is not None
+                os.sched_setaffinity(tid, {cpus[(scheduling.io_cpu if io else scheduling.cpu) % len(cpus)]})
         except OSError as exc:
             if exc.errno != errno.ESRCH:
                 notes.add(f"pin: not pinned to a core ({exc.strerror})")

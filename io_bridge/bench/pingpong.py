@@ -138,7 +138,8 @@ class Link:
 
 def take_turns(ways: dict[str, Way], round_trips: int) -> dict[str, np.ndarray]:
     """``round_trips`` round trips [s] over each link, one at a time in turn (each turn led by
-    another); a ``sched`` link's turns run this side pinned to core 0 at SCHED_FIFO."""
+    another); a ``sched`` link's turns run this side pinned as the run's bridge is (its loop on
+    core 0, its zenoh threads on core 1) at SCHED_FIFO."""
     links = {name: Link(way) for name, way in ways.items()}
     names = list(ways)
     normal = realtime.current()
@@ -150,7 +151,8 @@ def take_turns(ways: dict[str, Way], round_trips: int) -> dict[str, np.ndarray]:
             for name in names[turn % len(names):] + names[:turn % len(names)]:
                 link = links[name]
                 if link.way.sched:
-                    realtime.apply(realtime.Scheduling(cpu=0, fifo=True), quiet=True)  # every thread, zenoh's too
+                    realtime.apply(realtime.Scheduling(cpu=realtime.BRIDGE_CPU, fifo=True, io_cpu=realtime.CONTROLLER_CPU),
+                                   quiet=True)
                 times[name][turn] = link.round_trip()
                 if link.way.sched:
                     realtime.restore(normal)
@@ -163,7 +165,7 @@ def take_turns(ways: dict[str, Way], round_trips: int) -> dict[str, np.ndarray]:
 def respond(endpoint: str, way: Way) -> None:
     """The responder: answer every sensors message with a command of its seq, until terminated."""
     if way.sched:
-        realtime.apply(realtime.Scheduling(cpu=1, fifo=True), quiet=True)
+        realtime.apply(realtime.Scheduling(cpu=realtime.CONTROLLER_CPU, fifo=True), quiet=True)
     credentials = load_credentials("-") if way.security != "open" else None
     session = open_session(config=zenoh_config(connect=[endpoint], extra=_settings(way, "controller", credentials)))
     k = keys(RUN_ID)

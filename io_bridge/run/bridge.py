@@ -116,7 +116,7 @@ class Bridge:
         self._inbox = (CallbackInbox if self.realtime else Mailbox)(session, self.keys.command)
         self._subs = [self._inbox, session.declare_subscriber(self.keys.hello, self._on_hello)]
         self.scheduling = realtime.Scheduling.of(config.run.scheduling, realtime.BRIDGE_CPU,
-                                                 fifo_allowed=self.realtime)
+                                                 fifo_allowed=self.realtime, io_cpu=realtime.CONTROLLER_CPU)
         self._clock = StageClock(STAGES[config.run.mode], wait=None if self.realtime else "wait")
         self.timing = {name: TimingStat() for name in ("jitter", "latency", "step", "compute")}
         self._ticks = RecentTicks()
