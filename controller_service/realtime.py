@@ -8,8 +8,8 @@ the cores this process may use).  A setting applies to every thread of the proce
 threads they start afterwards.  The bridge's own zenoh threads go to the controller's core
 (``io_cpu``): its put then hands the sensors to a thread on the other core instead of being
 preempted on its own by the send, and the controller waits for those very sensors meanwhile
-(`hil bench runtime`, quiet machine: bridge work p50 115-129 -> 81-101 us, latency p50 175-209
--> 119-142 us; README).
+(`hil bench runtime`, quiet machine: realtime bridge work p50 115-129 -> 76-96 us, PI latency
+p50 188-209 -> 135-199 us; README).
 """
 
 from __future__ import annotations

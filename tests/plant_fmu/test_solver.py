@@ -15,11 +15,14 @@ from controller_service.controllers.base import Rig, StewartMeasurement
 from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.controllers.stewart_pi import StewartPI
 from controller_service.trajectories import TRAJECTORY_1
+from io_bridge.bench.fmu import OLD_STEWART as OLD
+from io_bridge.bench.fmu import ONE_TOLERANCE
 from io_bridge.run.plant import PlantError, PlantFMU
 from plant_fmu.params import StewartParams
 
 REFERENCE = {"solver": "rk4", "step_size": 1e-5}
-OLD = {"solver": "rk4", "step_size": 1e-4}  # the solver before issue 13
+# OLD (from the bench): the solver before issue 13; ONE_TOLERANCE: the default without the
+# tighter tolerance of a leg at rest (stick_tolerance)
 LEG_TOLERANCE = 0.01e-3  # m, issue 13
 PRESSURE_TOLERANCE = 0.05e5  # Pa, issue 13
 
@@ -123,8 +126,6 @@ def joint_rmse(legs):
     return np.sqrt(np.mean((q - legs)[2000:] ** 2))
 
 
-# The default's tolerance everywhere, without the tighter one of a leg at rest (stick_tolerance)
-ONE_TOLERANCE = {"stick_tolerance": StewartParams.defaults().tolerance}
 # What the default achieves point by point in closed loop (max over 20 s, legs [m], pressures
 # [Pa]): PI about twice the measured 0.78 mm / 24 bar, CT the issue's (measured 0.0027 mm / 0.025 bar)
 CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, PRESSURE_TOLERANCE)}
