@@ -1,7 +1,7 @@
 """Scheduling of the loop's two processes: pinned to different cores, raised to SCHED_FIFO
 where the machine permits it (else left as they are, with one printed note), the garbage
-collector frozen after set-up and off in the loop, and waits that sleep to a margin before
-a deadline and spin the rest.
+collector frozen after set-up and off in the loop, waits that sleep to a margin before
+a deadline and spin the rest, and idle cores that poll instead of halting while the loop runs.
 
 The bridge takes core 0 and its controller core 1 (``BRIDGE_CPU``, ``CONTROLLER_CPU``, modulo
 the cores this process may use).  A setting applies to every thread of the process (zenoh's too) and to the
@@ -17,6 +17,7 @@ from __future__ import annotations
 import errno
 import gc
 import os
+import struct
 import sys
 import threading
 import time
@@ -27,20 +28,23 @@ FIFO_PRIORITY = 10  # of 1..99, the loop's thread: above every normal process, b
 IO_PRIORITY = 11  # the process's other threads (zenoh's I/O): they preempt the loop to take a sample in
 BACKGROUND_PRIORITY = 9  # threads that work while the loop waits (the log's writer): never preempt it
 SPIN = 150e-6  # s: a wait sleeps to this long before its deadline, then spins
-OPTIONS = ("pin", "fifo", "gc", "spin")  # what run.scheduling may name
+OPTIONS = ("pin", "fifo", "gc", "spin", "poll_idle")  # what run.scheduling may name
+CPU_LATENCY = "/dev/cpu_dma_latency"  # the kernel's PM QoS device: the wake-up latency idle cores must meet
 
 
 @dataclass(frozen=True)
 class Scheduling:
     """What to apply: ``cpu`` (None: not pinned), ``io_cpu`` (the core of the process's other
     threads, zenoh's; None: ``cpu``), ``fifo`` (SCHED_FIFO at FIFO_PRIORITY), ``gc`` (freeze
-    after set-up, off in the loop), ``spin`` [s] before a deadline (0: sleep)."""
+    after set-up, off in the loop), ``spin`` [s] before a deadline (0: sleep), ``poll_idle``
+    (idle cores poll instead of halting, from :func:`apply` to :func:`restore`)."""
 
     cpu: int | None = None
     fifo: bool = False
     gc: bool = False
     spin: float = 0.0
     io_cpu: int | None = None
+    poll_idle: bool = False
 
     @classmethod
     def of(cls, options, cpu: int, fifo_allowed: bool = True, io_cpu: int | None = None) -> "Scheduling":
@@ -49,11 +53,38 @@ class Scheduling:
         options = set(options)
         pin = "pin" in options
         return cls(cpu=cpu if pin else None, fifo="fifo" in options and fifo_allowed,
-                   gc="gc" in options, spin=SPIN if "spin" in options else 0.0, io_cpu=io_cpu if pin else None)
+                   gc="gc" in options, spin=SPIN if "spin" in options else 0.0, io_cpu=io_cpu if pin else None,
+                   poll_idle="poll_idle" in options)
 
     def names(self) -> list[str]:
         return [name for name, on in (("pin", self.cpu is not None), ("fifo", self.fifo), ("gc", self.gc),
-                                      ("spin", self.spin > 0)) if on]
+                                      ("spin", self.spin > 0), ("poll_idle", self.poll_idle)) if on]
+
+
+_idle_request: int | None = None  # the file of this process's CPU_LATENCY request, apply() to restore()
+
+
+def _poll_idle() -> str:
+    """Hold idle cores to polling instead of halting: a PM QoS request of 0 us wake-up latency
+    on CPU_LATENCY, as cyclictest makes.  A thread woken on an idle core (the loop by the answer
+    zenoh's thread took in, the controller by the sensors) then runs at once instead of after
+    the core leaves its halt, which on a VM is a return from the hypervisor (``hil bench
+    transport``: the round trip 159 -> 106 us p50).  The cores burn their idle time meanwhile,
+    but give it to any other work at once, as idle time.  The kernel drops the request when
+    the file closes, also when the process is killed.  Returns a note where not permitted."""
+    global _idle_request
+    if _idle_request is not None:
+        return ""
+    fd = None
+    try:
+        fd = os.open(CPU_LATENCY, os.O_WRONLY)
+        os.write(fd, struct.pack("i", 0))  # us, as the binary s32 the kernel takes
+    except OSError as exc:
+        if fd is not None:
+            os.close(fd)
+        return f"poll_idle: idle cores left to halt ({CPU_LATENCY}: {exc.strerror})"
+    _idle_request = fd
+    return ""
 
 
 def _threads() -> list[int]:
@@ -73,7 +104,11 @@ def current() -> dict[int, tuple]:
 
 
 def restore(state: dict[int, tuple]) -> None:
-    """Put back what :func:`current` saw, on the threads still there."""
+    """Put back what :func:`current` saw, on the threads still there, and let idle cores halt again."""
+    global _idle_request
+    if _idle_request is not None:
+        os.close(_idle_request)
+        _idle_request = None
     for tid, (affinity, policy, priority) in state.items():
         try:
             os.sched_setscheduler(tid, policy, os.sched_param(priority))
@@ -88,7 +123,7 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
     ``scheduling`` says: the calling thread (the loop's) and the ``background`` ones to ``cpu``,
     the others to ``io_cpu``; under SCHED_FIFO the calling thread gets FIFO_PRIORITY,
     the others IO_PRIORITY, the ``background`` ones (thread ids: the log's writer)
-    BACKGROUND_PRIORITY.  Pinned to the loop's core and below it, a background thread runs
+    BACKGROUND_PRIORITY; with ``poll_idle``, idle cores poll until :func:`restore`.  Pinned to the loop's core and below it, a background thread runs
     while the loop sleeps or waits for the GIL, which it then gives back at once (left
     unpinned at normal priority, the log's writer made 53 % of a realtime CT run's ticks
     late).  Returns (the names of what it got, notes on what could not be done); the notes,
@@ -111,6 +146,8 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
         except OSError as exc:
             if exc.errno != errno.ESRCH:
                 notes.add(f"fifo: SCHED_FIFO not permitted here ({exc.strerror}): normal priority")
+    if scheduling.poll_idle and (note := _poll_idle()):
+        notes.add(note)
     if notes and not quiet:
         print(f"{who or 'hil'}: " + "; ".join(sorted(notes)), file=sys.stderr)
     failed = {note.split(":")[0] for note in notes}

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller_service import realtime
 from io_bridge.analysis.metrics import percentiles
 
 
@@ -24,11 +25,21 @@ def rss_mb(who: int) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
-def machine_floor(seconds: float = 5.0, busy: bool = True) -> dict:
+def machine_floor(seconds: float = 5.0, busy: bool = True, poll_idle: bool = False) -> dict:
     """What this machine does to a loop with no work at all, the floor under every realtime
     figure: the jitter [us] of a bare loop sleeping to absolute 1 ms deadlines and the fraction
     of them it overran by more than one period (``overrun_fraction``), and the gaps
-    of a busy loop reading the clock (a gap over 2 ms is the host taking the CPU away; ``busy`` False: no busy loop)."""
+    of a busy loop reading the clock (a gap over 2 ms is the host taking the CPU away; ``busy`` False: no busy loop).
+    ``poll_idle``: with idle cores polling, as while a run with that ``run.scheduling`` lasts."""
+    normal = realtime.current()
+    realtime.apply(realtime.Scheduling(poll_idle=poll_idle), quiet=True)
+    try:
+        return _floor(seconds, busy)
+    finally:
+        realtime.restore(normal)
+
+
+def _floor(seconds: float, busy: bool) -> dict:
     n = int(seconds * 1e3)
     jitter = np.empty(n)
     t0 = time.perf_counter() + 0.01

@@ -42,6 +42,7 @@ class Way:
     express: bool = False  # publishers with CongestionControl.BLOCK and express=True
     priority: bool = False  # publishers at Priority.REAL_TIME
     sched: bool = False  # both processes pinned to different cores at SCHED_FIFO
+    poll_idle: bool = False  # idle cores poll during this link's turns (this side holds the request)
 
 
 def sensors_payload(seq: int) -> bytes:
@@ -139,7 +140,8 @@ class Link:
 def take_turns(ways: dict[str, Way], round_trips: int) -> dict[str, np.ndarray]:
     """``round_trips`` round trips [s] over each link, one at a time in turn (each turn led by
     another); a ``sched`` link's turns run this side pinned as the run's bridge is (its loop on
-    core 0, its zenoh threads on core 1) at SCHED_FIFO."""
+    core 0, its zenoh threads on core 1) at SCHED_FIFO, a ``poll_idle`` one's with idle cores
+    polling (:mod:`controller_service.realtime`)."""
     links = {name: Link(way) for name, way in ways.items()}
     names = list(ways)
     normal = realtime.current()
@@ -150,11 +152,13 @@ def take_turns(ways: dict[str, Way], round_trips: int) -> dict[str, np.ndarray]:
         for turn in range(round_trips):
             for name in names[turn % len(names):] + names[:turn % len(names)]:
                 link = links[name]
-                if link.way.sched:
-                    realtime.apply(realtime.Scheduling(cpu=realtime.BRIDGE_CPU, fifo=True, io_cpu=realtime.CONTROLLER_CPU),
-                                   quiet=True)
+                changed = link.way.sched or link.way.poll_idle
+                if changed:
+                    realtime.apply(realtime.Scheduling(cpu=realtime.BRIDGE_CPU if link.way.sched else None,
+                                                       fifo=link.way.sched, io_cpu=realtime.CONTROLLER_CPU,
+                                                       poll_idle=link.way.poll_idle), quiet=True)
                 times[name][turn] = link.round_trip()
-                if link.way.sched:
+                if changed:
                     realtime.restore(normal)
     finally:
         for link in links.values():

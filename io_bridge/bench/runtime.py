@@ -5,7 +5,9 @@ in-process), realtime late ticks, jitter and latency, the bridge's work per tick
 wait stage by stage, the controller's compute, MCAP size and peak RSS.
 
 ``hil bench scheduling``: realtime and lockstep runs with each ``run.scheduling`` option
-alone, none and all, each realtime run beside a floor measured right before it."""
+alone, none and all, each realtime run beside a floor measured right before it.  A floor
+beside a run with ``poll_idle`` is measured with idle cores polling too: the machine as the
+run has it."""
 
 from __future__ import annotations
 
@@ -16,11 +18,13 @@ from pathlib import Path
 from hil_configs import bundled
 from io_bridge.bench.inprocess import InProcessController
 from io_bridge.bench.machine import machine, machine_floor, rss_mb
+from io_bridge.config.schema import SCHEMA
 from io_bridge.run.launch import run
 
 CONFIGS = ("stewart_pi_traj1_ideal", "stewart_ct_traj1_ideal", "stewart_pi_traj1_microlabbox",
            "stewart_ct_traj1_microlabbox")
 DURATION = 5.0  # s of each run (simulated; realtime: also wall clock), the default
+DEFAULT_SCHEDULING = SCHEMA.fields["run"].fields["scheduling"].default
 
 
 def _us(stat) -> dict:
@@ -53,7 +57,7 @@ def measure(name: str, duration: float = DURATION) -> dict:
                    "lockstep_stages_us": {k: _us(v) for k, v in lock.stages.items()}}
         inproc = _run(name, tmp, duration, False, controller=InProcessController())
         figures["in_process_x"] = inproc.ticks * 1e-3 / inproc.wall_time
-        floor = machine_floor(duration, busy=False)
+        floor = machine_floor(duration, busy=False, poll_idle="poll_idle" in DEFAULT_SCHEDULING)
         figures.update(realtime_figures(_run(name, tmp, duration, True), floor))
     return figures
 
@@ -105,7 +109,8 @@ def bench_runtime(duration: float = DURATION, configs=CONFIGS) -> dict:
 
 
 SCHEDULINGS = {"none": [], "fifo": ["fifo"], "fifo, pin": ["fifo", "pin"], "fifo, gc": ["fifo", "gc"],
-               "fifo, spin": ["fifo", "spin"], "all (default)": ["pin", "fifo", "gc", "spin"]}
+               "fifo, spin": ["fifo", "spin"], "fifo, poll_idle": ["fifo", "poll_idle"],
+               "all but poll_idle": ["pin", "fifo", "gc", "spin"], "all (default)": DEFAULT_SCHEDULING}
 
 
 def bench_scheduling(duration: float = DURATION, name: str = "stewart_ct_traj1_ideal") -> dict:
@@ -116,7 +121,7 @@ def bench_scheduling(duration: float = DURATION, name: str = "stewart_ct_traj1_i
         tmp = Path(tmp)
         for label, options in SCHEDULINGS.items():
             setting = f"run.scheduling={options!r}".replace("'", '"')
-            floor = machine_floor(duration, busy=False)
+            floor = machine_floor(duration, busy=False, poll_idle="poll_idle" in options)
             out[label] = realtime_figures(_run(name, tmp, duration, True, setting), floor)
             lock = _run(name, tmp, duration, False, setting)
             out[label]["lockstep_x"] = lock.ticks * 1e-3 / lock.wall_time

@@ -10,7 +10,9 @@ link per variant, the variants taking turns one round trip at a time:
 - ``+express``: publishers with ``CongestionControl.BLOCK`` and ``express=True`` (no batching);
 - ``+priority``: and ``Priority.REAL_TIME`` (``recv+priority``: without express);
 - ``+sched``: and both processes pinned to different cores at SCHED_FIFO (the responder from
-  its start, this side during its turns; every thread of each, zenoh's too).
+  its start, this side during its turns; every thread of each, zenoh's too);
+- ``+poll_idle``: and idle cores polling instead of halting during its turns (``run.scheduling``'s
+  ``poll_idle``, a request to the kernel that holds for the whole machine).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ VARIANTS = {
     "recv+priority": Way(recv=True, priority=True),
     "recv+express+priority+sched": Way(recv=True, express=True, priority=True, sched=True),
     "recv+priority+sched": Way(recv=True, priority=True, sched=True),
+    "recv+priority+sched+poll_idle": Way(recv=True, priority=True, sched=True, poll_idle=True),
 }
 
 

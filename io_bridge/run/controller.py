@@ -36,7 +36,8 @@ def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
 def controller_scheduling(config) -> list[str]:
     """What the controller process gets of ``run.scheduling``: SCHED_FIFO in realtime runs only
     (a lockstep run at SCHED_FIFO would take a core from every other job for its whole length),
-    no spin (it waits for sensors, not deadlines)."""
+    no spin (it waits for sensors, not deadlines), no poll_idle (the bridge's request holds
+    for the whole machine)."""
     return [o for o in config.run.scheduling if o in ("pin", "gc") or (o == "fifo" and config.run.mode == "realtime")]
 
 

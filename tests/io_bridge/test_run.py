@@ -9,7 +9,8 @@ import sys
 
 import numpy as np
 import pytest
-from testkit import CONFIGS, ENV, ROOT, SUPPORT, data_messages, hil, log_path, process_tree, wait_until_ticking
+from testkit import (CONFIGS, ENV, ROOT, SUPPORT, cpu_latency_limit, data_messages, hil, log_path, process_tree,
+                     wait_until_ticking)
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.bench.machine import machine, machine_floor
@@ -154,13 +155,15 @@ def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, ove
 
 def test_realtime_run_holds_its_ticks(tmp_path):
     """CI timing test: 3 s of CT at 1 kHz wall clock, between two 2 s floors (a bare 1 ms
-    sleep loop, io_bridge.bench.machine) measured on the same machine right before and after.
+    sleep loop, io_bridge.bench.machine, with idle cores polling as the run's default
+    ``poll_idle`` has them) measured on the same machine right before and after.
     Asserted: the late-tick fraction against the worse floor with a margin a loaded shared
-    2-core machine meets (load 3-8 from other jobs here)."""
-    before = machine_floor(2.0, busy=False)
+    2-core machine meets (load 3-8 from other jobs here); the cores let halt again after."""
+    idle_before = cpu_latency_limit()
+    before = machine_floor(2.0, busy=False, poll_idle=True)
     result = run(CONFIGS / "stewart_ct_traj1_ideal.toml",
                  ["run.mode=\"realtime\"", "run.duration=3.0", f"run.log_dir={json.dumps(str(tmp_path))}"], quiet=True)
-    after = machine_floor(2.0, busy=False)
+    after = machine_floor(2.0, busy=False, poll_idle=True)
     jitter, latency = result.timing["jitter"], result.timing["latency"]
     late = result.counters["late_commands"] / result.ticks
     floor = max(before["overrun_fraction"], after["overrun_fraction"])
@@ -171,6 +174,7 @@ def test_realtime_run_holds_its_ticks(tmp_path):
           f"{latency.percentile(99) * 1e6:.0f} us; scheduling {result.scheduling}")
     assert result.ok
     assert late <= floor + LATE_MARGIN
+    assert "poll_idle" in result.scheduling and cpu_latency_limit() == idle_before
     # the log marks exactly the ticks counted late, and times the loop from tick 0
     timing = read_run_log(result.log).topics["/timing"]
     assert sum(t.late for t in timing) == result.counters["late_commands"]

@@ -2,7 +2,7 @@
 (a real process), with ``tests/support`` importable by the controller processes it starts
 (fault controllers named ``fault_controllers:Class`` live here), and the sockets a process
 tree holds (``ss``) and the addresses it connects to (``strace``), to check that they stay
-on loopback."""
+on loopback, and the wake-up latency the kernel holds idle cores to."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import ipaddress
 import os
 import re
 import shutil
+import struct
 import subprocess
 import sys
 import threading
@@ -37,6 +38,16 @@ def hil(*args: str, timeout: float = 600, env: dict | None = None) -> subprocess
     captured as text."""
     return subprocess.run([*HIL, *args], capture_output=True, text=True, timeout=timeout, env={**ENV, **(env or {})},
                           cwd=ROOT)
+
+
+def cpu_latency_limit() -> int:
+    """The wake-up latency [us] the kernel holds idle cores to now: the tightest PM QoS request
+    on /dev/cpu_dma_latency (0 while a run with ``poll_idle`` lasts; 2000000000 when none)."""
+    fd = os.open("/dev/cpu_dma_latency", os.O_RDONLY)
+    try:
+        return struct.unpack("i", os.read(fd, 4))[0]
+    finally:
+        os.close(fd)
 
 
 def log_path(stdout: str) -> Path:
