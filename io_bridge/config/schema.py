@@ -96,10 +96,11 @@ SCHEMA = Table({
                                         "controller; the simulated clock waits meanwhile): valves to 0 V, run aborted",
                                10.0, gt=0, unit="s"),
         "scheduling": Field("strs", "what the loop's two processes get: pin (bridge and controller on different "
-                                    "cores, the bridge's zenoh threads on the controller's), fifo (SCHED_FIFO in realtime runs, where permitted; lockstep keeps "
-                                    "normal priority), gc (frozen after set-up, off in the loop), spin (realtime: "
-                                    "sleep to 150 us before a deadline, then spin), poll_idle (idle cores poll "
-                                    "instead of halting while the run lasts, where permitted); [] for none",
+                                    "cores, the bridge's zenoh threads on the controller's), fifo (SCHED_FIFO in "
+                                    "realtime runs, where permitted; lockstep keeps normal priority), gc (frozen "
+                                    "after set-up, off in the loop), spin (realtime: sleep to 150 us before a "
+                                    "deadline, then spin), poll_idle (idle cores poll instead of halting while the "
+                                    "run lasts, where permitted); [] for none",
                             ["pin", "fifo", "gc", "spin", "poll_idle"], pattern=r"^(pin|fifo|gc|spin|poll_idle)$",
                             pattern_doc="pin, fifo, gc, spin or poll_idle"),
         "start_timeout": Field("float", "wait this long for the controller to come up", 30.0, gt=0, unit="s"),
