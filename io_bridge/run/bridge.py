@@ -55,9 +55,11 @@ GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread and the log's wri
 #: realtime: decode the newest received), actuate (filter, DAC, FMU input), the FMU step,
 #: read its outputs and events; realtime logs the previous tick last, with its answer's
 #: timing and lateness, off the path from the command to the FMU.  Either way the records
-#: go to the log's writer thread as one batch just before the loop waits.
-STAGES = {"lockstep": ("sense", "encode", "publish", "log", "wait", "command", "actuate", "step", "outputs"),
-          "realtime": ("sense", "encode", "publish", "command", "actuate", "step", "outputs", "log")}
+#: go to the log's writer thread as one batch just before the loop waits.  Last, the next
+#: tick's reference is made ready (a new block every REFERENCE_BLOCK ticks, rig.py).
+STAGES = {"lockstep": ("sense", "encode", "publish", "log", "wait", "command", "actuate", "step", "outputs",
+                       "reference"),
+          "realtime": ("sense", "encode", "publish", "command", "actuate", "step", "outputs", "log", "reference")}
 Status = messages.BridgeStatus
 
 
@@ -347,6 +349,8 @@ class Bridge:
             if self.realtime:
                 self._flush_log(keep=1)  # tick k - 1, now with its answer's timing and lateness
                 clock.stamp(now())
+            rig.reference.prepare(k + 1)
+            clock.stamp(now())
             clock.end()
             if self.progress and k % 1000 == 0:
                 self.progress(k, self.n_ticks)

@@ -33,21 +33,31 @@ def applied_inputs(config: dict, volts) -> np.ndarray:
     return np.array([chain.actuate(v) for v in volts])
 
 
+REFERENCE_BLOCK = 200  # ticks of reference computed at once: Stewart 0.5 ms, short of a 1 ms tick's idle time
+
+
 class ReferenceBlocks:
     """The reference at every tick, computed ``block`` ticks at a time by ``compute(times)``
-    (a tuple of arrays, one row per time [s]): memory independent of the run's length."""
+    (a tuple of arrays, one row per time [s]): memory independent of the run's length.  The
+    bridge calls :meth:`prepare` for the next tick after each tick's command, so that the
+    computation of a block (Stewart: 1000 ticks took 3.3-4 ms, and the four to five ticks after
+    it came late in a realtime run) falls in a tick's idle time, not before its sensors go out."""
 
-    def __init__(self, compute, period: float, block: int = 1000):
+    def __init__(self, compute, period: float, block: int = REFERENCE_BLOCK):
         self.compute, self.period, self.block = compute, period, block
         self._first, self._rows = -1, ()
 
-    def row(self, seq: int) -> tuple:
-        """The reference at tick ``seq``: one row of each array."""
+    def prepare(self, seq: int) -> None:
+        """Have the block of tick ``seq`` at hand."""
         first = seq - seq % self.block
         if first != self._first:
             self._rows = self.compute((first + np.arange(self.block)) * self.period)
             self._first = first
-        return tuple(a[seq - first] for a in self._rows)
+
+    def row(self, seq: int) -> tuple:
+        """The reference at tick ``seq``: one row of each array."""
+        self.prepare(seq)
+        return tuple(a[seq - self._first] for a in self._rows)
 
 
 def reference_blocks(config) -> ReferenceBlocks:

@@ -51,6 +51,19 @@ def test_the_reference_in_blocks_is_the_whole_runs(block):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
 
 
+def test_a_prepared_block_leaves_the_row_nothing_to_compute():
+    """The bridge prepares the next tick's block after a tick's command; its sensors then only
+    take the row (one compute per block, none in row())."""
+    calls = []
+    blocks = ReferenceBlocks(lambda t: calls.append(t.copy()) or (t * 2.0,), 1e-3, 200)
+    for seq in range(450):
+        blocks.prepare(seq + 1)
+        before = len(calls)
+        assert blocks.row(seq + 1)[0] == (seq + 1) * 2e-3
+        assert len(calls) == before
+    assert [c[0] for c in calls] == [0.0, 0.2, 0.4] and all(len(c) == 200 for c in calls)
+
+
 def test_add_many_counts_as_add_does():
     values = np.array([3e-6, 5e-5, math.nan, 2e-4, 1e-9, 7e-3, 5e-5])
     one, many = TimingStat(), TimingStat()
