@@ -288,6 +288,7 @@ class Bridge:
         now = time.perf_counter
         outputs = plant.outputs()
         rig.start(outputs)
+        rig.reference.prepare(0)
         hold = rig.safe_input()
         last_valid = now() if self.realtime else 0.0  # on the run's clock
         spin = self.scheduling.spin

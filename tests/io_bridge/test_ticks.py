@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controller_service.trajectories import TRAJECTORY_1, arm_reference
-from io_bridge.run.rig import ReferenceBlocks
+from io_bridge.run.rig import REFERENCE_BLOCK, ReferenceBlocks
 from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 from plant_fmu.params import StewartParams
 
@@ -35,7 +35,7 @@ def test_the_ring_remembers_the_last_ticks_only():
     assert ticks.slot(RING + 10) is None  # not begun yet
 
 
-@pytest.mark.parametrize("block", [1, 7, 1000])
+@pytest.mark.parametrize("block", [1, 7, REFERENCE_BLOCK, 1000])
 def test_the_reference_in_blocks_is_the_whole_runs(block):
     p = StewartParams.defaults()
     times = np.arange(2500) * 1e-3
