@@ -126,8 +126,9 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
     BACKGROUND_PRIORITY; with ``poll_idle``, idle cores poll until :func:`restore`.  Pinned
     to the loop's core and below it, a background thread runs while the loop sleeps or waits
     for the GIL, which it then gives back at once (left unpinned at normal priority, the log's
-    writer made 53 % of a realtime CT run's ticks late).  Returns (the names of what it got, notes on what could not be done); the notes,
-    unless ``quiet``, are printed once to stderr (the run goes on without it)."""
+    writer made 53 % of a realtime CT run's ticks late).  Returns (the names of what it got,
+    notes on what could not be done); the notes, unless ``quiet``, are printed once to stderr
+    (the run goes on without it)."""
     notes = set()
     cpus = sorted(os.sched_getaffinity(0))
     me = threading.get_native_id()

@@ -31,8 +31,10 @@ def machine_floor(seconds: float = 5.0, busy: bool = True, poll_idle: bool = Fal
     of them it overran by more than one period (``overrun_fraction``), and the gaps
     of a busy loop reading the clock (a gap over 2 ms is the host taking the CPU away; ``busy`` False: no busy loop).
     ``poll_idle``: with idle cores polling, as while a run with that ``run.scheduling`` lasts."""
+    if not poll_idle:
+        return _floor(seconds, busy)
     normal = realtime.current()
-    realtime.apply(realtime.Scheduling(poll_idle=poll_idle), quiet=True)
+    realtime.apply(realtime.Scheduling(poll_idle=True), quiet=True)
     try:
         return _floor(seconds, busy)
     finally:

@@ -33,7 +33,7 @@ def applied_inputs(config: dict, volts) -> np.ndarray:
     return np.array([chain.actuate(v) for v in volts])
 
 
-REFERENCE_BLOCK = 100  # ticks of reference computed at once: Stewart 0.3 ms (0.6 ms on a slow minute), inside a tick's idle time
+REFERENCE_BLOCK = 100  # ticks computed at once: Stewart 0.3 ms (0.6 on a slow minute), inside a tick's idle time
 
 
 class ReferenceBlocks:
