@@ -120,6 +120,17 @@ class _NoiseFeed:
         self._c.row, self._c.rows_left = self._rows.ctypes.data, self._rows.shape[0]
 
 
+#: where each array of a sensors message lies in a chain's output buffer, in the message's order
+_STEWART_SPANS = tuple((i * N_LEGS, (i + 1) * N_LEGS) for i in range(4)) + ((4 * N_LEGS, 4 * N_LEGS + N_SENSORS),)
+_ARM_SPANS = ((0, N_JOINTS), (N_JOINTS, 2 * N_JOINTS), (2 * N_JOINTS, 4 * N_JOINTS))
+
+
+def _split(out: np.ndarray, spans) -> list[list[float]]:
+    # one tolist and list slices: lists of floats copy several times faster into protobuf than arrays
+    flat = out.tolist()
+    return [flat[a:b] for a, b in spans]
+
+
 class CompiledStewartIO(StewartIO):
     """:class:`StewartIO` with its per-tick chain in C (module docstring)."""
 
@@ -153,15 +164,24 @@ class CompiledStewartIO(StewartIO):
         self._buf.command[:] = command
         self._lib.stewart_reset(self._c_p, self._buf.plant_p, self._buf.command_p)
 
-    def sense(self, leg_length, leg_velocity, p1, p2) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def _sense(self, leg_length, leg_velocity, p1, p2) -> np.ndarray:
+        """The chain's output buffer after one tick: the four measured arrays, then the raw volts."""
         b = self._buf
         np.concatenate((leg_length, leg_velocity, p1, p2), out=b.plant)
         if self._lib.stewart_sense(self._c_p, b.plant_p, b.out_p):
             self._feed.refill()
-        out = b.out.copy()
+        return b.out
+
+    def sense(self, leg_length, leg_velocity, p1, p2) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        out = self._sense(leg_length, leg_velocity, p1, p2).copy()
         values = {"leg_length": out[:N_LEGS], "leg_velocity": out[N_LEGS:2 * N_LEGS],
                   "p1": out[2 * N_LEGS:3 * N_LEGS], "p2": out[3 * N_LEGS:4 * N_LEGS]}
         return values, out[4 * N_LEGS:]
+
+    def sense_lists(self, leg_length, leg_velocity, p1, p2) -> list[list[float]]:
+        """:meth:`sense` as lists of floats, leg_length, leg_velocity, p1, p2 and raw volts, the
+        order of the sensors message's arrays (:func:`~controller_service.protocol.measurement.sensors_message`)."""
+        return _split(self._sense(leg_length, leg_velocity, p1, p2), _STEWART_SPANS)
 
     def actuate(self, volts) -> np.ndarray:
         b = self._buf
@@ -186,13 +206,22 @@ class CompiledArmIO(ArmIO):
         self._buf = _Buffers(plant=2 * N_JOINTS, out=4 * N_JOINTS, command=N_JOINTS, torque=N_JOINTS)
         self._lib = _library()
 
-    def sense(self, theta, theta_dot) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def _sense(self, theta, theta_dot) -> np.ndarray:
+        """The chain's output buffer after one tick: angles, velocities, then the raw readings."""
         b = self._buf
         np.concatenate((theta, theta_dot), out=b.plant)
         if self._lib.arm_sense(self._c_p, b.plant_p, b.out_p):
             self._feed.refill()
-        out = b.out.copy()
+        return b.out
+
+    def sense(self, theta, theta_dot) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        out = self._sense(theta, theta_dot).copy()
         return {"theta": out[:N_JOINTS], "theta_dot": out[N_JOINTS:2 * N_JOINTS]}, out[2 * N_JOINTS:]
+
+    def sense_lists(self, theta, theta_dot) -> list[list[float]]:
+        """:meth:`sense` as lists of floats, theta, theta_dot and raw readings (the sensors
+        message's arrays in order)."""
+        return _split(self._sense(theta, theta_dot), _ARM_SPANS)
 
     def actuate(self, volts) -> np.ndarray:
         b = self._buf

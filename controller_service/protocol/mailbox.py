@@ -104,10 +104,8 @@ class CallbackInbox:
             return None
 
     def get_nowait(self):
-        try:
-            return self._queue.get_nowait()
-        except queue.Empty:
-            return None
+        # the one reader: not empty stays not empty (an empty queue's exception costs 1 us a tick)
+        return None if self._queue.empty() else self._queue.get_nowait()
 
     def undeclare(self) -> None:
         self._sub.undeclare()

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .messages import ArmSensors, StewartSensors
+from .messages import ArmSensors, StewartSensors, floats
 
 
 def _empty() -> np.ndarray:
@@ -75,6 +75,7 @@ class _Layout:
         self.scalars = [n for n in names if n in ("seq", "time")]
         self.arrays = [n for n in names if n not in self.scalars and not n.startswith("ref_")]
         self.references = [(n, n[4:]) for n in names if n.startswith("ref_")]
+        self.reference_names = [r for _, r in self.references]
 
 
 _LAYOUTS = [_Layout(StewartMeasurement, StewartSensors), _Layout(ArmMeasurement, ArmSensors)]
@@ -83,15 +84,20 @@ _BY_MESSAGE = {layout.message: layout for layout in _LAYOUTS}
 _BY_NAME = {layout.message.DESCRIPTOR.full_name: layout for layout in _LAYOUTS}
 
 
+def sensors_message(message: type, seq: int, time: float, arrays: list, reference: list) -> StewartSensors | ArmSensors:
+    """The sensors message of type ``message`` from its arrays in the order of the
+    measurement's array fields and its reference rows in the order of its ``ref_`` fields,
+    each a list of floats: :func:`to_sensors` without the measurement, the bridge's per-tick path."""
+    layout = _BY_MESSAGE[message]
+    return message(seq=seq, time=time, reference=layout.reference(**dict(zip(layout.reference_names, reference))),
+                   **dict(zip(layout.arrays, arrays)))
+
+
 def to_sensors(m: StewartMeasurement | ArmMeasurement) -> StewartSensors | ArmSensors:
-    """The sensors message of a measurement (the bridge's side)."""
+    """The sensors message of a measurement."""
     layout = _BY_MEASUREMENT[type(m)]
-    values = {n: getattr(m, n) for n in layout.scalars}
-    # lists of Python floats copy several times faster into protobuf than numpy arrays
-    values.update((n, np.asarray(getattr(m, n), dtype=float).tolist()) for n in layout.arrays)
-    reference = layout.reference(**{r: np.asarray(getattr(m, n), dtype=float).tolist()
-                                    for n, r in layout.references})
-    return layout.message(reference=reference, **values)
+    return sensors_message(layout.message, m.seq, m.time, [floats(getattr(m, n)) for n in layout.arrays],
+                           [floats(getattr(m, n)) for n, _ in layout.references])
 
 
 def set_reference(msg: StewartSensors | ArmSensors, row) -> None:
@@ -99,7 +105,7 @@ def set_reference(msg: StewartSensors | ArmSensors, row) -> None:
     layout = _BY_NAME[msg.DESCRIPTOR.full_name]  # a log reader's classes are built from the log's schema
     msg.ClearField("reference")
     for (_, r), v in zip(layout.references, row):
-        getattr(msg.reference, r).extend(np.asarray(v, dtype=float).tolist())
+        getattr(msg.reference, r).extend(floats(v))
 
 
 def from_sensors(msg: StewartSensors | ArmSensors) -> StewartMeasurement | ArmMeasurement:

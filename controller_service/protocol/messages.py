@@ -148,7 +148,7 @@ def decode(message_type: type, payload: bytes | bytearray | memoryview) -> Any:
     return msg
 
 
-def _floats(values) -> list[float]:
+def floats(values) -> list[float]:
     """A sequence (list, tuple, numpy array) as a list of floats: protobuf copies a list of
     Python floats several times faster than a numpy array."""
     return np.asarray(values, dtype=float).tolist()
@@ -178,11 +178,11 @@ def command(kind: Kind, seq: int, volts: Sequence[float], flags: int = 0, comput
     """The command message of plant ``kind`` ("stewart": valve volts, "arm": amplifier volts);
     ``estimates`` (Stewart only): a dict of StewartEstimates fields (arrays or numbers)."""
     _, cls, field = _kind(kind)
-    msg = cls(seq=seq, flags=flags, compute_time=compute_time, **{field: _floats(volts)})
+    msg = cls(seq=seq, flags=flags, compute_time=compute_time, **{field: floats(volts)})
     if estimates:
         if kind != "stewart":
             raise ValueError("estimates are a StewartCommand field; the arm's command has none")
-        msg.estimates.CopyFrom(StewartEstimates(**{k: v if np.ndim(v) == 0 else _floats(v)
+        msg.estimates.CopyFrom(StewartEstimates(**{k: v if np.ndim(v) == 0 else floats(v)
                                                    for k, v in estimates.items()}))
     return msg
 

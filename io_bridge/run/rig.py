@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller_service.protocol.measurement import ArmMeasurement, StewartMeasurement, to_sensors
+from controller_service.protocol.measurement import sensors_message
 from controller_service.protocol.messages import ArmSensors, StewartSensors
 from controller_service.trajectories import TRAJECTORY_1, TRAJECTORY_2, arm_reference
 from io_bridge.log import log_pb2
@@ -38,7 +38,8 @@ REFERENCE_BLOCK = 100  # ticks computed at once: Stewart 0.3 ms (0.6 on a slow m
 
 class ReferenceBlocks:
     """The reference at every tick, computed ``block`` ticks at a time by ``compute(times)``
-    (a tuple of arrays, one row per time [s]): memory independent of the run's length.  The
+    (a tuple of arrays, one row per time [s]) and kept as lists of floats, which copy into
+    protobuf several times faster than arrays: memory independent of the run's length.  The
     bridge calls :meth:`prepare` for the next tick after each tick's command, so that the
     computation of a block (Stewart: 1000 ticks took 3.3-4 ms, and the four to five ticks after
     it came late in a realtime run) falls in a tick's idle time, not before its sensors go out."""
@@ -51,11 +52,11 @@ class ReferenceBlocks:
         """Have the block of tick ``seq`` at hand."""
         first = seq - seq % self.block
         if first != self._first:
-            self._rows = self.compute((first + np.arange(self.block)) * self.period)
+            self._rows = [a.tolist() for a in self.compute((first + np.arange(self.block)) * self.period)]
             self._first = first
 
     def row(self, seq: int) -> tuple:
-        """The reference at tick ``seq``: one row of each array."""
+        """The reference at tick ``seq``: one row of each array, as lists."""
         self.prepare(seq)
         return tuple(a[seq - self._first] for a in self._rows)
 
@@ -99,7 +100,7 @@ class StewartRig(_Rig):
     def __init__(self, config):
         super().__init__(config)
         self.reference = reference_blocks(config)
-        self._in_stop = np.zeros(6, dtype=bool)
+        self._in_stop = [False] * 6
         self.base = base_joints(self.params)
 
     def start(self, outputs: dict) -> None:
@@ -107,9 +108,8 @@ class StewartRig(_Rig):
         self.io.reset(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
 
     def sensors(self, seq: int, time: float, outputs: dict) -> StewartSensors:
-        values, raw = self.io.sense(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
-        return to_sensors(StewartMeasurement(seq, time, values["leg_length"], values["leg_velocity"], values["p1"],
-                                             values["p2"], *self.reference.row(seq), raw))
+        arrays = self.io.sense_lists(outputs["leg_length"], outputs["leg_velocity"], outputs["P1"], outputs["P2"])
+        return sensors_message(StewartSensors, seq, time, arrays, self.reference.row(seq))
 
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.StewartTruth:
         o = {name: value.tolist() for name, value in outputs.items()}  # lists copy fast into protobuf
@@ -126,8 +126,8 @@ class StewartRig(_Rig):
 
     def events(self, outputs: dict) -> list[tuple[str, str]]:
         """New end-stop contacts since the last call (SPEC 6: a piston at its stop is flagged)."""
-        now = outputs["end_stop"] > 0.5
-        new = np.nonzero(now & ~self._in_stop)[0]
+        now = [flag > 0.5 for flag in outputs["end_stop"].tolist()]  # lists: 0.7 us a tick, numpy 1.9
+        new = [i for i, (stop, was) in enumerate(zip(now, self._in_stop)) if stop and not was]
         self._in_stop = now
         return [("end_stop", f"leg {i + 1} at its end stop, L = {outputs['leg_length'][i]:.4f} m") for i in new]
 
@@ -141,8 +141,8 @@ class ArmRig(_Rig):
         self.io.reset(outputs["theta"], outputs["omega"])
 
     def sensors(self, seq: int, time: float, outputs: dict) -> ArmSensors:
-        values, raw = self.io.sense(outputs["theta"], outputs["omega"])
-        return to_sensors(ArmMeasurement(seq, time, values["theta"], values["theta_dot"], *self.reference.row(seq), raw))
+        arrays = self.io.sense_lists(outputs["theta"], outputs["omega"])
+        return sensors_message(ArmSensors, seq, time, arrays, self.reference.row(seq))
 
     def truth(self, seq: int, time: float, outputs: dict, applied: np.ndarray) -> log_pb2.ArmTruth:
         return log_pb2.ArmTruth(seq=seq, time=time, theta=outputs["theta"].tolist(),

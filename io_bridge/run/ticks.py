@@ -18,24 +18,28 @@ RING = 4096  # ticks remembered: 4 s at 1 ms
 
 class TimingStat:
     """p50, p99 and max of durations [s] in fixed memory: bins 1 % wide from 0.1 us to 1000 s
-    give each percentile within 1 %, the max is exact; NaN values are not counted."""
+    give each percentile within 1 %, the max is exact; NaN values are not counted.  :meth:`add`
+    only keeps its value (0.05 us, where binning it took 0.5): every BLOCK values are binned
+    at once, and whatever is read (``counts``, ``n``, ``max``, percentiles) bins the rest first."""
 
     LOW, HIGH, RATIO = 1e-7, 1e3, 1.01
+    BLOCK = 256
 
     def __init__(self):
         self._scale = 1.0 / math.log(self.RATIO)
-        self.counts = np.zeros(int(math.log(self.HIGH / self.LOW) * self._scale) + 2, dtype=np.int64)
-        self.n = 0
-        self.max = math.nan
+        self._counts = np.zeros(int(math.log(self.HIGH / self.LOW) * self._scale) + 2, dtype=np.int64)
+        self._n = 0
+        self._max = math.nan
+        self._kept: list[float] = []
 
     def add(self, value: float) -> None:
-        if not value == value:  # NaN
-            return
-        i = int(math.log(value / self.LOW) * self._scale) + 1 if value > self.LOW else 0
-        self.counts[min(i, len(self.counts) - 1)] += 1
-        self.n += 1
-        if not value <= self.max:
-            self.max = value
+        self._kept.append(value)
+        if len(self._kept) == self.BLOCK:
+            self._bin_kept()
+
+    def _bin_kept(self) -> None:
+        kept, self._kept = self._kept, []
+        self.add_many(np.array(kept, dtype=float))
 
     def add_many(self, values: np.ndarray) -> None:
         """:meth:`add` of each of ``values`` [s] at once (NaN not counted)."""
@@ -43,11 +47,28 @@ class TimingStat:
         if not len(values):
             return
         i = np.where(values > self.LOW, np.log(np.maximum(values, self.LOW) / self.LOW) * self._scale + 1, 0)
-        np.add.at(self.counts, np.minimum(i.astype(np.int64), len(self.counts) - 1), 1)
-        self.n += len(values)
+        np.add.at(self._counts, np.minimum(i.astype(np.int64), len(self._counts) - 1), 1)
+        self._n += len(values)
         top = float(values.max())
-        if not top <= self.max:
-            self.max = top
+        if not top <= self._max:
+            self._max = top
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Values per bin."""
+        self._bin_kept()
+        return self._counts
+
+    @property
+    def n(self) -> int:
+        """Values counted (NaN not)."""
+        self._bin_kept()
+        return self._n
+
+    @property
+    def max(self) -> float:
+        self._bin_kept()
+        return self._max
 
     def percentile(self, q: float) -> float:
         """The q-th percentile [s] (the geometric middle of its bin), NaN without values."""

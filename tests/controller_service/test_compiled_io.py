@@ -14,6 +14,7 @@ from controller_service.microlabbox.arm import ArmIO
 from controller_service.microlabbox.chain import make_io
 from controller_service.microlabbox.compiled import CompiledArmIO, CompiledStewartIO
 from controller_service.microlabbox.stewart import StewartIO
+from controller_service.protocol.measurement import ArmMeasurement, StewartMeasurement, to_sensors
 from controller_service.trajectories import arm_excitation
 from hil_configs import bundled, names
 from io_bridge.config.load import load_config
@@ -184,3 +185,27 @@ def test_every_bundled_rig_and_the_leg_observer_run_the_compiled_chain():
     config = load_config(bundled("stewart_ct_observer_traj1_microlabbox"))
     ct = StewartCT(config.controller.parameters.to_dict(), Rig(config.run.period, config.io_settings()))
     assert type(ct._observer._io) is CompiledStewartIO
+
+
+@pytest.mark.parametrize("name", ["stewart_pi_traj1_microlabbox", "stewart_pi_traj1_ideal", "arm_pd_step"])
+def test_the_rigs_sensors_are_to_sensors_of_the_measurement(name, stewart_sequence, arm_sequence):
+    """The bridge's per-tick sensors (``sense_lists`` into ``sensors_message``, the reference
+    as lists) are the message that ``to_sensors`` makes of a twin chain's ``sense`` and the
+    reference row, field for field, tick by tick."""
+    config = load_config(bundled(name))
+    rig = make_rig(config)
+    twin = make_io(rig.plant.kind, config.io_settings(), params=rig.params, seed=config.io.seed, dt=config.run.period)
+    stewart = rig.plant.kind == "stewart"
+    inputs = stewart_sequence[0] if stewart else arm_sequence[0]
+    for k in range(0, len(inputs), 7):  # every 7th row: 1700-2000 ticks, past a block of noise
+        x = inputs[k]
+        if stewart:
+            outputs = {"leg_length": x[:6], "leg_velocity": x[6:12], "P1": x[12:18], "P2": x[18:]}
+            values, raw = twin.sense(x[:6], x[6:12], x[12:18], x[18:])
+            m = StewartMeasurement(k, k * 1e-3, values["leg_length"], values["leg_velocity"], values["p1"],
+                                   values["p2"], *rig.reference.row(k), raw)
+        else:
+            outputs = {"theta": x[:2], "omega": x[2:]}
+            values, raw = twin.sense(x[:2], x[2:])
+            m = ArmMeasurement(k, k * 1e-3, values["theta"], values["theta_dot"], *rig.reference.row(k), raw)
+        assert rig.sensors(k, k * 1e-3, outputs) == to_sensors(m), k

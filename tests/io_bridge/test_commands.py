@@ -33,6 +33,9 @@ def test_decode_command_clamps_1e9_volts():
     assert list(r.raw.valve_voltage)[0] == 1e9  # the message as received is kept
     r = decode_command(_cmd([1e9, 0.0], "arm"), "arm", 2, limit=5.0)
     assert r.status == "clamped" and list(r.command.voltage) == [5.0, 0.0]
+    # finite volts whose sum overflows to inf (the fast check's sum) are clamped, not rejected
+    r = decode_command(_cmd([1.7e308, 1.7e308, 0.0, 0.0, -1.7e308, 1.0]), "stewart", 6)
+    assert r.status == "clamped" and list(r.command.valve_voltage) == [10.0, 10.0, 0.0, 0.0, -10.0, 1.0]
 
 
 @pytest.mark.parametrize("values,why", [
@@ -42,6 +45,8 @@ def test_decode_command_clamps_1e9_volts():
     ([0.0, math.nan, 0.0, 0.0, 0.0, 0.0], "non-finite"),
     ([0.0, 0.0, math.inf, 0.0, 0.0, 0.0], "non-finite"),
     ([-math.inf, 0.0, 0.0, 0.0, 0.0, 0.0], "non-finite"),
+    ([math.inf, -math.inf, 0.0, 0.0, 0.0, 0.0], "non-finite"),  # their sum is NaN
+    ([0.0, 0.0, 0.0, 0.0, 0.0, math.nan], "non-finite"),  # min() and max() pass a NaN last
 ])
 def test_decode_command_rejects_bad_values(values, why):
     r = decode_command(_cmd(values), "stewart", 6)

@@ -64,13 +64,20 @@ def test_a_prepared_block_leaves_the_row_nothing_to_compute():
     assert [c[0] for c in calls] == [0.0, 0.2, 0.4] and all(len(c) == 200 for c in calls)
 
 
-def test_add_many_counts_as_add_does():
-    values = np.array([3e-6, 5e-5, math.nan, 2e-4, 1e-9, 7e-3, 5e-5])
-    one, many = TimingStat(), TimingStat()
-    for v in values:
-        one.add(float(v))
-    many.add_many(values)
-    assert np.array_equal(one.counts, many.counts) and one.n == many.n == 6 and one.max == many.max
+def test_values_read_before_their_block_is_binned_count_once():
+    """add() keeps values and bins them BLOCK at a time; a read in between bins what is kept,
+    once: the counts, n and max then are those of binning every value at once."""
+    values = np.random.default_rng(2).lognormal(np.log(50e-6), 0.5, TimingStat.BLOCK + 40)
+    values[[3, 100]] = math.nan
+    stat, whole = TimingStat(), TimingStat()
+    whole.add_many(values)
+    for k, v in enumerate(values):
+        stat.add(float(v))
+        if k in (5, TimingStat.BLOCK - 1, TimingStat.BLOCK + 7):
+            assert stat.n == k + 1 - np.isnan(values[:k + 1]).sum() == stat.counts.sum()
+            assert stat.max == np.nanmax(values[:k + 1])
+    assert np.array_equal(stat.counts, whole.counts) and stat.n == whole.n == len(values) - 2
+    assert stat.percentiles() == whole.percentiles()
 
 
 def test_stage_clock_times_each_stage_and_the_work_outside_the_wait():
