@@ -82,7 +82,7 @@ def print_table(results: dict, duration: float) -> None:
         ("floor: bare 1 ms sleep loop, jitter p50 / p99 [us]", lambda f: _pp(f["floor_jitter_us"]), ""),
         ("realtime sensor-to-command latency p50 / p99 [us]", lambda f: _pp(f["latency_us"]), "PI <= 150 / 500"),
         ("realtime bridge work per tick outside the wait p50 / p99 [us]",
-         lambda f: _pp(f["stages_us"]["work"]), "<= 100 p50"),
+         lambda f: _pp(f["stages_us"]["work"]), "<= 60 p50 (issue 13's FMU)"),
         ("lockstep bridge work per tick outside the wait p50 / p99 [us]",
          lambda f: _pp(f["lockstep_stages_us"]["work"]), ""),
         ("controller compute in its process (decode, step, encode) p50 / p99 [us]",

@@ -7,18 +7,20 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Mapping
+from ctypes import byref
 from pathlib import Path
 
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real,
-                       fmi2ValueReference)
-from fmpy.fmi3 import FMU3Slave
+                       fmi2True, fmi2ValueReference)
+from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 
 from plant_fmu import plant
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+WARNING = 1  # a status above it is a failed call
 
 
 class PlantError(RuntimeError):
@@ -32,7 +34,8 @@ def _array_name(name: str) -> str:
 class _RealBuffer:
     """Value references and a value array for one fmi2GetReal / fmi2SetReal (fmi3GetFloat64 /
     fmi3SetFloat64) call, built once: fmpy's getReal / setReal build both per call, which is
-    most of a 1 ms tick's FMU I/O.  ``size``: the number of values (FMI 3.0: of all arrays)."""
+    most of a 1 ms tick's FMU I/O.  ``size``: the number of values (FMI 3.0: of all arrays).
+    ``args``: the C function's arguments."""
 
     def __init__(self, component, refs: list[int], size: int, fmi_version: int):
         self.refs = (fmi2ValueReference * len(refs))(*refs)
@@ -76,11 +79,20 @@ class PlantFMU:
             self._callbacks.freeMemory = defaultCallbacks.freeMemory
             self._fmu = FMU2Slave(**kwargs)
             self._fmu.instantiate(callbacks=self._callbacks)
-            self._get_real, self._set_real = self._fmu.fmi2GetReal, self._fmu.fmi2SetReal
+            self._step_flags = (fmi2True,)  # noSetFMUStatePriorToCurrentPoint
         else:
             self._fmu = FMU3Slave(**kwargs)
             self._fmu.instantiate(logMessage=self._log3)
-            self._get_real, self._set_real = self._fmu.fmi3GetFloat64, self._fmu.fmi3SetFloat64
+            # what doStep reports back (event handling needed, terminate, early return, last
+            # successful time): the plants have no events and never return early, so unread
+            self._step_results = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())
+            self._step_flags = (True, *map(byref, self._step_results))
+        # the per-tick calls go to the C functions as fmpy loaded them (argument types set),
+        # not through fmpy's wrappers: 0.3-1 us less each (the status is checked here)
+        prefix, dll = f"fmi{self.fmi_version}", self._fmu.dll
+        self._do_step = getattr(dll, prefix + "DoStep")
+        self._get_real = getattr(dll, prefix + ("GetReal" if self.fmi_version == 2 else "GetFloat64"))
+        self._set_real = getattr(dll, prefix + ("SetReal" if self.fmi_version == 2 else "SetFloat64"))
         self._outputs = self._buffer(self.outputs_names)
         self._inputs = {n: self._buffer([n]) for n in self.input_names}
         self._output_slices = {}
@@ -103,12 +115,21 @@ class PlantFMU:
         self.messages.append((STATUS[status], message.decode("utf-8", "replace")))
 
     def _call(self, what: str, fn, *args):
+        """``fn(*args)``, an fmpy call; PlantError with what the FMU logged if it fails."""
         before = len(self.messages)
         try:
             return fn(*args)
         except FMICallException as exc:
-            said = "; ".join(text for _, text in self.messages[before:]) or str(exc)
-            raise PlantError(f"{self.description.modelName}: {what} failed: {said}") from None
+            raise self._failure(what, before, str(exc)) from None
+
+    def _failure(self, what: str, before: int, otherwise: str) -> PlantError:
+        said = "; ".join(text for _, text in self.messages[before:]) or otherwise
+        return PlantError(f"{self.description.modelName}: {what} failed: {said}")
+
+    def _check(self, before: int, status: int, what: str, *args) -> None:
+        """The status of a direct C call; ``what % args`` (formatted only on failure) says what failed."""
+        if status > WARNING:
+            raise self._failure(what % args, before, f"status {STATUS[status]}")
 
     # ---- parameters ----
 
@@ -194,18 +215,20 @@ class PlantFMU:
 
     def set_input(self, name: str, values) -> None:
         """Set the input array ``name`` (e.g. valve_voltage, V)."""
-        buffer = self._inputs[name]
+        buffer, before = self._inputs[name], len(self.messages)
         buffer.array[:] = values
-        self._call(f"setting {name}", self._set_real, *buffer.args)
+        self._check(before, self._set_real(*buffer.args), "setting %s", name)
 
     def step(self, time: float, step: float) -> None:
         """Advance the plant from ``time`` by ``step`` seconds."""
-        self._call(f"doStep at t = {time:.6f} s", self._fmu.doStep, time, step)
+        before = len(self.messages)
+        self._check(before, self._do_step(self._fmu.component, time, step, *self._step_flags),
+                    "doStep at t = %.6f s", time)
 
     def outputs(self) -> dict[str, np.ndarray]:
         """All outputs, one array per output name."""
-        buffer = self._outputs
-        self._call("reading the outputs", self._get_real, *buffer.args)
+        buffer, before = self._outputs, len(self.messages)
+        self._check(before, self._get_real(*buffer.args), "reading the outputs")
         values = buffer.array.copy()
         return {n: values[s] for n, s in self._output_slices.items()}
 

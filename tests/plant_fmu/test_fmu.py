@@ -183,6 +183,20 @@ def test_non_finite_input_is_an_error_with_a_message():
         assert np.all(np.isfinite(plant.outputs()["leg_length"]))
 
 
+@pytest.mark.parametrize("fmi_version", [2, 3])
+@pytest.mark.parametrize("model", ["StewartHydraulic", "PlanarArm2DOF"])
+def test_a_refused_step_is_an_error_with_the_fmus_message(model, fmi_version):
+    """The per-tick calls go to the C functions directly: a status above warning is still a
+    PlantError that says what the FMU logged, and the plant steps on afterwards."""
+    with PlantFMU(model, fmi_version=fmi_version) as plant:
+        plant.initialize()
+        before = plant.outputs()
+        with pytest.raises(PlantError, match=r"doStep at t = 0\.000000 s failed: .*step size must be positive"):
+            plant.step(0.0, -1e-3)
+        assert all(np.array_equal(v, before[k]) for k, v in plant.outputs().items())
+        plant.step(0.0, 1e-3)
+
+
 @pytest.mark.parametrize("model,parameters,named", [
     ("StewartHydraulic", {"m": -1.0}, "m = -1"),
     ("StewartHydraulic", {"l_min": 0.9}, "l_max"),
