@@ -63,7 +63,8 @@ def _c_step_cost(model: str, steps: int, parameters: dict) -> tuple[float, float
 
 
 def _fmpy_step_cost(model: str, steps: int, parameters: dict) -> tuple[float, float]:
-    """(p50, mean) ns per 1 ms step through fmpy: set inputs, doStep, read every output."""
+    """(p50, mean) ns per 1 ms step through fmpy as the bridge calls it (``PlantFMU``: fmpy
+    loads the FMU, the per-tick calls go to its C functions): set inputs, doStep, read every output."""
     with PlantFMU(model) as fmu:
         fmu.set_parameters(parameters)
         fmu.initialize()
