@@ -9,8 +9,9 @@ Tick k (period h, simulated time t_k = k h):
   3. command -> filter, saturation, DAC -> FMU input, step the FMU from t_k to t_k + h;
   4. log sensors (without the reference, a function of the config and time that readers
      recompute), command, ground truth and timing of tick k: lockstep while it waits for the
-     answer to k + 1, realtime at the end of tick k + 1, once the answer to k had its chance;
-     the records are built and written on the log's thread (``RunLogWriter.write_later``).
+     answer to k + 1; realtime REALTIME_LOG_EVERY ticks at a time, each once its answer had
+     its chance (at the end of tick k + 1 or later); the records are built and written on the
+     log's thread (``RunLogWriter.write_later``).
 SIGINT and SIGTERM (``interrupts``, a flag set by io_bridge.run.interrupts) are looked at
 between ticks and while the bridge waits; a log the disk refuses (``LogWriteError``) ends the
 run the same way, with the rest of the log left as it stands.
@@ -48,14 +49,21 @@ HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an ab
 SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
 LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
 LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
+#: ticks handed to the log's writer at once in realtime (lockstep: every tick, in the wait for
+#: the answer, which one tick's records fill): a hand-over wakes the writer, whose work then
+#: cools the loop's caches.  Ten at once took 8-12 us off the work p50 and mean of a realtime
+#: PI run; their records are about 0.25 ms of the writer's (`hil bench log`), well inside the
+#: idle part of a period
+REALTIME_LOG_EVERY = 10
 GIL_SWITCH_INTERVAL = 50e-6  # s: lets zenoh's callback thread and the log's writer in quickly between the loop's calls
 #: the stages of a tick in their order, each timed from the end of the one before
 #: (StageClock): sense the plant, encode the sensors, publish them, take the command
 #: (lockstep: log the previous tick's records, ``wait`` for the answer, then decode it;
 #: realtime: decode the newest received), actuate (filter, DAC, FMU input), the FMU step,
-#: read its outputs and events; realtime logs the previous tick last, with its answer's
-#: timing and lateness, off the path from the command to the FMU.  Either way the records
-#: go to the log's writer thread as one batch just before the loop waits.  Last, the next
+#: read its outputs and events; realtime logs the ticks before this one last, with their
+#: answers' timing and lateness, off the path from the command to the FMU (every
+#: REALTIME_LOG_EVERY ticks: the stage is empty in the others).  Either way the records go to
+#: the log's writer thread as one batch just before the loop waits.  Last, the next
 #: tick's reference is made ready (a new block every REFERENCE_BLOCK ticks, rig.py).
 STAGES = {"lockstep": ("sense", "encode", "publish", "log", "wait", "command", "actuate", "step", "outputs",
                        "reference"),
@@ -348,7 +356,8 @@ class Bridge:
                 self._event(k + 1, kind, detail)
             clock.stamp(now())
             if self.realtime:
-                self._flush_log(keep=1)  # tick k - 1, now with its answer's timing and lateness
+                if len(self._pending) > REALTIME_LOG_EVERY:  # the ticks before k: their answers had their chance
+                    self._flush_log(keep=1)
                 clock.stamp(now())
             rig.reference.prepare(k + 1)
             clock.stamp(now())
