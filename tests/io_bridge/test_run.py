@@ -175,8 +175,12 @@ def test_realtime_run_holds_its_ticks(tmp_path):
     assert result.ok
     assert late <= floor + LATE_MARGIN
     assert "poll_idle" in result.scheduling and cpu_latency_limit() == idle_before
-    # the log marks exactly the ticks counted late, and times the loop from tick 0
-    timing = read_run_log(result.log).topics["/timing"]
+    # the log marks exactly the ticks counted late, and times the loop from tick 0; every tick
+    # is there once, in order, though realtime hands them to the log's writer ten at a time
+    topics = read_run_log(result.log).topics
+    timing = topics["/timing"]
+    for topic in ("/timing", "/truth", "/sensors"):
+        assert [m.seq for m in topics[topic]] == list(range(result.ticks)), topic
     assert sum(t.late for t in timing) == result.counters["late_commands"]
     assert 0.0 <= timing[0].wall_time < timing[-1].wall_time <= result.wall_time
     assert abs(result.wall_time - result.ticks * 1e-3) < 1.0  # on schedule, startup not counted
