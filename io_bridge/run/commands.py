@@ -63,7 +63,8 @@ def decode_command(payload: bytes | bytearray | memoryview, kind: str, n_channel
     if bad:
         return CommandResult(None, "rejected", "non-finite " + ", ".join(
             f"{field}[{i}]={vals[i]!r}" for i in bad), raw=raw)
-    over = [i for i, v in enumerate(vals) if v > limit or v < -limit]  # not empty: finite volts in range sum to a finite value
+    # not empty: finite volts within +-limit would have passed the check above
+    over = [i for i, v in enumerate(vals) if v > limit or v < -limit]
     reason = "clamped to +-%g V: " % limit + ", ".join(f"{field}[{i}]={vals[i]!r}" for i in over)
     for i in over:
         vals[i] = limit if vals[i] > 0 else -limit

@@ -129,7 +129,7 @@ class PlantFMU:
     def _check(self, before: int, status: int, what: str, *args) -> None:
         """The status of a direct C call; ``what % args`` (formatted only on failure) says what failed."""
         if status > WARNING:
-            raise self._failure(what % args, before, f"status {STATUS[status]}")
+            raise self._failure(what % args, before, f"status {STATUS[status] if status < len(STATUS) else status}")
 
     # ---- parameters ----
 
