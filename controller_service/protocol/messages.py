@@ -74,10 +74,7 @@ def _expected_wire_types(field) -> set[int]:
         return {_LEN}
     else:
         base = _VARINT
-    is_repeated = getattr(fd, "is_repeated", None)
-    if is_repeated is None:  # older protobuf runtimes
-        is_repeated = fd.label == fd.LABEL_REPEATED
-    return {base, _LEN} if is_repeated else {base}
+    return {base, _LEN} if is_repeated_field(fd) else {base}
 
 
 def schema_mismatch(message: Message) -> str | None:
@@ -99,7 +96,7 @@ def schema_mismatch(message: Message) -> str | None:
     nested = _MESSAGE_FIELDS.get(desc)
     if nested is None:
         nested = _MESSAGE_FIELDS[desc] = [
-            (fd.name, _is_repeated(fd)) for fd in desc.fields if fd.type == fd.TYPE_MESSAGE]
+            (fd.name, is_repeated_field(fd)) for fd in desc.fields if fd.type == fd.TYPE_MESSAGE]
     for name, repeated in nested:
         if repeated:
             for item in getattr(message, name):
@@ -116,7 +113,8 @@ def schema_mismatch(message: Message) -> str | None:
 _MESSAGE_FIELDS: dict[Any, list[tuple[str, bool]]] = {}
 
 
-def _is_repeated(fd) -> bool:
+def is_repeated_field(fd) -> bool:
+    """Whether field descriptor ``fd`` is repeated (``is_repeated``, or ``label`` on older protobuf runtimes)."""
     r = getattr(fd, "is_repeated", None)
     return r if r is not None else fd.label == fd.LABEL_REPEATED
 
