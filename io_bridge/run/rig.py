@@ -55,10 +55,11 @@ class ReferenceBlocks:
             self._rows = [a.tolist() for a in self.compute((first + np.arange(self.block)) * self.period)]
             self._first = first
 
-    def row(self, seq: int) -> tuple:
+    def row(self, seq: int) -> list:
         """The reference at tick ``seq``: one row of each array, as lists."""
         self.prepare(seq)
-        return tuple(a[seq - self._first] for a in self._rows)
+        i = seq - self._first
+        return [a[i] for a in self._rows]
 
 
 def reference_blocks(config) -> ReferenceBlocks:
