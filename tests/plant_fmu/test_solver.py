@@ -6,6 +6,7 @@ and CT runs of Trajectory 1 in closed loop; its order; ``hil bench fmu``."""
 from __future__ import annotations
 
 import re
+import time
 
 import numpy as np
 import pytest
@@ -159,6 +160,26 @@ def test_closed_loop_trajectory1_against_the_reference(controller, pi_reference,
         print(f"CT with one tolerance ({ONE_TOLERANCE['stick_tolerance']:g}) for every state: legs "
               f"{one_leg * 1e3:.5f} mm, pressures {one_p / 1e5:.4f} bar")
         assert one_leg < LEG_TOLERANCE and PRESSURE_TOLERANCE < one_p
+
+
+TIGHT = {"tolerance": 3e-9, "stick_tolerance": 3e-10}  # the default's ratio of the two kept
+
+
+def test_pi_closed_loop_meets_the_bound_only_at_a_tight_tolerance(pi_reference):
+    """The PI's closed-loop bound of issue 13 is well posed: the reference moves by less than a
+    quarter of it when its step is halved, and the same ROS34PW2 meets it at a tolerance 10 000
+    times tighter than the default's (measured 0.0010 mm / 0.017 bar, at 13 times the default's
+    cost: plant_fmu/README.md)."""
+    reference = pi_reference[1:]
+    halved = deviation(closed_loop("pi", 20.0, {"solver": "rk4", "step_size": 5e-6})[1:], reference)
+    began = time.perf_counter()
+    tight = deviation(closed_loop("pi", 20.0, TIGHT)[1:], reference)
+    seconds = time.perf_counter() - began
+    print(f"PI, Trajectory 1, closed loop, 20 s, against RK4 at 1e-5 s: RK4 at 5e-6 s legs {halved[0] * 1e3:.5f} mm, "
+          f"pressures {halved[1] / 1e5:.4f} bar; tolerance {TIGHT['tolerance']:g} legs {tight[0] * 1e3:.5f} mm, "
+          f"pressures {tight[1] / 1e5:.4f} bar, the run {seconds:.1f} s")
+    assert halved[0] < LEG_TOLERANCE / 4 and halved[1] < PRESSURE_TOLERANCE / 4
+    assert tight[0] < LEG_TOLERANCE and tight[1] < PRESSURE_TOLERANCE
 
 
 def test_hil_bench_fmu_prints_the_new_solver_beside_the_old():
