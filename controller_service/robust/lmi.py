@@ -27,13 +27,15 @@ Every design comes with a certificate computed from K and X alone (numpy/scipy, 
 status): X > 0, every vertex LMI < 0 by eigenvalues, closed-loop spectral abscissa at every
 vertex (< 0, <= -alpha with a decay rate) and, for the H-infinity designs, the H-infinity norm
 w -> z at every vertex by a frequency sweep (dense log grid + bounded local refinement)
-<= gamma.  ``certificate["ok"]`` is the conjunction.
+<= gamma.  ``certificate["ok"]`` is the conjunction.  A solve that cvxpy calls optimal_inaccurate is kept (each
+solve's status in ``solver_status``): the certificate decides.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 
 import cvxpy as cp
 import numpy as np
@@ -122,6 +124,7 @@ class DesignResult:
     certificate: dict
     solve_time: float
     solver: str
+    solver_status: list  # cvxpy's status of each solve (step 1, step 2 of the H-infinity designs)
 
     def as_dict(self) -> dict:
         return {
@@ -129,6 +132,7 @@ class DesignResult:
             "gamma": self.gamma, "gamma_star": self.gamma_star, "weights": self.weights,
             "vertices": self.vertices.tolist(), "certificate": self.certificate,
             "solve_time_s": self.solve_time, "solver": self.solver,
+            "solver_status": self.solver_status,
         }
 
 
@@ -136,13 +140,18 @@ def _w(weights: dict) -> str:
     return "(" + ", ".join(f"{k}={v:g}" for k, v in weights.items()) + ")"
 
 
-def _solve(prob: cp.Problem, solver: str, what: str):
+def _solve(prob: cp.Problem, solver: str, what: str) -> str:
+    """Solve ``prob``; its status, optimal or optimal_inaccurate.  cvxpy's warning of an
+    inaccurate solution is left out: the status says it, and the certificate decides."""
     try:
-        prob.solve(solver=solver)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+            prob.solve(solver=solver)
     except cp.error.SolverError as exc:
         raise DesignInfeasible(f"{what}: solver {solver} failed ({exc})") from None
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise DesignInfeasible(f"{what}: the LMIs are infeasible (solver {solver}: {prob.status})")
+    return prob.status
 
 
 DEFAULT_ALPHA = {"polytopic": 0.0, "hinf-polytopic": 0.0, "hinf-decay": 0.4}  # 1/s
@@ -190,27 +199,26 @@ def design(method: str, vertices, *, alpha: float | None = None, rho: float = 1.
             0.5 * (L + L.T) << -eps * np.eye(4)
             for L in (_vertex_lmi(X, G, eta, method, None, rho, alpha) for eta in V)
         ] + [gbound]
-        _solve(cp.Problem(cp.Minimize(t), cons), solver, f"polytopic {_w(weights)}")
+        status = [_solve(cp.Problem(cp.Minimize(t), cons), solver, f"polytopic {_w(weights)}")]
     else:
         weights = {"rho": rho, "eps": eps, "gamma_factor": gamma_factor, "margin": margin}
         if method == "hinf-decay":
             weights["alpha"] = alpha
         g = cp.Variable()
-        _solve(cp.Problem(cp.Minimize(g), [X >> margin * np.eye(4)] + lmis(g)), solver,
-               f"{method} {_w(weights)} step 1 (min gamma)")
+        status = [_solve(cp.Problem(cp.Minimize(g), [X >> margin * np.eye(4)] + lmis(g)), solver,
+                         f"{method} {_w(weights)} step 1 (min gamma)")]
         gamma_star = float(g.value)
         gamma = gamma_factor * gamma_star
-        _solve(cp.Problem(cp.Minimize(t), [X >> eps * np.eye(4), gbound] + lmis(gamma)),
-               solver, f"{method} {_w(weights)} step 2 (gamma = {gamma_factor} gamma* = {gamma:.4g}; X >= eps I caps "
-                       f"the condition number of X at 1/eps, and a decay rate alpha needs about alpha^2: "
-                       f"a smaller eps may help)")
+        what = (f"{method} {_w(weights)} step 2 (gamma = {gamma_factor} gamma* = {gamma:.4g}; X >= eps I caps the "
+                f"condition number of X at 1/eps, and a decay rate alpha needs about alpha^2: a smaller eps may help)")
+        status.append(_solve(cp.Problem(cp.Minimize(t), [X >> eps * np.eye(4), gbound] + lmis(gamma)), solver, what))
     Xv = 0.5 * (X.value + X.value.T)
     K = np.linalg.solve(Xv, G.value.T).T  # K = G X^-1 (X symmetric)
     solve_time = time.perf_counter() - t0
     cert = certify(method, K, Xv, V, gamma=gamma, rho=rho, alpha=alpha)
     return DesignResult(method=method, K=K, X=Xv, gamma=gamma, gamma_star=gamma_star,
                         weights=weights, vertices=V, certificate=cert, solve_time=solve_time,
-                        solver=solver)
+                        solver=solver, solver_status=status)
 
 
 def certify(method, K, X, vertices, *, gamma=None, rho=1.0, alpha=0.0, rtol=1e-6) -> dict:

@@ -62,7 +62,8 @@ def _print_design(r, bounds, mc_time: float, identification, out) -> None:
         lines += [f"K =\n{r.K}",
                   "gamma = " + ("n/a" if r.gamma is None else f"{r.gamma:.6g} (gamma* = {r.gamma_star:.6g})"),
                   "weights: " + ", ".join(f"{k}={v:g}" for k, v in r.weights.items()),
-                  f"solve time: {r.solve_time:.3f} s ({r.solver})",
+                  f"solve time: {r.solve_time:.3f} s ({r.solver}: {', '.join(r.solver_status)}; the certificate "
+                  f"below checks K and X without the solver)",
                   f"certificate ok = {c['ok']}: " + ", ".join(f"{k}={v}" for k, v in c["checks"].items()),
                   f"  X min eigenvalue {c['X_min_eigenvalue']:.4g}; max vertex-LMI eigenvalue "
                   f"{max(c['vertex_lmi_max_eigenvalue']):.4g}",

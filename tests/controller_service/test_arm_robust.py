@@ -11,6 +11,7 @@ import json
 import subprocess
 import sys
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -186,8 +187,12 @@ def test_shipped_configs_carry_the_bundled_identification_and_a_fresh_design(ide
     ident = json.loads(DEFAULT_IDENTIFICATION.read_text())
     bounds = identified_bounds[100_000]
     for method, weights in DESIGNS.items():
-        r = design(method, bounds.vertices, **weights)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # an inaccurate solve is a status, not cvxpy's warning
+            r = design(method, bounds.vertices, **weights)
         assert r.certificate["ok"], method
+        assert len(r.solver_status) == (1 if method == "polytopic" else 2)
+        assert set(r.solver_status) <= {"optimal", "optimal_inaccurate"}
         for reference in ("step", "quintic"):
             cfg = tomllib.loads((CONFIGS / f"arm_{method.replace('-', '_')}_{reference}.toml").read_text())
             params = cfg["controller"]["parameters"]

@@ -150,8 +150,10 @@ def test_cli_writes_json(tmp_path, capsys):
     assert {"K", "gamma", "certificate", "weights"} <= set(d)
     assert np.array(d["K"]).shape == (2, 4) and d["certificate"]["ok"] is True
     assert d["weights"]["alpha"] == 0.4
+    assert len(d["solver_status"]) == 2  # step 1 (gamma*) and step 2
     printed = capsys.readouterr().out
     assert "K =" in printed and "certificate ok = True" in printed
+    assert f"(CLARABEL: {', '.join(d['solver_status'])};" in printed
 
 
 def test_cli_infeasible_exit_code(capsys):
