@@ -27,8 +27,8 @@ Every design comes with a certificate computed from K and X alone (numpy/scipy, 
 status): X > 0, every vertex LMI < 0 by eigenvalues, closed-loop spectral abscissa at every
 vertex (< 0, <= -alpha with a decay rate) and, for the H-infinity designs, the H-infinity norm
 w -> z at every vertex by a frequency sweep (dense log grid + bounded local refinement)
-<= gamma.  ``certificate["ok"]`` is the conjunction.  A solve that cvxpy calls optimal_inaccurate is kept (each
-solve's status in ``solver_status``): the certificate decides.
+<= gamma.  ``certificate["ok"]`` is the conjunction.  A solve that cvxpy calls
+optimal_inaccurate is kept (each solve's status in ``solver_status``): the certificate decides.
 """
 
 from __future__ import annotations

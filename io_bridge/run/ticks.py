@@ -67,6 +67,7 @@ class TimingStat:
 
     @property
     def max(self) -> float:
+        """The largest value counted [s], NaN without values."""
         self._bin_kept()
         return self._max
 
