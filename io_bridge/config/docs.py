@@ -1,5 +1,6 @@
-"""Markdown tables of every configuration key (``python -m io_bridge.config.docs``, for
-``hil_configs/README.md``): the run schema and both plants' I/O settings."""
+"""Markdown tables of every configuration key (``python -m io_bridge.config.docs``; the
+documentation's configuration reference shows them): the run schema and both plants' I/O
+settings."""
 
 from __future__ import annotations
 
@@ -29,6 +30,8 @@ def _doc_default(f: Field) -> str:
         return "**required**"
     if f.default_doc:
         return f.default_doc
+    if f.default is None:
+        return "none"
     return f"`{toml_literal(f.default, exact=False)}`"
 
 
@@ -49,11 +52,17 @@ def _doc_allowed(f: Field) -> str:
     return ", ".join(parts)
 
 
+def fields_markdown(fields) -> str:
+    """A table of ``(dotted key, Field)`` pairs: default, allowed values, unit, meaning."""
+    lines = ["| key | default | allowed | unit | meaning |", "|---|---|---|---|---|"]
+    for key, f in fields:
+        lines.append(f"| `{key}` | {_doc_default(f)} | {_doc_allowed(f)} | {f.unit} | {_cell(f.doc)} |")
+    return "\n".join(lines) + "\n"
+
+
 def schema_markdown() -> str:
     """Markdown tables of every key (run schema and both plants' I/O settings)."""
-    lines = ["| key | default | allowed | unit | meaning |", "|---|---|---|---|---|"]
-    for key, f in iter_fields():
-        lines.append(f"| `{key}` | {_doc_default(f)} | {_doc_allowed(f)} | {f.unit} | {_cell(f.doc)} |")
+    lines = fields_markdown(iter_fields()).splitlines()
     for title, kind in ((p.model, p.kind) for p in PLANTS.values()):
         lines += ["", f"### `[io]` settings for {title}", "",
                   "| key | ideal | microlabbox | unit | meaning |", "|---|---|---|---|---|"]

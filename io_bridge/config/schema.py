@@ -1,6 +1,6 @@
 """The run configuration's schema: every key of a run's TOML file as a :class:`Field`
 (``controller_service.settings``) inside nested :class:`Table` s, with its default, its
-rules, its unit and a one-line doc (``hil_configs/README.md`` prints them)."""
+rules, its unit and a one-line doc (the configuration reference prints them)."""
 
 from __future__ import annotations
 
