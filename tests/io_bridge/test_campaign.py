@@ -223,7 +223,7 @@ def test_the_bundled_campaigns(tmp_path):
 
 
 def test_the_documented_campaign_example_is_a_good_campaign(tmp_path):
-    blocks = re.findall(r"```toml campaign\n(.*?)```", (CONFIGS / "README.md").read_text(), re.S)
+    blocks = re.findall(r"```toml campaign\n(.*?)```", (ROOT / "docs" / "tutorials" / "campaign.md").read_text(), re.S)
     assert len(blocks) == 1
     campaign = load_campaign(campaign_file(tmp_path, blocks[0]))
     assert len(campaign.points) == 2 * 3 * 4 * 2

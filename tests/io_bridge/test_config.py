@@ -7,7 +7,7 @@ import re
 import tomllib
 
 import pytest
-from testkit import CONFIGS
+from testkit import CONFIGS, ROOT
 
 from io_bridge.config.docs import iter_fields
 from io_bridge.config.load import RunConfig, apply_overrides, load_config, loads_config, validate_config
@@ -17,7 +17,7 @@ from io_bridge.errors import ConfigError
 from controller_service.microlabbox import settings as sensors
 from controller_service.microlabbox.chain import make_io
 
-README = CONFIGS / "README.md"
+CONFIGURATION_PAGE = ROOT / "docs" / "reference" / "configuration.md"  # the documented examples
 
 MINIMAL = """
 name = "t"
@@ -270,13 +270,10 @@ def test_file_errors(tmp_path):
         load_config(p)
 
 
-def test_readme_documents_every_key_and_its_examples_load():
-    text = README.read_text()
-    keys = [k for k, _ in iter_fields()]
-    keys += [f"io.{k}" for kind in sensors.SETTINGS for k in sensors.SETTINGS[kind]]
-    missing = [k for k in keys if f"`{k}`" not in text]
-    assert not missing, missing
-    blocks = re.findall(r"```toml\n(.*?)```", text, re.S)
+def test_the_documented_examples_load():
+    """The TOML examples of the configuration reference (every key on that page:
+    tests/test_docs.py)."""
+    blocks = re.findall(r"```toml\n(.*?)```", CONFIGURATION_PAGE.read_text(), re.S)
     assert len(blocks) >= 2
     for block in blocks:
         loads_config(block)
