@@ -195,3 +195,12 @@ def test_the_wire_tutorial_controller_runs(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     assert "run completed: 1000 ticks" in done.stdout
     assert "late 0, missing 0, rejected 0, clamped 0, ahead 0" in done.stdout
+
+
+def test_the_readme_lists_every_command_and_links_into_the_site():
+    from io_bridge.docs.commands import command_list
+
+    readme = (ROOT / "README.md").read_text()
+    assert not [full for full, _ in command_list() if f"| `{full}" not in readme]
+    links = re.findall(r"\]\((docs/[^)#]+)", readme)
+    assert links and not [link for link in links if not (ROOT / link).exists()]
