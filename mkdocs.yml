@@ -73,7 +73,7 @@ nav:
   - Results:
       - results/index.md
       - PI and computed torque: results/stewart.md
-      - Computed torque beyond the seed: results/stewart-beyond.md
+      - Computed torque beyond the thesis: results/stewart-beyond.md
       - Identification: results/identification.md
       - "The arm: robust designs": results/arm.md
       - Campaigns: results/campaigns.md
