@@ -21,6 +21,7 @@ hooks:
 
 exclude_docs: |
   hooks/
+  __pycache__/
 
 validation:
   omitted_files: warn

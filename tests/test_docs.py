@@ -184,7 +184,8 @@ def test_every_generated_section_is_on_a_page():
 
 def test_the_python_tutorial_controller_runs(tmp_path):
     done = hil("run", str(EXAMPLES / "leg_p.toml"), "--duration", "1", "--log-dir", str(tmp_path), "--quiet",
-               env={"PYTHONPATH": os.pathsep.join([str(EXAMPLES), ENV["PYTHONPATH"]])})
+               env={"PYTHONPATH": os.pathsep.join([str(EXAMPLES), ENV["PYTHONPATH"]]),
+                    "PYTHONDONTWRITEBYTECODE": "1"})  # no __pycache__ in the checkout's docs/
     assert done.returncode == 0, done.stderr
     assert "run completed: 1000 ticks" in done.stdout and "rejected 0" in done.stdout
 
