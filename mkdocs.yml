@@ -60,7 +60,8 @@ nav:
       - A controller in another language: tutorials/wire-controller.md
       - A campaign of many runs: tutorials/campaign.md
       - Reviewing a run: tutorials/reviewing-a-run.md
-      # guides to come: Bring your own FMU, Testing a controller, Working with a live run
+  - Guides:
+      - Bring your own FMU: guides/own-fmu.md
   - Models:
       - models/index.md
       - "Stewart platform: kinematics": models/stewart-kinematics.md

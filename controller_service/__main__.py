@@ -29,7 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='the run\'s link credentials as JSON {"user": ..., "password": ...}: "-" reads them '
                         "from stdin (default, as hil run passes them), else a file of mode 0600")
     p.add_argument("--parameters", default="{}", help="controller parameters as JSON")
-    p.add_argument("--rig", default="", help="rig description as JSON: period [s] and io settings")
+    p.add_argument("--rig", default="", help="rig description as JSON: period [s], io settings and the channel "
+                                             "names (controller_service.controllers.base.Rig.to_json)")
     p.add_argument("--scheduling", default="", metavar="pin,fifo,gc",
                    help="what this process gets (controller_service.realtime): pin (to core 1), fifo "
                         "(SCHED_FIFO where permitted), gc (frozen, off in the loop); default none")
@@ -48,8 +49,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"controller {args.name}: unknown --scheduling {', '.join(unknown)}: known {', '.join(realtime.OPTIONS)}",
               file=sys.stderr)
         return 2
-    return serve(args.name, args.run_id, args.connect, credentials, json.loads(args.parameters),
-                 Rig(period=rig.get("period", 1e-3), io=rig.get("io", {})),
+    return serve(args.name, args.run_id, args.connect, credentials, json.loads(args.parameters), Rig.from_json(rig),
                  scheduling=realtime.Scheduling.of(options, realtime.CONTROLLER_CPU))
 
 

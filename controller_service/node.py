@@ -1,8 +1,9 @@
 """A controller as its own process: joins the run's link with the run's credentials,
 subscribes to the run's sensors over zenoh, answers each tick with a command, says hello
-until the bridge starts, stops when the bridge reports the run's end or its liveliness token
-goes away (``python -m controller_service NAME --run-id ID --connect ENDPOINT``, credentials
-on stdin)."""
+(with the id of the channel layout the bridge announced, once it has checked it names the
+channels it was given) until the bridge starts, stops when the bridge reports the run's end
+or its liveliness token goes away (``python -m controller_service NAME --run-id ID --connect
+ENDPOINT``, credentials on stdin)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from controller_service.controllers.registry import resolve
 from controller_service.protocol import messages
 from controller_service.protocol.access import Credentials, controller_settings
 from controller_service.protocol.keys import keys
+from controller_service.protocol.layout import Binding
 from controller_service.protocol.mailbox import Mailbox, loop_publisher
 from controller_service.protocol.measurement import from_sensors
 from controller_service.protocol.session import open_session, zenoh_config
@@ -40,6 +42,8 @@ class ControllerNode:
 
     def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session, main_thread: bool = False):
         self.name, self.run_id = name, run_id
+        self.rig = rig
+        self.layout_id = 0  # of the layout the bridge announced, once checked
         self.controller = resolve(name)(parameters, rig)
         self.controller.reset()
         self.kind = self.controller.kind
@@ -55,7 +59,8 @@ class ControllerNode:
         self._closed = False
         self.mailbox = Mailbox(session, self.keys.sensors) if main_thread else None
         self.subscribers = [self.mailbox or session.declare_subscriber(self.keys.sensors, self.on_sensors),
-                            session.declare_subscriber(self.keys.status, self.on_status)]
+                            session.declare_subscriber(self.keys.status, self.on_status),
+                            session.declare_subscriber(self.keys.layout, self.on_layout)]
 
     def answer(self, timeout: float) -> None:
         """With ``main_thread``: answer the next sensors message, if one comes within ``timeout`` s."""
@@ -97,6 +102,26 @@ class ControllerNode:
             elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
                 self.say_hello()  # the bridge is waiting for its controller
 
+    def on_layout(self, sample) -> None:
+        """The bridge's channel layout: bound when it names the channels this controller was
+        given (a built-in plant's controller may start without it)."""
+        try:
+            layout = messages.decode(messages.ChannelLayout, sample.payload.to_bytes())
+        except messages.WireError:
+            return
+        with self._lock:
+            if self._closed or self.layout_id == layout.layout_id:
+                return
+            given, announced = self.rig.channels, Binding.of(layout)
+            if given.sensors and given != announced:
+                self.failure.append(f"the bridge's channels {announced} are not the ones this controller was "
+                                    f"given, {given}")
+                self.ended.set()
+                return
+            self.layout_id = layout.layout_id
+            if not self.started.is_set():
+                self.say_hello()
+
     def on_bridge(self, sample) -> None:
         """A change of the bridge's liveliness token: its going away before the run's end
         means the bridge is gone (killed, or its host lost)."""
@@ -105,7 +130,7 @@ class ControllerNode:
             self.ended.set()
 
     def say_hello(self) -> None:
-        hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid())
+        hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid(), self.layout_id)
         self.session.put(self.keys.hello, hello.SerializeToString())
 
     def close(self) -> None:

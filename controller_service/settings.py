@@ -72,7 +72,8 @@ class Field:
     ``int`` and ``float`` (finite, within ``gt`` / ``ge`` / ``le``); ``floats`` (a list of
     finite numbers, ``length`` of them if given); ``pair`` ([lo, hi] finite numbers, hi > lo);
     ``strs`` (a list of strings, each matching ``pattern`` if given); ``params`` (a table of
-    name -> finite number, bool, string or list of numbers); ``table`` (any table).
+    name -> finite number, bool, string or list of numbers); ``table`` (any table); ``tables``
+    (an array of tables, ``[[key]]``, each checked by its owner).
     ``default``: a value, :data:`REQUIRED`, or a callable of the partly validated root config
     returning the default.  ``when = (dotted key, allowed values)``: the field only exists
     when that (earlier) key has one of these values.
@@ -124,6 +125,10 @@ class Field:
                 return None, [(key, f"invalid value {bad[0]!r}" + (f", expected {self.pattern_doc}"
                                                                     if self.pattern_doc else ""))]
             return list(value), []
+        if k == "tables":
+            if not isinstance(value, list) or not all(isinstance(x, dict) for x in value):
+                return None, [(key, f"must be an array of tables ([[{key}]]), got {show(value)}")]
+            return copy.deepcopy(value), []
         if not isinstance(value, dict):
             return None, [(key, f"must be a table, got {show(value)}")]
         if k == "table":

@@ -16,12 +16,14 @@ import numpy as np
 from plant_fmu.params import StewartParams
 from plant_fmu.stewart.kinematics import leg_kinematics
 
-__all__ = ["REFERENCES", "StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend", "arm_excitation",
-           "arm_reference"]
+__all__ = ["REFERENCES", "SIGNAL_KINDS", "StewartSineTrajectory", "TRAJECTORY_1", "TRAJECTORY_2", "quintic_blend",
+           "arm_excitation", "arm_reference", "signal_values"]
 
 #: reference kinds of a run config (``reference.kind``) -> the plant kind they drive; the
-#: first of each plant is its default
-REFERENCES = {"stewart_sine": "stewart", "arm_step": "arm", "arm_quintic": "arm", "arm_excitation": "arm"}
+#: first of each plant is its default ("signals": a user FMU's ``[[reference.signal]]`` tables)
+REFERENCES = {"stewart_sine": "stewart", "arm_step": "arm", "arm_quintic": "arm", "arm_excitation": "arm",
+              "signals": "channels"}
+SIGNAL_KINDS = ("constant", "step", "sine", "table")
 
 
 def _vec6(name: str, v) -> tuple[float, ...]:
@@ -144,3 +146,21 @@ def arm_reference(reference, t):
         raise ValueError(f"not an arm reference: {reference['kind']!r}")
     span = target - start
     return start + s[:, None] * span, s_dot[:, None] * span, s_dd[:, None] * span
+
+
+def signal_values(signal, t) -> np.ndarray:
+    """The values of one ``[[reference.signal]]`` table at times t [s], in its sensor's unit:
+    ``constant`` (``value``), ``step`` (``initial`` before ``time``, ``value`` from it on),
+    ``sine`` (``offset + amplitude sin(2 pi frequency t + phase)``, frequency in Hz, phase in
+    rad), ``table`` (``times`` and ``values``, linear between them, held beyond the ends)."""
+    t = np.asarray(t, dtype=float)
+    kind = signal["kind"]
+    if kind == "constant":
+        return np.full(t.shape, float(signal["value"]))
+    if kind == "step":
+        return np.where(t >= signal["time"], float(signal["value"]), float(signal["initial"]))
+    if kind == "sine":
+        return signal["offset"] + signal["amplitude"] * np.sin(2 * math.pi * signal["frequency"] * t + signal["phase"])
+    if kind == "table":
+        return np.interp(t, signal["times"], signal["values"])
+    raise ValueError(f"not a signal kind: {kind!r}; one of {', '.join(SIGNAL_KINDS)}")

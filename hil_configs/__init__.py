@@ -1,5 +1,6 @@
-"""The bundled run configurations (``<name>.toml``), campaigns (``campaigns/<name>.toml``)
-and the arm's bundled identification (``arm_identification.json``), shipped as package data:
+"""The bundled run configurations (``<name>.toml``), campaigns (``campaigns/<name>.toml``),
+the arm's bundled identification (``arm_identification.json``) and the example of a user's
+FMU (``fmus/dc_motor.py``, packaged into ``fmus/DCMotor.fmu`` at install), shipped as package data:
 ``hil run stewart_pi_traj1_ideal`` and ``hil campaign stewart_payload`` find them by name
 from any directory."""
 

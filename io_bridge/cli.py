@@ -88,10 +88,12 @@ def _campaign(args) -> int:
 def _metrics(args) -> int:
     from pathlib import Path
 
-    from io_bridge.analysis.metrics import format_table, metrics_from_log
+    from io_bridge.analysis.metrics import format_table, run_with_metrics, metrics_of
+    from io_bridge.config.plant import channel_units
 
-    m = metrics_from_log(args.log)
-    print(json.dumps(m, indent=2) if args.json else format_table(Path(args.log).stem, m))
+    run = run_with_metrics(args.log, max_rows=0)
+    m = metrics_of(run)
+    print(json.dumps(m, indent=2) if args.json else format_table(Path(args.log).stem, m, channel_units(run.config)))
     return 0
 
 

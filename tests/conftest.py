@@ -21,3 +21,12 @@ def nothing_written_into_the_checkout():
     yield
     added = set((ROOT / "logs").iterdir()) - before
     assert not added, f"tests wrote into the checkout: {sorted(str(p) for p in added)}"
+
+
+@pytest.fixture(scope="session")
+def third_party_fmus(tmp_path_factory):
+    """The test FMUs built by third-party exporters (testkit.build_third_party_fmus): model
+    name -> .fmu path."""
+    from testkit import build_third_party_fmus
+
+    return build_third_party_fmus(tmp_path_factory.mktemp("fmus"))

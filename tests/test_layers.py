@@ -1,6 +1,6 @@
-"""The one-way layering (io_bridge -> controller_service -> plant_fmu) holds, checked by
-import-linter's contracts in pyproject.toml, and a forbidden import added to a copy of the
-tree breaks them."""
+"""The one-way layering (io_bridge -> controller_service -> plant_fmu, and io_bridge's own
+layers: commands, run, analysis, log, config) holds, checked by import-linter's contracts in
+pyproject.toml, and a forbidden import added to a copy of the tree breaks them."""
 
 import shutil
 import subprocess
@@ -22,7 +22,7 @@ def test_the_contracts_hold():
     done = lint(ROOT)
     print(done.stdout)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "2 kept, 0 broken" in done.stdout
+    assert "3 kept, 0 broken" in done.stdout
 
 
 def test_a_forbidden_import_breaks_them(tmp_path):
@@ -33,9 +33,12 @@ def test_a_forbidden_import_breaks_them(tmp_path):
     plants.write_text(plants.read_text() + "\nfrom controller_service import trajectories  # forbidden\n")
     node = tmp_path / "controller_service" / "node.py"
     node.write_text(node.read_text() + "\nfrom io_bridge import errors  # forbidden\n")
+    rundata = tmp_path / "io_bridge" / "log" / "rundata.py"
+    rundata.write_text(rundata.read_text() + "\nfrom io_bridge.run import rig  # forbidden: the log below the run\n")
     done = lint(tmp_path)
     print(done.stdout)
     assert done.returncode == 1
     assert "Dependencies run one way" in done.stdout and "BROKEN" in done.stdout
     assert "plant_fmu.plants -> controller_service.trajectories" in done.stdout
     assert "controller_service.node -> io_bridge.errors" in done.stdout
+    assert "io_bridge's own layers" in done.stdout and "io_bridge.log.rundata -> io_bridge.run.rig" in done.stdout

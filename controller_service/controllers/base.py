@@ -1,10 +1,12 @@
 """The controller plug-in interface: what a controller sees each tick and what it returns.
 
-A controller is a class with ``kind`` (a plant kind, "stewart" or "arm"), built as
+A controller is a class with ``kind`` (the messages it speaks: "stewart" or "arm" for the
+built-in plants' own, "channels" for any plant's channel messages), built as
 ``Controller(parameters, rig)`` where ``parameters`` is the run config's
-``[controller.parameters]`` table and ``rig`` describes the I/O (period, amplifier gain),
-with ``reset()`` before a run and ``step(measurement) -> Command`` once per tick.  A
-controller names its parameters in ``PARAMETERS`` and refuses others (:func:`check_names`).
+``[controller.parameters]`` table and ``rig`` describes the I/O (period, ``[io]`` settings,
+the channels by name), with ``reset()`` before a run and ``step(measurement) -> Command`` once
+per tick.  A controller names its parameters in ``PARAMETERS`` and refuses others
+(:func:`check_names`).
 """
 
 from __future__ import annotations
@@ -12,20 +14,37 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from controller_service.protocol.measurement import ArmMeasurement, Command, StewartMeasurement
+from controller_service.protocol.layout import Binding
+from controller_service.protocol.measurement import ArmMeasurement, ChannelMeasurement, Command, StewartMeasurement
 from controller_service.protocol.messages import FLAG_FK_FAILED
 from controller_service.settings import check_value, did_you_mean
 
-__all__ = ["ArmMeasurement", "Command", "FLAG_FK_FAILED", "Rig", "StewartMeasurement", "check_names", "parameter",
-           "setting"]
+__all__ = ["ArmMeasurement", "Binding", "ChannelMeasurement", "Command", "FLAG_FK_FAILED", "Rig", "StewartMeasurement",
+           "check_names", "parameter", "setting"]
 
 
 @dataclass
 class Rig:
-    """What the controller may know of the rig: loop period [s] and the I/O settings."""
+    """What the controller may know of the rig: loop period [s], the ``[io]`` settings and the
+    channels by name (:class:`~controller_service.protocol.layout.Binding`: a controller of
+    any plant binds its sensors and actuators with ``rig.channels.sensor(name)``)."""
 
     period: float = 1e-3
     io: dict[str, Any] = field(default_factory=dict)
+    channels: Binding = field(default_factory=Binding)
+
+    def to_json(self) -> dict:
+        """The rig as the controller process receives it (``--rig``)."""
+        c = self.channels
+        return {"period": self.period, "io": self.io, "channels": {
+            "sensors": list(c.sensors), "actuators": list(c.actuators), "references": list(c.references)}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Rig":
+        c = data.get("channels", {})
+        return cls(period=data.get("period", 1e-3), io=data.get("io", {}),
+                   channels=Binding(tuple(c.get("sensors", ())), tuple(c.get("actuators", ())),
+                                    tuple(c.get("references", ()))))
 
     @property
     def amplifier_gain(self) -> float:

@@ -68,7 +68,7 @@ import numpy as np
 from controller_service.controllers.base import Rig
 from plant_fmu.params import FlowModel, StewartParams
 from plant_fmu.stewart.actuator import dead_zone
-from controller_service.microlabbox.chain import make_io
+from controller_service.microlabbox.rigs import make_io
 
 __all__ = ["LegObserver", "ObserverNoise"]
 
@@ -114,7 +114,7 @@ class LegObserver:
 
     def reset(self) -> None:
         """Forget the state; the next reading starts the filter at rest."""
-        self._io.reset(np.full(6, 0.5 * (self.model.l_min + self.model.l_max)))  # command filter at 0 V
+        self._io.reset_command(0.0)
         self.z = None  # (6, 5) SI
         self.cov = None  # (6, 5, 5) in filter units
         self._u_e = [0.0] * 6

@@ -6,6 +6,7 @@ import importlib
 
 from controller_service.controllers.arm_pd import ArmPD
 from controller_service.controllers.arm_robust import ArmRobust
+from controller_service.controllers.pid import PID
 from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.controllers.stewart_openloop import StewartOpenLoop
 from controller_service.controllers.stewart_pi import StewartPI
@@ -16,6 +17,7 @@ CONTROLLERS = {
     "stewart-openloop": StewartOpenLoop,
     "arm-pd": ArmPD,
     "arm-robust": ArmRobust,
+    "pid": PID,
 }
 
 

@@ -1,11 +1,11 @@
-"""The I/O chains run in C (``io_chain.c``, built at install by ``build.py``): every channel
-of one tick in one call through ctypes.
+"""The I/O chain run in C (``io_chain.c``, built at install by ``build.py``): every channel of
+one tick in one call through ctypes.
 
-:class:`CompiledStewartIO` and :class:`CompiledArmIO` are :class:`StewartIO` and
-:class:`ArmIO` with ``reset``, ``sense`` and ``actuate`` in C: the numpy classes set up
-every figure (gains, offsets, filter coefficients, the noise generator) and stay the
-reference the tests compare against, bit for bit.  The noise is the reference's: the same
-generator's blocks of ticks, handed to C one block at a time.
+:class:`CompiledChain` is :class:`~controller_service.microlabbox.chain.IOChain` with
+``reset``, ``sense`` and ``actuate`` in C: the numpy class sets up every figure (gains,
+offsets, filter coefficients, the noise generator) and stays the reference the tests compare
+against, bit for bit.  The noise is the reference's: the same generator's blocks of ticks,
+handed to C one block at a time.
 
 ctypes (stdlib) rather than cffi or numba: a call with its pointers prepared costs about
 0.4 us, as cffi's; numba would add about 2 s of import and compilation to every process.
@@ -16,17 +16,14 @@ bridge can step in between.
 from __future__ import annotations
 
 import ctypes
-from ctypes import c_double, c_int, c_void_p
+from ctypes import POINTER, c_double, c_int, c_void_p
 from functools import cache
 
 import numpy as np
 
-from controller_service.microlabbox.arm import N_JOINTS, ArmIO
 from controller_service.microlabbox.build import LIBRARY
-from controller_service.microlabbox.signals import LowPass, Noise, Quantizer
-from controller_service.microlabbox.stewart import N_LEGS, StewartIO
-
-N_SENSORS = 3 * N_LEGS
+from controller_service.microlabbox.chain import IOChain
+from controller_service.microlabbox.signals import LowPass, Quantizer
 
 
 class _Quantizer(ctypes.Structure):
@@ -35,34 +32,29 @@ class _Quantizer(ctypes.Structure):
 
 
 class _LowPass(ctypes.Structure):
-    _fields_ = [("on", c_int)] + [(name, c_double * N_SENSORS) for name in ("b0", "b1", "a1", "z")]
+    _fields_ = [("on", c_int), ("b0", c_double), ("b1", c_double), ("a1", c_double), ("z", c_double)]
 
 
 class _NoiseBlock(ctypes.Structure):
-    _fields_ = [("row", c_void_p), ("rows_left", c_int)]
+    _fields_ = [("row", c_void_p), ("rows_left", c_int), ("width", c_int)]
 
 
-class _StewartChain(ctypes.Structure):
-    _fields_ = [
-        ("gain", c_double * N_SENSORS), ("bias_sensor", c_double * N_SENSORS),
-        ("noise", _NoiseBlock), ("adc", _Quantizer),
-        ("conv_lo", c_int), ("conv_hi", c_int),
-        ("bias", c_double * N_SENSORS), ("inv_gain", c_double * N_SENSORS),
-        ("filt_lo", c_int), ("filt_hi", c_int), ("lp", _LowPass),
-        ("estimator", c_int), ("inv_dt", c_double), ("deadband", c_double),
-        ("lp1", _LowPass), ("lp2", _LowPass), ("previous", c_double * N_LEGS),
-        ("command_lp", _LowPass), ("saturation", c_int), ("saturation_limit", c_double),
-        ("dac", _Quantizer), ("started", c_int),
-    ]
+class _Sensor(ctypes.Structure):
+    _fields_ = [("source", c_int), ("derived_from", c_int), ("raw", c_int), ("convert", c_int),
+                ("noise_column", c_int), ("gain", c_double), ("bias_sensor", c_double), ("bias", c_double),
+                ("inv_gain", c_double), ("converter", _Quantizer), ("filter", _LowPass), ("inv_dt", c_double),
+                ("deadband", c_double), ("previous", c_double), ("rate_filter", _LowPass),
+                ("rate_filter_2", _LowPass)]
 
 
-class _ArmChain(ctypes.Structure):
-    _fields_ = [
-        ("encoder", c_int), ("counts_per_rad", c_double), ("rad_per_count", c_double),
-        ("noise", _NoiseBlock), ("tacho_gain", c_double), ("adc", _Quantizer),
-        ("saturation", c_int), ("saturation_limit", c_double), ("dac", _Quantizer),
-        ("amplifier_gain", c_double),
-    ]
+class _Actuator(ctypes.Structure):
+    _fields_ = [("filter", _LowPass), ("saturation", c_int), ("limit", c_double), ("dac", _Quantizer),
+                ("scale", c_double), ("offset", c_double)]
+
+
+class _Chain(ctypes.Structure):
+    _fields_ = [("n_sensors", c_int), ("n_raw", c_int), ("n_actuators", c_int), ("sensors", POINTER(_Sensor)),
+                ("actuators", POINTER(_Actuator)), ("noise", _NoiseBlock), ("started", c_int)]
 
 
 @cache
@@ -71,16 +63,17 @@ def _library() -> ctypes.PyDLL:
         raise FileNotFoundError(f"{LIBRARY} is missing: install the project (pip install .) "
                                 "or run `python -m controller_service.microlabbox.build`")
     lib = ctypes.PyDLL(str(LIBRARY))
-    for name, result, n_args in (("stewart_reset", None, 3), ("stewart_sense", c_int, 3),
-                                 ("stewart_actuate", None, 3), ("arm_sense", c_int, 3),
-                                 ("arm_actuate", None, 3)):
+    for name, result, n_args in (("chain_reset", None, 4), ("chain_sense", c_int, 4), ("chain_actuate", None, 3)):
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = result, [c_void_p] * n_args
     return lib
 
 
-def _quantizer(q: Quantizer | None) -> _Quantizer:
-    if q is None:
+def _quantizer(q) -> _Quantizer:
+    """A converter of the reference (a Quantizer, "encoder" or "none"), or a DAC (a Quantizer or None)."""
+    if q == "encoder":  # whole counts, no span
+        return _Quantizer(on=1, relative=1, lo=0.0, lsb=1.0, inv_lsb=1.0, code_min=-np.inf, code_max=np.inf)
+    if not isinstance(q, Quantizer):
         return _Quantizer(on=0)
     if q._k0 is not None:  # the reference's codes counted from 0 V
         return _Quantizer(on=1, relative=1, lo=q.lo, lsb=q.lsb, inv_lsb=q._inv_lsb, code_min=q._k0,
@@ -88,31 +81,20 @@ def _quantizer(q: Quantizer | None) -> _Quantizer:
     return _Quantizer(on=1, relative=0, lo=q.lo, lsb=q.lsb, inv_lsb=q._inv_lsb, code_min=0.0, code_max=q._cmax)
 
 
-def _low_pass(f: LowPass | None) -> _LowPass:
-    out = _LowPass(on=int(f is not None))
-    if f is not None:
-        n = f.n_channels
-        out.b0[:n], out.b1[:n], out.a1[:n] = f._b0.tolist(), f._b1.tolist(), f._a1.tolist()
-    return out
-
-
-class _Buffers:
-    """The arrays one chain's C calls read and write, with their addresses."""
-
-    def __init__(self, **sizes: int):
-        for name, size in sizes.items():
-            a = np.zeros(size)
-            setattr(self, name, a)
-            setattr(self, name + "_p", a.ctypes.data)
+def _low_pass(f: LowPass | None, i: int = 0) -> _LowPass:
+    if f is None:
+        return _LowPass(on=0)
+    return _LowPass(on=1, b0=f._b0[i], b1=f._b1[i], a1=f._a1[i])
 
 
 class _NoiseFeed:
-    """Hands the reference's noise to a chain's ``NoiseBlock``, one block of ticks at a time."""
+    """Hands the reference's noise to the chain's ``NoiseBlock``, one block of ticks at a time."""
 
-    def __init__(self, noise: Noise | None, block: _NoiseBlock):
-        self._noise, self._c = noise, block
+    def __init__(self, chain: IOChain, block: _NoiseBlock):
+        self._noise, self._c = chain._noise, block
         self._rows = None  # the block C reads; kept alive here
-        if noise is not None:
+        if self._noise is not None:
+            block.width = len(chain.noise_columns)
             self.refill()
 
     def refill(self) -> None:
@@ -120,111 +102,111 @@ class _NoiseFeed:
         self._c.row, self._c.rows_left = self._rows.ctypes.data, self._rows.shape[0]
 
 
-#: where each array of a sensors message lies in a chain's output buffer, in the message's order
-_STEWART_SPANS = tuple((i * N_LEGS, (i + 1) * N_LEGS) for i in range(4)) + ((4 * N_LEGS, 4 * N_LEGS + N_SENSORS),)
-_ARM_SPANS = ((0, N_JOINTS), (N_JOINTS, 2 * N_JOINTS), (2 * N_JOINTS, 4 * N_JOINTS))
-
-
-def _split(out: np.ndarray, spans) -> list[list[float]]:
-    # one tolist and list slices: lists of floats copy several times faster into protobuf than arrays
-    flat = out.tolist()
-    return [flat[a:b] for a, b in spans]
-
-
-class CompiledStewartIO(StewartIO):
-    """:class:`StewartIO` with its per-tick chain in C (module docstring)."""
+class CompiledChain(IOChain):
+    """:class:`IOChain` with its per-tick chain in C (module docstring).  :meth:`sense_at`
+    reads the plant's values from a fixed buffer (the rig's: the FMU's output array) and
+    returns the output buffer, which the next call overwrites."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        c = self._c = _StewartChain()
-        c.gain[:], c.bias_sensor[:] = self._gain.tolist(), self._bias_sensor.tolist()
-        c.bias[:], c.inv_gain[:] = self._bias.tolist(), self._inv_gain.tolist()
-        c.adc = _quantizer(self.adc)
-        if self._conv is not None:
-            c.conv_lo, c.conv_hi = self._conv.start, self._conv.stop
-        if self._filt is not None:
-            c.filt_lo, c.filt_hi = self._filt.start, self._filt.stop
-        c.lp = _low_pass(self._lp)
-        if self._vel is not None:
-            c.estimator, c.inv_dt, c.deadband = 1, self._vel._inv_dt, self._vel.deadband
-            c.lp1, c.lp2 = _low_pass(self._vel.lp1), _low_pass(self._vel.lp2)
-        c.command_lp = _low_pass(self._cmd_lp)
-        if self._sat is not None:
-            c.saturation, c.saturation_limit = 1, self._sat.limit
-        c.dac = _quantizer(self.dac)
-        self._feed = _NoiseFeed(self._noise, c.noise)
+        sensors = self.channels.sensors
+        n, n_raw, n_act = len(sensors), len(self._measured), len(self.channels.actuators)
+        self._sensors = (_Sensor * n)()
+        filtered = {j: k for k, j in enumerate(self._filtered)}
+        for j, i in enumerate(self._measured):
+            self._sensors[i] = _Sensor(
+                source=self.sources[i], derived_from=-1, raw=j, convert=int(self._convert[j]),
+                noise_column=self.noise_columns.index(j) if self._noise is not None and j in self.noise_columns else -1,
+                gain=self._gain[j], bias_sensor=self._bias_sensor[j], bias=self._bias[j], inv_gain=self._inv_gain[j],
+                converter=_quantizer(self._converter.quantizers[j]),
+                filter=_low_pass(self._lp, filtered[j]) if j in filtered else _LowPass(on=0))
+        for (i, source), rate in zip(self._derived, self._rates):
+            self._sensors[i] = _Sensor(source=self.sources[i], derived_from=source, raw=-1, noise_column=-1,
+                                       inv_dt=rate.inv_dt, deadband=rate.deadband,
+                                       rate_filter=_low_pass(rate.lp1), rate_filter_2=_low_pass(rate.lp2))
+        self._actuators = (_Actuator * n_act)()
+        cmd_filtered = {j: k for k, j in enumerate(self._cmd_filtered)}
+        for j, a in enumerate(self.channels.actuators):
+            self._actuators[j] = _Actuator(
+                filter=_low_pass(self._cmd_lp, cmd_filtered[j]) if j in cmd_filtered else _LowPass(on=0),
+                saturation=int(a.saturation), limit=a.limit, dac=_quantizer(self._dac[j]),
+                scale=self._scale[j], offset=self._offset[j])
+        c = self._c = _Chain(n_sensors=n, n_raw=n_raw, n_actuators=n_act, sensors=self._sensors,
+                             actuators=self._actuators)
+        self._feed = _NoiseFeed(self, c.noise)
         self._c_p = ctypes.addressof(c)
-        self._buf = _Buffers(plant=4 * N_LEGS, out=4 * N_LEGS + N_SENSORS, command=N_LEGS, applied=N_LEGS)
         self._lib = _library()
+        self.out = np.zeros(n + n_raw)  # the values of every channel, then the raw readings
+        self._out_p = self.out.ctypes.data
+        self._zeros, self._command, self._applied = (np.zeros(max(n_act, 1)) for _ in range(3))
+        self._zeros_p, self._command_p, self._applied_p = (a.ctypes.data for a in (self._zeros, self._command,
+                                                                                   self._applied))
+        self._plant = np.zeros(0)
 
-    def reset(self, leg_length, leg_velocity=None, p1=None, p2=None, command=0.0) -> None:
-        zeros = np.zeros(N_LEGS)
-        np.concatenate([zeros if a is None else a for a in (leg_length, leg_velocity, p1, p2)],
-                       out=self._buf.plant)
-        self._buf.command[:] = command
-        self._lib.stewart_reset(self._c_p, self._buf.plant_p, self._buf.command_p)
+    def _plant_pointer(self, plant) -> int:
+        self._plant = np.ascontiguousarray(plant, dtype=float)  # kept alive for the call
+        return self._plant.ctypes.data
 
-    def _sense(self, leg_length, leg_velocity, p1, p2) -> np.ndarray:
-        """The chain's output buffer after one tick: the four measured arrays, then the raw volts."""
-        b = self._buf
-        np.concatenate((leg_length, leg_velocity, p1, p2), out=b.plant)
-        if self._lib.stewart_sense(self._c_p, b.plant_p, b.out_p):
+    def reset(self, plant, command=0.0) -> None:
+        self._command[:len(self.channels.actuators)] = command
+        scratch = np.zeros(len(self.out))
+        self._lib.chain_reset(self._c_p, self._plant_pointer(plant), self._command_p, scratch.ctypes.data)
+
+    def reset_command(self, command=0.0) -> None:
+        for j, v in zip(self._cmd_filtered, self._per_actuator(command)[self._cmd_filtered].tolist()):
+            f = self._actuators[j].filter
+            f.z = (f.b1 - f.a1) * v  # io_chain.c's low_pass_reset
+
+    def sense_at(self, plant_address: int) -> np.ndarray:
+        """One tick on the plant values at ``plant_address`` (a float64 buffer that the sources
+        index): the output buffer, the values of every channel, then the raw readings."""
+        if self._lib.chain_sense(self._c_p, plant_address, self._out_p, self._zeros_p):
             self._feed.refill()
-        return b.out
+        return self.out
 
-    def sense(self, leg_length, leg_velocity, p1, p2) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        out = self._sense(leg_length, leg_velocity, p1, p2).copy()
-        values = {"leg_length": out[:N_LEGS], "leg_velocity": out[N_LEGS:2 * N_LEGS],
-                  "p1": out[2 * N_LEGS:3 * N_LEGS], "p2": out[3 * N_LEGS:4 * N_LEGS]}
-        return values, out[4 * N_LEGS:]
+    # ---- a measured channel's conditioning changed while a fault lasts ----
 
-    def sense_lists(self, leg_length, leg_velocity, p1, p2) -> list[list[float]]:
-        """:meth:`sense` as lists of floats, leg_length, leg_velocity, p1, p2 and raw volts, the
-        order of the sensors message's arrays (:func:`~controller_service.protocol.measurement.sensors_message`)."""
-        return _split(self._sense(leg_length, leg_velocity, p1, p2), _STEWART_SPANS)
+    def sensor_conditioning(self, name: str) -> dict:
+        """What :meth:`override_sensor` changes of measured channel ``name``, to restore it."""
+        s = self._sensors[self.channels.names[name]]
+        return {"gain": s.gain, "bias_sensor": s.bias_sensor, "noise_column": s.noise_column, "convert": s.convert,
+                "converter": _Quantizer.from_buffer_copy(s.converter)}
+
+    def override_sensor(self, name: str, gain: float | None = None, bias: float | None = None,
+                        noise: bool | None = None, bits: int | None = None) -> None:
+        """Measured channel ``name`` from the next tick on: volts = ``gain`` value + ``bias``
+        [V] (each given), its noise off (``noise=False``), its ADC at ``bits``; its value read
+        back from the converter, so that the change reaches it in any preset."""
+        i = self.channels.names[name]
+        s, c = self._sensors[i], self.channels.sensors[i]
+        if gain is not None:
+            s.gain = gain
+        if bias is not None:
+            s.bias_sensor = bias
+        if noise is False:
+            s.noise_column = -1
+        if bits is not None:
+            s.converter = _quantizer(Quantizer(bits, c.adc_span))
+        s.convert = 1
+
+    def restore_sensor(self, name: str, conditioning: dict) -> None:
+        """Put back what :meth:`sensor_conditioning` returned."""
+        s = self._sensors[self.channels.names[name]]
+        for key, value in conditioning.items():
+            setattr(s, key, value)
+
+    def last_raw(self, name: str) -> float:
+        """Measured channel ``name``'s raw reading of the last tick (its converter's output)."""
+        return float(self.out[len(self.channels.sensors) + self._sensors[self.channels.names[name]].raw])
+
+    def sense(self, plant) -> tuple[np.ndarray, np.ndarray]:
+        out = self.sense_at(self._plant_pointer(plant)).copy()
+        n = len(self.channels.sensors)
+        return out[:n], out[n:]
 
     def actuate(self, volts) -> np.ndarray:
-        b = self._buf
-        b.command[:] = volts
-        self._lib.stewart_actuate(self._c_p, b.command_p, b.applied_p)
-        return b.applied.copy()
+        n = len(self.channels.actuators)
+        self._command[:n] = volts
+        self._lib.chain_actuate(self._c_p, self._command_p, self._applied_p)
+        return self._applied[:n].copy()
 
-
-class CompiledArmIO(ArmIO):
-    """:class:`ArmIO` with its per-tick chain in C (module docstring)."""
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        c = self._c = _ArmChain(encoder=int(self._encoder), counts_per_rad=self.counts_per_rad,
-                                rad_per_count=self.rad_per_count, tacho_gain=self.tacho_gain,
-                                adc=_quantizer(self.adc), dac=_quantizer(self.dac),
-                                amplifier_gain=self.amplifier_gain)
-        if self._sat is not None:
-            c.saturation, c.saturation_limit = 1, self._sat.limit
-        self._feed = _NoiseFeed(self._noise, c.noise)
-        self._c_p = ctypes.addressof(c)
-        self._buf = _Buffers(plant=2 * N_JOINTS, out=4 * N_JOINTS, command=N_JOINTS, torque=N_JOINTS)
-        self._lib = _library()
-
-    def _sense(self, theta, theta_dot) -> np.ndarray:
-        """The chain's output buffer after one tick: angles, velocities, then the raw readings."""
-        b = self._buf
-        np.concatenate((theta, theta_dot), out=b.plant)
-        if self._lib.arm_sense(self._c_p, b.plant_p, b.out_p):
-            self._feed.refill()
-        return b.out
-
-    def sense(self, theta, theta_dot) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        out = self._sense(theta, theta_dot).copy()
-        return {"theta": out[:N_JOINTS], "theta_dot": out[N_JOINTS:2 * N_JOINTS]}, out[2 * N_JOINTS:]
-
-    def sense_lists(self, theta, theta_dot) -> list[list[float]]:
-        """:meth:`sense` as lists of floats, theta, theta_dot and raw readings (the sensors
-        message's arrays in order)."""
-        return _split(self._sense(theta, theta_dot), _ARM_SPANS)
-
-    def actuate(self, volts) -> np.ndarray:
-        b = self._buf
-        b.command[:] = volts
-        self._lib.arm_actuate(self._c_p, b.command_p, b.torque_p)
-        return b.torque.copy()

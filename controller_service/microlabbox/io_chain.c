@@ -1,21 +1,17 @@
-/* The MicroLabBox I/O chains of both plants (SPEC 2.6, seed S-6.1.3 and S-7.2), every
- * channel of one tick in one call: the compiled twin of the numpy reference in
- * controller_service/microlabbox/{signals,stewart,arm}.py, which sets up these structs
- * (controller_service/microlabbox/compiled.py) and which the tests compare this against.
+/* The MicroLabBox I/O chain of any channel map, every channel of one tick in one call: the
+ * compiled twin of the numpy reference in controller_service/microlabbox/chain.py, which sets
+ * up these structs (controller_service/microlabbox/compiled.py) and which the tests compare
+ * this against (model page docs/models/microlabbox.md).
  *
- * Each operation is the reference's, in its order, on doubles (built with
- * -ffp-contract=off: no fused multiply-adds, as numpy has none), so the results are the
- * same bit for bit.  Noise comes from the reference's seeded generator, drawn by Python a
- * block of ticks at a time; a sense call takes one row of it.
+ * Each operation is the reference's, in its order, on doubles (built with -ffp-contract=off:
+ * no fused multiply-adds, as numpy has none), so the results are the same bit for bit.  Noise
+ * comes from the reference's seeded generator, drawn by Python a block of ticks at a time; a
+ * sense call takes one row of it.
  */
 
 #include <math.h>
 
 #define EXPORT __attribute__((visibility("default"))) /* built with -fvisibility=hidden */
-
-#define N_LEGS 6
-#define N_SENSORS (3 * N_LEGS) /* 6 leg lengths, 6 p1, 6 p2 */
-#define N_JOINTS 2
 
 /* numpy's maximum/minimum on x86: NaN propagates; on a tie the second operand */
 static double np_maximum(double a, double b) { return (isnan(a) || a > b) ? a : b; }
@@ -23,7 +19,8 @@ static double np_minimum(double a, double b) { return (isnan(a) || a < b) ? a : 
 
 /* Mid-tread quantizer (signals.Quantizer): code = rint((v - lo) / lsb) clipped, out = lo + code lsb.
  * relative: lo is a whole number of lsb and the codes count from 0 V, from code_min to
- * code_max (the reference's _k0 path); else from 0 to code_max. */
+ * code_max (the reference's _k0 path; an encoder's counter is this with lsb 1 and no bounds);
+ * else from 0 to code_max. */
 typedef struct {
     int on;
     int relative;
@@ -42,205 +39,144 @@ static double quantize(const Quantizer *q, double v) {
     return c * q->lsb + q->lo;
 }
 
-/* First-order Butterworth low-pass per channel (signals.LowPass), transposed direct form II:
+/* First-order Butterworth low-pass (signals.LowPass), transposed direct form II:
  * y = b0 x + z,  z <- b1 x - a1 y */
 typedef struct {
     int on;
-    double b0[N_SENSORS], b1[N_SENSORS], a1[N_SENSORS], z[N_SENSORS];
+    double b0, b1, a1, z;
 } LowPass;
 
-static double low_pass(LowPass *f, int i, double x) {
-    double y = f->b0[i] * x + f->z[i];
-    f->z[i] = f->b1[i] * x - f->a1[i] * y;
+static double low_pass(LowPass *f, double x) {
+    double y = f->b0 * x + f->z;
+    f->z = f->b1 * x - f->a1 * y;
     return y;
 }
 
 /* steady state at v: the next output for input v is v */
-static void low_pass_reset(LowPass *f, int i, double v) { f->z[i] = (f->b1[i] - f->a1[i]) * v; }
-
-/* symmetric clamp (signals.Saturation) */
-static double saturate(int on, double limit, double x) {
-    return on ? np_minimum(np_maximum(x, -limit), limit) : x;
-}
+static void low_pass_reset(LowPass *f, double v) { f->z = (f->b1 - f->a1) * v; }
 
 /* the next row of a noise block, or NULL when there is no noise */
 typedef struct {
     const double *row;
     int rows_left;
+    int width;
 } NoiseBlock;
 
-/* ---------------------------------------------------------------- Stewart (stewart.StewartIO) */
+/* One sensor channel (channels.SensorChannel, as chain.IOChain sets it up). */
+typedef struct {
+    int source;       /* index in the plant's values: the value read, or the rate a derived channel starts at (-1: 0) */
+    int derived_from; /* -1: a measured channel; else the index of the channel it differentiates */
+    int raw;          /* measured channels: the index of its raw reading */
+    int convert;      /* 1: the value is read back from the converter's reading; 0: the plant's passes */
+    int noise_column; /* the column of the noise row added to its volts, -1: none */
+    double gain, bias_sensor, bias, inv_gain; /* volts = value gain + bias_sensor; back: (raw - bias) inv_gain */
+    Quantizer converter;
+    LowPass filter;
+    /* derived channels: (x_k - x_{k-1}) / dt, low-pass, dead band, low-pass */
+    double inv_dt, deadband, previous;
+    LowPass rate_filter, rate_filter_2;
+} Sensor;
+
+/* One actuator channel: low-pass, saturation, DAC, then scale and offset to the plant's unit. */
+typedef struct {
+    LowPass filter;
+    int saturation;
+    double limit;
+    Quantizer dac;
+    double scale, offset;
+} Actuator;
 
 typedef struct {
-    /* sensor volts = gain * (L, p1, p2) + bias_sensor (+ noise), then the 14-bit ADC */
-    double gain[N_SENSORS], bias_sensor[N_SENSORS];
+    int n_sensors, n_raw, n_actuators;
+    Sensor *sensors;
+    Actuator *actuators;
     NoiseBlock noise;
-    Quantizer adc;
-    /* channels [conv_lo, conv_hi) are read back from the raw volts, (raw - bias) inv_gain;
-     * the others pass the plant's value through */
-    int conv_lo, conv_hi;
-    double bias[N_SENSORS], inv_gain[N_SENSORS];
-    /* position and pressure low-pass on channels [filt_lo, filt_hi) */
-    int filt_lo, filt_hi;
-    LowPass lp;
-    /* the velocity estimator (Fig. S-7.5) on the filtered positions, or the plant's velocity */
-    int estimator;
-    double inv_dt, deadband;
-    LowPass lp1, lp2;
-    double previous[N_LEGS];
-    /* command chain: low-pass, saturation, 16-bit DAC */
-    LowPass command_lp;
-    int saturation;
-    double saturation_limit;
-    Quantizer dac;
     int started;
-} StewartChain;
+} Chain;
 
-static double dead_band(const StewartChain *c, double v) {
-    return c->deadband > 0.0 ? v * (fabs(v) >= c->deadband ? 1.0 : 0.0) : v;
+static double dead_band(const Sensor *s, double v) {
+    return s->deadband > 0.0 ? v * (fabs(v) >= s->deadband ? 1.0 : 0.0) : v;
 }
 
-/* volts of the plant's values eng (18), with one row of noise if noisy; returns the raw reading */
-static void stewart_volts(StewartChain *c, const double *eng, int noisy, double *raw) {
+/* the measured channels' values read back (meas) and raw readings (out + n_sensors), with one
+ * row of noise if noisy */
+static void read_measured(Chain *c, const double *plant, int noisy, double *meas, double *raw) {
     const double *noise = noisy ? c->noise.row : 0;
-    for (int i = 0; i < N_SENSORS; i++) {
-        double v = eng[i] * c->gain[i] + c->bias_sensor[i];
-        if (noise) v += noise[i];
-        raw[i] = c->adc.on ? quantize(&c->adc, v) : v;
+    for (int i = 0; i < c->n_sensors; i++) {
+        Sensor *s = &c->sensors[i];
+        if (s->derived_from >= 0) continue;
+        double value = plant[s->source];
+        double v = value * s->gain + s->bias_sensor;
+        if (noise && s->noise_column >= 0) v += noise[s->noise_column];
+        if (s->converter.on) v = quantize(&s->converter, v);
+        raw[s->raw] = v;
+        meas[i] = s->convert ? (v - s->bias) * s->inv_gain : value;
     }
     if (noise) {
-        c->noise.row += N_SENSORS;
+        c->noise.row += c->noise.width;
         c->noise.rows_left -= 1;
     }
 }
 
-static void stewart_measure(const StewartChain *c, const double *eng, const double *raw, double *meas) {
-    for (int i = 0; i < N_SENSORS; i++)
-        meas[i] = (i >= c->conv_lo && i < c->conv_hi) ? (raw[i] - c->bias[i]) * c->inv_gain[i] : eng[i];
-}
-
-static void stewart_start(StewartChain *c, const double *meas, const double *velocity, const double *command) {
-    for (int i = c->filt_lo; i < c->filt_hi; i++) low_pass_reset(&c->lp, i - c->filt_lo, meas[i]);
-    if (c->estimator) {
-        for (int i = 0; i < N_LEGS; i++) {
-            c->previous[i] = meas[i];
-            if (c->lp1.on) low_pass_reset(&c->lp1, i, velocity[i]);
-            if (c->lp2.on) low_pass_reset(&c->lp2, i, dead_band(c, velocity[i]));
+static void start(Chain *c, const double *meas, const double *plant, const double *command) {
+    for (int i = 0; i < c->n_sensors; i++) {
+        Sensor *s = &c->sensors[i];
+        if (s->derived_from < 0) {
+            if (s->filter.on) low_pass_reset(&s->filter, meas[i]);
+            continue;
         }
+        double rate = s->source >= 0 ? plant[s->source] : 0.0;
+        s->previous = meas[s->derived_from];
+        if (s->rate_filter.on) low_pass_reset(&s->rate_filter, rate);
+        if (s->rate_filter_2.on) low_pass_reset(&s->rate_filter_2, dead_band(s, rate));
     }
-    if (c->command_lp.on)
-        for (int i = 0; i < N_LEGS; i++) low_pass_reset(&c->command_lp, i, command[i]);
+    for (int j = 0; j < c->n_actuators; j++)
+        if (c->actuators[j].filter.on) low_pass_reset(&c->actuators[j].filter, command[j]);
     c->started = 1;
 }
 
-/* in: L, leg velocity, p1, p2 (6 each) of the plant; every filter in steady state at their
- * noiseless measurement, the estimator at that velocity, the command filter at command (6) [V] */
-EXPORT void stewart_reset(StewartChain *c, const double *in, const double *command) {
-    double eng[N_SENSORS], raw[N_SENSORS], meas[N_SENSORS];
-    for (int i = 0; i < N_LEGS; i++) {
-        eng[i] = in[i];
-        eng[N_LEGS + i] = in[2 * N_LEGS + i];
-        eng[2 * N_LEGS + i] = in[3 * N_LEGS + i];
-    }
-    stewart_volts(c, eng, 0, raw);
-    stewart_measure(c, eng, raw, meas);
-    stewart_start(c, meas, in + N_LEGS, command);
+/* plant: the plant's values; every filter in steady state at their noiseless measurement, each
+ * estimator at its plant rate, the command filters at command [V] (one per actuator).
+ * scratch: n_sensors + n_raw doubles. */
+EXPORT void chain_reset(Chain *c, const double *plant, const double *command, double *scratch) {
+    read_measured(c, plant, 0, scratch, scratch + c->n_sensors);
+    start(c, scratch, plant, command);
 }
 
-/* in: L [m], leg velocity [m/s], p1, p2 [Pa] (6 each); out: measured L, leg velocity, p1,
- * p2 (6 each, SI), then the raw ADC volts (18).  Returns 1 when the noise block is used up
- * (a new one is due before the next call), else 0. */
-EXPORT int stewart_sense(StewartChain *c, const double *in, double *out) {
-    double eng[N_SENSORS];
-    double *meas = out, *velocity = out + N_LEGS, *pressures = out + 2 * N_LEGS, *raw = out + 4 * N_LEGS;
-    for (int i = 0; i < N_LEGS; i++) {
-        eng[i] = in[i];
-        eng[N_LEGS + i] = in[2 * N_LEGS + i];
-        eng[2 * N_LEGS + i] = in[3 * N_LEGS + i];
+/* plant: the plant's values; out: every sensor channel's value in its unit (n_sensors), then
+ * the measured channels' raw readings (n_raw).  command_zero: n_actuators zeros (the command
+ * filters start at 0 V).  Returns 1 when the noise block is used up (a new one is due before
+ * the next call), else 0. */
+EXPORT int chain_sense(Chain *c, const double *plant, double *out, const double *command_zero) {
+    read_measured(c, plant, c->noise.row != 0, out, out + c->n_sensors);
+    if (!c->started) start(c, out, plant, command_zero);
+    for (int i = 0; i < c->n_sensors; i++) {
+        Sensor *s = &c->sensors[i];
+        if (s->derived_from < 0 && s->filter.on) out[i] = low_pass(&s->filter, out[i]);
     }
-    stewart_volts(c, eng, c->noise.row != 0, raw);
-    double m[N_SENSORS];
-    stewart_measure(c, eng, raw, m);
-    static const double zero_volts[N_LEGS] = {0.0}; /* the command filter starts at 0 V */
-    if (!c->started) stewart_start(c, m, in + N_LEGS, zero_volts);
-    for (int i = c->filt_lo; i < c->filt_hi; i++) m[i] = low_pass(&c->lp, i - c->filt_lo, m[i]);
-    for (int i = 0; i < N_LEGS; i++) {
-        meas[i] = m[i];
-        pressures[i] = m[N_LEGS + i];
-        pressures[N_LEGS + i] = m[2 * N_LEGS + i];
-        if (!c->estimator) {
-            velocity[i] = in[N_LEGS + i];
-            continue;
-        }
-        double v = m[i] - c->previous[i];
-        v *= c->inv_dt;
-        c->previous[i] = m[i];
-        if (c->lp1.on) v = low_pass(&c->lp1, i, v);
-        v = dead_band(c, v);
-        if (c->lp2.on) v = low_pass(&c->lp2, i, v);
-        velocity[i] = v;
+    for (int i = 0; i < c->n_sensors; i++) {
+        Sensor *s = &c->sensors[i];
+        if (s->derived_from < 0) continue;
+        double x = out[s->derived_from];
+        double v = x - s->previous;
+        v *= s->inv_dt;
+        s->previous = x;
+        if (s->rate_filter.on) v = low_pass(&s->rate_filter, v);
+        v = dead_band(s, v);
+        if (s->rate_filter_2.on) v = low_pass(&s->rate_filter_2, v);
+        out[i] = v;
     }
     return c->noise.row != 0 && c->noise.rows_left == 0;
 }
 
-/* valve command volts (6) -> volts applied to the valves (6) */
-EXPORT void stewart_actuate(StewartChain *c, const double *volts, double *out) {
-    for (int i = 0; i < N_LEGS; i++) {
-        double u = volts[i];
-        if (c->command_lp.on) u = low_pass(&c->command_lp, i, u);
-        u = saturate(c->saturation, c->saturation_limit, u);
-        out[i] = c->dac.on ? quantize(&c->dac, u) : u;
-    }
-}
-
-/* -------------------------------------------------------------------- arm (arm.ArmIO) */
-
-typedef struct {
-    int encoder;
-    double counts_per_rad, rad_per_count;
-    NoiseBlock noise;
-    double tacho_gain;
-    Quantizer adc;
-    int saturation;
-    double saturation_limit;
-    Quantizer dac;
-    double amplifier_gain;
-} ArmChain;
-
-/* in: theta [rad], theta_dot [rad/s] (2 each); out: measured theta, theta_dot (2 each),
- * then raw: encoder counts (2), velocity volts (2).  Returns as stewart_sense. */
-EXPORT int arm_sense(ArmChain *c, const double *in, double *out) {
-    const double *noise = c->noise.row;
-    for (int i = 0; i < N_JOINTS; i++) {
-        double counts = in[i] * c->counts_per_rad, theta = in[i];
-        if (c->encoder) {
-            counts = rint(counts);
-            theta = counts * c->rad_per_count;
-        }
-        double w = in[N_JOINTS + i];
-        if (noise) w += noise[i];
-        double volts = w * c->tacho_gain;
-        if (c->adc.on) {
-            volts = quantize(&c->adc, volts);
-            w = volts / c->tacho_gain;
-        }
-        out[i] = theta;
-        out[N_JOINTS + i] = w;
-        out[2 * N_JOINTS + i] = counts;
-        out[3 * N_JOINTS + i] = volts;
-    }
-    if (noise) {
-        c->noise.row += N_JOINTS;
-        c->noise.rows_left -= 1;
-    }
-    return noise != 0 && c->noise.rows_left == 0;
-}
-
-/* command volts (2) -> joint torques [N m] (2): saturation, DAC, amplifier gain */
-EXPORT void arm_actuate(ArmChain *c, const double *volts, double *torque) {
-    for (int i = 0; i < N_JOINTS; i++) {
-        double u = saturate(c->saturation, c->saturation_limit, volts[i]);
-        if (c->dac.on) u = quantize(&c->dac, u);
-        torque[i] = u * c->amplifier_gain;
+/* command volts (one per actuator) -> the plant's inputs in their units */
+EXPORT void chain_actuate(Chain *c, const double *volts, double *out) {
+    for (int j = 0; j < c->n_actuators; j++) {
+        Actuator *a = &c->actuators[j];
+        double u = volts[j];
+        if (a->filter.on) u = low_pass(&a->filter, u);
+        if (a->saturation) u = np_minimum(np_maximum(u, -a->limit), a->limit);
+        if (a->dac.on) u = quantize(&a->dac, u);
+        out[j] = u * a->scale + a->offset;
     }
 }

@@ -40,9 +40,12 @@ Choices made here (the seeds are silent on them), also listed in ``hil_configs/R
 
 from __future__ import annotations
 
+import copy
+import re
 from typing import Any, Mapping
 
-from controller_service.settings import Field
+from controller_service.microlabbox.channels import ActuatorChannel, ChannelMap, SensorChannel
+from controller_service.settings import Field, did_you_mean
 from plant_fmu import plant
 
 BAR = 1e5
@@ -228,3 +231,126 @@ def active_cutoffs(name: str, settings: Mapping[str, Any]) -> dict[str, float]:
     if s["filter_command"]:
         keys.append("command_cutoff")
     return {k: float(s[k]) for k in keys}
+
+
+# ---------------------------------------------------------------- the channels of a user's FMU
+
+CHANNEL_NAME = r"^[A-Za-z_][A-Za-z0-9_]*$"
+_CHANNEL_NAME_DOC = "a letter or '_', then letters, digits and '_'"
+
+SENSOR_CHANNEL: dict[str, Field] = {
+    "name": Field("str", "the channel's name on the wire and in the log", pattern=CHANNEL_NAME,
+                  pattern_doc=_CHANNEL_NAME_DOC),
+    "variable": Field("str", "the FMU output it reads: a scalar, or an element of an FMI 3.0 array written "
+                             "y[2] (1-based)"),
+    "unit": Field("str", "the value's unit (default: the FMU variable's declared unit)", ""),
+    "scale": Field("float", "conditioning: volts per unit at the converter (encoder: counts per unit)", 1.0,
+                   unit="V/unit"),
+    "offset": Field("float", "conditioning: volts at a value of 0", 0.0, unit="V"),
+    "errors": Field("bool", "apply the sensor's errors (gain_error, offset_error, the drawn offset)", True),
+    "gain_error": Field("float", "relative error of the sensor's scale", 0.0, gt=-1.0),
+    "offset_error": Field("float", "a fixed offset of the sensor", 0.0, unit="unit"),
+    "offset_max": Field("float", "an offset drawn once from io.seed, uniform in +-this", 0.0, ge=0, unit="unit"),
+    "noise_std": Field("float", "rms white noise, drawn from io.seed", 0.0, ge=0, unit="unit"),
+    "noise_truncation": Field("float", "the noise is clipped at this many sigma", 4.0, gt=0, unit="sigma"),
+    "adc": Field("bool", "quantize the volts with the ADC (ideal: false, microlabbox: true)", False),
+    "adc_bits": Field("int", "ADC resolution", 14, ge=1, le=24, unit="bit"),
+    "adc_span": Field("pair", "ADC input range [lo, hi]", [-10.0, 10.0], unit="V"),
+    "encoder": Field("bool", "the reading is a count: whole counts of `scale` per unit, no span (replaces the ADC)",
+                     False),
+    "cutoff": Field("float", "first-order Butterworth low-pass on the value (none: no filter)", None, gt=0,
+                    unit="rad/s"),
+    "derivative": Field("str", "the name of a derived channel: the backward difference of this channel's "
+                               "filtered value, then derivative_cutoff, derivative_deadband, derivative_cutoff_2",
+                        None, pattern=CHANNEL_NAME, pattern_doc=_CHANNEL_NAME_DOC),
+    "derivative_cutoff": Field("float", "low-pass after the difference (none: no filter)", None, gt=0,
+                               unit="rad/s"),
+    "derivative_deadband": Field("float", "the derivative is set to 0 where smaller than this", 0.0, ge=0,
+                                 unit="unit/s"),
+    "derivative_cutoff_2": Field("float", "low-pass after the dead band (none: no filter)", None, gt=0,
+                                 unit="rad/s"),
+}
+
+ACTUATOR_CHANNEL: dict[str, Field] = {
+    "name": Field("str", "the channel's name on the wire and in the log", pattern=CHANNEL_NAME,
+                  pattern_doc=_CHANNEL_NAME_DOC),
+    "variable": Field("str", "the FMU input it drives: a scalar, or an element of an FMI 3.0 array written "
+                             "u[2] (1-based)"),
+    "unit": Field("str", "the input's unit (default: the FMU variable's declared unit)", ""),
+    "cutoff": Field("float", "first-order Butterworth low-pass on the command (none: no filter)", None, gt=0,
+                    unit="rad/s"),
+    "saturation": Field("bool", "clamp the command to +-limit before the DAC", True),
+    "limit": Field("float", "command saturation", 10.0, gt=0, unit="V"),
+    "dac": Field("bool", "quantize the command with the DAC (ideal: false, microlabbox: true)", False),
+    "dac_bits": Field("int", "DAC resolution", 16, ge=1, le=24, unit="bit"),
+    "dac_span": Field("pair", "DAC output range [lo, hi]", [-10.0, 10.0], unit="V"),
+    "scale": Field("float", "the FMU input per DAC volt (an amplifier's gain)", 1.0, unit="unit/V"),
+    "offset": Field("float", "the FMU input at 0 V", 0.0, unit="unit"),
+    "safe": Field("float", "the command the watchdog applies", 0.0, unit="V"),
+}
+
+CHANNEL_FIELDS = {"sensor": SENSOR_CHANNEL, "actuator": ACTUATOR_CHANNEL}
+
+#: what each preset sets of a channel's keys; every other key has its field's default
+CHANNEL_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "ideal": {"sensor": {}, "actuator": {}},
+    "microlabbox": {"sensor": {"adc": True}, "actuator": {"dac": True}},
+}
+
+
+def channel_errors(role: str, tables: Any, preset: str) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
+    """Resolve the ``[[io.sensor]]`` or ``[[io.actuator]]`` tables (``role``) of a user's FMU
+    with the defaults of ``preset``: (tables with every key, [(key, message), ...]), keys
+    relative to ``io`` and named ``sensor.NAME.key`` (``sensor[N]``, 1-based, before a valid
+    name)."""
+    fields, defaults = CHANNEL_FIELDS[role], CHANNEL_PRESETS.get(preset, CHANNEL_PRESETS["microlabbox"])[role]
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        return [], [(role, f"must be an array of tables ([[io.{role}]]), got {tables!r}")]
+    out, errors, seen = [], [], set()
+    for n, table in enumerate(tables, start=1):
+        name = table.get("name")
+        where = f"{role}.{name}" if isinstance(name, str) and re.match(CHANNEL_NAME, name) else f"{role}[{n}]"
+        resolved = {}
+        for key, f in fields.items():
+            if key in table:
+                v, problems = f.check(table[key], f"{where}.{key}")
+                errors.extend(problems)
+                if v is not None:
+                    resolved[key] = v
+            elif f.required:
+                errors.append((f"{where}.{key}", "required"))
+            elif key in defaults:
+                resolved[key] = copy.deepcopy(defaults[key])
+            elif f.default is not None:
+                resolved[key] = copy.deepcopy(f.default)
+        for key in table:
+            if key not in fields:
+                hint = did_you_mean(key, fields) or f"known: {', '.join(fields)}"
+                errors.append((f"{where}.{key}", f"unknown key of a {role} channel; {hint}"))
+        if isinstance(name, str) and name in seen:
+            errors.append((f"{where}.name", f"a second {role} channel named {name!r}"))
+        seen.add(name)
+        out.append(resolved)
+    return out, errors
+
+
+def channel_map_of(sensors: list[dict[str, Any]], actuators: list[dict[str, Any]]) -> ChannelMap:
+    """The channel map of a user's FMU from its resolved channel tables (:func:`channel_errors`):
+    each sensor channel, and right after it the channel derived from it, if any."""
+    channels = []
+    for s in sensors:
+        channels.append(SensorChannel(
+            s["name"], s["variable"], s["unit"], scale=s["scale"], offset=s["offset"], errors=s["errors"],
+            gain_error=s["gain_error"], offset_error=s["offset_error"], offset_max=s["offset_max"],
+            noise_std=s["noise_std"], noise_truncation=s["noise_truncation"],
+            converter="encoder" if s["encoder"] else "adc" if s["adc"] else "none", adc_bits=s["adc_bits"],
+            adc_span=tuple(s["adc_span"]), cutoff=s.get("cutoff")))
+        if s.get("derivative"):
+            channels.append(SensorChannel(
+                s["derivative"], None, f"{s['unit']}/s" if s["unit"] else "", derivative_of=s["name"],
+                derivative_cutoff=s.get("derivative_cutoff"), derivative_deadband=s["derivative_deadband"],
+                derivative_cutoff_2=s.get("derivative_cutoff_2")))
+    motors = [ActuatorChannel(a["name"], a["variable"], a["unit"], cutoff=a.get("cutoff"), saturation=a["saturation"],
+                              limit=a["limit"], dac=a["dac"], dac_bits=a["dac_bits"], dac_span=tuple(a["dac_span"]),
+                              scale=a["scale"], offset=a["offset"], safe=a["safe"]) for a in actuators]
+    return ChannelMap(tuple(channels), tuple(motors))

@@ -12,8 +12,8 @@ read with ``ps``; the run id and port on that command line say nothing about the
 
 Access control: zenoh's ``access_control`` (:func:`access_control`) lets each role do its
 part of ``wire.proto`` and nothing else (:data:`ROLES`): the controller publishes command and
-hello, subscribes to sensors and status and watches the bridge's liveliness token; the bridge
-publishes sensors and status, subscribes to command and hello and holds the token.  Every
+hello, subscribes to sensors, layout and status and watches the bridge's liveliness token; the bridge
+publishes sensors, layout and status, subscribes to command and hello and holds the token.  Every
 other message is denied, and a subject is an authenticated username.
 """
 
@@ -49,8 +49,8 @@ class Role:
 
 #: wire.proto's "who publishes what", as zenoh's access control enforces it
 ROLES: dict[str, Role] = {
-    "controller": Role(publishes=("command", "hello"), subscribes=("sensors", "status"), watches=("bridge",)),
-    "bridge": Role(publishes=("sensors", "status"), subscribes=("command", "hello"), tokens=("bridge",)),
+    "controller": Role(publishes=("command", "hello"), subscribes=("sensors", "layout", "status"), watches=("bridge",)),
+    "bridge": Role(publishes=("sensors", "layout", "status"), subscribes=("command", "hello"), tokens=("bridge",)),
 }
 
 

@@ -16,9 +16,10 @@ class Keys:
     """Key expressions of one run (see wire.proto for who publishes what)."""
 
     run_id: str
-    sensors: str   # bridge -> controller, StewartSensors / ArmSensors
-    command: str   # controller -> bridge, StewartCommand / ArmCommand
+    sensors: str   # bridge -> controller, the layout's sensors message
+    command: str   # controller -> bridge, the layout's command message
     hello: str     # controller -> bridge, ControllerHello
+    layout: str    # bridge -> controller, ChannelLayout
     status: str    # bridge -> controller, BridgeStatus
     bridge: str    # the bridge's liveliness token: there while the bridge's session lives
 
@@ -33,8 +34,9 @@ def validate_run_id(run_id: str) -> str:
 
 
 def keys(run_id: str) -> Keys:
-    """Key expressions ``hil/<run_id>/{sensors,command,hello,status,bridge}``."""
+    """Key expressions ``hil/<run_id>/{sensors,command,hello,layout,status,bridge}``."""
     validate_run_id(run_id)
     base = f"hil/{run_id}"
     return Keys(run_id=run_id, sensors=f"{base}/sensors", command=f"{base}/command",
-                hello=f"{base}/hello", status=f"{base}/status", bridge=f"{base}/bridge")
+                hello=f"{base}/hello", layout=f"{base}/layout", status=f"{base}/status",
+                bridge=f"{base}/bridge")

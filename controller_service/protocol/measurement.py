@@ -4,6 +4,8 @@
 ``ArmSensors`` of ``wire.proto`` field by field, a field ``ref_<name>`` being the message's
 ``reference.<name>``: :func:`to_sensors` and :func:`from_sensors` convert between the two
 by those names, so a sensor field is written once here and once in the ``.proto``.
+:class:`ChannelMeasurement` is any plant's ``ChannelSensors``: its values in the order of the
+run's channel layout (``layout.py`` binds them by name).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .messages import ArmSensors, StewartSensors, floats
+from .messages import ArmSensors, ChannelSensors, StewartSensors, floats
 
 
 def _empty() -> np.ndarray:
@@ -52,6 +54,18 @@ class ArmMeasurement:
     ref_omega: np.ndarray
     ref_alpha: np.ndarray
     raw_volts: np.ndarray = field(default_factory=_empty)  # encoder counts 1, 2 and velocity volts 1, 2
+
+
+@dataclass
+class ChannelMeasurement:
+    """One tick of any plant: every sensor channel's value in its unit (the layout's order),
+    the reference of the channels that have one (the layout's ``references``), raw readings."""
+
+    seq: int
+    time: float  # s
+    values: np.ndarray
+    reference: np.ndarray
+    raw: np.ndarray = field(default_factory=_empty)
 
 
 @dataclass
@@ -100,8 +114,20 @@ def sensors_message(message: type, seq: int, time: float, arrays: list, referenc
     return msg
 
 
-def to_sensors(m: StewartMeasurement | ArmMeasurement) -> StewartSensors | ArmSensors:
+def channel_sensors(seq: int, time: float, values: list, reference: list, raw: list) -> ChannelSensors:
+    """A ChannelSensors message from lists of floats (the bridge's per-tick path)."""
+    msg = ChannelSensors(seq=seq, time=time)
+    msg.values.extend(values)
+    msg.reference.extend(reference)
+    msg.raw.extend(raw)
+    return msg
+
+
+def to_sensors(m: StewartMeasurement | ArmMeasurement | ChannelMeasurement
+               ) -> StewartSensors | ArmSensors | ChannelSensors:
     """The sensors message of a measurement."""
+    if isinstance(m, ChannelMeasurement):
+        return channel_sensors(m.seq, m.time, floats(m.values), floats(m.reference), floats(m.raw))
     layout = _BY_MEASUREMENT[type(m)]
     return sensors_message(layout.message, m.seq, m.time, [floats(getattr(m, n)) for n in layout.arrays],
                            [floats(getattr(m, n)) for n, _ in layout.references])
@@ -114,8 +140,12 @@ def set_reference(msg: StewartSensors | ArmSensors, row) -> None:
     _extend(msg.reference, layout.reference_names, [floats(v) for v in row])
 
 
-def from_sensors(msg: StewartSensors | ArmSensors) -> StewartMeasurement | ArmMeasurement:
+def from_sensors(msg: StewartSensors | ArmSensors | ChannelSensors
+                 ) -> StewartMeasurement | ArmMeasurement | ChannelMeasurement:
     """The measurement a controller steps on, from a sensors message: numpy arrays, SI units."""
+    if isinstance(msg, ChannelSensors):
+        return ChannelMeasurement(msg.seq, msg.time, np.array(msg.values[:]), np.array(msg.reference[:]),
+                                  np.array(msg.raw[:]))
     layout = _BY_MESSAGE[type(msg)]
     values = {n: getattr(msg, n) for n in layout.scalars}
     values.update((n, np.array(getattr(msg, n)[:])) for n in layout.arrays)  # slicing first: 5x faster

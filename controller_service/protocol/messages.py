@@ -41,13 +41,22 @@ ArmSensors = wire_pb2.ArmSensors
 ArmCommand = wire_pb2.ArmCommand
 ControllerHello = wire_pb2.ControllerHello
 BridgeStatus = wire_pb2.BridgeStatus
+ChannelSensors = wire_pb2.ChannelSensors
+ChannelCommand = wire_pb2.ChannelCommand
+Channel = wire_pb2.Channel
+ChannelLayout = wire_pb2.ChannelLayout
 
-Kind = Literal["stewart", "arm"]
+#: the protocol revision this package speaks: hil.v1 plus the channel messages and the layout
+PROTOCOL_REVISION = f"{PROTOCOL_VERSION}.1"
 
-#: plant kind -> (sensors type, command type, name of the command's voltage field)
+Kind = Literal["stewart", "arm", "channels"]
+
+#: plant kind -> (sensors type, command type, name of the command's voltage field); "channels":
+#: any plant, its values in the order of the run's ChannelLayout
 KINDS: dict[str, tuple[type, type, str]] = {
     "stewart": (StewartSensors, StewartCommand, "valve_voltage"),
     "arm": (ArmSensors, ArmCommand, "voltage"),
+    "channels": (ChannelSensors, ChannelCommand, "values"),
 }
 #: StewartCommand.flags / ArmCommand.flags bit 0
 FLAG_FK_FAILED = 1
@@ -152,15 +161,22 @@ def floats(values) -> list[float]:
     return np.asarray(values, dtype=float).tolist()
 
 
-def controller_hello(run_id: str, controller: str, version: str = "", pid: int = 0
+def controller_hello(run_id: str, controller: str, version: str = "", pid: int = 0, layout_id: int = 0
                      ) -> ControllerHello:
-    return ControllerHello(run_id=run_id, controller=controller, version=version, pid=pid)
+    return ControllerHello(run_id=run_id, controller=controller, version=version, pid=pid, layout_id=layout_id,
+                           protocol=PROTOCOL_REVISION)
+
+
+def speaks_this_major(hello: ControllerHello) -> bool:
+    """Whether a hello's protocol is this package's major version (an empty one is hil.v1.0)."""
+    return not hello.protocol or hello.protocol.split(".")[:2] == PROTOCOL_VERSION.split(".")
 
 
 def bridge_status(run_id: str, state: int | str, tick: int = 0, reason: str = "",
                   **counters: int) -> BridgeStatus:
     """``state``: a BridgeStatus.State value or its name ("RUNNING"); ``counters``:
-    late_commands, missing_commands, rejected_commands, clamped_commands, ahead_commands."""
+    late_commands, missing_commands, rejected_commands, clamped_commands, ahead_commands,
+    overrun_ticks."""
     if isinstance(state, str):
         state = BridgeStatus.State.Value(state.upper())
     return BridgeStatus(run_id=run_id, state=state, tick=tick, reason=reason, **counters)
@@ -205,6 +221,7 @@ def _kind(kind: str) -> tuple[type, type, str]:
 __all__ = [
     "PROTOCOL_VERSION", "KINDS", "FLAG_FK_FAILED", "FINAL_STATES", "WireError", "StewartReference",
     "StewartSensors", "StewartCommand", "StewartEstimates", "ArmReference", "ArmSensors", "ArmCommand", "ControllerHello",
-    "BridgeStatus", "encode", "parse", "decode", "decode_sensors", "schema_mismatch", "command", "estimates_of", "controller_hello",
-    "bridge_status", "sensors_type",
+    "BridgeStatus", "ChannelSensors", "ChannelCommand", "Channel", "ChannelLayout", "PROTOCOL_REVISION",
+    "encode", "parse", "decode", "decode_sensors", "schema_mismatch", "command", "estimates_of", "controller_hello",
+    "speaks_this_major", "bridge_status", "sensors_type",
 ]

@@ -19,8 +19,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from io_bridge.analysis.metrics import (ARM_HEADER, SEED_TABLE_7_6, STEWART_HEADER, format_arm_row, format_stewart_row,
-                                        metrics_of, run_with_metrics)
+from io_bridge.analysis.metrics import (ARM_HEADER, CHANNEL_HEADER, SEED_TABLE_7_6, STEWART_HEADER, format_arm_row,
+                                        format_channel_rows, format_stewart_row, metrics_of, run_with_metrics)
 from io_bridge.errors import LogError
 
 SEED_CONTROLLER = {"stewart-pi": "PI", "stewart-ct": "CT"}
@@ -33,7 +33,7 @@ SEED_ARM_RANKING = "the arm seed ranks its designs hinf-decay (A-100) best, then
 @dataclass
 class ComparedRun:
     path: Path
-    kind: str  # stewart | arm
+    kind: str  # stewart | arm | channels
     name: str  # config name
     controller: str
     trajectory: str  # Stewart: the sine table; arm: the reference kind
@@ -99,6 +99,13 @@ def table(runs: list[ComparedRun]) -> str:
             lines.append("")
             lines.append("no seed row for: " + ", ".join(alone) + " (the seed's Table 7.6 has PI and CT on Trajectory 1, "
                          "simulation and experiment, and CT on Trajectory 2, experiment)")
+    channels = [run for run in runs if run.kind == "channels"]
+    if channels:
+        if lines:
+            lines.append("")
+        lines.append(CHANNEL_HEADER)
+        for run in channels:
+            lines.extend(format_channel_rows(run.label, run.metrics))
     arm = [run for run in runs if run.kind == "arm"]
     if arm:
         if lines:

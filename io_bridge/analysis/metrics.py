@@ -1,4 +1,5 @@
-"""Tracking metrics in the layout of the Stewart seed's Table 7.6 (SPEC 2.5), from a run's log.
+"""Tracking metrics from a run's log: the built-in plants' in the layout of the Stewart seed's
+Table 7.6, any plant's per channel (:class:`ChannelMetrics`).
 
 RMSE and maximum absolute error (EMA) of the concatenated translation errors [m],
 rotation errors [deg] and joint errors [m] (the arm: joint errors [rad]) over the window
@@ -133,6 +134,51 @@ class ArmMetrics:
         return self.joint.n // 2
 
 
+class ChannelMetrics:
+    """Any plant's metrics of a run of ``duration`` s, tick by tick, over the same window as
+    the built-in plants': for each sensor channel with a reference, the RMSE and maximum of
+    reference - plant (the variable behind the channel; a derived channel without one: the
+    channel as the controller saw it), ``NAME.rmse`` and ``NAME.max_error`` in its unit; for
+    each actuator, the range of the plant input applied, ``NAME.min`` and ``NAME.max``."""
+
+    def __init__(self, run: RunData):
+        self.t0, self.t1 = window(float(run.config["run"]["duration"]))
+        channels = run.channels
+        outputs = run.info.metadata.get("plant", {}).get("outputs", "").split(",")
+        self.tracked = []  # (name, reference index, ("outputs", i) or ("values", i))
+        for k, signal in enumerate(run.config["reference"].get("signal", [])):
+            c = channels.sensor(signal["sensor"])
+            source = (("outputs", outputs.index(c.variable)) if c.variable in outputs else
+                      ("values", channels.names[c.name]))
+            self.tracked.append((c.name, k, source))
+        self.errors = {name: _Error() for name, _, _ in self.tracked}
+        self.actuators = [a.name for a in channels.actuators]
+        self.low, self.high = [math.inf] * len(self.actuators), [-math.inf] * len(self.actuators)
+        self.n = 0
+
+    def add(self, time: float, sensors, truth) -> None:
+        if not self.t0 - 1e-9 <= time <= self.t1 + 1e-9:
+            return
+        self.n += 1
+        for name, k, (where, i) in self.tracked:
+            actual = truth.outputs[i] if where == "outputs" else sensors.values[i]
+            self.errors[name].add(sensors.reference[k] - actual)
+        for j, u in enumerate(truth.inputs):
+            self.low[j], self.high[j] = min(self.low[j], u), max(self.high[j], u)
+
+    @property
+    def ticks(self) -> int:
+        return self.n
+
+    def result(self) -> dict[str, float]:
+        out = {}
+        for name, e in self.errors.items():
+            out[f"{name}.rmse"], out[f"{name}.max_error"] = e.rmse(), e.max
+        for name, lo, hi in zip(self.actuators, self.low, self.high):
+            out[f"{name}.min"], out[f"{name}.max"] = lo, hi
+        return out
+
+
 def run_with_metrics(path: str | Path, max_rows: int | None = 50_000) -> RunData:
     """The run logged at ``path`` (:func:`io_bridge.log.rundata.read_run`, ``max_rows`` rows),
     its ``metrics`` computed from every tick as the log streams past."""
@@ -140,7 +186,9 @@ def run_with_metrics(path: str | Path, max_rows: int | None = 50_000) -> RunData
 
     def on_tick_of(run: RunData):
         nonlocal accumulator
-        accumulator = (StewartMetrics if run.kind == "stewart" else ArmMetrics)(float(run.config["run"]["duration"]))
+        duration = float(run.config["run"]["duration"])
+        accumulator = (StewartMetrics(duration) if run.kind == "stewart" else ArmMetrics(duration)
+                       if run.kind == "arm" else ChannelMetrics(run))
         return accumulator.add
 
     run = read_run(path, max_rows=max_rows, on_tick_of=on_tick_of)
@@ -156,7 +204,7 @@ def _result(run: RunData, accumulator) -> dict | None:
                                f"the log ends at {run.duration:.3f} s, before the metric window starts at "
                                f"{window(float(run.config['run']['duration']))[0]:g} s")
         return None
-    out = accumulator.result() if run.kind == "stewart" else accumulator.result(run.duration)
+    out = accumulator.result(run.duration) if run.kind == "arm" else accumulator.result()
     out["window_start_s"], out["window_end_s"] = accumulator.t0, min(accumulator.t1, run.duration)
     out["complete"] = run.info.complete
     out["logged_s"] = run.duration
@@ -211,10 +259,33 @@ def format_arm_row(label: str, m: dict[str, float]) -> str:
             f"| {settle} | {effort} |")
 
 
-def format_table(label: str, m: dict[str, float]) -> str:
-    """A one-run metrics table in markdown, Stewart or arm by the keys present."""
+CHANNEL_HEADER = "| run | channel | tracking RMSE / max error | plant input min .. max |\n|---|---|---|---|"
+
+
+def channel_names(m: dict) -> tuple[list[str], list[str]]:
+    """(tracked sensor channels, actuator channels) of a channel metrics dict, in order."""
+    tracked = [k[:-len(".rmse")] for k in m if k.endswith(".rmse")]
+    actuators = [k[:-len(".min")] for k in m if k.endswith(".min")]
+    return tracked, actuators
+
+
+def format_channel_rows(label: str, m: dict, units: dict[str, str] | None = None) -> list[str]:
+    """One row per tracked sensor channel and per actuator; ``units``: channel -> unit."""
+    units = units or {}
+    label = marked(label, m)
+    tracked, actuators = channel_names(m)
+    unit = lambda name: f" {units[name]}" if units.get(name) else ""  # noqa: E731
+    rows = [f"| {label} | {n} | {m[n + '.rmse']:.4g} / {m[n + '.max_error']:.4g}{unit(n)} | |" for n in tracked]
+    rows += [f"| {label} | {n} | | {m[n + '.min']:.4g} .. {m[n + '.max']:.4g}{unit(n)} |" for n in actuators]
+    return rows
+
+
+def format_table(label: str, m: dict[str, float], units: dict[str, str] | None = None) -> str:
+    """A one-run metrics table in markdown: Stewart, arm or any plant's channels, by the keys present."""
     if "translation_rmse_m" in m:
         return STEWART_HEADER + "\n" + format_stewart_row(label, m)
-    return ARM_HEADER + "\n" + format_arm_row(label, m)
+    if "joint_rmse_rad" in m:
+        return ARM_HEADER + "\n" + format_arm_row(label, m)
+    return "\n".join([CHANNEL_HEADER, *format_channel_rows(label, m, units)])
 
 

@@ -2,7 +2,7 @@
 
 Figures in the spirit of the Stewart seed's chapter 7: desired vs actual trajectories per
 coordinate, errors in task and joint space, control signals and hydraulic forces (the arm:
-angles vs references, errors, torques).  Lengths in mm and angles in deg for the Stewart
+angles vs references, errors, torques; a user's FMU: each channel).  Lengths in mm and angles in deg for the Stewart
 platform, rad for the arm (as in the metrics tables); errors are desired - actual.  The
 metric window (SPEC 2.5) is marked in every error figure; the part before it (start-up
 transient) is shaded.
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from io_bridge.analysis import runinfo
-from io_bridge.analysis.metrics import ARM_HEADER, STEWART_HEADER, percentiles
+from io_bridge.analysis.metrics import ARM_HEADER, CHANNEL_HEADER, STEWART_HEADER, percentiles
 from io_bridge.config.toml import to_toml
 from io_bridge.analysis.metrics import run_with_metrics
 from io_bridge.log.rundata import RunData
@@ -234,6 +234,29 @@ def _arm_figures(f: _Figures) -> None:
              fit=False, offsets=(0, 1))
 
 
+def _channel_figures(f: _Figures) -> None:
+    """A user's FMU: each sensor channel (reference, as the controller saw it, the plant) and each
+    actuator (the plant input applied), one panel each."""
+    run = f.run
+    sensors, actuators = run.channels.sensors, run.channels.actuators
+    fig, axes = f.grid(len(sensors), 1, "Sensor channels: reference, as the controller saw it, the plant", height=2.2)
+    handles = {}
+    for ax, c in zip(axes[:, 0], sensors):
+        for values, label, style in ((run.reference_of(c.name), "reference", DESIRED),
+                                     (run.sensor(c.name), "sensor", ACTUAL),
+                                     (run.truth_of(c.name), "plant", dict(color="#2ca02c", linewidth=0.8))):
+            if values is not None:
+                handles[label] = ax.plot(f.t, values, **style)[0]
+        ax.set_ylabel(f"{c.name} [{c.unit}]" if c.unit else c.name)
+        f.shade(ax)
+    f.legend(fig, list(handles.values()), list(handles))
+    f.save(fig, "sensors", "Sensor channels")
+    f.errors("actuators", "Actuators: the plant inputs applied (after the DAC and scale)",
+             "Actuators: the plant inputs applied (after the DAC and scale)",
+             [(run.truth_of(a.name)[:, None], [a.name], f"{a.name} [{a.unit}]" if a.unit else a.name)
+              for a in actuators], fit=False, offsets=list(range(len(actuators))))
+
+
 def _timing_figure(f: _Figures, timing: dict) -> None:
     if not len(timing["time"]):
         return
@@ -303,7 +326,7 @@ def _run_section(run: RunData, out: Path, folder_name: str) -> tuple[str, runinf
     lines += ["", "### Figures", ""]
     if len(run.time):
         f = _Figures(run, folder, metrics, status)
-        (_stewart_figures if run.kind == "stewart" else _arm_figures)(f)
+        {"stewart": _stewart_figures, "arm": _arm_figures, "channels": _channel_figures}[run.kind](f)
         _timing_figure(f, timing)
         if f.window:
             lines += [f"Shaded: before the metric window ({f.window[0]:g} s, start-up transient). "
@@ -322,7 +345,7 @@ def report(log_paths, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     used: set[str] = set()
-    sections, rows, all_metrics = [], {"stewart": [], "arm": []}, {}
+    sections, rows, all_metrics = [], {"stewart": [], "arm": [], "channels": []}, {}
     statuses = []
     for path in log_paths:
         run = run_with_metrics(path, max_rows=MAX_ROWS)
@@ -337,7 +360,7 @@ def report(log_paths, out_dir: str | Path) -> Path:
         head += ["## All runs", ""]
         head += [f"- {label}: {'**' + s.headline + '**' if s.incomplete else s.headline}" for label, s in statuses]
         head.append("")
-        for kind, header in (("stewart", STEWART_HEADER), ("arm", ARM_HEADER)):
+        for kind, header in (("stewart", STEWART_HEADER), ("arm", ARM_HEADER), ("channels", CHANNEL_HEADER)):
             if rows[kind]:
                 head += [header, *rows[kind], ""]
     md = out / "report.md"

@@ -27,7 +27,11 @@ observer and adaptation): each field the commands carry, in the units of its ser
 and where the plant has the same quantity the true one beside it: ``estimates/leg_velocity``
 [mm/s] as [estimated, true] per leg, ``estimates/payload_mass`` [kg], ``estimates/friction_levels`` [N].
 
-Both: ``timing/*`` (controller compute, sensor-to-command latency, tick jitter, FMU step, in
+A user's FMU (no 3D scene): ``channels/<name>`` for every sensor channel, [reference, as the
+controller saw it, the plant variable behind it] in its unit; ``commands/<name>`` for every
+actuator, [the command as applied (V), the plant input it made (its unit)].
+
+Every plant: ``timing/*`` (controller compute, sensor-to-command latency, tick jitter, FMU step, in
 us, from /timing), ``events`` (TextLog: /events records and /status changes), and
 ``run/summary`` (TextDocument: status, metrics table, timing, notes, config).  A truncated
 log is reviewed as far as it goes and marked INCOMPLETE in the summary and the event log.
@@ -271,6 +275,31 @@ def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
     send.series("torque", tr["torque"], ["tau_1 [N m]", "tau_2 [N m]"])
 
 
+def _log_channels(rr, rec, run: RunData, notes: list[str]) -> None:
+    """A user FMU's channels: one plot per sensor and per actuator channel (module docstring)."""
+    send = _Sender(rr, rec, run.time)
+    if send.n == 0:
+        notes.append("The log holds no complete tick: no time series.")
+        return
+    notes.append("No 3D scene (a user's FMU); " + (
+        f"every time series has one row per logged tick ({send.n} rows)." if run.stride == 1 else
+        f"the time series have every {run.stride}th tick ({send.n} rows); the metrics use every tick."))
+    for c in run.channels.sensors:
+        lines, names, colors = [], [], []
+        series = ((run.reference_of(c.name), "reference", DESIRED), (run.sensor(c.name), "sensor", ACTUAL),
+                  (run.truth_of(c.name), "plant", GHOST))
+        for values, label, color in series:
+            if values is not None:
+                lines.append(values)
+                names.append(f"{c.name} {label} [{c.unit}]")
+                colors.append(color)
+        send.series(f"channels/{c.name}", np.stack(lines, axis=1), names, colors)
+    for a in run.channels.actuators:
+        send.series(f"commands/{a.name}/applied", run.truth_of(a.name), [f"{a.name} plant input [{a.unit}]"], [ACTUAL])
+        send.series(f"commands/{a.name}/command", run.command(a.name), [f"{a.name} command [V]"], [DESIRED],
+                    time=run.commands["time"])
+
+
 def _log_timing(rr, rec, run: RunData) -> None:
     timing = run.timing
     send = _Sender(rr, rec, timing["time"])
@@ -322,10 +351,11 @@ def summary_markdown(run: RunData, status: runinfo.Status, notes: list[str]) -> 
     return "\n".join(lines)
 
 
-def blueprint(kind: str, realtime: bool = False, estimates=()):
+def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
     """The default layout: tabs overview (3D and key plots), pose/legs or velocities,
     errors, hydraulics, the controller's ``estimates`` (names of the fields it sent, if any),
-    timing, run (summary document and event log)."""
+    timing, run (summary document and event log); a user's FMU (``channels``, its channel
+    map): its sensor channels, its actuators, timing, run."""
     import rerun.blueprint as rrb
 
     def ts(origin, name):
@@ -337,7 +367,13 @@ def blueprint(kind: str, realtime: bool = False, estimates=()):
                           ts("timing/fmu_step", "FMU step [us]"), name="timing")
     run_tab = rrb.Horizontal(rrb.TextDocumentView(origin="run/summary", name="summary"),
                              rrb.TextLogView(origin="events", name="events"), name="run")
-    if kind == "stewart":
+    if kind == "channels":
+        sensors = rrb.Grid(*[ts(f"channels/{c.name}", f"{c.name} [{c.unit}]") for c in channels.sensors],
+                           name="sensors")
+        actuators = rrb.Grid(*[ts(f"commands/{a.name}", f"{a.name} [V | {a.unit}]") for a in channels.actuators],
+                             name="actuators")
+        tabs = [sensors, actuators, timing, run_tab]
+    elif kind == "stewart":
         units = ["mm"] * 3 + ["deg"] * 3
         pose = rrb.Grid(*[ts(f"pose/{c}", f"{c} [{u}]") for c, u in zip(runinfo.STEWART_COORDS, units)], name="pose")
         overview = rrb.Horizontal(
@@ -374,7 +410,7 @@ def record(run: RunData, rec) -> runinfo.Status:
 
     status = runinfo.status_of(run)
     notes: list[str] = []
-    (_log_stewart if run.kind == "stewart" else _log_arm)(rr, rec, run, notes)
+    {"stewart": _log_stewart, "arm": _log_arm, "channels": _log_channels}[run.kind](rr, rec, run, notes)
     _log_timing(rr, rec, run)
     _log_events(rr, rec, run, status)
     rec.log("run/summary", rr.TextDocument(summary_markdown(run, status, notes),
@@ -398,7 +434,7 @@ def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool
     recording_id = run.info.metadata.get("run", {}).get("run_id") or log_path.stem
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id, send_properties=True)
     rec.save(out, default_blueprint=blueprint(run.kind, run.config["run"]["mode"] == "realtime",
-                                              [name for name in run.estimates if name != "time"]))
+                                              [name for name in run.estimates if name != "time"], run.channels))
     rec.send_recording_name(log_path.stem)
     status = record(run, rec)
     rec.flush()

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from io_bridge.analysis.metrics import format_arm_row, format_stewart_row, format_table, percentiles
+from io_bridge.analysis.metrics import (format_arm_row, format_channel_rows, format_stewart_row, format_table,
+                                        percentiles)
+from io_bridge.config.plant import channel_units
 from io_bridge.log.rundata import RunData
 from plant_fmu import plant
 
@@ -64,7 +66,7 @@ def table_of(run: RunData) -> str:
     """The markdown metrics table of the run, or why there is none."""
     if run.metrics is None:
         return f"No metrics: {run.metrics_problem}."
-    return format_table(label_of(run), run.metrics)
+    return format_table(label_of(run), run.metrics, channel_units(run.config))
 
 
 def description_lines(run: RunData, status: Status) -> list[str]:
@@ -74,7 +76,8 @@ def description_lines(run: RunData, status: Status) -> list[str]:
     c = cfg.get("controller", {})
     kept = f", plots from every {run.stride}th tick" if run.stride > 1 else ""
     return [f"- config `{cfg.get('name')}`: {cfg.get('description', '')}",
-            f"- plant `{cfg['plant']['model']}`, controller `{c.get('name')}` {c.get('parameters', {})}, "
+            f"- plant `{cfg['plant'].get('model') or cfg['plant'].get('fmu')}`, "
+            f"controller `{c.get('name')}` {c.get('parameters', {})}, "
             f"reference `{cfg.get('reference', {}).get('kind')}`, I/O preset `{cfg.get('io', {}).get('preset')}`",
             f"- mode `{cfg['run']['mode']}`, duration {cfg['run']['duration']:g} s, period "
             f"{cfg['run']['period'] * 1e3:g} ms; logged {status.ticks} ticks ({status.simulated:.3f} s){kept}"]
@@ -91,6 +94,9 @@ def metrics_lines(run: RunData, status: Status) -> list[str]:
 
 
 def metrics_row(run: RunData) -> str:
+    """The run's row(s) of the metrics table of its plant kind."""
+    if run.kind == "channels":
+        return "\n".join(format_channel_rows(label_of(run), run.metrics, channel_units(run.config)))
     return (format_stewart_row if run.kind == "stewart" else format_arm_row)(label_of(run), run.metrics)
 
 

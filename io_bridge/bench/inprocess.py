@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import queue
 
-from controller_service.controllers.base import Rig
 from controller_service.node import ControllerNode
 
 
@@ -95,7 +94,7 @@ class InProcessController:
     def start(self, config, rig, run_id: str) -> InProcessSession:
         session = InProcessSession()
         self._node = ControllerNode(config.controller.name, run_id, config.controller.parameters.to_dict(),
-                                    Rig(config.run.period, rig.io.settings), session)
+                                    rig.controller_rig(), session)
         return session  # the node says hello when the bridge reports STARTING
 
     def alive(self) -> bool:

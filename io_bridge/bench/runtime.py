@@ -1,5 +1,6 @@
 """``hil bench runtime``: every figure of the 1 kHz loop for PI and CT on Stewart Trajectory 1
-(ideal I/O and MicroLabBox I/O), each realtime figure beside the machine's floor measured
+(ideal I/O and MicroLabBox I/O) and for the bundled user FMU (``dc_motor_pid``: a DC motor
+packaged by pythonfmu, under pid), each realtime figure beside the machine's floor measured
 right before it in the same bench run: lockstep speed (controller in its own process, and
 in-process), realtime late ticks, jitter and latency, the bridge's work per tick outside the
 wait stage by stage, the controller's compute, MCAP size and peak RSS.
@@ -22,7 +23,7 @@ from io_bridge.config.schema import SCHEMA
 from io_bridge.run.launch import run
 
 CONFIGS = ("stewart_pi_traj1_ideal", "stewart_ct_traj1_ideal", "stewart_pi_traj1_microlabbox",
-           "stewart_ct_traj1_microlabbox")
+           "stewart_ct_traj1_microlabbox", "dc_motor_pid")
 DURATION = 5.0  # s of each run (simulated; realtime: also wall clock), the default
 DEFAULT_SCHEDULING = SCHEMA.fields["run"].fields["scheduling"].default
 
@@ -82,7 +83,7 @@ def print_table(results: dict, duration: float) -> None:
         ("floor: bare 1 ms sleep loop, jitter p50 / p99 [us]", lambda f: _pp(f["floor_jitter_us"]), ""),
         ("realtime sensor-to-command latency p50 / p99 [us]", lambda f: _pp(f["latency_us"]), "PI <= 150 / 500"),
         ("realtime bridge work per tick outside the wait p50 / p99 [us]",
-         lambda f: _pp(f["stages_us"]["work"]), "<= 60 p50 (issue 13's FMU)"),
+         lambda f: _pp(f["stages_us"]["work"]), "<= 60 p50"),
         ("lockstep bridge work per tick outside the wait p50 / p99 [us]",
          lambda f: _pp(f["lockstep_stages_us"]["work"]), ""),
         ("controller compute in its process (decode, step, encode) p50 / p99 [us]",
@@ -101,7 +102,7 @@ def print_table(results: dict, duration: float) -> None:
 def bench_runtime(duration: float = DURATION, configs=CONFIGS) -> dict:
     """Every figure of ``configs`` (``duration`` s per run: three runs and a floor each); prints the tables."""
     results = {name: measure(name, duration) for name in configs}
-    print(f"Runtime benchmark, Stewart Trajectory 1 ({machine()})")
+    print(f"Runtime benchmark, Stewart Trajectory 1 and a user FMU ({machine()})")
     print_table(results, duration)
     print(f"peak RSS bridge / controller {rss_mb(resource.RUSAGE_SELF):.0f} / "
           f"{rss_mb(resource.RUSAGE_CHILDREN):.0f} MB")

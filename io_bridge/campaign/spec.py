@@ -80,6 +80,7 @@ class Point:
     base: str
     base_text: str
     overrides: tuple[str, ...]
+    files: tuple[str, ...] = ()  # overrides that name the base config's own files by absolute paths
 
     @property
     def key(self) -> str:
@@ -91,9 +92,10 @@ class Point:
         return ", ".join(f"{k}={show(v)}" for k, v in self.params.items()) or "the base config"
 
     def run_overrides(self, name: str) -> list[str]:
-        """The overrides of this point's run: its own, then the campaign's: the run's
-        ``name`` and lockstep (the task adds ``run.log_dir``)."""
-        return [*self.overrides, f"name={json.dumps(name)}", 'run.mode="lockstep"']
+        """The overrides of this point's run: the base config's files where it is not (its text
+        is written elsewhere), its own, then the campaign's: the run's ``name`` and lockstep (the
+        task adds ``run.log_dir``)."""
+        return [*self.files, *self.overrides, f"name={json.dumps(name)}", 'run.mode="lockstep"']
 
 
 @dataclass(frozen=True)
@@ -235,11 +237,31 @@ def _unknown(name: str, known) -> str:
     return f"unknown key; {hint}" if hint else f"unknown key; known: {', '.join(known)}"
 
 
-def _base_text(name: str, folder: Path) -> str:
-    """The TOML of a base config: a path relative to the campaign file, a path, or a bundled
-    config's name."""
+def _base_text(name: str, folder: Path) -> tuple[str, tuple[str, ...]]:
+    """The TOML of a base config (a path relative to the campaign file, a path, or a bundled
+    config's name), and the overrides that give its files relative to its own folder (a user
+    FMU's ``plant.fmu``, a table signal's ``file``) as absolute paths."""
     path = folder / name if (folder / name).is_file() else config_path(name)
-    return path.read_text(encoding="utf-8")
+    text = path.read_text(encoding="utf-8")
+    return text, _file_overrides(text, path.resolve().parent)
+
+
+def _file_overrides(text: str, folder: Path) -> tuple[str, ...]:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return ()  # the run's own check reports it
+    out = []
+    fmu = raw.get("plant", {}).get("fmu")
+    if isinstance(fmu, str) and not Path(fmu).is_absolute():
+        out.append(f"plant.fmu={json.dumps(str(folder / fmu))}")
+    signals = raw.get("reference", {}).get("signal")
+    if isinstance(signals, list) and any(isinstance(s, dict) and isinstance(s.get("file"), str)
+                                         and not Path(s["file"]).is_absolute() for s in signals):
+        absolute = [{**s, "file": str(folder / s["file"])} if isinstance(s, dict) and isinstance(s.get("file"), str)
+                    else s for s in signals]
+        out.append(f"reference.signal={toml_literal(absolute)}")
+    return tuple(out)
 
 
 def _points(base, common, axes, folder) -> list[Point]:
@@ -253,8 +275,9 @@ def _points(base, common, axes, folder) -> list[Point]:
         name = params.get("base", base)
         if name not in texts:
             texts[name] = _base_text(name, folder)
-        points.append(Point(index, {k: _column_value(v) for k, v in params.items()}, name, texts[name],
-                            tuple(overrides)))
+        text, files = texts[name]
+        points.append(Point(index, {k: _column_value(v) for k, v in params.items()}, name, text, tuple(overrides),
+                            files))
     return points
 
 

@@ -32,6 +32,8 @@ def _doc_default(f: Field) -> str:
         return f.default_doc
     if f.default is None:
         return "none"
+    if f.default is None:
+        return "none"
     return f"`{toml_literal(f.default, exact=False)}`"
 
 
@@ -44,7 +46,9 @@ def _doc_allowed(f: Field) -> str:
     for op, lim in (("> ", f.gt), (">= ", f.ge), ("<= ", f.le)):
         if lim is not None:
             parts.append(f"{op}{lim:g}")
-    if f.when:
+    if f.when == ("plant.model", (None,)):
+        parts.append("only for plant.fmu")
+    elif f.when:
         parts.append(f"only for {f.when[0]} = " + " \\| ".join(f.when[1]))
     if not parts:
         parts.append({"str": "string", "strs": "list of strings", "params": "table", "table": "table",
@@ -70,6 +74,31 @@ def schema_markdown() -> str:
             vals = [f"`{toml_literal(io_settings.PRESETS[kind][preset][key], exact=False)}`" for preset in ("ideal", "microlabbox")]
             lines.append(f"| `io.{key}` | {vals[0]} | {vals[1]} | {st.unit} | {_cell(st.doc)} |")
     return "\n".join(lines) + "\n"
+
+
+def channel_keys_markdown() -> str:
+    """The keys of a user FMU's channel tables, ``[[io.sensor]]`` and ``[[io.actuator]]`` (with
+    each preset's defaults), ``[[reference.signal]]``, and the pid controller's loops."""
+    from controller_service.controllers.pid import LOOP_DOCS
+    from io_bridge.config.schema import SIGNAL
+
+    lines = []
+    for role, title in (("sensor", "[[io.sensor]]"), ("actuator", "[[io.actuator]]")):
+        lines += ["", f"### `{title}`", "", "| key | ideal | microlabbox | unit | meaning |", "|---|---|---|---|---|"]
+        for key, f in io_settings.CHANNEL_FIELDS[role].items():
+            vals = [_doc_default(f) if key not in io_settings.CHANNEL_PRESETS[p][role] else
+                    f"`{toml_literal(io_settings.CHANNEL_PRESETS[p][role][key], exact=False)}`"
+                    for p in ("ideal", "microlabbox")]
+            lines.append(f"| `{key}` | {vals[0]} | {vals[1]} | {f.unit} | {_cell(f.doc)} |")
+    lines += ["", "### `[[reference.signal]]`", "", "| key | default | kinds | unit | meaning |",
+              "|---|---|---|---|---|"]
+    for key, (f, kinds) in SIGNAL.items():
+        lines.append(f"| `{key}` | {_doc_default(f)} | {', '.join(kinds)} | {f.unit} | {_cell(f.doc)} |")
+    lines += ["", "### `[[controller.parameters.loop]]` (controller `pid`)", "", "| key | default | unit | meaning |",
+              "|---|---|---|---|"]
+    for key, (default, unit, doc) in LOOP_DOCS.items():
+        lines.append(f"| `{key}` | {default} | {unit} | {_cell(doc)} |")
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 if __name__ == "__main__":

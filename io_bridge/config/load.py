@@ -23,8 +23,10 @@ from controller_service.protocol import session
 from controller_service.settings import did_you_mean, show
 from controller_service.trajectories import REFERENCES
 from hil_configs import bundled
+from io_bridge.config.plant import plant_kind
 from io_bridge.config.schema import ENDPOINT, SCHEMA, Table
 from io_bridge.config.toml import parse_value
+from io_bridge.config.user_plant import check_user_plant
 from io_bridge.errors import ConfigError
 from controller_service.microlabbox import settings as io_settings
 from plant_fmu import PLANTS, plant
@@ -89,6 +91,9 @@ def _validate_table(table: Table, raw: Any, prefix: str, root: dict, errors: lis
 
 def _validate_io(extra: dict, out: dict, prefix: str, root: dict, errors: list) -> None:
     model = _get(root, "plant.model")
+    if model is None and _get(root, "plant.fmu") is not None:
+        _validate_channels(extra, out, prefix, errors)
+        return
     if model not in PLANTS:
         return  # plant.model already reported; the I/O keys depend on it
     kind = PLANTS[model].kind
@@ -102,12 +107,36 @@ def _validate_io(extra: dict, out: dict, prefix: str, root: dict, errors: list) 
     out.update(settings)
 
 
-def _cross_checks(cfg: dict, errors: list, known_parameters) -> None:
+def _validate_channels(extra: dict, out: dict, prefix: str, errors: list) -> None:
+    """A user FMU's ``[io]``: its channel tables resolved with the preset's defaults; no other keys."""
+    for role in ("sensor", "actuator"):
+        out[role], errs = io_settings.channel_errors(role, out.get(role, []), out.get("preset", "microlabbox"))
+        errors.extend((f"{prefix}.{k}", m) for k, m in errs)
+    for name in extra:
+        errors.append((f"{prefix}.{name}", _unknown(name, name, ["preset", "seed", "sensor", "actuator"]) +
+                       " (a user FMU's I/O is its [[io.sensor]] and [[io.actuator]] channels)"))
+
+
+def _check_plant(cfg: dict, errors: list) -> None:
+    plant = cfg.get("plant", {})
+    if "model" in plant and "fmu" in plant:
+        errors.append(("plant.fmu", "give plant.model (a built-in plant) or plant.fmu (your FMU), not both"))
+    elif "model" not in plant and "fmu" not in plant:
+        errors.append(("plant.model", "required (a built-in plant), or give plant.fmu (your FMU)"))
+
+
+def _cross_checks(cfg: dict, errors: list, known_parameters, source: str | None) -> None:
+    _check_plant(cfg, errors)
+    if "fmu" in cfg.get("plant", {}) and "model" not in cfg["plant"]:
+        check_user_plant(cfg, errors, source)
     model = _get(cfg, "plant.model")
     kind = _get(cfg, "reference.kind")
-    if model in PLANTS and kind in REFERENCES and REFERENCES[kind] != PLANTS[model].kind:
-        needed = plant(REFERENCES[kind]).model
-        errors.append(("reference.kind", f"{kind!r} needs plant.model = {needed!r}, got {model!r}"))
+    plant_kind = PLANTS[model].kind if model in PLANTS else "channels" if "fmu" in cfg.get("plant", {}) else None
+    if plant_kind and kind in REFERENCES and REFERENCES[kind] != plant_kind:
+        needed = "plant.fmu (a user's FMU)" if REFERENCES[kind] == "channels" else \
+            f"plant.model = {plant(REFERENCES[kind]).model!r}"
+        errors.append(("reference.kind", f"{kind!r} needs {needed}, got " +
+                       (f"{model!r}" if model else "plant.fmu")))
     run = cfg.get("run", {})
     period, duration = run.get("period"), run.get("duration")
     if period is not None and duration is not None and duration < period:
@@ -185,8 +214,8 @@ class RunConfig(Section):
 
     @property
     def plant_kind(self) -> str:
-        """``"stewart"`` or ``"arm"``."""
-        return PLANTS[self._data["plant"]["model"]].kind
+        """``"stewart"``, ``"arm"`` or ``"channels"`` (a user's FMU)."""
+        return plant_kind(self._data)
 
     def io_settings(self) -> dict:
         """Full I/O settings for :func:`controller_service.microlabbox.chain.make_io` (``io`` without ``seed``)."""
@@ -198,7 +227,8 @@ _KEY_PART = re.compile(r"^[A-Za-z0-9_-]+$")
 
 def apply_overrides(raw: Mapping, overrides: Iterable[str]) -> dict:
     """A copy of ``raw`` with each ``dotted.key=value`` set (value parsed by
-    :func:`parse_value`); missing tables are created."""
+    :func:`parse_value`); missing tables are created.  A part after an array of tables names
+    one of its tables by its ``name`` (``io.sensor.speed.cutoff=50``)."""
     out = copy.deepcopy(dict(raw))
     errors = []
     for item in overrides:
@@ -213,8 +243,14 @@ def apply_overrides(raw: Mapping, overrides: Iterable[str]) -> dict:
             continue
         cur = out
         for i, part in enumerate(parts[:-1]):
-            nxt = cur.setdefault(part, {})
-            if not isinstance(nxt, dict):
+            if isinstance(cur, list):  # an array of tables: the one with this name
+                nxt = next((t for t in cur if isinstance(t, dict) and t.get("name") == part), None)
+                if nxt is None:
+                    errors.append((".".join(parts[: i + 1]), f"no [[{'.'.join(parts[:i])}]] table named {part!r}"))
+                    break
+            else:
+                nxt = cur.setdefault(part, {})
+            if not isinstance(nxt, (dict, list)) or (isinstance(nxt, list) and i == len(parts) - 2):
                 errors.append((".".join(parts[: i + 1]), f"is not a table, cannot set {key}"))
                 break
             cur = nxt
@@ -235,7 +271,7 @@ def validate_config(raw: Mapping, known_parameters: KnownParameters = None, *, s
     errors: list[tuple[str, str]] = []
     root: dict = {}
     _validate_table(SCHEMA, dict(raw), "", root, errors, root)
-    _cross_checks(root, errors, known_parameters)
+    _cross_checks(root, errors, known_parameters, source)
     if errors:
         raise ConfigError(errors)
     return RunConfig(root, source=source, overrides=tuple(overrides))

@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 
 from controller_service.settings import Field
-from controller_service.trajectories import REFERENCES
+from controller_service.trajectories import REFERENCES, SIGNAL_KINDS
 from plant_fmu import PLANTS
 
 
@@ -30,8 +30,9 @@ ENDPOINT = r"^[a-z][a-z0-9-]*/\S+$"
 
 def _default_reference(root: dict) -> str | None:
     """The first reference of the plant's kind (``REFERENCES``), or None for an unknown plant."""
-    model = root.get("plant", {}).get("model")
-    kind = PLANTS[model].kind if model in PLANTS else None
+    plant = root.get("plant", {})
+    model = plant.get("model")
+    kind = PLANTS[model].kind if model in PLANTS else "channels" if "fmu" in plant else None
     return next((ref for ref, of in REFERENCES.items() if of == kind), None)
 
 
@@ -43,25 +44,39 @@ SCHEMA = Table({
                  pattern_doc="letters, digits, '_', '.', '-', starting with a letter or digit"),
     "description": Field("str", "free text, stored in the log", ""),
     "plant": Table({
-        "model": Field("str", "plant FMU", choices=tuple(PLANTS)),
-        "fmi_version": Field("int", "FMI version of the plant FMU: 2 (FMI 2.0) or 3 (FMI 3.0, array "
-                                    "variables); both are built at install and simulate identically", 2, ge=2, le=3),
+        "model": Field("str", "a built-in plant FMU (give this or plant.fmu)", None, choices=tuple(PLANTS),
+                       default_doc="**required** unless plant.fmu"),
+        "fmu": Field("str", "a user's FMU file, FMI 2.0 or 3.0 Co-Simulation: a path relative to the config "
+                            "file's folder, or absolute (give this or plant.model); its channels are "
+                            "[[io.sensor]] and [[io.actuator]]", None, default_doc="none"),
+        "fmi_version": Field("int", "FMI version of the built-in plant FMU: 2 (FMI 2.0) or 3 (FMI 3.0, array "
+                                    "variables); both are built at install and simulate identically", 2, ge=2, le=3,
+                             when=("plant.model", tuple(PLANTS))),
         "parameters": Field("params", "FMU parameter overrides, name = number | bool | enumeration item "
-                                      "| list of numbers; names are checked against the FMU's "
-                                      "modelDescription, values by the FMU at initialisation", {}),
+                                      "| list of numbers (an array); FMI 3.0 structural parameters too; names "
+                                      "are checked against the FMU's modelDescription, values by the FMU at "
+                                      "initialisation", {}),
     }, "the plant FMU"),
     "io": Table({
         "preset": Field("str", "I/O preset: 'ideal' (no noise, quantization or filters: the seeds' "
                                "simulations) or 'microlabbox' (the seed's experiments)", "microlabbox",
                         choices=("ideal", "microlabbox")),
         "seed": Field("int", "seed of every noise sample and sensor offset", 0, ge=0),
-    }, "the MicroLabBox stand-in; any key of the plant's I/O settings (below) overrides the preset",
-        extra="io"),
+        "sensor": Field("tables", "a user FMU's sensor channels, [[io.sensor]] (keys below)", [],
+                        when=("plant.model", (None,))),
+        "actuator": Field("tables", "a user FMU's actuator channels, [[io.actuator]] (keys below)", [],
+                          when=("plant.model", (None,))),
+    }, "the MicroLabBox stand-in; a built-in plant takes any key of its I/O settings (below), which "
+       "override the preset; a user's FMU takes its channels", extra="io"),
     "reference": Table({
         "kind": Field("str", "reference: stewart_sine (Stewart, SPEC 2.5), arm_step, arm_quintic or "
-                              "arm_excitation (arm; the last is the identification trajectory A-101, A-102)",
+                              "arm_excitation (arm; the last is the identification trajectory A-101, A-102), "
+                              "signals (a user's FMU: its [[reference.signal]] tables)",
                       _default_reference, choices=tuple(REFERENCES),
-                      default_doc="stewart_sine for StewartHydraulic, arm_step for PlanarArm2DOF"),
+                      default_doc="stewart_sine for StewartHydraulic, arm_step for PlanarArm2DOF, signals for "
+                                  "plant.fmu"),
+        "signal": Field("tables", "a user FMU's reference, one [[reference.signal]] per sensor channel that "
+                                  "has one (keys below)", [], when=("reference.kind", ("signals",))),
         "trajectory": Field("str", "which sine table of SPEC 2.5", "trajectory1",
                             choices=("trajectory1", "trajectory2"), when=("reference.kind", ("stewart_sine",))),
         "start": Field("floats", "joint angles before the step / at the start of the move", [0.0, 0.0],
@@ -113,3 +128,18 @@ SCHEMA = Table({
                          pattern_doc="protocol/address, e.g. tcp/127.0.0.1:7447"),
     }, "transport; defaults are loopback only, multicast scouting is always off"),
 })
+
+#: the keys of a ``[[reference.signal]]`` table, and the kinds that use each
+SIGNAL = {
+    "sensor": (Field("str", "the sensor channel this signal is the reference of"), SIGNAL_KINDS),
+    "kind": (Field("str", "constant | step | sine | table", choices=SIGNAL_KINDS), SIGNAL_KINDS),
+    "value": (Field("float", "the value (step: after the step)", unit="unit"), ("constant", "step")),
+    "initial": (Field("float", "step: the value before the step", 0.0, unit="unit"), ("step",)),
+    "time": (Field("float", "step: when it steps", 0.0, ge=0, unit="s"), ("step",)),
+    "amplitude": (Field("float", "sine: amplitude", unit="unit"), ("sine",)),
+    "frequency": (Field("float", "sine: frequency", ge=0, unit="Hz"), ("sine",)),
+    "phase": (Field("float", "sine: phase at t = 0", 0.0, unit="rad"), ("sine",)),
+    "offset": (Field("float", "sine: its mean", 0.0, unit="unit"), ("sine",)),
+    "file": (Field("str", "table: a CSV file of time [s], value rows (a header line is allowed), relative to "
+                          "the config file's folder; linear between rows, held beyond the ends"), ("table",)),
+}

@@ -25,7 +25,8 @@ def bundled_configs_markdown() -> str:
         if "name" not in raw:
             out.append(f"| `{path.stem}` | | | | an overlay for `--overlay`: {_cell(raw.get('description', ''))} |")
             continue
-        out.append(f"| `{path.stem}` | {raw['plant']['model']} | `{raw['controller']['name']}` "
+        plant = raw["plant"].get("model") or f"your FMU: `{raw['plant'].get('fmu')}`"
+        out.append(f"| `{path.stem}` | {plant} | `{raw['controller']['name']}` "
                    f"| {raw.get('io', {}).get('preset', 'microlabbox')} | {_cell(raw.get('description', ''))} |")
     return "\n".join(out) + "\n"
 

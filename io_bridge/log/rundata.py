@@ -1,11 +1,15 @@
 """A run read back from its MCAP log alone, in one streaming pass, in memory independent of the
-run's length: the resolved config, per-tick arrays of reference, ground truth and timing
-thinned to at most ``max_rows`` rows (for plots), what the controller estimated (the
-``estimates`` its commands carry, e.g. stewart-ct's observer and adaptation), and the run's events.  The reference of a
-``/sensors`` record that does not carry it (every log since issue 12) is recomputed from the
-logged config by the bridge's own code (``io_bridge.run.rig.reference_blocks``).  A function of
-``on_tick_of`` sees every complete tick (``io_bridge.analysis.metrics`` computes the metrics
-there)."""
+run's length: the resolved config, per-tick arrays of reference, ground truth, the sensor
+channels' values as the controller saw them, the commands and timing, thinned to at most
+``max_rows`` rows (for plots), what the controller estimated (the ``estimates`` its commands
+carry, e.g. stewart-ct's observer and adaptation), and the run's events.  The reference of a
+built-in plant's ``/sensors`` record, which the log leaves out, is recomputed from the logged
+config by the bridge's own code (:mod:`io_bridge.reference`).  A function of ``on_tick_of``
+sees every complete tick (``io_bridge.analysis.metrics`` computes the metrics there).
+
+Every plant's channels are read by name (the run's channel map, from its config):
+:meth:`RunData.sensor` (what the controller saw), :meth:`RunData.truth_of` (the plant variable
+behind a channel), :meth:`RunData.reference_of` and :meth:`RunData.command`."""
 
 from __future__ import annotations
 
@@ -17,18 +21,24 @@ from pathlib import Path
 import numpy as np
 from mcap.exceptions import McapError
 
-from io_bridge.errors import LogError
+from controller_service.microlabbox.channels import ChannelMap
 from controller_service.protocol.measurement import set_reference
+from io_bridge.config.plant import channel_map_of, plant_kind
+from io_bridge.errors import LogError
 from io_bridge.log.reader import LogInfo, RunLog, field_value, read_run_log, stream_log
-from io_bridge.run.rig import reference_blocks
-from plant_fmu import plant
+from io_bridge.reference import reference_blocks
 
 TRUTH_FIELDS = {
     "stewart": ["pose", "pose_rate", "leg_length", "leg_velocity", "p1", "p2", "hydraulic_force", "friction_force",
                 "end_stop", "valve_voltage"],
     "arm": ["theta", "omega", "tip", "torque"],
+    "channels": ["outputs", "inputs"],
 }
-REFERENCE_FIELDS = {"stewart": ["pose", "leg"], "arm": ["theta", "omega"]}
+REFERENCE_FIELDS = {"stewart": ["pose", "leg"], "arm": ["theta", "omega"], "channels": ["reference"]}
+#: the sensors message's arrays in the order of the channel map's sensor channels
+SENSOR_ARRAYS = {"stewart": ["leg_length", "p1", "p2", "leg_velocity"], "arm": ["theta", "omega"],
+                 "channels": ["values"]}
+COMMAND_FIELD = {"stewart": "valve_voltage", "arm": "voltage", "channels": "values"}
 TIMING_FIELDS = {"compute": "controller_compute", "latency": "latency", "jitter": "tick_jitter",
                  "step": "step_duration"}
 MAX_EVENTS = 10_000  # events kept; the others are counted
@@ -38,7 +48,7 @@ MAX_EVENTS = 10_000  # events kept; the others are counted
 class RunData:
     info: LogInfo
     config: dict
-    kind: str  # stewart | arm
+    kind: str  # stewart | arm | channels
     ticks: int = 0  # complete ticks in the log (each with its sensors and its truth)
     last_time: float = math.nan  # s, the last complete tick
     stride: int = 1  # the arrays hold every stride-th tick
@@ -47,6 +57,8 @@ class RunData:
     reference: dict[str, np.ndarray] = field(default_factory=dict)
     timing: dict[str, np.ndarray] = field(default_factory=dict)  # "time" and TIMING_FIELDS' keys, s
     estimates: dict[str, np.ndarray] = field(default_factory=dict)  # "time" [s] and the commands' estimates fields
+    values: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # sensor channels as the controller saw them
+    commands: dict[str, np.ndarray] = field(default_factory=dict)  # "time" [s], "values" (rows, actuators) [V]
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (time [s], kind, detail)
     events_left_out: int = 0
     metrics: dict | None = None  # set by io_bridge.analysis.metrics.run_with_metrics
@@ -59,6 +71,48 @@ class RunData:
     @property
     def period(self) -> float:
         return float(self.config["run"]["period"])
+
+    @property
+    def channels(self) -> ChannelMap:
+        """The run's channel map (from its config)."""
+        return channel_map_of(self.config)
+
+    def sensor(self, name: str) -> np.ndarray:
+        """Sensor channel ``name`` as the controller saw it, per kept tick, in its unit."""
+        return self.values[:, self.channels.names[name]]
+
+    def reference_of(self, name: str) -> np.ndarray | None:
+        """The reference of sensor channel ``name`` per kept tick (None: it has none; of the
+        built-in plants, their leg and joint channels have one)."""
+        if self.kind == "channels":
+            signals = [s["sensor"] for s in self.config["reference"].get("signal", [])]
+            return self.reference["reference"][:, signals.index(name)] if name in signals else None
+        element = self.channels.sensor(name).variable
+        field_name, i = _element(element)
+        of = {"leg_length": "leg", "theta": "theta", "omega": "omega"}.get(field_name)
+        return None if of is None else self.reference[of][:, i]
+
+    def truth_of(self, name: str) -> np.ndarray | None:
+        """The plant variable behind sensor or actuator channel ``name`` per kept tick, in its
+        unit (an actuator: the plant input applied); None for a derived channel without one."""
+        actuators = [a.name for a in self.channels.actuators]
+        if name in actuators:
+            if self.kind == "channels":
+                return self.truth["inputs"][:, actuators.index(name)]
+            variable = self.channels.actuators[actuators.index(name)].variable
+        else:
+            variable = self.channels.sensor(name).variable
+        if variable is None:
+            return None
+        if self.kind == "channels":
+            outputs = self.info.metadata.get("plant", {}).get("outputs", "").split(",")
+            return self.truth["outputs"][:, outputs.index(variable)]
+        field_name, i = _element(variable)
+        return self.truth[field_name.lower()][:, i]
+
+    def command(self, name: str) -> np.ndarray:
+        """Actuator channel ``name``'s command as applied [V], per kept command (``commands["time"]``)."""
+        return self.commands["values"][:, [a.name for a in self.channels.actuators].index(name)]
 
     @property
     def duration(self) -> float:
@@ -118,10 +172,13 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
                 if max_rows != 0:
                     capacity = int(round(run.config["run"]["duration"] / run.period)) // run.stride + 1
                     rows = {"truth": _Rows(["time", *TRUTH_FIELDS[run.kind]], capacity),
-                            "reference": _Rows(REFERENCE_FIELDS[run.kind], capacity, "reference."),
+                            "reference": _Rows(REFERENCE_FIELDS[run.kind], capacity,
+                                               "" if run.kind == "channels" else "reference."),
+                            "values": _Rows(SENSOR_ARRAYS[run.kind], capacity),
+                            "command": _Rows(["seq", COMMAND_FIELD[run.kind]], capacity),
                             "timing": _Rows(["seq", *TIMING_FIELDS.values()], capacity)}
             if topic == "/sensors":
-                if not msg.HasField("reference"):  # logs since issue 12: recomputed, as the bridge sent it
+                if run.kind != "channels" and not msg.HasField("reference"):  # recomputed, as the bridge sent it
                     reference = reference or reference_blocks(run.config)
                     set_reference(msg, reference.row(msg.seq))
                 pending = {msg.seq: msg}  # its truth follows before the next tick's sensors
@@ -136,9 +193,11 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
                 if rows is not None and msg.seq % run.stride == 0:
                     rows["truth"].add(msg)
                     rows["reference"].add(sensors)
+                    rows["values"].add(sensors)
             elif topic == "/timing" and rows is not None and msg.seq % run.stride == 0:
                 rows["timing"].add(msg)
             elif topic == "/command" and rows is not None and msg.seq % run.stride == 0:
+                rows["command"].add(msg)
                 _add_estimates(rows, msg)
             elif topic == "/events":
                 _event(run, (float(msg.time), msg.kind, msg.detail))
@@ -156,6 +215,12 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
     if rows is not None:
         run.truth, run.reference = rows["truth"].arrays(), rows["reference"].arrays()
         run.time = run.truth.pop("time")
+        values = rows["values"].arrays()
+        run.values = np.column_stack([values[n] for n in SENSOR_ARRAYS[run.kind]]) if run.time.size else \
+            np.zeros((0, len(run.channels.sensors)))
+        command = rows["command"].arrays()
+        run.commands = {"time": command["seq"] * run.period, "values": command[COMMAND_FIELD[run.kind]].reshape(
+            len(command["seq"]), -1) if len(command["seq"]) else np.zeros((0, len(run.channels.actuators)))}
         timing = rows["timing"].arrays()
         run.timing = {"time": timing.get("seq", np.zeros(0)) * run.period,
                       **{key: timing.get(f, np.zeros(0)) for key, f in TIMING_FIELDS.items()}}
@@ -205,7 +270,7 @@ def _start(info: LogInfo, path, max_rows: int | None) -> RunData:
     config = config_of(info)
     ticks = int(round(config["run"]["duration"] / config["run"]["period"]))
     stride = max(1, math.ceil(ticks / max_rows)) if max_rows else 1
-    return RunData(info, config, plant(config["plant"]["model"]).kind, stride=stride)
+    return RunData(info, config, plant_kind(config), stride=stride)
 
 
 def _event(run: RunData, event: tuple[float, str, str]) -> None:
@@ -213,3 +278,9 @@ def _event(run: RunData, event: tuple[float, str, str]) -> None:
         run.events.append(event)
     else:
         run.events_left_out += 1
+
+
+def _element(name: str) -> tuple[str, int]:
+    """("leg_length", 2) of "leg_length[3]"; (name, 0) of a scalar."""
+    base, _, index = name.partition("[")
+    return base, int(index.rstrip("]")) - 1 if index else 0

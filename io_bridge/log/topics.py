@@ -12,29 +12,32 @@ class Topic:
     it, how often, and what it holds."""
 
     name: str
-    schemas: dict[str, str]  # plant kind ("stewart", "arm") -> full message name
+    schemas: dict[str, str]  # plant kind ("stewart", "arm", "channels": a user's FMU) -> full message name
     rate: str
     holds: str
 
 
-def _both(stewart: str, arm: str | None = None) -> dict[str, str]:
-    return {"stewart": stewart, "arm": arm or stewart}
+def _every(stewart: str, arm: str | None = None, channels: str | None = None) -> dict[str, str]:
+    return {"stewart": stewart, "arm": arm or stewart, "channels": channels or stewart}
 
 
 TOPICS: tuple[Topic, ...] = (
-    Topic("/sensors", _both("hil.v1.StewartSensors", "hil.v1.ArmSensors"), "every tick",
-          "the sensors message the controller got, without its reference (a function of the config and "
-          "the time, which readers recompute with the bridge's own code)"),
-    Topic("/command", _both("hil.v1.StewartCommand", "hil.v1.ArmCommand"), "every tick that got an answer",
+    Topic("/sensors", _every("hil.v1.StewartSensors", "hil.v1.ArmSensors", "hil.v1.ChannelSensors"),
+          "every tick",
+          "the sensors message the controller got; a built-in plant's without its reference (a function of "
+          "the config and the time, which readers recompute with the bridge's own code)"),
+    Topic("/command", _every("hil.v1.StewartCommand", "hil.v1.ArmCommand", "hil.v1.ChannelCommand"),
+          "every tick that got an answer",
           "the command as applied (after clamping), with the controller's estimates if it sent any"),
-    Topic("/truth", _both("hil.v1.StewartTruth", "hil.v1.ArmTruth"), "every tick",
-          "the plant's ground truth after the FMU step, and the volts applied after the DAC"),
-    Topic("/timing", _both("hil.v1.TickTiming"), "every tick",
+    Topic("/truth", _every("hil.v1.StewartTruth", "hil.v1.ArmTruth", "hil.v1.ChannelTruth"), "every tick",
+          "the plant's ground truth after the FMU step, and the inputs applied after the DAC (a user's FMU: "
+          "every Real output and the actuators' inputs, named in the plant metadata)"),
+    Topic("/timing", _every("hil.v1.TickTiming"), "every tick",
           "jitter, sensor-to-command latency, FMU step and controller compute of the tick"),
-    Topic("/events", _both("hil.v1.RunEvent"), "when something happens",
+    Topic("/events", _every("hil.v1.RunEvent"), "when something happens",
           "end stops, forward kinematics failures, rejected, clamped or ahead commands, the watchdog, "
           "FMU errors"),
-    Topic("/status", _both("hil.v1.BridgeStatus"), "on every change of the run's state",
+    Topic("/status", _every("hil.v1.BridgeStatus"), "on every change of the run's state",
           "the state the bridge published to the controller, with the command counters"),
     Topic("/tf", {"stewart": "foxglove.FrameTransform"}, "50 Hz",
           "the top's pose as a transform from frame base to frame top"),
@@ -49,8 +52,11 @@ OCCASIONAL = ("/events",)
 METADATA: dict[str, str] = {
     "config": "the resolved run configuration as JSON, its source file and the overrides given",
     "versions": "the versions of Python, this project and its main libraries",
-    "io": "the resolved I/O settings of the rig as JSON",
+    "io": "the rig's channels as JSON: every sensor and actuator channel, the drawn offsets, the converters' "
+          "resolutions",
+    "plant": "the FMU file, its model name and FMI version, and the names of the truth record's outputs and inputs",
     "run": "the run id, the zenoh endpoint and the start time (UTC)",
+    "layout": "the channel layout the bridge announced to the controller (wire.proto's ChannelLayout) as JSON",
     "controller": "the controller's name, version and process id, from its hello",
     "scheduling": "what the bridge got of run.scheduling, and any note",
     "run_status": "how the run ended (completed, aborted, failed), why, and the command counters",

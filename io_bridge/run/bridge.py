@@ -39,15 +39,12 @@ from controller_service.protocol import messages
 from controller_service.protocol.keys import keys
 from controller_service.protocol.mailbox import CallbackInbox, Mailbox, blocking_publisher, loop_publisher
 from io_bridge.log import log_pb2
-from io_bridge.log.scene import SCENE_TOPIC, TF_TOPIC, frame_transform, legs_scene_update
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.commands import decode_command
 from io_bridge.run.plant import PlantError, PlantFMU
 from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 
 HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
-SCENE_EVERY = 20  # ticks between /tf and /scene frames (50 Hz at 1 ms)
-LEG_FORCE_SCALE = 1000.0  # N: leg colour saturates at this hydraulic force (SPEC 2.5: about -765..1028 N)
 LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
 #: ticks handed to the log's writer at once in realtime (lockstep: every tick, in the wait for
 #: the answer, which one tick's records fill): a hand-over wakes the writer, whose work then
@@ -115,12 +112,16 @@ class Bridge:
         self.interrupts = interrupts
         self.keys = keys(run_id)
         self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0,
-                             ahead_commands=0)
+                             ahead_commands=0, overrun_ticks=0)
         self._hello = threading.Event()
         self._hello_msg = None
+        self._refused = None  # why a hello was refused (another protocol major version)
         self._session = session
+        self.layout = rig.layout(run_id)
+        self._layout = self.layout.SerializeToString()
         self._sensor_pub = loop_publisher(session, self.keys.sensors)
         self._status_pub = blocking_publisher(session, self.keys.status)  # a final status must not be dropped
+        self._layout_pub = blocking_publisher(session, self.keys.layout)
         # lockstep blocks on the answer: taken in this thread (one hand-off less); realtime
         # sleeps between looks: stamped on arrival by zenoh's thread
         self._inbox = (CallbackInbox if self.realtime else Mailbox)(session, self.keys.command)
@@ -138,11 +139,21 @@ class Bridge:
     # ---- zenoh callbacks (zenoh's threads) ----
 
     def _on_hello(self, sample) -> None:
+        """A hello starts the run when it names this run's layout (a built-in plant's also with
+        none); any other is answered with the layout."""
         try:
-            self._hello_msg = messages.decode(messages.ControllerHello, sample.payload.to_bytes())
+            hello = messages.decode(messages.ControllerHello, sample.payload.to_bytes())
         except messages.WireError:
             return
-        self._hello.set()
+        if not messages.speaks_this_major(hello):
+            self._refused = (f"the controller speaks protocol {hello.protocol!r}; this bridge speaks "
+                             f"{messages.PROTOCOL_REVISION}")
+            self._hello.set()
+        elif hello.layout_id == self.layout.layout_id or (hello.layout_id == 0 and self.rig.kind != "channels"):
+            self._hello_msg = hello
+            self._hello.set()
+        else:
+            self._layout_pub.put(self._layout)
 
     # ---- helpers ----
 
@@ -171,20 +182,24 @@ class Bridge:
 
     def wait_for_controller(self) -> messages.ControllerHello:
         deadline = time.monotonic() + self.config.run.start_timeout
+        self._layout_pub.put(self._layout)
         while not self._hello.wait(0.1):
             self._check_interrupts()
+            self._layout_pub.put(self._layout)
             self._status(Status.STARTING, 0)
             if not self.controller_alive():
                 raise Aborted("the controller process exited before saying hello")
             if time.monotonic() > deadline:
                 raise Aborted(f"no controller hello within run.start_timeout = {self.config.run.start_timeout} s")
+        if self._refused:
+            raise Aborted(self._refused)
         return self._hello_msg
 
     def _accept(self, received: float, payload: bytes, tick: int):
         """Decode one command payload, counting and logging what is wrong with it.
         Returns (seq, volts or None if unusable, received) or None when it carries no seq or
         answers a tick after ``tick`` (whose sensors nobody has seen yet)."""
-        result = decode_command(payload, self.rig.plant.kind, self.rig.plant.channels)
+        result = decode_command(payload, self.rig.kind, self.rig.channels)
         seq = result.seq
         if seq is not None and seq > tick:
             self.counters["ahead_commands"] += 1
@@ -278,7 +293,9 @@ class Bridge:
             self._status(Status.ABORTED, self._tick, reason)
         except PlantError as exc:
             status, reason = "failed", str(exc)
+            self._on_the_way_out(self._flush_log)
             self._on_the_way_out(self._event, self._tick, "fmu_error", reason)
+            self._set_safe()
             self._status(Status.FAILED, self._tick, reason)
         self._on_the_way_out(self._flush_log)
         for sub in self._subs:
@@ -294,8 +311,8 @@ class Bridge:
     def _loop(self, gc_loop: realtime.Loop) -> None:
         plant, rig, h, clock = self.plant, self.rig, self.period, self._clock
         now = time.perf_counter
-        outputs = plant.outputs()
-        rig.start(outputs)
+        outputs = rig.read()
+        rig.start()
         rig.reference.prepare(0)
         hold = rig.safe_input()
         last_valid = now() if self.realtime else 0.0  # on the run's clock
@@ -311,10 +328,12 @@ class Bridge:
                 realtime.sleep_until(deadline, spin)
                 began = now()
                 jitter = began - deadline
+                if jitter >= h:  # the loop is a period or more behind the wall clock
+                    self.counters["overrun_ticks"] += 1
             else:
                 began = now()
             clock.begin(began)
-            sensors = rig.sensors(k, t, outputs)
+            sensors = rig.sensors(k, t)
             clock.stamp(now())
             payload = sensors.SerializeToString()
             clock.stamp(now())
@@ -343,7 +362,7 @@ class Bridge:
                 command = answer[:2]
                 hold = rig.actuate(answer[1])
                 last_valid = answer[2] if self.realtime else t
-            plant.set_input(rig.plant.input, hold)
+            rig.apply(hold)
             before = now()
             clock.stamp(before)
             plant.step(t, h)
@@ -351,7 +370,7 @@ class Bridge:
             clock.stamp(after)
             self._ticks.step[k % RING] = after - before
             self._pending.append((k, t, sensors, command, outputs, hold))
-            outputs = plant.outputs()
+            outputs = rig.read()
             for kind, detail in rig.events(outputs):
                 self._event(k + 1, kind, detail)
             clock.stamp(now())
@@ -377,7 +396,7 @@ class Bridge:
 
     def _watchdog_reason(self, k: int) -> str:
         if not self.controller_alive():
-            return f"watchdog: controller process exited; valves set to 0 V at tick {k}"
+            return f"watchdog: controller process exited; outputs set to safe values at tick {k}"
         return f"watchdog: no valid command for {self.watchdog} s; outputs set to safe values at tick {k}"
 
     def _stall_reason(self, k: int) -> str:
@@ -406,26 +425,31 @@ class Bridge:
         estimates; its timing goes to /timing, so that lockstep runs log identical /command
         records."""
         t_ns = int(round(t * 1e9))
-        sensors.ClearField("reference")  # published already; a reader recomputes it (rig.reference_blocks)
+        if self.rig.kind != "channels":  # published already; a reader recomputes it (io_bridge.reference)
+            sensors.ClearField("reference")
         yield "/sensors", sensors, t_ns
         if command is not None:
             seq, volts, flags, estimates = command
-            msg = messages.command(self.rig.plant.kind, seq, volts, flags)
+            msg = messages.command(self.rig.kind, seq, volts, flags)
             if estimates is not None:
                 msg.estimates.CopyFrom(estimates)
             yield "/command", msg, int(round(seq * self.period * 1e9))
         yield "/truth", self.rig.truth(k, t, outputs, applied), t_ns
         yield "/timing", log_pb2.TickTiming(**timing), t_ns
-        if k % SCENE_EVERY == 0 and self.rig.plant.kind == "stewart":
-            yield TF_TOPIC, frame_transform(outputs["pose"], t_ns), t_ns
-            base, top, force = self.rig.legs(outputs)
-            yield SCENE_TOPIC, legs_scene_update(base, top, force, t_ns, force_scale=LEG_FORCE_SCALE), t_ns
+        yield from self.rig.scene(outputs, k, t_ns)
+
+    def _set_safe(self) -> None:
+        """After an FMU error: every input at its safe value, as far as the FMU still takes it."""
+        try:
+            self.rig.apply(self.rig.safe_input())
+        except PlantError:
+            pass
 
     def _hold_safe(self, k0: int) -> None:
         """After an abort: safe outputs, keep the plant running and logged for a while."""
         safe = self.rig.safe_input()
-        self.plant.set_input(self.rig.plant.input, safe)
-        outputs = self.plant.outputs()
+        self.rig.apply(safe)
+        outputs = self.rig.read()
         for k in range(k0, min(k0 + int(round(HOLD_AFTER_ABORT / self.period)), self.n_ticks)):
             t = k * self.period
             self._on_the_way_out(self.log.write, "/truth", self.rig.truth(k, t, outputs, safe), int(round(t * 1e9)))
@@ -433,4 +457,4 @@ class Bridge:
                 self.plant.step(t, self.period)
             except PlantError:
                 return
-            outputs = self.plant.outputs()
+            outputs = self.rig.read()

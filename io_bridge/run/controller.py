@@ -26,10 +26,9 @@ from controller_service.protocol.session import free_tcp_port, loopback_endpoint
 def controller_command(config, rig, run_id: str, endpoint: str) -> list[str]:
     """The command line of the controller process: ``python -m controller_service NAME ...``
     (its credentials go to its stdin, never here: any user of the host can read this)."""
-    rig_description = {"period": config.run.period, "io": rig.io.settings}
     return [sys.executable, "-m", "controller_service", config.controller.name, "--run-id", run_id,
             "--connect", endpoint, "--parameters", json.dumps(config.controller.parameters.to_dict()),
-            "--rig", json.dumps(rig_description, default=list),
+            "--rig", json.dumps(rig.controller_rig().to_json(), default=list),
             "--scheduling", ",".join(controller_scheduling(config))]
 
 
@@ -74,6 +73,11 @@ class ControllerProcess:
 
     def alive(self) -> bool:
         return self._process is not None and self._process.poll() is None
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to the controller process (a fault: SIGKILL, SIGSTOP, SIGCONT)."""
+        if self.alive():
+            self._process.send_signal(sig)
 
     def stop(self) -> None:
         """Wait for the process to end (it does when the bridge reports the run's end), then

@@ -18,17 +18,19 @@ import sys
 from importlib import metadata as pkg_metadata
 from pathlib import Path
 
-from controller_service.controllers.base import Rig
+from google.protobuf import json_format
+
 from controller_service.controllers.registry import resolve
 from io_bridge.analysis.metrics import format_table, metrics_from_log
 from io_bridge.config.load import load_config
+from io_bridge.config.plant import channel_units
 from io_bridge.errors import ConfigError, HilError, RunSetupError
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.bridge import Bridge, RunResult
 from io_bridge.run.controller import ControllerProcess
 from io_bridge.run.interrupts import Interrupts
 from io_bridge.run.plant import PlantError, PlantFMU, parameter_names
-from io_bridge.run.rig import make_rig
+from io_bridge.run.rig import Rig, make_rig
 
 
 def versions() -> dict[str, str]:
@@ -41,6 +43,10 @@ def versions() -> dict[str, str]:
     return out
 
 
+_PLANT_NAMES = {"stewart": "the Stewart platform (StewartHydraulic)", "arm": "the arm (PlanarArm2DOF)",
+                "channels": "a user's FMU (plant.fmu, its channel messages)"}
+
+
 def prepare(config_path: str | Path, overrides=()):
     """Validated config, controller class and an initialised plant; raises ConfigError or
     RunSetupError (before any process starts)."""
@@ -50,9 +56,15 @@ def prepare(config_path: str | Path, overrides=()):
     except ValueError as exc:
         raise ConfigError([("controller.name", str(exc))]) from None
     if getattr(controller, "kind", None) != config.plant_kind:
-        raise ConfigError([("controller.name", f"{config.controller.name} controls a {controller.kind} plant, "
-                                               f"not {config.plant.model}")])
-    plant = PlantFMU(config.plant.model, fmi_version=config.plant.fmi_version)
+        raise ConfigError([("controller.name", f"{config.controller.name} controls "
+                                               f"{_PLANT_NAMES.get(controller.kind)}, not {_PLANT_NAMES[config.plant_kind]}")])
+    try:
+        plant = PlantFMU(config.plant.get("model"), path=config.plant.get("fmu"),
+                         fmi_version=config.plant.get("fmi_version", 2))
+    except HilError:
+        raise
+    except Exception as exc:  # fmpy could not load or instantiate the binary
+        raise RunSetupError(f"plant.fmu: the FMU does not load ({exc})") from None
     try:
         plant.set_parameters(dict(config.plant.parameters))
         plant.initialize()
@@ -64,19 +76,31 @@ def prepare(config_path: str | Path, overrides=()):
 
 def _check_controller_parameters(config, rig, plant) -> None:
     """The controller's own parameter checks, before its process starts (ConfigError, the
-    plant closed)."""
+    plant closed).  A message that starts with its own ``controller.parameters...`` key keeps it."""
     try:
-        resolve(config.controller.name)(config.controller.parameters.to_dict(), Rig(config.run.period, rig.io.settings))
+        resolve(config.controller.name)(config.controller.parameters.to_dict(), rig.controller_rig())
     except (ValueError, TypeError, KeyError) as exc:
         plant.close()
-        raise ConfigError([("controller.parameters", str(exc))]) from None
+        text = str(exc).strip("'\"")
+        key, sep, message = text.partition(": ")
+        if sep and key.startswith("controller.parameters"):
+            raise ConfigError([(key, message)]) from None
+        raise ConfigError([("controller.parameters", text)]) from None
+
+
+def _rig(config, plant) -> Rig:
+    try:
+        return make_rig(config, plant)
+    except (ValueError, LookupError) as exc:
+        plant.close()
+        raise RunSetupError(f"io: {exc}") from None
 
 
 def check(config_path: str | Path, overrides=()):
     """Every check :func:`run` makes before anything starts (config, controller, plant and
     controller parameters), starting nothing; the validated config."""
     config, plant = prepare(config_path, overrides)
-    _check_controller_parameters(config, make_rig(config), plant)
+    _check_controller_parameters(config, _rig(config, plant), plant)
     plant.close()
     return config
 
@@ -89,7 +113,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
     From the moment the log exists until the report is out, SIGINT and SIGTERM only set a flag
     (``Interrupts``): the bridge ends the run as an abort, and the log is finalised."""
     config, plant = prepare(config_path, overrides)
-    rig = make_rig(config)
+    rig = _rig(config, plant)
     _check_controller_parameters(config, rig, plant)
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     try:
@@ -105,12 +129,14 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
                                           "overrides": json.dumps(list(overrides))})
             log.write_metadata("versions", versions())
-            log.write_metadata("io", {"json": json.dumps(rig.io.describe(), default=str)})
+            log.write_metadata("io", {"json": json.dumps(rig.describe(), default=str)})
+            log.write_metadata("plant", rig.plant_metadata())
             session = controller.start(config, rig, run_id)
             log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
             progress = None if quiet else _progress(config.run.period)
             bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
                             progress=progress, interrupts=interrupts)
+            log.write_metadata("layout", {"json": json_format.MessageToJson(bridge.layout, indent=None)})
             result = bridge.run()
             if progress:
                 print(file=sys.stderr)
@@ -181,7 +207,9 @@ def timing_summary(result: RunResult, mode: str, period: float) -> list[str]:
     c = result.counters
     if c:
         lines.append(f"late {c['late_commands']}, missing {c['missing_commands']}, rejected {c['rejected_commands']}, "
-                     f"clamped {c['clamped_commands']}, ahead {c['ahead_commands']} commands of {result.ticks} ticks")
+                     f"clamped {c['clamped_commands']}, ahead {c['ahead_commands']} commands of {result.ticks} ticks"
+                     + (f"; {c['overrun_ticks']} ticks began a period or more after their deadline"
+                        if mode == "realtime" else ""))
     return lines
 
 
@@ -190,7 +218,7 @@ def _report(result: RunResult, log: RunLogWriter, config, out) -> None:
     if log.error is not None:
         out(f"the log is cut short ({log.error}): it reads up to its last complete record")
     try:
-        out(format_table(log.path.stem, metrics_from_log(log.path)))
+        out(format_table(log.path.stem, metrics_from_log(log.path), channel_units(config)))
     except HilError as exc:
         out(str(exc))
     for line in timing_summary(result, config.run.mode, config.run.period):

@@ -208,9 +208,9 @@ def test_the_rules_name_only_the_runs_keys():
     acl = access_control(RUN, {"controller": "controller"})
     assert acl["default_permission"] == "deny"
     keys_named = {k for rule in acl["rules"] for k in rule["key_exprs"]}
-    assert keys_named == {K.sensors, K.command, K.hello, K.status, K.bridge}
+    assert keys_named == {K.sensors, K.command, K.hello, K.layout, K.status, K.bridge}
     puts = {rule["flows"][0]: rule["key_exprs"] for rule in acl["rules"] if rule["messages"] == ["put"]}
-    assert puts == {"ingress": [K.command, K.hello], "egress": [K.sensors, K.status]}
+    assert puts == {"ingress": [K.command, K.hello], "egress": [K.sensors, K.layout, K.status]}
     assert acl["subjects"] == [{"id": "controller", "usernames": ["controller"]}]
     with pytest.raises(TransportConfigError):
         access_control("a/*", {"controller": "controller"})

@@ -1,28 +1,31 @@
-"""The compiled I/O chains (io_chain.c) against the numpy reference (StewartIO, ArmIO), bit
-for bit, tick by tick: every element on and off from both presets, the quantizer's two
-paths, and long sequences of a real closed-loop run's plant outputs and commands and of
-random inputs beyond every range."""
+"""The compiled I/O chain (io_chain.c) against the numpy reference (IOChain), bit for bit,
+tick by tick: the built-in plants' channel maps with every element on and off from both
+presets and the quantizer's two paths, random channel maps of a user's FMU (encoders, derived
+channels, errors, noise on some channels), and long sequences of a real closed-loop run's
+plant outputs and commands and of random inputs beyond every range."""
 
 import math
 
 import numpy as np
 import pytest
+from chains import ARM_SOURCES, L_MAX, L_MIN, STEWART_SOURCES
 
 from controller_service.controllers.base import Rig
 from controller_service.controllers.stewart_ct import StewartCT
-from controller_service.microlabbox.arm import ArmIO
-from controller_service.microlabbox.chain import make_io
-from controller_service.microlabbox.compiled import CompiledArmIO, CompiledStewartIO
-from controller_service.microlabbox.stewart import StewartIO
+from controller_service.microlabbox.arm import arm_map
+from controller_service.microlabbox.chain import IOChain
+from controller_service.microlabbox.channels import ActuatorChannel, ChannelMap, SensorChannel
+from controller_service.microlabbox.compiled import CompiledChain
+from controller_service.microlabbox.rigs import make_io
+from controller_service.microlabbox.stewart import stewart_map
 from controller_service.protocol.measurement import ArmMeasurement, StewartMeasurement, to_sensors
 from controller_service.trajectories import arm_excitation
 from hil_configs import bundled, names
 from io_bridge.config.load import load_config
+from io_bridge.run.launch import prepare
 from io_bridge.run.rig import make_rig
 
 BAR = 1e5
-L_MIN, L_MAX = 0.534, 0.834
-
 # one element flipped from each preset, and the figures that choose a different code path
 STEWART_SWITCHES = ["adc", "dac", "noise", "sensor_errors", "filter_position", "filter_pressure", "filter_command",
                     "saturation"]
@@ -66,22 +69,23 @@ def _same_bits(name, reference, compiled):
                              f"largest difference {np.nanmax(diff):.3g}, signs of zero or NaN {np.isnan(diff).any()}")
 
 
-def _drive_both(reference, compiled, inputs, commands, sense_args, resets=()):
-    """Sense and actuate both chains tick by tick; ``resets``: {tick: reset arguments}.
-    Returns each chain's (values, raw, applied) stacked over the ticks."""
+def _drive_both(channels, sources, inputs, commands, resets=()):
+    """Sense and actuate the reference and the compiled chain of ``channels`` tick by tick;
+    ``resets``: {tick: (plant vector, command)}.  Returns each chain's (values, raw, applied)
+    stacked over the ticks, and the two chains."""
+    chains = [cls(channels, seed=7, sources=sources) for cls in (IOChain, CompiledChain)]
     out = []
-    for io in (reference, compiled):
+    for io in chains:
         rows, raws, applied = [], [], []
         for k, (x, u) in enumerate(zip(inputs, commands)):
             if k in resets:
-                args, kwargs = resets[k]
-                io.reset(*args, **kwargs)
-            values, raw = io.sense(*sense_args(x))
-            rows.append(np.concatenate(list(values.values())))
+                io.reset(*resets[k])
+            values, raw = io.sense(x)
+            rows.append(values)
             raws.append(raw)
             applied.append(io.actuate(u))
         out.append((np.array(rows), np.array(raws), np.array(applied)))
-    return out
+    return out, chains
 
 
 # ---------------------------------------------------------------- Stewart
@@ -111,27 +115,33 @@ def stewart_sequence(pi_traj1_ideal):
 @pytest.mark.parametrize("settings", STEWART_CASES, ids=_case_id)
 def test_compiled_stewart_chain_is_the_reference_bit_for_bit(settings, stewart_sequence):
     inputs, commands = stewart_sequence
-    reference, compiled = (cls(settings, l_min=L_MIN, l_max=L_MAX, seed=7) for cls in (StewartIO, CompiledStewartIO))
-    first = inputs[5000]
-    resets = {  # tick 0 starts in sense (no reset); then both reset forms the rig and the observer use
-        3000: ((first[:6], first[6:12], first[12:18], first[18:]), {"command": np.linspace(-2.0, 2.0, 6)}),
-        9000: ((np.full(6, 0.5 * (L_MIN + L_MAX)),), {}),
-    }
-    ref, com = _drive_both(reference, compiled, inputs, commands,
-                           lambda x: (x[:6], x[6:12], x[12:18], x[18:]), resets)
+    resets = {3000: (inputs[5000], np.linspace(-2.0, 2.0, 6))}  # tick 0 starts in sense (no reset); then the rig's
+    ref, com = _drive_both(stewart_map(settings, L_MIN, L_MAX), STEWART_SOURCES, inputs, commands, resets)[0]
     for name, a, b in zip(("values", "raw volts", "applied volts"), ref, com):
         _same_bits(name, a, b)
-    assert compiled.describe() == reference.describe()
 
 
 def test_stewart_sequence_reaches_every_limit(stewart_sequence):
     """The inputs above drive the ADC into both of its clips (the top one over 100 bar, the
     bottom one below 0 bar with the 0..10 V span) and the commands past the saturation."""
     inputs, commands = stewart_sequence
-    for span, clipped in (([-10.0, 10.0], lambda v, adc: v > adc.max_level), ([0.0, 10.0], lambda v, adc: v < adc.lo)):
-        io = StewartIO({"preset": "microlabbox", "adc_span": span})
-        assert clipped(inputs[:, 12:] * io.pressure_gain, io.adc).mean() > 0.02
+    for span, clipped in (([-10.0, 10.0], lambda v, hi, lo: v > hi), ([0.0, 10.0], lambda v, hi, lo: v < lo)):
+        c = stewart_map({"preset": "microlabbox", "adc_span": span}).sensor("p1_1")
+        top = span[1] - (span[1] - span[0]) / 2**c.adc_bits
+        assert clipped(inputs[:, 12:] * c.scale + c.offset, top, span[0]).mean() > 0.02
     assert (np.abs(commands) > 10.0).mean() > 0.05
+
+
+def test_the_observer_reset_starts_the_command_filter_alike(stewart_sequence):
+    """A chain that only actuates (the leg observer's model of the rig) resets its command
+    filter alike in both."""
+    _, commands = stewart_sequence
+    chains = [cls(stewart_map(), seed=7) for cls in (IOChain, CompiledChain)]
+    applied = []
+    for io in chains:
+        io.reset_command(np.linspace(-1.0, 1.0, 6))
+        applied.append(np.array([io.actuate(u) for u in commands[:500]]))
+    _same_bits("applied volts", *applied)
 
 
 # ---------------------------------------------------------------- arm
@@ -140,8 +150,8 @@ def test_stewart_sequence_reaches_every_limit(stewart_sequence):
 @pytest.fixture(scope="module")
 def arm_sequence():
     """Joint angles and velocities (4 per tick) and commands (2) of 14 s: 10 s of the seed's
-    identification excitation (A-101, A-102; up to about 5 rad/s), then 4 s of random values
-    beyond the ADC's range (+-20 rad/s at 0.5 V per rad/s) and commands over +-10 V."""
+    identification excitation (up to about 5 rad/s), then 4 s of random values beyond the
+    ADC's range (+-20 rad/s at 0.5 V per rad/s) and commands over +-10 V."""
     t = np.arange(10000) * 1e-3
     theta, omega, _ = arm_excitation(t, math.pi / 2)
     rng = np.random.default_rng(13)
@@ -157,11 +167,58 @@ def arm_sequence():
 @pytest.mark.parametrize("settings", ARM_CASES, ids=_case_id)
 def test_compiled_arm_chain_is_the_reference_bit_for_bit(settings, arm_sequence):
     inputs, commands = arm_sequence
-    reference, compiled = ArmIO(settings, seed=7), CompiledArmIO(settings, seed=7)
-    ref, com = _drive_both(reference, compiled, inputs, commands, lambda x: (x[:2], x[2:]))
+    ref, com = _drive_both(arm_map(settings), ARM_SOURCES, inputs, commands)[0]
     for name, a, b in zip(("values", "raw", "torques"), ref, com):
         _same_bits(name, a, b)
-    assert compiled.describe() == reference.describe()
+
+
+# ---------------------------------------------------------------- a user's channel maps
+
+
+def _random_map(rng) -> ChannelMap:
+    """A channel map with every element drawn: ADC (spans on and off the lsb grid), encoder or
+    no converter, errors, noise on some channels only, filters, derived channels after some,
+    actuators with filters, DACs, scales and offsets."""
+    sensors = []
+    for i in range(int(rng.integers(1, 6))):
+        converter = str(rng.choice(["adc", "encoder", "none"]))
+        span = (float(rng.choice([-10.0, -5.0, 0.0, -7.3])), float(rng.choice([5.0, 10.0])))
+        sensors.append(SensorChannel(
+            f"s{i}", f"x[{i + 1}]", scale=float(rng.uniform(0.1, 100.0)) * rng.choice([1, -1]),
+            offset=float(rng.uniform(-2, 2)), errors=bool(rng.random() < 0.8),
+            gain_error=float(rng.choice([0.0, 0.01])), offset_error=float(rng.choice([0.0, 0.02])),
+            offset_max=None if rng.random() < 0.3 else float(rng.uniform(0, 0.1)),
+            noise_std=None if rng.random() < 0.3 else float(rng.choice([0.0, 0.01])),
+            noise_truncation=None if rng.random() < 0.5 else 3.0, converter=converter,
+            adc_bits=int(rng.choice([10, 14])), adc_span=span,
+            cutoff=None if rng.random() < 0.5 else float(rng.uniform(5, 300))))
+        if rng.random() < 0.5:
+            sensors.append(SensorChannel(f"d{i}", None, derivative_of=f"s{i}",
+                                         derivative_cutoff=None if rng.random() < 0.5 else 20.0,
+                                         derivative_deadband=float(rng.choice([0.0, 0.01])),
+                                         derivative_cutoff_2=None if rng.random() < 0.5 else 150.0))
+    actuators = [ActuatorChannel(f"a{j}", f"u[{j + 1}]", cutoff=None if rng.random() < 0.5 else 50.0,
+                                 saturation=bool(rng.random() < 0.8), limit=float(rng.uniform(1, 10)),
+                                 dac=bool(rng.random() < 0.7), dac_bits=int(rng.choice([12, 16])),
+                                 dac_span=(float(rng.choice([-10.0, 0.0, -3.1])), 10.0),
+                                 scale=float(rng.uniform(0.1, 5)), offset=float(rng.uniform(-1, 1)))
+                 for j in range(int(rng.integers(1, 4)))]
+    return ChannelMap(tuple(sensors), tuple(actuators), noise=bool(rng.random() < 0.8))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_compiled_chain_is_the_reference_bit_for_bit_on_any_map(seed):
+    rng = np.random.default_rng(seed)
+    channels = _random_map(rng)
+    n_plant = 8
+    sources = [int(rng.integers(0, n_plant)) if not c.derived else int(rng.choice([-1, 0])) for c in channels.sensors]
+    inputs = np.cumsum(rng.normal(0, 0.02, (3000, n_plant)), axis=0) + rng.uniform(-0.2, 0.2, n_plant)
+    inputs[::101] = 0.0
+    commands = rng.uniform(-12, 12, (3000, len(channels.actuators)))
+    resets = {1500: (inputs[2000], 0.5)}
+    ref, com = _drive_both(channels, sources, inputs, commands, resets)[0]
+    for name, a, b in zip(("values", "raw", "applied"), ref, com):
+        _same_bits(name, a, b)
 
 
 # ---------------------------------------------------------------- who runs it
@@ -169,10 +226,10 @@ def test_compiled_arm_chain_is_the_reference_bit_for_bit(settings, arm_sequence)
 
 def test_runs_use_the_compiled_chain():
     """make_io, which the rig, the log readers and the leg observer build their chains with,
-    gives the compiled chain."""
-    assert type(make_io("stewart", {"preset": "ideal"})) is CompiledStewartIO
-    assert type(make_io("StewartHydraulic")) is CompiledStewartIO
-    assert type(make_io("arm")) is CompiledArmIO
+    gives the compiled chain, for every kind of plant."""
+    assert type(make_io("stewart", {"preset": "ideal"})) is CompiledChain
+    assert type(make_io("StewartHydraulic")) is CompiledChain
+    assert type(make_io("arm")) is CompiledChain
 
 
 def test_every_bundled_rig_and_the_leg_observer_run_the_compiled_chain():
@@ -180,32 +237,42 @@ def test_every_bundled_rig_and_the_leg_observer_run_the_compiled_chain():
     controller process builds it (its parameters and the rig's I/O settings), run the
     compiled chain, not the numpy reference."""
     for name in set(names()) - {"stewart_identified"}:  # that one is an overlay, not a run
-        config = load_config(bundled(name))
-        assert type(make_rig(config).io) in (CompiledStewartIO, CompiledArmIO), name
+        config, plant = prepare(bundled(name))
+        try:
+            assert type(make_rig(config, plant).io) is CompiledChain, name
+        finally:
+            plant.close()
     config = load_config(bundled("stewart_ct_observer_traj1_microlabbox"))
     ct = StewartCT(config.controller.parameters.to_dict(), Rig(config.run.period, config.io_settings()))
-    assert type(ct._observer._io) is CompiledStewartIO
+    assert type(ct._observer._io) is CompiledChain
 
 
 @pytest.mark.parametrize("name", ["stewart_pi_traj1_microlabbox", "stewart_pi_traj1_ideal", "arm_pd_step"])
 def test_the_rigs_sensors_are_to_sensors_of_the_measurement(name, stewart_sequence, arm_sequence):
-    """The bridge's per-tick sensors (``sense_lists`` into ``sensors_message``, the reference
-    as lists) are the message that ``to_sensors`` makes of a twin chain's ``sense`` and the
-    reference row, field for field, tick by tick."""
-    config = load_config(bundled(name))
-    rig = make_rig(config)
-    twin = make_io(rig.plant.kind, config.io_settings(), params=rig.params, seed=config.io.seed, dt=config.run.period)
-    stewart = rig.plant.kind == "stewart"
-    inputs = stewart_sequence[0] if stewart else arm_sequence[0]
-    for k in range(0, len(inputs), 7):  # every 7th row: 1700-2000 ticks, past a block of noise
-        x = inputs[k]
-        if stewart:
-            outputs = {"leg_length": x[:6], "leg_velocity": x[6:12], "P1": x[12:18], "P2": x[18:]}
-            values, raw = twin.sense(x[:6], x[6:12], x[12:18], x[18:])
-            m = StewartMeasurement(k, k * 1e-3, values["leg_length"], values["leg_velocity"], values["p1"],
-                                   values["p2"], *rig.reference.row(k), raw)
-        else:
-            outputs = {"theta": x[:2], "omega": x[2:]}
-            values, raw = twin.sense(x[:2], x[2:])
-            m = ArmMeasurement(k, k * 1e-3, values["theta"], values["theta_dot"], *rig.reference.row(k), raw)
-        assert rig.sensors(k, k * 1e-3, outputs) == to_sensors(m), k
+    """The bridge's per-tick sensors (the compiled chain reading the FMU's output buffer, its
+    values sliced into the message, the reference as lists) are the message that ``to_sensors``
+    makes of a twin reference chain's ``sense`` and the reference row, field for field, tick by
+    tick."""
+    config, plant = prepare(bundled(name))
+    try:
+        rig = make_rig(config, plant)
+        stewart = rig.kind == "stewart"
+        elements = plant.output_elements
+        twin = IOChain(rig.map, dt=config.run.period, seed=config.io.seed, sources=rig.io.sources)
+        inputs = stewart_sequence[0] if stewart else arm_sequence[0]
+        names = ([f"leg_length[{i}]" for i in range(1, 7)] + [f"leg_velocity[{i}]" for i in range(1, 7)]
+                 + [f"P1[{i}]" for i in range(1, 7)] + [f"P2[{i}]" for i in range(1, 7)]) if stewart else \
+            ["theta[1]", "theta[2]", "omega[1]", "omega[2]"]
+        where = [elements.index(n) for n in names]
+        buffer = plant.output_values
+        for k in range(0, len(inputs), 7):  # every 7th row: 1700-2000 ticks, past a block of noise
+            buffer[where] = inputs[k]
+            values, raw = twin.sense(buffer.copy())
+            if stewart:
+                m = StewartMeasurement(k, k * 1e-3, values[:6], values[18:24], values[6:12], values[12:18],
+                                       *rig.reference.row(k), raw[:18])
+            else:
+                m = ArmMeasurement(k, k * 1e-3, values[:2], values[2:4], *rig.reference.row(k), raw)
+            assert rig.sensors(k, k * 1e-3) == to_sensors(m), k
+    finally:
+        plant.close()

@@ -1,4 +1,5 @@
-"""Plant I/O chains against the sensor specs (SPEC 2.6, 3) and independent mappings."""
+"""The built-in plants' I/O chains (their channel maps on the one chain) against the sensor
+specs (the model page docs/models/microlabbox.md) and independent mappings."""
 
 import math
 
@@ -6,11 +7,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controller_service.microlabbox.arm import ArmIO
-from controller_service.microlabbox.chain import make_io
+from chains import arm_chain, arm_sense, stewart_chain, stewart_reset, stewart_sense
+
+from controller_service.microlabbox.rigs import make_io
 from controller_service.microlabbox.settings import (ARM_PRESETS, PRESETS, SETTINGS, STEWART_PRESETS, SettingsError,
-                                           resolve_settings)
-from controller_service.microlabbox.stewart import StewartIO
+                                                     resolve_settings)
 
 L_MIN, L_MAX = 0.534, 0.834
 STROKE = 0.300
@@ -38,8 +39,15 @@ def volts_expected(L, p1, p2):
 
 
 def run_rest(io, n, outs):
-    L, v, p1, p2 = outs
-    return [io.sense(L, v, p1, p2) for _ in range(n)]
+    return [stewart_sense(io, *outs) for _ in range(n)]
+
+
+def StewartIO(settings=None, seed=0):
+    return stewart_chain(settings, seed)
+
+
+def ArmIO(settings=None, seed=0):
+    return arm_chain(settings, seed)
 
 
 # ---------------------------------------------------------------- presets / settings
@@ -74,14 +82,14 @@ def test_microlabbox_preset_is_the_seed_table():
 
 # ---------------------------------------------------------------- StewartIO ideal
 def test_stewart_ideal_returns_inputs_bit_for_bit():
-    io = make_io("stewart", {"preset": "ideal"}, {"l_min": L_MIN, "l_max": L_MAX}, seed=1)
+    io = stewart_chain({"preset": "ideal"}, seed=1)
     rng = np.random.default_rng(7)
     for _ in range(20):
         L = rng.uniform(0.5, 0.9, 6)
         v = rng.normal(0, 0.1, 6)
         p1 = rng.uniform(-1e5, 60e5, 6)
         p2 = rng.uniform(-1e5, 60e5, 6)
-        values, raw = io.sense(L, v, p1, p2)
+        values, raw = stewart_sense(io, L, v, p1, p2)
         for name, x in (("leg_length", L), ("leg_velocity", v), ("p1", p1), ("p2", p2)):
             assert values[name].dtype == np.float64
             assert values[name].tobytes() == x.tobytes(), name
@@ -100,7 +108,7 @@ def test_stewart_pressure_error_within_one_percent_full_scale():
     for seed in range(12):
         io = StewartIO(seed=seed)
         outs = rest_outputs(np.random.default_rng(100 + seed))
-        io.reset(*outs)
+        stewart_reset(io, *outs)
         res = run_rest(io, 300, outs)
         for values, _ in res[50:]:  # 100 rad/s filter: time constant 10 ms
             err = np.r_[values["p1"] - outs[2], values["p2"] - outs[3]]
@@ -127,7 +135,7 @@ def test_stewart_position_error_within_noise_and_lsb():
     for seed in range(8):
         io = StewartIO(seed=seed)
         outs = rest_outputs(np.random.default_rng(seed))
-        io.reset(*outs)
+        stewart_reset(io, *outs)
         res = run_rest(io, 300, outs)
         err = np.array([v["leg_length"] for v, _ in res[50:]]) - outs[0]
         assert np.max(np.abs(err)) <= 4 * sigma + POS_LSB / 2 + 1e-12
@@ -157,11 +165,11 @@ def test_stewart_velocity_estimator_tracks_a_moving_leg():
     _, _, p1, p2 = rest_outputs()
     speed = np.array([0.05, -0.05, 0.02, -0.02, 0.1, 0.0])
     L0 = np.full(6, 0.684)
-    io.reset(L0, speed, p1, p2)
+    stewart_reset(io, L0, speed, p1, p2)
     vel = []
     for k in range(1, 1500):
         L = L0 + speed * k * 1e-3
-        values, _ = io.sense(L, speed, p1, p2)
+        values, _ = stewart_sense(io, L, speed, p1, p2)
         vel.append(values["leg_velocity"])
     vel = np.array(vel)
     np.testing.assert_allclose(vel[-300:].mean(axis=0), speed, atol=1e-3)
@@ -170,7 +178,7 @@ def test_stewart_velocity_estimator_tracks_a_moving_leg():
 
 def test_stewart_actuate_filter_saturation_dac():
     io = StewartIO(seed=0)
-    io.reset(*rest_outputs())
+    stewart_reset(io, *rest_outputs())
     b, a = signal.butter(1, 100 / (2 * np.pi), fs=1000)
     u = np.array([3.0, -3.0, 0.0, 0.05, 15.0, -15.0])
     out = np.array([io.actuate(u) for _ in range(400)])
@@ -190,13 +198,13 @@ def test_stewart_determinism():
 
     def trace(seed):
         io = StewartIO(seed=seed)
-        io.reset(*outs)
+        stewart_reset(io, *outs)
         vals, raws = [], []
         for k in range(600):  # crosses several noise blocks
-            values, raw = io.sense(*outs)
+            values, raw = stewart_sense(io, *outs)
             vals.append(np.concatenate(list(values.values())))
             raws.append(raw)
-        return np.array(vals), np.array(raws), io.pressure_offsets
+        return np.array(vals), np.array(raws), io.offsets
 
     a, b, c = trace(11), trace(11), trace(12)
     for x, y in zip(a, b):
@@ -211,8 +219,8 @@ def test_stewart_each_sensing_switch_acts_alone(switch):
     outs = rest_outputs()
     L, v, p1, p2 = outs
     io = StewartIO({"preset": "ideal", switch: True}, seed=2)
-    io.reset(L - 0.01, v, p1 - 2 * BAR, p2 + 2 * BAR)  # filters start elsewhere: a step
-    values, _ = io.sense(L, v, p1, p2)
+    stewart_reset(io, L - 0.01, v, p1 - 2 * BAR, p2 + 2 * BAR)  # filters start elsewhere: a step
+    values, _ = stewart_sense(io, L, v, p1, p2)
     pos_changed = not np.array_equal(values["leg_length"], L)
     pres_changed = not (np.array_equal(values["p1"], p1) and np.array_equal(values["p2"], p2))
     expect_pos = switch in ("adc", "noise", "filter_position")
@@ -228,26 +236,26 @@ def test_stewart_velocity_source_switch():
     v_true = np.full(6, 0.3)  # not consistent with a resting position: shows which is used
     plant = StewartIO({"preset": "ideal"})
     est = StewartIO({"preset": "ideal", "velocity": "estimator"})
-    est.reset(L, np.zeros(6), p1, p2)
-    assert np.array_equal(plant.sense(L, v_true, p1, p2)[0]["leg_velocity"], v_true)
-    assert np.all(est.sense(L, v_true, p1, p2)[0]["leg_velocity"] == 0.0)
+    stewart_reset(est, L, np.zeros(6), p1, p2)
+    assert np.array_equal(stewart_sense(plant, L, v_true, p1, p2)[0]["leg_velocity"], v_true)
+    assert np.all(stewart_sense(est, L, v_true, p1, p2)[0]["leg_velocity"] == 0.0)
 
 
 def test_stewart_conditioning_mapping_is_a_parameter():
     outs = rest_outputs()
     L, v, p1, p2 = outs
     io = StewartIO({"preset": "ideal", "position_volts": [1.0, 5.0]})  # e.g. 250 ohm shunt: 1-5 V
-    _, raw = io.sense(L, v, p1, p2)
+    _, raw = stewart_sense(io, L, v, p1, p2)
     np.testing.assert_allclose(raw[:6], 1.0 + 4.0 * (L - L_MIN) / STROKE, atol=1e-12)
-    io = make_io("stewart", {"preset": "ideal"}, {"l_min": 0.5, "l_max": 0.9})
-    _, raw = io.sense(L, v, p1, p2)
+    io = stewart_chain({"preset": "ideal"}, l_min=0.5, l_max=0.9)
+    _, raw = stewart_sense(io, L, v, p1, p2)
     np.testing.assert_allclose(raw[:6], 10.0 * (L - 0.5) / 0.4, atol=1e-12)
 
 
 def test_stewart_first_sense_without_reset_starts_in_steady_state():
     outs = rest_outputs()
     io = StewartIO({"noise": False}, seed=0)
-    first, _ = io.sense(*outs)
+    first, _ = stewart_sense(io, *outs)
     for values, _ in run_rest(io, 20, outs):
         for k in values:
             np.testing.assert_allclose(values[k], first[k], rtol=1e-12, atol=1e-9)
@@ -255,9 +263,9 @@ def test_stewart_first_sense_without_reset_starts_in_steady_state():
 
 # ---------------------------------------------------------------- ArmIO
 def test_arm_ideal_returns_inputs():
-    io = make_io("arm", {"preset": "ideal"}, seed=0)
+    io = arm_chain({"preset": "ideal"}, seed=0)
     th, w = np.array([0.3, -1.2]), np.array([1.5, -0.2])
-    values, raw = io.sense(th, w)
+    values, raw = arm_sense(io, th, w)
     assert values["theta"].tobytes() == th.tobytes()
     assert values["theta_dot"].tobytes() == w.tobytes()
     np.testing.assert_allclose(raw, np.r_[th * 4096 / (2 * np.pi), w * 0.5])
@@ -269,12 +277,12 @@ def test_arm_encoder_quantization_within_half_count():
     half = math.pi / 4096  # half of 2 pi / 4096
     for _ in range(500):
         th = rng.uniform(-2 * np.pi, 2 * np.pi, 2)
-        values, raw = io.sense(th, np.zeros(2))
+        values, raw = arm_sense(io, th, np.zeros(2))
         assert np.all(np.abs(values["theta"] - th) <= half * (1 + 1e-9))
         np.testing.assert_array_equal(raw[:2], np.round(raw[:2]))
         np.testing.assert_allclose(values["theta"], raw[:2] * 2 * np.pi / 4096, rtol=1e-15)
     io = ArmIO({"preset": "ideal", "encoder": True, "encoder_counts": 1000})
-    np.testing.assert_allclose(io.sense([0.0033, -0.0030], [0, 0])[0]["theta"], [2 * np.pi / 1000, 0.0])
+    np.testing.assert_allclose(arm_sense(io, [0.0033, -0.0030], [0, 0])[0]["theta"], [2 * np.pi / 1000, 0.0])
 
 
 def test_arm_velocity_noise_matches_parameter():
@@ -282,7 +290,7 @@ def test_arm_velocity_noise_matches_parameter():
     io = ArmIO({"adc": False}, seed=9)
     w = np.array([1.0, -0.5])
     n = 20000
-    meas = np.array([io.sense([0.0, 0.0], w)[0]["theta_dot"] for _ in range(n)])
+    meas = np.array([arm_sense(io, [0.0, 0.0], w)[0]["theta_dot"] for _ in range(n)])
     e = meas - w
     np.testing.assert_allclose(e.std(axis=0), sigma, rtol=0.05)
     assert np.all(np.abs(e.mean(axis=0)) < 5 * sigma / math.sqrt(n))
@@ -290,7 +298,7 @@ def test_arm_velocity_noise_matches_parameter():
     assert abs(r1) < 0.05  # white
     assert abs(np.corrcoef(e[:, 0], e[:, 1])[0, 1]) < 0.05  # independent joints
     io = ArmIO({"velocity_noise_std": 0.1}, seed=9)
-    e = np.array([io.sense([0, 0], w)[0]["theta_dot"] for _ in range(n)]) - w
+    e = np.array([arm_sense(io, [0, 0], w)[0]["theta_dot"] for _ in range(n)]) - w
     np.testing.assert_allclose(e.std(axis=0), 0.1, rtol=0.05)
 
 
@@ -298,7 +306,7 @@ def test_arm_velocity_through_adc_is_quantized():
     io = ArmIO({"preset": "ideal", "adc": True})
     lsb = ADC_LSB_V / 0.5  # rad/s per lsb at 0.5 V per rad/s
     w = np.array([1.23456, -3.21])
-    values, raw = io.sense([0, 0], w)
+    values, raw = arm_sense(io, [0, 0], w)
     assert np.all(np.abs(values["theta_dot"] - w) <= lsb / 2 + 1e-12)
     np.testing.assert_allclose(raw[2:] / ADC_LSB_V, np.round(raw[2:] / ADC_LSB_V), atol=1e-9)
 
@@ -313,14 +321,14 @@ def test_arm_actuate_saturates_and_scales_by_gain():
     u = np.linspace(-9.9, 9.9, 1001)
     tau = np.array([io.actuate([x, -x]) for x in u])
     assert np.max(np.abs(tau[:, 0] - 2.0 * u)) <= 2.0 * DAC_LSB_V / 2 + 1e-12
-    assert io.torque_limit == pytest.approx(20.0)
-    np.testing.assert_allclose(io.volts_for_torque([2.0, -1.0]), [1.0, -0.5])
+    lo, hi = io.channels.actuators[0].volts_range
+    assert (lo * 2.0, hi * 2.0) == pytest.approx((-20.0, 20.0), abs=1e-3)
 
 
 def test_arm_determinism():
     def trace(seed):
         io = ArmIO(seed=seed)
-        return np.array([np.r_[io.sense([0.1, 0.2], [0.5, 0.5])[1]] for _ in range(300)])
+        return np.array([np.r_[arm_sense(io, [0.1, 0.2], [0.5, 0.5])[1]] for _ in range(300)])
 
     np.testing.assert_array_equal(trace(1), trace(1))
     assert not np.array_equal(trace(1), trace(2))

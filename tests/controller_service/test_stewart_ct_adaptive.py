@@ -95,12 +95,11 @@ def test_bad_payload_parameters_are_refused_naming_the_key(bad, key, why):
                                     "stewart_ct_adaptive_friction_traj1_ideal_200kg"])
 def test_the_bundled_configs_load_and_their_controller_takes_them(config):
     """The issue-15 rows' configs: valid, the plant accepts its parameters, stewart-ct its own."""
-    from io_bridge.run.rig import make_rig
     from io_bridge.run.launch import prepare
 
     cfg, plant = prepare(CONFIGS / f"{config}.toml")
     try:
-        ct = StewartCT(cfg.controller.parameters.to_dict(), Rig(cfg.run.period, make_rig(cfg).io.settings))
+        ct = StewartCT(cfg.controller.parameters.to_dict(), Rig(cfg.run.period, cfg.io_settings()))
     finally:
         plant.close()
     assert (ct._observer is not None) == ("observer" in config)

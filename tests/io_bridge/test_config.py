@@ -15,7 +15,7 @@ from io_bridge.config.schema import SCHEMA
 from io_bridge.config.toml import parse_value
 from io_bridge.errors import ConfigError
 from controller_service.microlabbox import settings as sensors
-from controller_service.microlabbox.chain import make_io
+from controller_service.microlabbox.rigs import make_io
 
 CONFIGURATION_PAGE = ROOT / "docs" / "reference" / "configuration.md"  # the documented examples
 
@@ -51,9 +51,9 @@ def test_every_key_has_a_default_or_is_required():
     fields = dict(iter_fields())
     assert fields, "empty schema"
     required = {k for k, f in fields.items() if f.required}
-    assert required == {"name", "plant.model", "controller.name"}
+    assert required == {"name", "controller.name"}  # and plant.model or plant.fmu: test_the_plant_is_one_of_two
     for key, f in fields.items():
-        assert f.required or f.default is not None or callable(f.default), key
+        assert f.required or f.default is not None or callable(f.default) or f.default_doc, key
         assert f.doc, key
 
 
@@ -62,8 +62,10 @@ def test_minimal_config_is_fully_defaulted():
     assert isinstance(c, RunConfig)
     d = c.to_dict()
     for key, f in iter_fields():
-        if f.when and "stewart_sine" not in f.when[1]:
-            continue  # arm-only reference keys
+        if f.when and f.when[0] == "reference.kind" and "stewart_sine" not in f.when[1]:
+            continue  # the arm's and a user FMU's reference keys
+        if key == "plant.fmu" or f.when == ("plant.model", (None,)):
+            continue  # a user FMU's plant and channels
         node = d
         for part in key.split("."):
             assert part in node, key
@@ -236,7 +238,7 @@ def test_overrides_are_validated_with_their_types():
     assert c.controller.parameters.to_dict() == {"gains": [1, 2]}
     assert c.overrides[0] == "run.duration=5"
     io = make_io(c.plant_kind, c.io_settings(), seed=c.io.seed, dt=c.run.period)
-    assert io.adc is not None and io.dac is None
+    assert {s.converter for s in io.channels.measured[:18]} == {"adc"} and not any(a.dac for a in io.channels.actuators)
 
 
 # ---------------------------------------------------------------- files, round trip, docs

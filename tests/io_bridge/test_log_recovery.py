@@ -1,5 +1,5 @@
 """Every value a controller saw comes back exactly from the run log, although the log's
-/sensors records leave out the reference (readers recompute it, io_bridge.run.rig.reference_blocks).
+/sensors records leave out the reference (readers recompute it, io_bridge.reference.reference_blocks).
 
 The sensors payloads are captured where the bridge publishes them, on the in-process link: the
 bridge puts the same bytes whatever the link (zenoh in every other run test)."""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controller_service.trajectories import TRAJECTORY_1, arm_reference
-from io_bridge.run.rig import REFERENCE_BLOCK, ReferenceBlocks
+from io_bridge.reference import REFERENCE_BLOCK, ReferenceBlocks
 from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 from plant_fmu.params import StewartParams
 

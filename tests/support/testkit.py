@@ -152,7 +152,7 @@ def filled(msg, seed: int = 1):
     for fd in msg.DESCRIPTOR.fields:
         repeated = fd.is_repeated
         if fd.type == FieldDescriptor.TYPE_MESSAGE:
-            filled(getattr(msg, fd.name), seed + 1)
+            filled(getattr(msg, fd.name).add() if repeated else getattr(msg, fd.name), seed + 1)
             continue
         if fd.type == FieldDescriptor.TYPE_DOUBLE:
             vals = rng.normal(size=6).tolist()
@@ -238,3 +238,23 @@ def connected_addresses(trace: Path) -> list[str]:
     """The IPv4 and IPv6 addresses of every ``connect()`` in an strace log of :func:`traced`."""
     text = trace.read_text()
     return [a or b for a, b in re.findall(r'inet_addr\("([^"]+)"\)|inet_pton\(AF_INET6, "([^"]+)"', text)]
+
+
+#: the third-party FMUs the tests build (tests/support/fmus/): script -> (exporter, model name)
+THIRD_PARTY = {"mass_spring_damper.py": ("pythonfmu3", "MassSpringDamper"),
+               "oscillators.py": ("pythonfmu3", "Oscillators"), "faulty.py": ("pythonfmu", "Faulty")}
+
+
+def build_third_party_fmus(out: Path) -> dict[str, Path]:
+    """Build every test FMU with its third-party exporter (pythonfmu for FMI 2.0, pythonfmu3
+    for FMI 3.0), and the bundled DC motor's script too (hil_configs/fmus/dc_motor.py):
+    model name -> .fmu path."""
+    from pythonfmu.builder import FmuBuilder as Fmi2Builder
+    from pythonfmu3.builder import FmuBuilder as Fmi3Builder
+
+    builders = {"pythonfmu": Fmi2Builder, "pythonfmu3": Fmi3Builder}
+    out.mkdir(parents=True, exist_ok=True)
+    built = {"DCMotor": Path(Fmi2Builder.build_FMU(CONFIGS / "fmus" / "dc_motor.py", dest=out))}
+    for script, (exporter, model) in THIRD_PARTY.items():
+        built[model] = Path(builders[exporter].build_FMU(SUPPORT / "fmus" / script, dest=out))
+    return built
