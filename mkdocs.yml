@@ -62,6 +62,7 @@ nav:
       - Reviewing a run: tutorials/reviewing-a-run.md
   - Guides:
       - Bring your own FMU: guides/own-fmu.md
+      - Testing a controller: guides/testing.md
   - Models:
       - models/index.md
       - "Stewart platform: kinematics": models/stewart-kinematics.md

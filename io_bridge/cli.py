@@ -79,6 +79,26 @@ def _run(args) -> int:
     return 0 if run(config_path(args.config), overrides, quiet=args.quiet).ok else 1
 
 
+def _test(args) -> int:
+    from io_bridge.hiltest.run import run_tests
+
+    return run_tests(args.configs, junit=args.junit, out=args.out)
+
+
+def _check(args) -> int:
+    from io_bridge.config.checks import read_checks
+    from io_bridge.hiltest.run import check_log
+    from io_bridge.hiltest.table import rows
+
+    from pathlib import Path
+
+    verdicts = check_log(Path(args.log), read_checks(args.checks) if args.checks else None)
+    print("| log | check | value | bound | verdict |\n|---|---|---|---|---|")
+    print("\n".join(rows(Path(args.log).stem, verdicts)))
+    print(f"{sum(v.passed for v in verdicts)} of {len(verdicts)} checks passed")
+    return 0 if all(v.passed for v in verdicts) else 1
+
+
 def _campaign(args) -> int:
     from io_bridge.campaign.driver import run_campaign
 
@@ -193,6 +213,19 @@ def parser() -> argparse.ArgumentParser:
                                                                 "(failed ones run again)")
     campaign.add_argument("--dry-run", action="store_true", help="check every point and print them; run nothing")
     campaign.set_defaults(func=_campaign)
+
+    test = sub.add_parser("test", help="run configs, evaluate their [[check]]s, print the verdicts and write JUnit XML; "
+                                       "exit 0 only if every check passed")
+    test.add_argument("configs", nargs="+", metavar="CONFIG|DIR",
+                      help="run configs (paths or bundled names) or folders of them (every *.toml)")
+    test.add_argument("--junit", metavar="FILE", help="write the verdicts as JUnit XML (one testcase per check)")
+    test.add_argument("--out", metavar="DIR", help="folder of the runs' logs (default logs/test-UTCTIME)")
+    test.set_defaults(func=_test)
+
+    check = sub.add_parser("check", help="the verdicts of a run's checks from its MCAP log, without running it again")
+    check.add_argument("log", metavar="LOG.mcap")
+    check.add_argument("--checks", metavar="FILE", help="a TOML file of [[check]] tables (default: the logged config's)")
+    check.set_defaults(func=_check)
 
     metrics = sub.add_parser("metrics", help="recompute a run's metrics from its MCAP log")
     metrics.add_argument("log")

@@ -50,7 +50,10 @@ class Mailbox:
 
     def _wake(self) -> None:
         while not self._stop.wait(self.poll):
-            self._waker_pub.put(b"", attachment=WAKE)
+            try:
+                self._waker_pub.put(b"", attachment=WAKE)
+            except zenoh.ZError:  # the session closed under it (the run ended with an error): nothing to wake
+                return
 
     @staticmethod
     def _is_wake(sample) -> bool:

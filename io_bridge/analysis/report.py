@@ -55,6 +55,7 @@ class _Figures:
         self.written: list[tuple[str, Path]] = []
         self.plt = _plt()
         self.t_end = max(status.duration, status.simulated, 1e-3)  # an incomplete log: the missing part shows
+        self.faults = [(t, kind) for t, kind, _ in run.events if kind in ("fault_start", "fault_end")]
 
     def grid(self, rows: int, cols: int, title: str, height: float = 2.2, width: float = 5.4, sharey=False):
         fig, axes = self.plt.subplots(rows, cols, figsize=(width * cols if cols > 1 else 2 * width, height * rows + 1.2),
@@ -71,11 +72,14 @@ class _Figures:
         return fig, axes
 
     def shade(self, ax) -> None:
-        """Shade the part before the metric window (start-up) and, for an incomplete log,
-        hatch the part of the configured duration that is not in the log."""
+        """Shade the part before the metric window (start-up), mark every fault's start (dashed)
+        and end (dotted) in red, and, for an incomplete log, hatch the part of the configured
+        duration that is not in the log."""
         if self.window:
             ax.axvspan(0.0, self.window[0], color="0.85", alpha=0.6, linewidth=0, zorder=0)
             ax.axvline(self.window[0], color="0.4", linestyle=":", linewidth=1.0)
+        for t, kind in self.faults:
+            ax.axvline(t, color="#d62728", linestyle="--" if kind == "fault_start" else ":", linewidth=0.9)
         self.hatch_missing(ax)
 
     def hatch_missing(self, ax) -> None:
@@ -107,6 +111,11 @@ class _Figures:
             handles.append(Patch(facecolor="0.85", edgecolor="0.4", linestyle=":"))
             labels.append(f"before the metric window (0 .. {self.window[0]:g} s"
                           + ("; y range fits the window, start-up clipped)" if fig._hil_clipped else ")"))
+        if self.faults:
+            from matplotlib.lines import Line2D
+
+            handles += [Line2D([], [], color="#d62728", linestyle="--"), Line2D([], [], color="#d62728", linestyle=":")]
+            labels += ["a fault starts", "a fault ends"]
         if self.status.incomplete:
             from matplotlib.patches import Patch
 

@@ -1,8 +1,8 @@
 """The verdicts of a run's checks (``[[check]]``, :mod:`io_bridge.config.checks`), from its log
 alone: each check's measured value over its window, its bound, pass or fail.
 
-Values, over the window [start, end] (counted from the first ``after`` event when given), on
-every logged tick:
+Values, over the window [start, end) (counted from the first ``after`` event when given: a
+fault that starts at the window's end is outside it), on every logged tick:
 
 - ``max_abs``: the largest |signal|; ``rms``: its root mean square;
 - ``within``: the largest |signal - reference| (the reference of the channel named);
@@ -89,16 +89,16 @@ def verdict(run: RunData, check: Check) -> Verdict:
     if isinstance(window, str):
         return Verdict(check, False, None, window)
     t0, t1 = window
-    where = f"{t0:g} .. {t1:g} s"
+    where = f"[{t0:g}, {t1:g}) s"
     if check.kind in ("never", "event"):
         times = _events(run, check.event)
-        inside = times[(times >= t0 - 1e-9) & (times <= t1 + 1e-9)]
+        inside = times[(times >= t0 - 1e-9) & (times < t1 - 1e-9)]
         if check.kind == "never":
             return result(float(len(inside)), f"{check.event} events in {where}")
         first = float(inside.min()) - t0 if len(inside) else math.inf
         return result(first, f"time to the first {check.event} after {t0:g} s")
     values, reference = _series(run, check.signal)
-    inside = (run.time >= t0 - 1e-9) & (run.time <= t1 + 1e-9)
+    inside = (run.time >= t0 - 1e-9) & (run.time < t1 - 1e-9)
     if not inside.any():
         return Verdict(check, False, None, f"no logged tick in {where}")
     v = values[inside]

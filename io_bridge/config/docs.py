@@ -101,5 +101,17 @@ def channel_keys_markdown() -> str:
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
+def fault_and_check_keys_markdown() -> str:
+    """The keys of ``[[fault]]`` and ``[[check]]`` tables."""
+    from io_bridge.config import checks, faults
+
+    lines = ["### `[[fault]]`", "", *fields_markdown(faults.FIELDS.items()).splitlines(), "",
+             "What each kind needs besides `kind` and `start`:", "",
+             "| kind | keys |", "|---|---|"]
+    lines += [f"| `{kind}` | {', '.join(f'`{k}`' for k in need) or 'none'} |" for kind, need in faults.NEEDS.items()]
+    lines += ["", "### `[[check]]`", "", *fields_markdown(checks.FIELDS.items()).splitlines()]
+    return "\n".join(lines) + "\n"
+
+
 if __name__ == "__main__":
     print(schema_markdown(), end="")

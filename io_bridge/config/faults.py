@@ -30,6 +30,9 @@ PLANT = ("parameter",)
 KINDS = SIGNAL + FRAME + PROCESS + PLANT
 
 FIELDS: dict[str, Field] = {
+    "name": Field("str", "a name for the fault, which an override or a campaign addresses it by "
+                         "(fault.NAME.start=5.0)", None, pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
+                  pattern_doc="a letter or '_', then letters, digits and '_'"),
     "kind": Field("str", " | ".join(KINDS), choices=KINDS),
     "channel": Field("str", "the sensor or actuator channel (signal faults; frame faults: one channel, "
                             "else the whole message)", None),
@@ -60,6 +63,7 @@ class Fault:
     kind: str
     start: float
     end: float | None = None
+    name: str | None = None
     channel: str | None = None
     path: str | None = None
     value: float | None = None
@@ -69,17 +73,22 @@ class Fault:
     parameter: str | None = None
 
     def describe(self) -> str:
-        what = {"parameter": f"{self.parameter} = {self.value:g}", "killed": "the controller killed",
-                "stopped": "the controller stopped"}.get(self.kind)
-        if what is None:
+        """One line: what the fault does to what, and when."""
+        if self.kind in ("killed", "stopped"):
+            what = f"the controller {self.kind}"
+        elif self.kind == "parameter":
+            what = f"{self.parameter} = {self.value:g}"
+        else:
             target = self.channel or f"the whole {self.path} message"
-            detail = {"value": f" at {self.value:g} V", "offset": f" by {self.value:+g} V", "gain": f" x{self.value:g}",
-                      "drift": f" at {self.value:+g} V/s", "noise": f" of {self.value:g} V rms",
-                      "quantize": f" to {self.bits} bits", "dropped": f" with probability {self.probability:g}",
-                      "delayed": f" by {self.ticks} ticks"}.get(self.kind, "")
             path = f" on the {self.path} path" if self.kind in FRAME and self.channel else ""
+            detail = {"value": lambda: f" at {self.value:g} V", "offset": lambda: f" by {self.value:+g} V",
+                      "gain": lambda: f" x{self.value:g}", "drift": lambda: f" at {self.value:+g} V/s",
+                      "noise": lambda: f" of {self.value:g} V rms", "quantize": lambda: f" to {self.bits} bits",
+                      "dropped": lambda: f" with probability {self.probability:g}",
+                      "delayed": lambda: f" by {self.ticks} ticks"}.get(self.kind, lambda: "")()
             what = f"{target}{path} {self.kind}{detail}"
-        return what + (f", {self.start:g} .. {self.end:g} s" if self.end is not None else f", from {self.start:g} s")
+        when = f", {self.start:g} .. {self.end:g} s" if self.end is not None else f", from {self.start:g} s"
+        return (f"{self.name}: " if self.name else "") + what + when
 
 
 def fault_errors(tables, channels: ChannelMap | None, parameters: set[str] | None
@@ -104,7 +113,7 @@ def fault_errors(tables, channels: ChannelMap | None, parameters: set[str] | Non
             if key not in FIELDS:
                 hint = did_you_mean(key, FIELDS)
                 problems.append((f"{where}.{key}", "unknown key of a fault" + (f"; {hint}" if hint else "")))
-            elif kind in KINDS and key not in ALLOWED[kind] | {"kind", "start", "end"}:
+            elif kind in KINDS and key not in ALLOWED[kind] | {"kind", "start", "end", "name"}:
                 problems.append((f"{where}.{key}", f"not used by kind = {kind!r}"))
         if kind in KINDS:
             for key in NEEDS[kind]:
@@ -134,3 +143,8 @@ def fault_errors(tables, channels: ChannelMap | None, parameters: set[str] | Non
         if not problems:
             faults.append(Fault(**{k: v for k, v in values.items() if v is not None}))
     return faults, errors
+
+
+def faults_of(config) -> list[Fault]:
+    """The faults of a validated config (a RunConfig or a logged config's dict)."""
+    return [Fault(**table) for table in config.get("fault", [])]

@@ -23,11 +23,13 @@ from controller_service.protocol import session
 from controller_service.settings import did_you_mean, show
 from controller_service.trajectories import REFERENCES
 from hil_configs import bundled
-from io_bridge.config.plant import plant_kind
+from io_bridge.config.checks import check_errors
+from io_bridge.config.faults import fault_errors
+from io_bridge.config.plant import channel_map_of, plant_kind, referenced_channels, tunable_parameters
 from io_bridge.config.schema import ENDPOINT, SCHEMA, Table
 from io_bridge.config.toml import parse_value
 from io_bridge.config.user_plant import check_user_plant
-from io_bridge.errors import ConfigError
+from io_bridge.errors import ConfigError, HilError
 from controller_service.microlabbox import settings as io_settings
 from plant_fmu import PLANTS, plant
 
@@ -163,6 +165,7 @@ def _cross_checks(cfg: dict, errors: list, known_parameters, source: str | None)
             for k, w in io_settings.active_cutoffs(model, io).items():
                 if not w < nyq:
                     errors.append((f"io.{k}", f"must be < pi / run.period = {nyq:g} rad/s, got {w:g}"))
+    _check_faults_and_checks(cfg, errors)
     if known_parameters is not None and model in PLANTS:
         known = known_parameters(model) if callable(known_parameters) else known_parameters
         known = set(known)
@@ -170,6 +173,30 @@ def _cross_checks(cfg: dict, errors: list, known_parameters, source: str | None)
             if name not in known:
                 hint = did_you_mean(name, known)
                 errors.append((f"plant.parameters.{name}", f"unknown parameter of {model}" + (f"; {hint}" if hint else "")))
+
+
+def _check_faults_and_checks(cfg: dict, errors: list) -> None:
+    """``[[fault]]`` and ``[[check]]`` against the run's channel map (when the plant and its I/O
+    are good), and their tables normalised in the config."""
+    try:
+        channels = channel_map_of(cfg)
+        tunable = tunable_parameters(cfg)
+    except (KeyError, ValueError, TypeError, LookupError, HilError):  # the plant or its I/O is reported already
+        channels = tunable = None
+    kind = plant_kind(cfg) if channels is not None else None
+    faults, problems = fault_errors(cfg.get("fault", []), channels, tunable)
+    errors.extend(problems)
+    if not problems:
+        cfg["fault"] = [{k: v for k, v in f.__dict__.items() if v is not None} for f in faults]
+    references = referenced_channels(cfg, channels) if channels is not None else set()
+    checks, problems = check_errors(cfg.get("check", []), channels, kind, references)
+    errors.extend(problems)
+    if not problems:
+        cfg["check"] = [{k: v for k, v in c.__dict__.items() if v is not None} for c in checks]
+    for n, table in enumerate(cfg.get("fault", []), start=1):
+        duration = cfg.get("run", {}).get("duration")
+        if duration is not None and table.get("start", 0.0) >= duration:
+            errors.append((f"fault[{n}].start", f"must be < run.duration ({duration:g}), got {table['start']:g}"))
 
 
 class Section(Mapping):

@@ -34,3 +34,29 @@ def channel_units(config) -> dict[str, str]:
     """Channel name -> unit: a sensor's value, an actuator's plant input."""
     channels = channel_map_of(config)
     return {c.name: c.unit for c in (*channels.sensors, *channels.actuators)}
+
+
+def tunable_parameters(config) -> set[str]:
+    """The FMU parameters that may change between steps (variability tunable), read from the
+    FMU file of a config whose plant is known."""
+    from io_bridge.fmu_file import FmuFile
+    from plant_fmu import plant
+
+    model = config["plant"].get("model")
+    file = FmuFile(plant(model).fmu(config["plant"].get("fmi_version", 2)) if model else config["plant"]["fmu"])
+    params = [e for e in file.of_causality("parameter") if e.variability == "tunable"]
+    return {e.name for e in params} | {e.variable for e in params}
+
+
+#: the built-in plants' channels that have a reference, by their plant variable's array
+REFERENCED = {"stewart": ("leg_length",), "arm": ("theta", "omega")}
+
+
+def referenced_channels(config, channels: ChannelMap | None = None) -> set[str]:
+    """The sensor channels that have a reference: a user FMU's ``[[reference.signal]]``
+    sensors; the Stewart platform's legs; the arm's joint angles and velocities."""
+    kind = plant_kind(config)
+    if kind == "channels":
+        return {s["sensor"] for s in config["reference"].get("signal", [])}
+    channels = channels or channel_map_of(config)
+    return {c.name for c in channels.sensors if c.variable and c.variable.split("[")[0] in REFERENCED[kind]}

@@ -119,8 +119,13 @@ SCHEMA = Table({
                             ["pin", "fifo", "gc", "spin", "poll_idle"], pattern=r"^(pin|fifo|gc|spin|poll_idle)$",
                             pattern_doc="pin, fifo, gc, spin or poll_idle"),
         "start_timeout": Field("float", "wait this long for the controller to come up", 30.0, gt=0, unit="s"),
+        "hold_after_abort": Field("float", "after an abort the plant runs on at safe outputs, logged, for this long "
+                                           "(within run.duration)", 0.2, ge=0, unit="s"),
         "log_dir": Field("str", "directory of the MCAP logs (relative to the working directory)", "logs"),
     }, "clock and run"),
+    "fault": Field("tables", "faults applied at tick boundaries, [[fault]] (keys: the Testing page)", []),
+    "check": Field("tables", "the run's checks, [[check]]: what `hil test` asserts of it (keys: the Testing page)",
+                   []),
     "zenoh": Table({
         "listen": Field("str", "endpoint the bridge listens on; port 0 = a free port", "tcp/127.0.0.1:0",
                         pattern=ENDPOINT, pattern_doc="protocol/address, e.g. tcp/127.0.0.1:7447"),

@@ -10,10 +10,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil_configs import DIRECTORY
 from io_bridge.analysis.metrics import run_with_metrics
 from io_bridge.analysis.verdicts import Verdict, verdicts
 from io_bridge.config.checks import check_errors
 from io_bridge.config.load import config_path
+from io_bridge.config.plant import referenced_channels
 from io_bridge.errors import ConfigError, HilError
 from io_bridge.hiltest.junit import write_junit
 from io_bridge.hiltest.table import table
@@ -37,10 +39,13 @@ class ConfigResult:
 
 
 def configs_of(targets) -> list[Path]:
-    """The configs of ``targets``: files, bundled names, or folders (every ``*.toml`` in them, sorted)."""
+    """The configs of ``targets``: files, folders (every ``*.toml`` in them, sorted), a bundled
+    config's name, or a bundled folder's (``tests``: the bundled test suite)."""
     out = []
     for target in targets:
         path = Path(target)
+        if not path.exists() and (DIRECTORY / target).is_dir():
+            path = DIRECTORY / target
         if path.is_dir():
             found = sorted(p for p in path.glob("*.toml"))
             if not found:
@@ -55,10 +60,7 @@ def check_log(log: Path, checks=None) -> list[Verdict]:
     """The verdicts of ``checks`` (``[[check]]`` tables; default: the logged config's) on the log."""
     run = run_with_metrics(log, max_rows=None)
     tables = run.config.get("check", []) if checks is None else checks
-    references = {s["sensor"] for s in run.config.get("reference", {}).get("signal", [])}
-    if run.kind != "channels":
-        references = {c.name for c in run.channels.sensors if run.reference_of(c.name) is not None}
-    parsed, errors = check_errors(tables, run.channels, run.kind, references)
+    parsed, errors = check_errors(tables, run.channels, run.kind, referenced_channels(run.config, run.channels))
     if errors:
         raise ConfigError(errors)
     if not parsed:

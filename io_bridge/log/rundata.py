@@ -40,7 +40,7 @@ SENSOR_ARRAYS = {"stewart": ["leg_length", "p1", "p2", "leg_velocity"], "arm": [
                  "channels": ["values"]}
 COMMAND_FIELD = {"stewart": "valve_voltage", "arm": "voltage", "channels": "values"}
 TIMING_FIELDS = {"compute": "controller_compute", "latency": "latency", "jitter": "tick_jitter",
-                 "step": "step_duration"}
+                 "step": "step_duration", "late": "late"}
 MAX_EVENTS = 10_000  # events kept; the others are counted
 
 
@@ -52,7 +52,7 @@ class RunData:
     ticks: int = 0  # complete ticks in the log (each with its sensors and its truth)
     last_time: float = math.nan  # s, the last complete tick
     stride: int = 1  # the arrays hold every stride-th tick
-    time: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s, of the kept ticks
+    time: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s, of the kept ticks and the hold after an abort
     truth: dict[str, np.ndarray] = field(default_factory=dict)
     reference: dict[str, np.ndarray] = field(default_factory=dict)
     timing: dict[str, np.ndarray] = field(default_factory=dict)  # "time" and TIMING_FIELDS' keys, s
@@ -141,6 +141,13 @@ class _Rows:
             self._arrays[n][self.count] = v if isinstance(v, (int, float)) else v[:]
         self.count += 1
 
+    def add_missing(self) -> None:
+        """A row of NaN (a tick with no such message), once the first row gave the shapes."""
+        if self._arrays:
+            for a in self._arrays.values():
+                a[self.count] = np.nan
+            self.count += 1
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows gathered: (rows, elements) per repeated field, (rows,) per scalar one."""
         if not self._arrays:  # no row at all
@@ -184,7 +191,11 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
                 pending = {msg.seq: msg}  # its truth follows before the next tick's sensors
             elif topic == "/truth":
                 sensors = pending.pop(msg.seq, None)
-                if sensors is None:  # the hold after an abort: truth only
+                if sensors is None:  # the hold after an abort: the plant's truth, no sensors went out
+                    if rows is not None and msg.seq % run.stride == 0:
+                        rows["truth"].add(msg)
+                        rows["reference"].add_missing()
+                        rows["values"].add_missing()
                     continue
                 run.ticks += 1
                 run.last_time = msg.time

@@ -20,7 +20,7 @@ clock (realtime: the wall clock; lockstep: simulated time, so the trip tick is d
 when a lockstep answer takes longer than ``stall_timeout`` wall-clock seconds (a hung
 controller: the simulated clock stands still while it waits, so machine load alone must not
 trip it), or when the controller process has exited.  Every output then goes to its safe
-value (valves 0 V, closed centre), the plant keeps running for ``HOLD_AFTER_ABORT``
+value (valves 0 V, closed centre), the plant keeps running for ``run.hold_after_abort``
 simulated seconds so the log shows what the rig did, and the run ends aborted.
 """
 
@@ -40,11 +40,13 @@ from controller_service.protocol.keys import keys
 from controller_service.protocol.mailbox import CallbackInbox, Mailbox, blocking_publisher, loop_publisher
 from io_bridge.log import log_pb2
 from io_bridge.log.writer import LogWriteError, RunLogWriter
+from io_bridge.config.faults import faults_of
 from io_bridge.run.commands import decode_command
+from io_bridge.run.faults import FaultSchedule
 from io_bridge.run.plant import PlantError, PlantFMU
 from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 
-HOLD_AFTER_ABORT = 0.2  # s of simulated time logged at safe outputs after an abort
+LIVENESS_EVERY = 10  # realtime: ticks between checks that the controller process still runs
 LIVENESS_POLL = 0.1  # s of wall clock between checks that a silent controller process still runs
 #: ticks handed to the log's writer at once in realtime (lockstep: every tick, in the wait for
 #: the answer, which one tick's records fill): a hand-over wakes the writer, whose work then
@@ -99,7 +101,7 @@ class Bridge:
     ``controller_alive`` a callable telling whether the controller process still runs."""
 
     def __init__(self, config, rig, plant: PlantFMU, log: RunLogWriter, session, run_id: str,
-                 controller_alive=lambda: True, progress=None, interrupts=_NoInterrupts()):
+                 controller_alive=lambda: True, progress=None, interrupts=_NoInterrupts(), controller=None):
         self.config, self.rig, self.plant, self.log = config, rig, plant, log
         self.run_id = run_id
         self.period = config.run.period
@@ -108,6 +110,8 @@ class Bridge:
         self.watchdog = config.run.watchdog_timeout
         self.stall_timeout = config.run.stall_timeout
         self.controller_alive = controller_alive
+        self.faults = FaultSchedule(faults_of(config), rig, self.period, config.io.seed, controller)
+        self.hold_after_abort = config.run.hold_after_abort
         self.progress = progress
         self.interrupts = interrupts
         self.keys = keys(run_id)
@@ -309,7 +313,7 @@ class Bridge:
                          self.timing, self._clock.stats, got)
 
     def _loop(self, gc_loop: realtime.Loop) -> None:
-        plant, rig, h, clock = self.plant, self.rig, self.period, self._clock
+        plant, rig, h, clock, faults = self.plant, self.rig, self.period, self._clock, self.faults
         now = time.perf_counter
         outputs = rig.read()
         rig.start()
@@ -333,20 +337,32 @@ class Bridge:
             else:
                 began = now()
             clock.begin(began)
+            faulty = k >= faults.due  # one comparison on a tick with no fault to start, end or apply
+            if faulty:
+                for kind, detail in faults.step(k):
+                    self._event(k, kind, detail)
             sensors = rig.sensors(k, t)
+            sent = faults.sensors(k, sensors) if faulty else sensors  # None: dropped
+            unanswered = sent is None or (faults.stopped and not self.realtime)  # lockstep: nothing to wait for
             clock.stamp(now())
-            payload = sensors.SerializeToString()
+            payload = sent.SerializeToString() if sent is not None else None
             clock.stamp(now())
             self._ticks.start(k, now(), jitter)
-            self._sensor_pub.put(payload)
+            if payload is not None and not (faults.stopped and not self.realtime):
+                self._sensor_pub.put(payload)
             clock.stamp(now())
             if self.realtime:  # zero-order hold of the newest command; the answer to k - 1 is due now
                 answer = self._newest_answer(k)
                 if k > 0 and (answer is None or answer[0] != k - 1):
                     self._ticks.late[(k - 1) % RING] = True
                     self.counters["late_commands"] += 1
-                if now() - last_valid > self.watchdog or (k % 100 == 0 and not self.controller_alive()):
+                if now() - last_valid > self.watchdog or (k % LIVENESS_EVERY == 0 and not self.controller_alive()):
                     raise Aborted(self._watchdog_reason(k))
+            elif unanswered:  # lockstep, no sensors out (dropped) or a stopped controller: hold
+                self._flush_log()
+                clock.stamp(now())
+                answer = None
+                clock.stamp(now())
             else:  # lockstep: wait for the answer to this very tick
                 self._flush_log()  # the previous tick's records, written while the controller computes
                 clock.stamp(now())
@@ -354,22 +370,26 @@ class Bridge:
                 if answer is None:
                     raise Aborted(self._stall_reason(k))
                 clock.stamp(answer[2])  # the wait ends as the answer arrives; then its decoding
-                if answer[1] is None and t - last_valid > self.watchdog:
-                    raise Aborted(self._watchdog_reason(k))
             clock.stamp(now())
-            command = None
-            if answer is not None and answer[1] is not None:
-                command = answer[:2]
-                hold = rig.actuate(answer[1])
-                last_valid = answer[2] if self.realtime else t
-            rig.apply(hold)
+            volts = answer[1] if answer is not None else None
+            if faulty:
+                volts = faults.command(k, volts)
+            if not self.realtime and volts is None and t - last_valid > self.watchdog:
+                raise Aborted(self._watchdog_reason(k))
+            command = answer[:2] if answer is not None and answer[1] is not None else None  # logged as received
+            if volts is not None:
+                hold = rig.actuate(volts)
+                if answer is not None:
+                    last_valid = answer[2] if self.realtime else t
+            applied = faults.inputs(k, hold) if faulty else hold
+            rig.apply(applied)
             before = now()
             clock.stamp(before)
             plant.step(t, h)
             after = now()
             clock.stamp(after)
             self._ticks.step[k % RING] = after - before
-            self._pending.append((k, t, sensors, command, outputs, hold))
+            self._pending.append((k, t, sent if sent is not None else sensors, command, outputs, applied))
             outputs = rig.read()
             for kind, detail in rig.events(outputs):
                 self._event(k + 1, kind, detail)
@@ -450,7 +470,7 @@ class Bridge:
         safe = self.rig.safe_input()
         self.rig.apply(safe)
         outputs = self.rig.read()
-        for k in range(k0, min(k0 + int(round(HOLD_AFTER_ABORT / self.period)), self.n_ticks)):
+        for k in range(k0, min(k0 + int(round(self.hold_after_abort / self.period)), self.n_ticks)):
             t = k * self.period
             self._on_the_way_out(self.log.write, "/truth", self.rig.truth(k, t, outputs, safe), int(round(t * 1e9)))
             try:

@@ -15,6 +15,7 @@ in-process baseline (``io_bridge.bench.inprocess``) is the other one.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 
@@ -83,6 +84,7 @@ class ControllerProcess:
         """Wait for the process to end (it does when the bridge reports the run's end), then
         terminate or kill it; close the session."""
         if self._process is not None:
+            self.signal(signal.SIGCONT)  # a controller a fault stopped ends like the others
             try:
                 self._process.wait(timeout=5)
             except subprocess.TimeoutExpired:

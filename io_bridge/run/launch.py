@@ -135,7 +135,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
             progress = None if quiet else _progress(config.run.period)
             bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
-                            progress=progress, interrupts=interrupts)
+                            progress=progress, interrupts=interrupts, controller=controller)
             log.write_metadata("layout", {"json": json_format.MessageToJson(bridge.layout, indent=None)})
             result = bridge.run()
             if progress:

@@ -1,0 +1,36 @@
+"""The bundled test suite, ``hil test tests`` (hil_configs/tests/), as a user runs it after the
+install: every check of every config passes, and its JUnit file, read back by junitparser,
+has one testsuite per config and one passing testcase per check."""
+
+import tomllib
+
+from junitparser import JUnitXml
+from testkit import CONFIGS, hil
+
+from io_bridge.config.checks import check_errors
+
+
+def test_the_bundled_suite_passes_and_its_junit_file_reads_back(tmp_path):
+    configs = sorted((CONFIGS / "tests").glob("*.toml"))
+    assert len(configs) >= 8
+    done = hil("test", "tests", "--junit", str(tmp_path / "suite.xml"), "--out", str(tmp_path / "logs"), timeout=1800)
+    print(done.stdout)
+    assert done.returncode == 0, done.stdout + done.stderr
+    xml = JUnitXml.fromfile(str(tmp_path / "suite.xml"))
+    suites = {suite.name: suite for suite in xml}
+    assert set(suites) == {p.stem for p in configs}
+    for path in configs:
+        checks = tomllib.loads(path.read_text())["check"]
+        suite = suites[path.stem]
+        assert suite.tests == len(checks) and suite.failures == 0 and suite.errors == 0, path.stem
+        assert [case.name for case in suite] == [c["name"] for c in checks]
+        assert all(case.is_passed for case in suite)
+    assert len(list(tmp_path.joinpath("logs").glob("*.mcap"))) == len(configs)
+
+
+def test_every_bundled_check_is_well_formed():
+    """Each bundled config's checks read without a problem, each with a name of its own."""
+    for path in sorted((CONFIGS / "tests").glob("*.toml")):
+        tables = tomllib.loads(path.read_text())["check"]
+        checks, errors = check_errors(tables, None, "stewart", set())
+        assert not errors and len({c.name for c in checks}) == len(checks), path.stem
