@@ -44,22 +44,21 @@ import math
 
 import numpy as np
 
+from plant_fmu.stewart.actuator import stribeck_friction
+
 __all__ = ["CompositeAdaptation", "stribeck_regressor"]
+
+
+_UNIT_LEVELS = tuple(np.eye(4))  # column j of Phi: the curve with level j at 1 N, the others at 0
 
 
 def stribeck_regressor(q_dot: np.ndarray, v_stribeck: float, v_stick: float) -> np.ndarray:
     """Phi (6, 4): the friction F_a [N] of each leg per unit of the levels [F_c_pos, F_s_pos,
-    F_c_neg, F_s_neg], at leg velocities ``q_dot`` (6,) [m/s] (module docstring)."""
-    r = np.tanh(q_dot / v_stick)
-    e = np.exp(-np.abs(q_dot) / v_stribeck)
-    coulomb, static = (1.0 - e) * r, e * r
-    extending = q_dot >= 0.0
-    phi = np.zeros((6, 4))
-    phi[:, 0] = np.where(extending, coulomb, 0.0)
-    phi[:, 1] = np.where(extending, static, 0.0)
-    phi[:, 2] = np.where(extending, 0.0, coulomb)
-    phi[:, 3] = np.where(extending, 0.0, static)
-    return phi
+    F_c_neg, F_s_neg], at leg velocities ``q_dot`` (6,) [m/s] (module docstring): the steady
+    curve of ``plant_fmu.stewart.actuator.stribeck_friction`` at unit levels, column by column,
+    since it is linear in them."""
+    v = np.asarray(q_dot, dtype=float)[:, None]
+    return stribeck_friction(v, np.abs(v), _UNIT_LEVELS, v_stribeck, v_stick)
 
 
 class CompositeAdaptation:

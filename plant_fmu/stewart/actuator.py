@@ -165,7 +165,11 @@ def friction_force(x_d, p: StewartParams, speed=None):
 
 def stribeck_friction(x_d, speed, levels, v_stribeck, v_stick):
     """The Stribeck friction of S-6.3 [N] (``friction_force``, model 1) for the ``levels``
-    (F_c_pos, F_s_pos, F_c_neg, F_s_neg) [N]: the level at ``speed`` times tanh(x_d / v_stick)."""
+    (F_c_pos, F_s_pos, F_c_neg, F_s_neg) [N]: the level at ``speed`` times tanh(x_d / v_stick).
+
+    The one Python form of the curve: the plant's ``friction_force``, stewart-ct's friction
+    compensation and the composite law's regressor evaluate it; its C twin is friction.c's
+    ``stribeck_friction``, shared by the FMU and the compiled CT tick."""
     return stribeck_level(x_d, speed, *levels, v_stribeck) * np.tanh(x_d / v_stick)
 
 

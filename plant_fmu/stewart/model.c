@@ -17,6 +17,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "friction.h"
 #include "model.h"
 #include "platform.h"
 
@@ -143,7 +144,8 @@ static double orifice_flow(const Model *m, int j, double ue, double v, double dp
 /* Friction on rod i at rod velocity v (S-6.3, S-6.4).  The Stribeck level is taken at the
  * remembered speed friction_speed[i], which lags |v| by tau_friction (frictional memory),
  * so that the falling branch cannot feed the 80 Hz oil-column mode.  The slope is
- * dF/dv = stick sech^2(v / v_stick) + viscous. */
+ * dF/dv = stick sech^2(v / v_stick) + viscous.  The Stribeck curve is friction.c's, shared with
+ * the CT controller. */
 static double friction(Model *m, int i, double v, double *stick, double *viscous) {
     AT(der_friction_speed, i) = 0.0;
     *stick = *viscous = 0.0;
@@ -155,13 +157,12 @@ static double friction(Model *m, int i, double v, double *stick, double *viscous
         *viscous = P(b_viscous);
         return P(b_viscous) * v;
     default: {
-        /* 1 + expm1, not exp: glibc's exp (2.29) would raise the glibc the binary needs */
-        const double decay = 1.0 + expm1(-fabs(AT(friction_speed, i)) / P(v_stribeck));
-        const double level = v >= 0.0 ? P(F_c_pos) + (P(F_s_pos) - P(F_c_pos)) * decay
-                                       : P(F_c_neg) + (P(F_s_neg) - P(F_c_neg)) * decay;
+        const StribeckLevels levels = {P(F_c_pos), P(F_s_pos), P(F_c_neg), P(F_s_neg)};
+        double level;
+        const double F = stribeck_friction(v, AT(friction_speed, i), &levels, P(v_stribeck), P(v_stick), &level);
         AT(der_friction_speed, i) = (fabs(v) - AT(friction_speed, i)) / P(tau_friction);
         *stick = level / P(v_stick);
-        return level * tanh(v / P(v_stick));
+        return F;
     }
     }
 }

@@ -9,6 +9,7 @@
 #include <stddef.h>
 #include <string.h>
 
+#include "friction.h"
 #include "platform.h"
 
 #define EXPORT __attribute__((visibility("default")))
@@ -279,10 +280,9 @@ EXPORT int ct_step(CtWork *w) {
         nu_dot[i] = w->ref_accel[i] - w->lam[i] * (q_dot[i] - w->ref_rate[i]);
         w->s[i] = q_dot[i] - nu[i];
         if (w->use_stribeck) { /* the steady Stribeck curve (S-6.3), tanh-regularised */
-            const double *st = w->stribeck, v = q_dot[i];
-            const double e = exp(-fabs(v) / st[4]);
-            const double level = v >= 0.0 ? st[0] + (st[1] - st[0]) * e : st[2] + (st[3] - st[2]) * e;
-            f_a[i] = level * tanh(v / st[5]);
+            const double *st = w->stribeck;
+            const StribeckLevels levels = {st[0], st[1], st[2], st[3]};
+            f_a[i] = stribeck_friction(q_dot[i], q_dot[i], &levels, st[4], st[5], NULL);
         } else {
             f_a[i] = w->b_friction * q_dot[i];
         }
