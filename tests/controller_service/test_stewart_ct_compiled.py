@@ -14,7 +14,7 @@ from testkit import hil_run
 
 from controller_service.controllers.base import FLAG_FK_FAILED, Rig
 from controller_service.controllers.native.build import BUILD_DIR, LIBRARY
-from controller_service.controllers.native.ctwork import NativeCT
+from controller_service.controllers.native.ctwork import NativeCT, arrays
 from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.protocol.measurement import from_sensors
 from controller_service.protocol.messages import StewartSensors
@@ -62,11 +62,11 @@ def test_pieces_match_the_numpy_reference(native):
     for x, xd in zip(X, X_dot):
         L, J, J_dot = n.leg_kinematics(x, xd)
         L_ref, _, J_ref, J_dot_ref = kinematics.leg_kinematics(x, xd, p)
-        M, C = n.mass_coriolis(x, xd)
+        body = arrays(n.mass_coriolis(x, xd))
         bars = n.joint_space(x, xd, J_ref, J_dot_ref)
         bars_ref = dynamics.joint_space_dynamics(x, xd, p, J=J_ref, J_dot=J_dot_ref)
-        pairs = {"L": (L, L_ref), "J": (J, J_ref), "J_dot": (J_dot, J_dot_ref), "M": (M, dynamics.mass_matrix(x, p)),
-                 "C": (C, dynamics.coriolis_matrix(x, xd, p)), "Mbar": (bars[0], bars_ref[0]),
+        pairs = {"L": (L, L_ref), "J": (J, J_ref), "J_dot": (J_dot, J_dot_ref), "M": (body["M"], dynamics.mass_matrix(x, p)),
+                 "C": (body["C"], dynamics.coriolis_matrix(x, xd, p)), "Mbar": (bars[0], bars_ref[0]),
                  "Cbar": (bars[1], bars_ref[1]), "Gbar": (bars[2], bars_ref[2])}
         start = x + 0.01 * np.sin(np.arange(6.0) + x[0] * 100)  # a warm start about 1 cm / 10 mrad off
         ok, pose, J_fk, it = n.forward_kinematics(L_ref, start, 1e-11, 20)

@@ -12,7 +12,8 @@ import pytest
 from controller_service.controllers.base import Rig
 from controller_service.controllers.composite_adaptation import stribeck_regressor
 from controller_service.controllers.payload_adaptation import payload_regressor
-from controller_service.controllers.stewart_ct import StewartCT, task_motion
+from controller_service.controllers.stewart_ct import (MassCoriolis, PoseEstimate, StewartCT, task_motion,
+                                                       unloaded_dynamics)
 from io_bridge.log.reader import read_run_log
 from plant_fmu.params import FrictionModel, StewartParams
 from plant_fmu.stewart.actuator import friction_force
@@ -83,7 +84,7 @@ def test_the_leg_balance_holds_on_the_plants_own_motion(loaded_run):
         J, J_dot = jacobian(X, ct.model), jacobian_dot(X, X_dot, ct.model)
         Ji = np.linalg.inv(J)
         M, C = mass_matrix(X, ct.model), coriolis_matrix(X, X_dot, ct.model)
-        mass, load = ct._joint_dynamics(M, C, J, Ji, J_dot, q_dot)
+        mass, load = unloaded_dynamics(ct.model, MassCoriolis(M, C), PoseEstimate(X, X_dot, J, Ji, J_dot, 0), q_dot)
         y = tr["hydraulic_force"][k] - (mass @ q_dd + load)
         payload = PAYLOAD * payload_regressor(Ji, task_motion(Ji, J_dot, q_dd, q_dot)[0], ct.model.g)
         worst = max(worst, np.abs(y - payload - tr["friction_force"][k]).max())

@@ -1,10 +1,27 @@
-/* The computed-torque controller's tick compiled (SPEC 2.4; the reference is the numpy code
- * of controller_service/controllers/stewart_ct.py, whose docstring gives the laws): FK by
- * Newton-Raphson on S-3.41, X_dot = J^-1 q_dot, J_dot, M, C, G (S-3.51, S-3.66, S-3.67), the
- * Slotine-Li law (S-5.15..S-5.20) with Mbar nu_dot + Cbar nu + Gbar formed as matrix-vector
- * products, McDonell's law (S-5.23), the inverse actuator model (S-4.21..S-4.25, S-5.26), the
- * dead-zone compensation (S-4.30) and the saturation.  The geometry, J and the inertia are
- * plant_fmu/stewart/platform.c, the FMU's own.  Units SI; frames as platform.h. */
+/* The computed-torque controller's tick compiled (SPEC 2.4).  The reference is the numpy code
+ * of controller_service/controllers/stewart_ct.py, whose docstring gives the laws.  The tick
+ * is the same stages, under the same names (ct_ prefixed here), in the same order, each one
+ * function that the tests call on its own:
+ *
+ *   readings_valid          the legs within their admitted range, rates and pressures finite
+ *   pose_estimate           X by Newton-Raphson on S-3.41, X_dot = J^-1 q_dot, J, J^-1, J_dot
+ *   mass_coriolis           M (S-3.67) and C (S-3.51) of the top at the pose
+ *   unloaded_dynamics       Mbar0, Cbar0 q_dot + Gbar0, for the observer and the composite law
+ *   sliding_variable        nu, nu_dot and s (S-5.15 .. S-5.20)
+ *   task_motion             the top's X_dd = a and X_dot = b along nu_dot, nu
+ *   joint_dynamics          Mbar nu_dot + Cbar nu + Gbar (S-5.11 .. S-5.14), as matrix-vector products
+ *   payload_regressor       Y, the payload's part of S-5.19 (payload = "adaptive")
+ *   friction_compensation   F_a_hat: B q_dot, or the Stribeck curve (S-6.3)
+ *   mechanical_law          tau_d (S-5.19)
+ *   tau_d_rate              tau_d_dot, the filtered backward difference
+ *   hydraulic_law           F_h (S-4.18) and F_h_dot_des (S-5.23)
+ *   inverse_valve_model     u_hat, h_hat (S-4.21 .. S-4.25)
+ *   valve_command           u_d (S-5.26)
+ *   dead_zone_compensation  S-4.30
+ *   saturation              +-u_limit
+ *
+ * The geometry, J and the inertia are plant_fmu/stewart/platform.c and the friction curve is
+ * friction.c: the FMU's own.  Units SI; frames as platform.h. */
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -17,41 +34,193 @@
 #define MAX_POSE_RATE 50.0 /* m/s or rad/s: beyond, J is (near) singular */
 #define MAX_JINV 100.0     /* max |(J^-1)_ij|: beyond, near singular */
 
-/* Everything of one controller: its model and gains (set once), its state between ticks,
- * this tick's inputs and outputs.  Mirrored field by field by stewart_native.CtWork. */
+/* ---- parameters, set once: the dataclasses of the same names in stewart_ct.py ---- */
+
+/* The fields of the controller's model (StewartParams) that the tick uses. */
 typedef struct {
-    /* model: geometry [m], top mass [kg] with the fixed payload, inertias [kg m2], rod mass
-     * [kg], g [m/s2], home pose, admitted leg range [m] */
-    double base[LEGS][3], top[LEGS][3], mass, inertia[3], m_p, g, home[6], leg_lo, leg_hi;
-    /* gains: K_D [N s/m], K_T [N/m], K_A [1/s], Lambda [1/s]; viscous B [N s/m]; Stribeck
-     * F_c_pos, F_s_pos, F_c_neg, F_s_neg [N], v_stribeck, v_stick [m/s] */
-    double k_d[LEGS], k_t[LEGS], k_a[LEGS], lam[LEGS], b_friction, stribeck[6];
-    /* tau_d_dot filter (y = fa y' + fb (d + d')), 1/h [1/s]; inverse actuator constants */
-    double fa, fb, inv_dt, A1, A2, Ps, Pr, dl2, bA1, bA2, bA11, bA22, V10, V20;
-    double c_slope[4], c_vsat[4], c_zero[4], dz[6], l_c, u_limit, u_hat_min, fk_tol;
-    /* state: last good pose, its J^-1 and legs, the tau_d filter's memory */
-    double pose[6], Ji[6][6], q_last[LEGS], tau_prev[LEGS], diff_prev[LEGS], tau_dot[LEGS];
-    /* inputs: legs [m], leg rates [m/s], pressures [Pa], reference legs, rates, accelerations,
-     * reference pose; m_hat [kg] (payload = "adaptive") */
-    double q[LEGS], q_dot[LEGS], P1[LEGS], P2[LEGS], ref_leg[LEGS], ref_rate[LEGS], ref_accel[LEGS], ref_pose[6];
-    double m_hat;
-    /* outputs: valve volts, pose, pose rate, J, J^-1, J_dot, tau_d [N], s [m/s], Y [N/kg],
-     * tau_d_dot [N/s], F_h [N], u_hat, h_hat, u_d; the observer's Mbar and Cbar q_dot + Gbar */
-    double u[LEGS], X[6], X_dot[6], J[6][6], Jinv[6][6], J_dot[6][6], tau_d[LEGS], s[LEGS], Y[LEGS];
-    double tdot[LEGS], F_h[LEGS], u_hat[LEGS], h_hat[LEGS], u_d[LEGS], obs_mass[6][6], obs_load[LEGS];
-    int fk_max_iter, use_stribeck, filtered, reference_velocity, observer, adaptive;
-    int locked, has_prev, steps, pad;
+    double base[LEGS][3], top[LEGS][3]; /* joints B_i (base frame), T_i (top frame) [m] */
+    double mass;                        /* the top with the fixed payload [kg] */
+    double inertia[3];                  /* I_x, I_y, I_z [kg m2] */
+    double m_p, g;                      /* each piston rod [kg]; gravity [m/s2] */
+    double home[6];                     /* pose_start [m, rad], the last start of FK */
+} CtModel;
+
+typedef struct {
+    double low, high; /* the admitted leg readings [m] */
+} LegRange;
+
+typedef struct {
+    double tol;        /* max |L - q| [m] at convergence */
+    int max_iter, pad; /* Newton steps */
+} FkSettings;
+
+typedef struct {
+    double k_d[LEGS], k_t[LEGS], k_a[LEGS], lam[LEGS]; /* K_D [N s/m], K_T [N/m], K_A [1/s], Lambda [1/s] */
+} CtGains;
+
+typedef struct {
+    int stribeck, pad;            /* 1: the Stribeck curve, 0: viscous */
+    double b_friction;            /* B [N s/m] */
+    double v_stribeck, v_stick;   /* the curve's shape [m/s] */
+} FrictionCompensation;
+
+typedef struct {
+    int filtered, pad; /* 0: the plain backward difference */
+    double fa, fb;     /* y_k = fa y_{k-1} + fb (d_k + d_{k-1}) */
+    double inv_dt;     /* 1/h [1/s] */
+} TauDotFilter;
+
+typedef struct {
+    double slope, v_sat, zero; /* c_i = slope min(|x_d|, v_sat) + zero [m3/(s V Pa^0.5)] */
+} FlowCoefficient;
+
+typedef struct {
+    double A1, A2;               /* piston areas [m2] */
+    double Ps, Pr, dl2;          /* supply, return pressure [Pa]; dp_laminar^2 [Pa2] */
+    double bA1, bA2, bA11, bA22; /* beta_c A_1, beta_c A_2 [N/m]; beta_c A_1^2, beta_c A_2^2 [N m] */
+    double V10, V20;             /* V1 = V10 + A1 q, V2 = V20 - A2 q at leg length q [m3] */
+    FlowCoefficient c1, c2, c3, c4;
+} ActuatorModel;
+
+typedef struct {
+    double inv_me, zme;           /* u_d <= -l_c: u = u_d / me - zme [1, V] */
+    double slope_neg, slope_pos;  /* inside the band: u = slope u_d [1] */
+    double inv_md, zmd;           /* u_d >= l_c: u = u_d / md + zmd [1, V] */
+    double l_c;                   /* the band [V] */
+} DeadZoneCompensation;
+
+/* ---- state between ticks ---- */
+
+typedef struct {
+    double pose[6], Ji[6][6], q[LEGS]; /* the last good pose, its J^-1 and legs */
+    int locked, pad;                   /* 1: the last tick had a good pose */
+} LastPose;
+
+typedef struct {
+    double tau_d[LEGS], difference[LEGS], tau_d_dot[LEGS]; /* the last good tick's [N, N/s, N/s] */
+    int has_prev, pad;                                     /* 0: no previous tau_d */
+} TauDotMemory;
+
+/* ---- one tick's inputs and its stages' outputs ---- */
+
+typedef struct {
+    double q[LEGS], q_dot[LEGS], P1[LEGS], P2[LEGS]; /* legs [m], leg rates [m/s], pressures [Pa] */
+    double ref_leg[LEGS], ref_rate[LEGS], ref_accel[LEGS], ref_pose[6]; /* the reference */
+} CtInputs;
+
+typedef struct {
+    double X[6], X_dot[6], J[6][6], Ji[6][6], J_dot[6][6];
+    int steps, pad; /* Newton steps */
+} PoseEstimate;
+
+typedef struct {
+    double M[6][6], C[6][6];
+} MassCoriolis;
+
+typedef struct {
+    double mass[6][6], load[LEGS]; /* Mbar0 [kg], Cbar0 q_dot + Gbar0 [N] */
+} UnloadedDynamics;
+
+typedef struct {
+    double nu[LEGS], nu_dot[LEGS], s[LEGS];
+} SlidingVariable;
+
+typedef struct {
+    double a[6], b[6]; /* X_dd, X_dot */
+} TaskMotion;
+
+typedef struct {
+    double difference[LEGS], tau_d_dot[LEGS]; /* [N/s] */
+} TauDotRate;
+
+typedef struct {
+    double F_h[LEGS], F_h_dot_des[LEGS]; /* [N], [N/s] */
+} HydraulicForces;
+
+typedef struct {
+    double u_hat[LEGS], h_hat[LEGS]; /* F_h_dot = u_hat u + h_hat: [N/(s V)], [N/s] */
+} ForceRateModel;
+
+/* Every stage's outputs of the last tick, in stage order. */
+typedef struct {
+    PoseEstimate pose;
+    MassCoriolis body;
+    UnloadedDynamics unloaded;
+    SlidingVariable sliding;
+    TaskMotion motion;
+    double dynamics[LEGS], Y[LEGS], F_a[LEGS], tau_d[LEGS]; /* [N], [N/kg], [N], [N] */
+    TauDotRate rate;
+    HydraulicForces hydraulic;
+    ForceRateModel valve;
+    double u_d[LEGS], u_compensated[LEGS], u[LEGS]; /* [V]; u: the valve command */
+} CtStages;
+
+/* Everything of one controller, mirrored member by member by ctwork.CtWork. */
+typedef struct {
+    CtModel model;
+    LegRange legs;
+    FkSettings fk;
+    CtGains gains;
+    FrictionCompensation friction;
+    TauDotFilter tau_filter;
+    ActuatorModel actuator;
+    DeadZoneCompensation dead_zone;
+    double u_hat_min, u_limit; /* [N/(s V)], [V] */
+    /* options: x_d of the inverse valve model is ref_rate; unloaded_dynamics (observer or
+     * composite law); Y m_hat in tau_d (payload = "adaptive") */
+    int reference_velocity, unloaded, payload_adaptive, pad;
+    StribeckLevels levels; /* [N], the model's or the composite law's, written before each tick */
+    double m_hat;          /* [kg], written before each tick (payload = "adaptive") */
+    LastPose last;
+    TauDotMemory memory;
+    CtInputs in;
+    CtStages out;
 } CtWork;
 
-EXPORT size_t ct_work_size(void) { return sizeof(CtWork); }
-EXPORT size_t ct_offset_pad(void) { return offsetof(CtWork, pad); }
-EXPORT size_t ct_offset_u(void) { return offsetof(CtWork, u); }
+/* The layout that ctwork checks: the size of CtWork and the offset of each member, in order. */
+EXPORT size_t ct_layout(size_t offsets[17]) {
+    const size_t o[17] = {offsetof(CtWork, model), offsetof(CtWork, legs), offsetof(CtWork, fk),
+                          offsetof(CtWork, gains), offsetof(CtWork, friction), offsetof(CtWork, tau_filter),
+                          offsetof(CtWork, actuator), offsetof(CtWork, dead_zone), offsetof(CtWork, u_hat_min),
+                          offsetof(CtWork, reference_velocity), offsetof(CtWork, levels), offsetof(CtWork, m_hat),
+                          offsetof(CtWork, last), offsetof(CtWork, memory), offsetof(CtWork, in),
+                          offsetof(CtWork, out), offsetof(CtWork, out.u)};
+    memcpy(offsets, o, sizeof o);
+    return sizeof(CtWork);
+}
+
+/* ---- small linear algebra ---- */
+
+static void mat6_vec(const double a[6][6], const double v[6], double out[6]) {
+    int i, j;
+    for (i = 0; i < 6; i++) {
+        double s = 0.0;
+        for (j = 0; j < 6; j++) s += a[i][j] * v[j];
+        out[i] = s;
+    }
+}
+
+/* The inverse of J [6][6] by LU (columns of the identity); 1 if J is singular. */
+static int inverse6(const double J[6][6], double Ji[6][6]) {
+    double lu[6][6], e[6], x[6];
+    int pivot[6], i, j;
+    memcpy(lu, J, sizeof lu);
+    if (lu6(lu, pivot)) return 1;
+    for (j = 0; j < 6; j++) {
+        for (i = 0; i < 6; i++) e[i] = i == j;
+        lu6_solve(lu, pivot, e, x);
+        for (i = 0; i < 6; i++) Ji[i][j] = x[i];
+    }
+    return 0;
+}
+
+/* ---- pose_estimate ---- */
 
 static int plausible(const double X[6]) { return X[2] > 0.0 && fabs(X[3]) < 1.5 && fabs(X[4]) < 1.5; }
 
 /* Forward kinematics (S-3.41), as kinematics.forward_kinematics: Newton-Raphson from start;
  * returns 1 when max |L - Lm| < tol, with X and J of the last iterate and *iterations. */
-EXPORT int ct_forward_kinematics(const CtWork *w, const double Lm[LEGS], const double start[6], double tol,
+EXPORT int ct_forward_kinematics(const CtModel *model, const double Lm[LEGS], const double start[6], double tol,
                                  int max_iter, double X[6], double J[6][6], int *iterations) {
     static const double zero[6] = {0};
     double sum = 0.0;
@@ -64,7 +233,7 @@ EXPORT int ct_forward_kinematics(const CtWork *w, const double Lm[LEGS], const d
         Kinematics k;
         double f[6], dX[6], lu[6][6], res = 0.0, dsum = 0.0;
         int pivot[6], finite = 1;
-        platform_kinematics(w->base, w->top, X, zero, &k);
+        platform_kinematics(model->base, model->top, X, zero, &k);
         memcpy(J, k.jac, sizeof k.jac);
         *iterations = it;
         for (i = 0; i < 6; i++) {
@@ -85,93 +254,364 @@ EXPORT int ct_forward_kinematics(const CtWork *w, const double Lm[LEGS], const d
     }
 }
 
-/* The inverse of J [6][6] by LU (columns of the identity); 1 if J is singular. */
-static int inverse6(const double J[6][6], double Ji[6][6]) {
-    double lu[6][6], e[6], x[6];
-    int pivot[6], i, j;
-    memcpy(lu, J, sizeof lu);
-    if (lu6(lu, pivot)) return 1;
-    for (j = 0; j < 6; j++) {
-        for (i = 0; i < 6; i++) e[i] = i == j;
-        lu6_solve(lu, pivot, e, x);
-        for (i = 0; i < 6; i++) Ji[i][j] = x[i];
+/* While tracking: X = X_last + J_last^-1 (q - q_last), and L, J, J_dot there along
+ * J_last^-1 q_dot in one pass; 1 if that X has converged (max |L - q| < tol) and is plausible. */
+static int tracking_step(const CtModel *model, const FkSettings *fk, const LastPose *last, const double q[LEGS],
+                         const double q_dot[LEGS], PoseEstimate *out) {
+    double dq[6], step[6], rate_guess[6], L[6], res = 0.0;
+    int i, finite = 1;
+    for (i = 0; i < 6; i++) dq[i] = q[i] - last->q[i];
+    mat6_vec(last->Ji, dq, step);
+    for (i = 0; i < 6; i++) out->X[i] = last->pose[i] + step[i];
+    mat6_vec(last->Ji, q_dot, rate_guess);
+    platform_jacobian_dot(model->base, model->top, out->X, rate_guess, L, out->J, out->J_dot);
+    for (i = 0; i < 6; i++) {
+        const double f = fabs(L[i] - q[i]);
+        if (!(f == f)) finite = 0;
+        else if (f > res) res = f;
     }
-    return 0;
+    if (!(finite && res < fk->tol && plausible(out->X))) return 0;
+    out->steps = 1;
+    return 1;
 }
 
-static void mat6_vec(const double a[6][6], const double v[6], double out[6]) {
+/* The pose, its rate, J, J^-1 and J_dot of the measured legs q [m] at rates q_dot [m/s], as
+ * stewart_ct.pose_estimate: the tracking step, else Newton-Raphson to convergence from the
+ * last pose, the reference pose, the home pose.  0 on failure: no plausible converged pose,
+ * or J near singular (|J^-1| or |X_dot| too large, or NaN). */
+EXPORT int ct_pose_estimate(const CtModel *model, const FkSettings *fk, const LastPose *last, const double q[LEGS],
+                            const double q_dot[LEGS], const double ref_pose[6], PoseEstimate *out) {
+    const int tracked = last->locked && tracking_step(model, fk, last, q, q_dot, out);
     int i, j;
-    for (i = 0; i < 6; i++) {
-        double s = 0.0;
-        for (j = 0; j < 6; j++) s += a[i][j] * v[j];
-        out[i] = s;
+    if (!tracked) {
+        const double *starts[3] = {last->pose, ref_pose, model->home};
+        int found = 0, s;
+        for (s = 0; s < 3 && !found; s++)
+            found = ct_forward_kinematics(model, q, starts[s], fk->tol, fk->max_iter, out->X, out->J, &out->steps) &&
+                    plausible(out->X);
+        if (!found) return 0;
     }
+    if (inverse6(out->J, out->Ji)) return 0;
+    for (i = 0; i < 6; i++)
+        for (j = 0; j < 6; j++)
+            if (!(fabs(out->Ji[i][j]) < MAX_JINV)) return 0; /* near a singularity, or NaN */
+    mat6_vec(out->Ji, q_dot, out->X_dot);
+    for (i = 0; i < 6; i++)
+        if (!(fabs(out->X_dot[i]) < MAX_POSE_RATE)) return 0;
+    if (!tracked) platform_jacobian_dot(model->base, model->top, out->X, out->X_dot, NULL, NULL, out->J_dot);
+    return 1;
+}
+
+/* ---- the stages ---- */
+
+/* 1 if every leg reading q [m] lies within the admitted range (NaN does not) and the rates
+ * and pressures are finite.  A non-finite reference reaches u, which ct_step checks. */
+EXPORT int ct_readings_valid(const LegRange *legs, const double q[LEGS], const double q_dot[LEGS],
+                             const double P1[LEGS], const double P2[LEGS]) {
+    double sum = 0.0;
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        if (!(q[i] >= legs->low && q[i] <= legs->high)) return 0;
+        sum += q_dot[i] + P1[i] + P2[i];
+    }
+    return isfinite(sum);
 }
 
 /* M (S-3.67) and C (S-3.51) of pose X moving at X_dot, full 6x6 [kg, kg m2; kg/s, kg m2/s]. */
-EXPORT void ct_mass_coriolis(const CtWork *w, const double X[6], const double X_dot[6], double M[6][6],
-                             double C[6][6]) {
+EXPORT void ct_mass_coriolis(const CtModel *model, const double X[6], const double X_dot[6], MassCoriolis *out) {
     double mr[3][3], db[3][3], dg[3][3], c[3][3];
     int i, j;
-    platform_rotational_inertia(w->inertia[0], w->inertia[1], w->inertia[2], X[4], X[5], mr, db, dg);
+    platform_rotational_inertia(model->inertia[0], model->inertia[1], model->inertia[2], X[4], X[5], mr, db, dg);
     platform_coriolis(db, dg, &X_dot[3], c);
-    memset(M, 0, 36 * sizeof(double));
-    memset(C, 0, 36 * sizeof(double));
+    memset(out, 0, sizeof *out);
     for (i = 0; i < 3; i++) {
-        M[i][i] = w->mass;
+        out->M[i][i] = model->mass;
         for (j = 0; j < 3; j++) {
-            M[3 + i][3 + j] = mr[i][j];
-            C[3 + i][3 + j] = c[i][j];
+            out->M[3 + i][3 + j] = mr[i][j];
+            out->C[3 + i][3 + j] = c[i][j];
         }
     }
 }
 
-/* J X_dd for leg motion: (a, b) = (J^-1 (q_dd - J_dot b), J^-1 q_d) (S-3.14 and its rate). */
-static void task_motion(const double Ji[6][6], const double J_dot[6][6], const double q_dd[6], const double q_d[6],
-                        double a[6], double b[6]) {
+/* The top's motion for leg rates q_d [m/s] and accelerations q_dd [m/s2]: b = X_dot = J^-1 q_d,
+ * a = X_dd = J^-1 (q_dd - J_dot b) (S-3.14 and its rate). */
+EXPORT void ct_task_motion(const double Ji[6][6], const double J_dot[6][6], const double q_dd[LEGS],
+                           const double q_d[LEGS], TaskMotion *out) {
     double jb[6], r[6];
     int i;
-    mat6_vec(Ji, q_d, b);
-    mat6_vec(J_dot, b, jb);
+    mat6_vec(Ji, q_d, out->b);
+    mat6_vec(J_dot, out->b, jb);
     for (i = 0; i < 6; i++) r[i] = q_dd[i] - jb[i];
-    mat6_vec(Ji, r, a);
+    mat6_vec(Ji, r, out->a);
 }
 
-/* J^-T (M a + C b + G) + M_p q_dd + F_g [N], F_g = m_p g u_z (S-5.11..S-5.14). */
-static void leg_forces(const CtWork *w, const double M[6][6], const double C[6][6], const double J[6][6],
-                       const double Ji[6][6], const double a[6], const double b[6], const double q_dd[6],
-                       double out[6]) {
+/* Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] for the top moving as ``motion`` (of
+ * q_dd, q_d): J^-T (M a + C b + G) + M_p q_dd + F_g, F_g = m_p g u_z (u_z = J[:, 2]). */
+EXPORT void ct_joint_dynamics(const CtModel *model, const MassCoriolis *body, const double J[6][6],
+                              const double Ji[6][6], const TaskMotion *motion, const double q_dd[LEGS],
+                              double out[LEGS]) {
     double ma[6], cb[6], v[6];
     int i, j;
-    mat6_vec(M, a, ma);
-    mat6_vec(C, b, cb);
+    mat6_vec(body->M, motion->a, ma);
+    mat6_vec(body->C, motion->b, cb);
     for (i = 0; i < 6; i++) v[i] = ma[i] + cb[i];
-    v[2] += w->mass * w->g; /* G (S-3.66) */
+    v[2] += model->mass * model->g; /* G (S-3.66) */
     for (j = 0; j < 6; j++) {
         double s = 0.0;
         for (i = 0; i < 6; i++) s += v[i] * Ji[i][j];
-        out[j] = s + w->m_p * q_dd[j] + w->m_p * w->g * J[j][2];
+        out[j] = s + model->m_p * q_dd[j] + model->m_p * model->g * J[j][2];
     }
 }
 
-/* Mbar, Cbar, Gbar of S-5.11..S-5.13 at pose X moving at X_dot, given J, J_dot there. */
-EXPORT int ct_joint_space(const CtWork *w, const double X[6], const double X_dot[6], const double J[6][6],
-                          const double J_dot[6][6], double Mbar[6][6], double Cbar[6][6], double Gbar[6]) {
-    double Ji[6][6], M[6][6], C[6][6], T[6][6], TJ[6][6], mij[6][6];
+/* J^-T M J^-1 [kg]: the top's inertia M seen from the legs. */
+static void joint_inertia(const double M[6][6], const double Ji[6][6], double out[6][6]) {
+    double mi[6][6];
     int i, j, r;
-    if (inverse6(J, Ji)) return 1;
-    ct_mass_coriolis(w, X, X_dot, M, C);
-    for (i = 0; i < 6; i++) /* mij = M J^-1 */
+    for (i = 0; i < 6; i++)
         for (j = 0; j < 6; j++) {
             double s = 0.0;
             for (r = 0; r < 6; r++) s += M[i][r] * Ji[r][j];
+            mi[i][j] = s;
+        }
+    for (i = 0; i < 6; i++)
+        for (j = 0; j < 6; j++) {
+            double s = 0.0;
+            for (r = 0; r < 6; r++) s += Ji[r][i] * mi[r][j];
+            out[i][j] = s;
+        }
+}
+
+/* Mbar0 = J^-T M J^-1 + M_p [kg] and Cbar0 q_dot + Gbar0 [N] at the pose, without the payload
+ * estimate: the observer's mechanics and the composite law's leg balance. */
+EXPORT void ct_unloaded_dynamics(const CtModel *model, const MassCoriolis *body, const PoseEstimate *pose,
+                                 const double q_dot[LEGS], UnloadedDynamics *out) {
+    const double zero[6] = {0};
+    TaskMotion motion;
+    int i;
+    joint_inertia(body->M, pose->Ji, out->mass);
+    for (i = 0; i < 6; i++) out->mass[i][i] += model->m_p; /* + M_p (S-5.11) */
+    ct_task_motion(pose->Ji, pose->J_dot, zero, q_dot, &motion);
+    ct_joint_dynamics(model, body, pose->J, pose->Ji, &motion, zero, out->load);
+}
+
+/* Slotine-Li (S-5.15 .. S-5.20): e = q - q_d, nu = q_d_dot - Lambda e,
+ * nu_dot = q_d_dd - Lambda (q_dot - q_d_dot), s = q_dot - nu. */
+EXPORT void ct_sliding_variable(const CtGains *gains, const double q[LEGS], const double q_dot[LEGS],
+                                const double ref_leg[LEGS], const double ref_rate[LEGS],
+                                const double ref_accel[LEGS], SlidingVariable *out) {
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        out->nu[i] = ref_rate[i] - gains->lam[i] * (q[i] - ref_leg[i]);
+        out->nu_dot[i] = ref_accel[i] - gains->lam[i] * (q_dot[i] - ref_rate[i]);
+        out->s[i] = q_dot[i] - out->nu[i];
+    }
+}
+
+/* Y = J^-T [a_x, a_y, a_z + g, 0, 0, 0] [N/kg]: the leg forces per kg of payload at the
+ * top-frame origin moving at X_dd = a (payload_adaptation.payload_regressor). */
+EXPORT void ct_payload_regressor(const double Ji[6][6], const double a[6], double g, double Y[LEGS]) {
+    int i;
+    for (i = 0; i < LEGS; i++) Y[i] = Ji[0][i] * a[0] + Ji[1][i] * a[1] + Ji[2][i] * (a[2] + g);
+}
+
+/* F_a_hat [N] at the leg rates q_dot: B q_dot, or the steady Stribeck curve (S-6.3) of
+ * ``levels``, tanh-regularised. */
+EXPORT void ct_friction_compensation(const FrictionCompensation *friction, const StribeckLevels *levels,
+                                     const double q_dot[LEGS], double F_a[LEGS]) {
+    int i;
+    for (i = 0; i < LEGS; i++)
+        F_a[i] = friction->stribeck ? stribeck_friction(q_dot[i], q_dot[i], levels, friction->v_stribeck,
+                                                        friction->v_stick, NULL)
+                                    : friction->b_friction * q_dot[i];
+}
+
+/* tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s (S-5.19) [N], + Y m_hat unless Y is
+ * NULL (the fixed payload). */
+EXPORT void ct_mechanical_law(const CtGains *gains, const double dynamics[LEGS], const double F_a[LEGS],
+                              const double s[LEGS], const double *Y, double m_hat, double tau_d[LEGS]) {
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        tau_d[i] = dynamics[i] + F_a[i] - gains->k_d[i] * s[i];
+        if (Y != NULL) tau_d[i] += m_hat * Y[i];
+    }
+}
+
+/* tau_d_dot [N/s]: d = (tau_d - tau_d_prev) / h, then y = fa y' + fb (d + d') when filtered;
+ * both 0 without a previous tau_d. */
+EXPORT void ct_tau_d_rate(const TauDotFilter *filter, const TauDotMemory *memory, const double tau_d[LEGS],
+                          TauDotRate *out) {
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        double d = 0.0, y = 0.0;
+        if (memory->has_prev) {
+            d = (tau_d[i] - memory->tau_d[i]) * filter->inv_dt;
+            y = filter->filtered ? filter->fa * memory->tau_d_dot[i] + filter->fb * (d + memory->difference[i]) : d;
+        }
+        out->difference[i] = d;
+        out->tau_d_dot[i] = y;
+    }
+}
+
+/* McDonell (S-5.23): F_h = P1 A_1 - P2 A_2 [N] (S-4.18),
+ * F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d) [N/s]. */
+EXPORT void ct_hydraulic_law(const CtGains *gains, const ActuatorModel *actuator, const double P1[LEGS],
+                             const double P2[LEGS], const double s[LEGS], const double tau_d[LEGS],
+                             const double tau_d_dot[LEGS], HydraulicForces *out) {
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        const double F_h = P1[i] * actuator->A1 - P2[i] * actuator->A2;
+        out->F_h[i] = F_h;
+        out->F_h_dot_des[i] = tau_d_dot[i] - gains->k_t[i] * s[i] - gains->k_a[i] * (F_h - tau_d[i]);
+    }
+}
+
+static double flow_coefficient(const FlowCoefficient *c, double speed) {
+    return c->slope * (speed < c->v_sat ? speed : c->v_sat) + c->zero;
+}
+
+/* u_hat [N/(s V)] and h_hat [N/s] of F_h_dot = u_hat u + h_hat (S-4.21 .. S-4.25) at legs q [m],
+ * rod velocities x_d [m/s] and pressures P1, P2 [Pa]: the flow branch by the sign of x_d,
+ * velocity-dependent c_i, the signed orifice root dp / (dp^2 + dp_laminar^2)^(1/4). */
+EXPORT void ct_inverse_valve_model(const ActuatorModel *actuator, const double q[LEGS], const double x_d[LEGS],
+                                   const double P1[LEGS], const double P2[LEGS], ForceRateModel *out) {
+    const ActuatorModel *m = actuator;
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        const double v = x_d[i], speed = v < 0.0 ? -v : v;
+        double c_a, c_b, d1, d2, f1, f2, V1, V2;
+        if (v >= 0.0) {
+            c_a = flow_coefficient(&m->c1, speed);
+            c_b = flow_coefficient(&m->c3, speed);
+            d1 = m->Ps - P1[i];
+            d2 = P2[i] - m->Pr;
+        } else {
+            c_a = flow_coefficient(&m->c2, speed);
+            c_b = flow_coefficient(&m->c4, speed);
+            d1 = P1[i] - m->Pr;
+            d2 = m->Ps - P2[i];
+        }
+        f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + m->dl2));  /* S-4.21 */
+        f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + m->dl2)); /* S-4.22 */
+        V1 = m->V10 + m->A1 * q[i];                    /* V_10 + x A_1 */
+        V2 = m->V20 - m->A2 * q[i];                    /* V_20 + (c - x) A_2 */
+        out->u_hat[i] = m->bA1 * f1 / V1 - m->bA2 * f2 / V2;  /* S-4.24 */
+        out->h_hat[i] = -(m->bA11 / V1 + m->bA22 / V2) * v;   /* S-4.25 */
+    }
+}
+
+/* u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min) [V] (S-5.26). */
+EXPORT void ct_valve_command(double u_hat_min, const double F_h_dot_des[LEGS], const double u_hat[LEGS],
+                             const double h_hat[LEGS], double u_d[LEGS]) {
+    int i;
+    for (i = 0; i < LEGS; i++) u_d[i] = (F_h_dot_des[i] - h_hat[i]) / (u_hat[i] > u_hat_min ? u_hat[i] : u_hat_min);
+}
+
+/* The command [V] that the valve's dead zone turns into u_d (S-4.30), linear across the band
+ * |u_d| < l_c. */
+EXPORT void ct_dead_zone_compensation(const DeadZoneCompensation *dz, const double u_d[LEGS], double u[LEGS]) {
+    int i;
+    for (i = 0; i < LEGS; i++) {
+        const double v = u_d[i];
+        if (v <= -dz->l_c)
+            u[i] = v * dz->inv_me - dz->zme;
+        else if (v < 0.0)
+            u[i] = dz->slope_neg * v;
+        else if (v < dz->l_c)
+            u[i] = dz->slope_pos * v;
+        else
+            u[i] = v * dz->inv_md + dz->zmd;
+    }
+}
+
+/* u clipped to +-u_limit [V]. */
+EXPORT void ct_saturation(double u_limit, const double u[LEGS], double out[LEGS]) {
+    int i;
+    for (i = 0; i < LEGS; i++) out[i] = u[i] > u_limit ? u_limit : (u[i] < -u_limit ? -u_limit : u[i]);
+}
+
+/* ---- the tick ---- */
+
+static void fail(CtWork *w) {
+    w->last.locked = 0;
+    w->memory.has_prev = 0;
+}
+
+/* After a good tick: its pose, J^-1 and legs, and its tau_d, difference and tau_d_dot. */
+static void remember(CtWork *w) {
+    const CtStages *o = &w->out;
+    memcpy(w->last.pose, o->pose.X, sizeof w->last.pose);
+    memcpy(w->last.Ji, o->pose.Ji, sizeof w->last.Ji);
+    memcpy(w->last.q, w->in.q, sizeof w->last.q);
+    w->last.locked = 1;
+    memcpy(w->memory.tau_d, o->tau_d, sizeof w->memory.tau_d);
+    memcpy(w->memory.difference, o->rate.difference, sizeof w->memory.difference);
+    memcpy(w->memory.tau_d_dot, o->rate.tau_d_dot, sizeof w->memory.tau_d_dot);
+    w->memory.has_prev = 1;
+}
+
+/* One tick from w->in, every stage's outputs into w->out: 1 with w->out.u the valve volts.  On
+ * failure (the caller sends the safe command) the state is reset as StewartCT._safe and it
+ * returns 0, or -1 when it failed after the pose (a non-finite command: out.unloaded is this
+ * tick's). */
+EXPORT int ct_step(CtWork *w) {
+    const CtInputs *in = &w->in;
+    CtStages *o = &w->out;
+    double check = 0.0;
+    int i;
+    if (!ct_readings_valid(&w->legs, in->q, in->q_dot, in->P1, in->P2) ||
+        !ct_pose_estimate(&w->model, &w->fk, &w->last, in->q, in->q_dot, in->ref_pose, &o->pose))
+        return fail(w), 0;
+    ct_mass_coriolis(&w->model, o->pose.X, o->pose.X_dot, &o->body);
+    if (w->unloaded) ct_unloaded_dynamics(&w->model, &o->body, &o->pose, in->q_dot, &o->unloaded);
+    ct_sliding_variable(&w->gains, in->q, in->q_dot, in->ref_leg, in->ref_rate, in->ref_accel, &o->sliding);
+    ct_task_motion(o->pose.Ji, o->pose.J_dot, o->sliding.nu_dot, o->sliding.nu, &o->motion);
+    ct_joint_dynamics(&w->model, &o->body, o->pose.J, o->pose.Ji, &o->motion, o->sliding.nu_dot, o->dynamics);
+    if (w->payload_adaptive) ct_payload_regressor(o->pose.Ji, o->motion.a, w->model.g, o->Y);
+    ct_friction_compensation(&w->friction, &w->levels, in->q_dot, o->F_a);
+    ct_mechanical_law(&w->gains, o->dynamics, o->F_a, o->sliding.s, w->payload_adaptive ? o->Y : NULL, w->m_hat,
+                      o->tau_d);
+    ct_tau_d_rate(&w->tau_filter, &w->memory, o->tau_d, &o->rate);
+    ct_hydraulic_law(&w->gains, &w->actuator, in->P1, in->P2, o->sliding.s, o->tau_d, o->rate.tau_d_dot,
+                     &o->hydraulic);
+    ct_inverse_valve_model(&w->actuator, in->q, w->reference_velocity ? in->ref_rate : in->q_dot, in->P1, in->P2,
+                           &o->valve);
+    ct_valve_command(w->u_hat_min, o->hydraulic.F_h_dot_des, o->valve.u_hat, o->valve.h_hat, o->u_d);
+    ct_dead_zone_compensation(&w->dead_zone, o->u_d, o->u_compensated);
+    ct_saturation(w->u_limit, o->u_compensated, o->u);
+    for (i = 0; i < LEGS; i++) check += o->u[i] + o->hydraulic.F_h[i];
+    if (!isfinite(check)) return fail(w), -1; /* a non-finite reference got this far */
+    remember(w);
+    return 1;
+}
+
+/* ---- for the tests ---- */
+
+/* L, J and J_dot of pose X moving at X_dot (platform_jacobian_dot). */
+EXPORT void ct_leg_kinematics(const CtModel *model, const double X[6], const double X_dot[6], double L[LEGS],
+                              double J[6][6], double J_dot[6][6]) {
+    platform_jacobian_dot(model->base, model->top, X, X_dot, L, J, J_dot);
+}
+
+/* The matrices Mbar, Cbar, Gbar of S-5.11 .. S-5.13 at pose X moving at X_dot, given J, J_dot
+ * there; 1 if J is singular. */
+EXPORT int ct_joint_space(const CtModel *model, const double X[6], const double X_dot[6], const double J[6][6],
+                          const double J_dot[6][6], double Mbar[6][6], double Cbar[6][6], double Gbar[6]) {
+    double Ji[6][6], T[6][6], TJ[6][6], mij[6][6];
+    MassCoriolis body;
+    int i, j, r;
+    if (inverse6(J, Ji)) return 1;
+    ct_mass_coriolis(model, X, X_dot, &body);
+    for (i = 0; i < 6; i++) /* mij = M J^-1 */
+        for (j = 0; j < 6; j++) {
+            double s = 0.0;
+            for (r = 0; r < 6; r++) s += body.M[i][r] * Ji[r][j];
             mij[i][j] = s;
         }
     for (i = 0; i < 6; i++) /* T = C - M J^-1 J_dot */
         for (j = 0; j < 6; j++) {
             double s = 0.0;
             for (r = 0; r < 6; r++) s += mij[i][r] * J_dot[r][j];
-            T[i][j] = C[i][j] - s;
+            T[i][j] = body.C[i][j] - s;
         }
     for (i = 0; i < 6; i++) /* TJ = T J^-1 */
         for (j = 0; j < 6; j++) {
@@ -186,180 +626,9 @@ EXPORT int ct_joint_space(const CtWork *w, const double X[6], const double X_dot
                 sm += Ji[r][i] * mij[r][j];
                 sc += Ji[r][i] * TJ[r][j];
             }
-            Mbar[i][j] = sm + (i == j ? w->m_p : 0.0);
+            Mbar[i][j] = sm + (i == j ? model->m_p : 0.0);
             Cbar[i][j] = sc;
         }
-    for (i = 0; i < 6; i++) Gbar[i] = Ji[2][i] * w->mass * w->g + w->m_p * w->g * J[i][2];
+    for (i = 0; i < 6; i++) Gbar[i] = Ji[2][i] * model->mass * model->g + model->m_p * model->g * J[i][2];
     return 0;
-}
-
-/* Pose, rates, J, J^-1, J_dot of the measured legs, as StewartCT._kinematics; 0 on failure. */
-static int kinematics(CtWork *w) {
-    const double *q = w->q, *q_dot = w->q_dot;
-    int known = 0, i, j;
-    if (w->locked) {
-        double dq[6], step[6], xdg[6];
-        for (i = 0; i < 6; i++) dq[i] = q[i] - w->q_last[i];
-        mat6_vec(w->Ji, dq, step);
-        for (i = 0; i < 6; i++) w->X[i] = w->pose[i] + step[i];
-        mat6_vec(w->Ji, q_dot, xdg);
-        {
-            double L[6], res = 0.0;
-            int finite = 1;
-            platform_jacobian_dot(w->base, w->top, w->X, xdg, L, w->J, w->J_dot);
-            for (i = 0; i < 6; i++) {
-                const double f = fabs(L[i] - q[i]);
-                if (!(f == f)) finite = 0;
-                else if (f > res) res = f;
-            }
-            if (finite && res < w->fk_tol && plausible(w->X)) {
-                w->steps = 1;
-                known = 1;
-            }
-        }
-    }
-    if (!known) { /* from the last pose, the reference pose, the home pose */
-        const double *starts[3] = {w->pose, w->ref_pose, w->home};
-        int found = 0, s;
-        for (s = 0; s < 3 && !found; s++)
-            found = ct_forward_kinematics(w, q, starts[s], w->fk_tol, w->fk_max_iter, w->X, w->J, &w->steps) &&
-                    plausible(w->X);
-        if (!found) return 0;
-    }
-    if (inverse6(w->J, w->Jinv)) return 0;
-    for (i = 0; i < 6; i++)
-        for (j = 0; j < 6; j++)
-            if (!(fabs(w->Jinv[i][j]) < MAX_JINV)) return 0; /* near a singularity, or NaN */
-    mat6_vec(w->Jinv, q_dot, w->X_dot);
-    for (i = 0; i < 6; i++)
-        if (!(fabs(w->X_dot[i]) < MAX_POSE_RATE)) return 0;
-    if (!known) platform_jacobian_dot(w->base, w->top, w->X, w->X_dot, NULL, NULL, w->J_dot);
-    return 1;
-}
-
-static void fail(CtWork *w) {
-    w->locked = 0;
-    w->has_prev = 0;
-}
-
-/* One tick from the inputs: 1 with w->u the valve volts; on failure (the caller sends the
- * safe command) the state is reset as StewartCT._safe and it returns 0, or -1 when it failed
- * after the pose (a non-finite command: obs_mass and obs_load are this tick's). */
-EXPORT int ct_step(CtWork *w) {
-    double M[6][6], C[6][6], nu[6], nu_dot[6], a[6], b[6], f_a[6], sum = 0.0;
-    const double *q = w->q, *q_dot = w->q_dot;
-    int i;
-    for (i = 0; i < 6; i++) {
-        if (!(q[i] >= w->leg_lo && q[i] <= w->leg_hi)) return fail(w), 0;
-        sum += q_dot[i] + w->P1[i] + w->P2[i];
-    }
-    if (!isfinite(sum) || !kinematics(w)) return fail(w), 0;
-    ct_mass_coriolis(w, w->X, w->X_dot, M, C);
-    if (w->observer) { /* Mbar and Cbar q_dot + Gbar for the observer */
-        static const double zero[6] = {0};
-        double mi[6][6];
-        int j, r;
-        for (i = 0; i < 6; i++)
-            for (j = 0; j < 6; j++) {
-                double s = 0.0;
-                for (r = 0; r < 6; r++) s += M[i][r] * w->Jinv[r][j];
-                mi[i][j] = s;
-            }
-        for (i = 0; i < 6; i++)
-            for (j = 0; j < 6; j++) {
-                double s = 0.0;
-                for (r = 0; r < 6; r++) s += w->Jinv[r][i] * mi[r][j];
-                w->obs_mass[i][j] = s + (i == j ? w->m_p : 0.0);
-            }
-        task_motion(w->Jinv, w->J_dot, zero, q_dot, a, b);
-        leg_forces(w, M, C, w->J, w->Jinv, a, b, zero, w->obs_load);
-    }
-    /* Slotine-Li (S-5.15..S-5.20) */
-    for (i = 0; i < 6; i++) {
-        nu[i] = w->ref_rate[i] - w->lam[i] * (q[i] - w->ref_leg[i]);
-        nu_dot[i] = w->ref_accel[i] - w->lam[i] * (q_dot[i] - w->ref_rate[i]);
-        w->s[i] = q_dot[i] - nu[i];
-        if (w->use_stribeck) { /* the steady Stribeck curve (S-6.3), tanh-regularised */
-            const double *st = w->stribeck;
-            const StribeckLevels levels = {st[0], st[1], st[2], st[3]};
-            f_a[i] = stribeck_friction(q_dot[i], q_dot[i], &levels, st[4], st[5], NULL);
-        } else {
-            f_a[i] = w->b_friction * q_dot[i];
-        }
-    }
-    task_motion(w->Jinv, w->J_dot, nu_dot, nu, a, b);
-    leg_forces(w, M, C, w->J, w->Jinv, a, b, nu_dot, w->tau_d);
-    for (i = 0; i < 6; i++) w->tau_d[i] = w->tau_d[i] + f_a[i] - w->k_d[i] * w->s[i];
-    if (w->adaptive) /* + Y m_hat, Y = J^-T [a_x, a_y, a_z + g, 0, 0, 0] */
-        for (i = 0; i < 6; i++) {
-            w->Y[i] = w->Jinv[0][i] * a[0] + w->Jinv[1][i] * a[1] + w->Jinv[2][i] * (a[2] + w->g);
-            w->tau_d[i] += w->m_hat * w->Y[i];
-        }
-
-    /* per leg: tau_d_dot, McDonell, inverse actuator, dead zone, saturation */
-    {
-        const double *dz = w->dz;
-        double diff[6], tdot[6], check = 0.0;
-        for (i = 0; i < 6; i++) {
-            const double p1 = w->P1[i], p2 = w->P2[i], x_d = w->reference_velocity ? w->ref_rate[i] : q_dot[i];
-            double F_h, F_h_dot_des, speed, c_a, c_b, d1, d2, f1, f2, V1, V2, uh, hh, u_d, u;
-            diff[i] = tdot[i] = 0.0;
-            if (w->has_prev) { /* filtered backward difference */
-                const double d = (w->tau_d[i] - w->tau_prev[i]) * w->inv_dt;
-                diff[i] = d;
-                tdot[i] = w->filtered ? w->fa * w->tau_dot[i] + w->fb * (d + w->diff_prev[i]) : d;
-            }
-            F_h = p1 * w->A1 - p2 * w->A2;
-            F_h_dot_des = tdot[i] - w->k_t[i] * w->s[i] - w->k_a[i] * (F_h - w->tau_d[i]); /* S-5.23 */
-            speed = x_d < 0.0 ? -x_d : x_d;
-            if (x_d >= 0.0) {
-                c_a = w->c_slope[0] * (speed < w->c_vsat[0] ? speed : w->c_vsat[0]) + w->c_zero[0];
-                c_b = w->c_slope[2] * (speed < w->c_vsat[2] ? speed : w->c_vsat[2]) + w->c_zero[2];
-                d1 = w->Ps - p1;
-                d2 = p2 - w->Pr;
-            } else {
-                c_a = w->c_slope[1] * (speed < w->c_vsat[1] ? speed : w->c_vsat[1]) + w->c_zero[1];
-                c_b = w->c_slope[3] * (speed < w->c_vsat[3] ? speed : w->c_vsat[3]) + w->c_zero[3];
-                d1 = p1 - w->Pr;
-                d2 = w->Ps - p2;
-            }
-            f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + w->dl2));  /* S-4.21 */
-            f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + w->dl2)); /* S-4.22 */
-            V1 = w->V10 + w->A1 * q[i];
-            V2 = w->V20 - w->A2 * q[i];
-            uh = w->bA1 * f1 / V1 - w->bA2 * f2 / V2;  /* S-4.24 */
-            hh = -(w->bA11 / V1 + w->bA22 / V2) * x_d; /* S-4.25 */
-            u_d = (F_h_dot_des - hh) / (uh > w->u_hat_min ? uh : w->u_hat_min); /* S-5.26 */
-            if (u_d <= -w->l_c) /* S-4.30: 1/me, zme, slope_neg, slope_pos, 1/md, zmd */
-                u = u_d * dz[0] - dz[1];
-            else if (u_d < 0.0)
-                u = dz[2] * u_d;
-            else if (u_d < w->l_c)
-                u = dz[3] * u_d;
-            else
-                u = u_d * dz[4] + dz[5];
-            w->F_h[i] = F_h;
-            w->u_hat[i] = uh;
-            w->h_hat[i] = hh;
-            w->u_d[i] = u_d;
-            w->u[i] = u > w->u_limit ? w->u_limit : (u < -w->u_limit ? -w->u_limit : u);
-            check += w->u[i] + F_h;
-        }
-        if (!isfinite(check)) return fail(w), -1; /* the observer outputs are good */
-        memcpy(w->tdot, tdot, sizeof tdot);
-        memcpy(w->diff_prev, diff, sizeof diff);
-        memcpy(w->tau_dot, tdot, sizeof tdot);
-    }
-    memcpy(w->pose, w->X, sizeof w->pose);
-    memcpy(w->Ji, w->Jinv, sizeof w->Ji);
-    memcpy(w->q_last, q, sizeof w->q_last);
-    memcpy(w->tau_prev, w->tau_d, sizeof w->tau_prev);
-    w->locked = w->has_prev = 1;
-    return 1;
-}
-
-/* L, J and J_dot of pose X moving at X_dot (platform_jacobian_dot), for the tests. */
-EXPORT void ct_leg_kinematics(const CtWork *w, const double X[6], const double X_dot[6], double L[LEGS],
-                              double J[6][6], double J_dot[6][6]) {
-    platform_jacobian_dot(w->base, w->top, X, X_dot, L, J, J_dot);
 }
