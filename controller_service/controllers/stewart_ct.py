@@ -149,7 +149,7 @@ whole tick's outputs too, and a lockstep run gives the same metrics.  The contro
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from math import sqrt
 from typing import NamedTuple
 
@@ -163,7 +163,7 @@ from controller_service.controllers.payload_adaptation import PayloadAdaptation,
 from controller_service.settings import is_number
 from plant_fmu.params import FlowModel, StewartParams
 from plant_fmu.stewart.actuator import stribeck_friction
-from plant_fmu.stewart.dynamics import coriolis_matrix, gravity_vector, mass_matrix
+from plant_fmu.stewart.dynamics import coriolis_matrix, mass_matrix
 from plant_fmu.stewart.kinematics import base_joints, forward_kinematics, jacobian_dot, leg_kinematics, top_joints
 
 __all__ = ["StewartCT"]
@@ -306,10 +306,6 @@ class FlowCoefficient:
     v_sat: float
     zero: float
 
-    def at(self, speed: float) -> float:
-        """c_i at the rod speed |x_d| [m/s]."""
-        return self.slope * min(speed, self.v_sat) + self.zero
-
 
 @dataclass(frozen=True)
 class ActuatorModel:
@@ -371,8 +367,7 @@ class DeadZoneCompensation:
 # ---------------------------------------------------------------- the state between ticks
 
 
-@dataclass(frozen=True)
-class LastPose:
+class LastPose(NamedTuple):
     """The last good tick's pose [m, rad], its J^-1 and its legs q [m]; ``locked``: that tick was
     the last one (the next may take the tracking step)."""
 
@@ -382,8 +377,7 @@ class LastPose:
     locked: bool
 
 
-@dataclass(frozen=True)
-class TauDotMemory:
+class TauDotMemory(NamedTuple):
     """The last good tick's tau_d [N], difference and tau_d_dot [N/s] (6 each); ``has_prev``
     False: there is none (the first tick, or the first after a failure)."""
 
@@ -553,7 +547,9 @@ def joint_dynamics(p: StewartParams, body: MassCoriolis, J, Ji, motion: TaskMoti
     """Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] for the top moving as ``motion`` (that of
     q_dd, q_d), without forming Mbar, Cbar: J^-T (M a + C b + G) + M_p q_dd + F_g, F_g = m_p g u_z
     (u_z = J[:, 2]).  Six matrix-vector products."""
-    return (body.M @ motion.a + body.C @ motion.b + gravity_vector(p)) @ Ji + p.m_p * q_dd + (p.m_p * p.g) * J[:, 2]
+    top = body.M @ motion.a + body.C @ motion.b
+    top[2] += (p.m + p.payload_mass) * p.g  # + G (S-3.66, as gravity_vector)
+    return top @ Ji + p.m_p * q_dd + (p.m_p * p.g) * J[:, 2]
 
 
 # payload_regressor (payload_adaptation.py): Y = J^-T [a_x, a_y, a_z + g, 0, 0, 0] [N/kg]
@@ -605,19 +601,22 @@ def inverse_valve_model(actuator: ActuatorModel, q, x_d, P1, P2) -> ForceRateMod
     velocity-dependent c_i, the signed orifice root dp / (dp^2 + dp_laminar^2)^(1/4)."""
     m = actuator
     Ps, Pr, dl2, A1, A2, V10, V20 = m.Ps, m.Pr, m.dl2, m.A1, m.A2, m.V10, m.V20
+    bA1, bA2, bA11, bA22 = m.bA1, m.bA2, m.bA11, m.bA22
+    (s1, w1, z1), (s2, w2, z2), (s3, w3, z3), (s4, w4, z4) = (
+        (c.slope, c.v_sat, c.zero) for c in (m.c1, m.c2, m.c3, m.c4))
     u_hat, h_hat = [], []
     for qi, v, p1, p2 in zip(q, x_d, P1, P2):
         speed = -v if v < 0.0 else v
         if v >= 0.0:
-            c_a, c_b, d1, d2 = m.c1.at(speed), m.c3.at(speed), Ps - p1, p2 - Pr
+            c_a, c_b, d1, d2 = s1 * min(speed, w1) + z1, s3 * min(speed, w3) + z3, Ps - p1, p2 - Pr
         else:
-            c_a, c_b, d1, d2 = m.c2.at(speed), m.c4.at(speed), p1 - Pr, Ps - p2
+            c_a, c_b, d1, d2 = s2 * min(speed, w2) + z2, s4 * min(speed, w4) + z4, p1 - Pr, Ps - p2
         f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + dl2))  # S-4.21
         f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + dl2))  # S-4.22
         V1 = V10 + A1 * qi  # V_10 + x A_1
         V2 = V20 - A2 * qi  # V_20 + (c - x) A_2
-        u_hat.append(m.bA1 * f1 / V1 - m.bA2 * f2 / V2)  # S-4.24
-        h_hat.append(-(m.bA11 / V1 + m.bA22 / V2) * v)  # S-4.25
+        u_hat.append(bA1 * f1 / V1 - bA2 * f2 / V2)  # S-4.24
+        h_hat.append(-(bA11 / V1 + bA22 / V2) * v)  # S-4.25
     return ForceRateModel(u_hat, h_hat)
 
 
@@ -629,13 +628,14 @@ def valve_command(u_hat_min: float, F_h_dot_des, u_hat, h_hat) -> list:
 def dead_zone_compensation(dz: DeadZoneCompensation, u_d) -> list:
     """The command [V] that the valve's dead zone turns into u_d (S-4.30), linear across the
     band |u_d| < l_c."""
+    l_c = dz.l_c
     u = []
     for v in u_d:
-        if v <= -dz.l_c:
+        if v <= -l_c:
             u.append(v * dz.inv_me - dz.zme)
         elif v < 0.0:
             u.append(dz.slope_neg * v)
-        elif v < dz.l_c:
+        elif v < l_c:
             u.append(dz.slope_pos * v)
         else:
             u.append(v * dz.inv_md + dz.zmd)
@@ -775,7 +775,7 @@ class StewartCT:
     def _safe(self) -> Command:
         """The safe command (every valve at 0 V); the next tick re-acquires the pose and has no
         previous tau_d."""
-        self._last_pose = replace(self._last_pose, locked=False)
+        self._last_pose = self._last_pose._replace(locked=False)
         self._tau_memory = NO_TAU_D
         self._qd_prev = None
         if self._native is not None:

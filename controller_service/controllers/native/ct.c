@@ -177,9 +177,12 @@ typedef struct {
     CtStages out;
 } CtWork;
 
-/* The layout that ctwork checks: the size of CtWork and the offset of each member, in order. */
-EXPORT size_t ct_layout(size_t offsets[17]) {
-    const size_t o[17] = {offsetof(CtWork, model), offsetof(CtWork, legs), offsetof(CtWork, fk),
+#define LAYOUT_OFFSETS 17
+
+/* The layout that ctwork checks: returns the size of CtWork, and gives the offset of each of
+ * its members in order, then that of out.u. */
+EXPORT size_t ct_layout(size_t offsets[LAYOUT_OFFSETS]) {
+    const size_t o[LAYOUT_OFFSETS] = {offsetof(CtWork, model), offsetof(CtWork, legs), offsetof(CtWork, fk),
                           offsetof(CtWork, gains), offsetof(CtWork, friction), offsetof(CtWork, tau_filter),
                           offsetof(CtWork, actuator), offsetof(CtWork, dead_zone), offsetof(CtWork, u_hat_min),
                           offsetof(CtWork, reference_velocity), offsetof(CtWork, levels), offsetof(CtWork, m_hat),
