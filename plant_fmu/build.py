@@ -38,7 +38,8 @@ def _c_value(v: Variable) -> str:
 
 
 def model_header(table: ModelTable) -> str:
-    """C header with value references, start values and the state/derivative map."""
+    """C header with value references, start values, the causality of each Real and which
+    parameters are tunable, and the state/derivative map."""
     reals = [v for v in table.variables if v.type == "Real"]
     ints = [v for v in table.variables if v.type in ("Integer", "Enumeration")]
     bools = [v for v in table.variables if v.type == "Boolean"]
@@ -76,6 +77,10 @@ def model_header(table: ModelTable) -> str:
         "static const char *const REAL_NAME[N_REAL] = {" + ", ".join(f'"{v.name}"' for v in reals) + "};",
         "static const unsigned char REAL_CAUSALITY[N_REAL] = {"
         + ", ".join(str(causality_code[v.causality]) for v in reals)
+        + "};",
+        "/* 1: a tunable parameter, which may be set between steps */",
+        "static const unsigned char REAL_TUNABLE[N_REAL] = {"
+        + ", ".join("1" if v.variability == "tunable" else "0" for v in reals)
         + "};",
         "static const int INTEGER_START[N_INTEGER] = {" + (", ".join(_c_value(v) for v in ints) or "0") + "};",
         "static const int BOOLEAN_START[N_BOOLEAN] = {" + (", ".join(_c_value(v) for v in bools) or "0") + "};",

@@ -14,7 +14,8 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 
-# FMI causality and variability of each section of model.toml
+# FMI causality and variability of each section of model.toml; a parameter entry may say
+# `variability = "tunable"` (a Real parameter the importer may set between steps)
 SECTIONS = {
     "parameter": ("parameter", "fixed"),
     "input": ("input", "continuous"),
@@ -92,12 +93,24 @@ def _depends(entry: dict, section: str, name: str) -> list[str]:
     return list(entry.get("depends", []))
 
 
+def _parameter_variability(entry: dict, vtype: str) -> str:
+    """"fixed" (the default) or "tunable", as the entry says; only a Real can be tunable."""
+    variability = entry.get("variability", "fixed")
+    if variability not in ("fixed", "tunable"):
+        raise ValueError(f"parameter {entry['name']}: variability must be \"fixed\" or \"tunable\", got {variability!r}")
+    if variability == "tunable" and vtype != "Real":
+        raise ValueError(f"parameter {entry['name']}: only a Real parameter can be tunable, not a {vtype}")
+    return variability
+
+
 def _expand(entry: dict, section: str) -> list[Variable]:
     size = entry.get("size")
     vtype = entry.get("type", "Real")
     causality, variability = SECTIONS[section]
     if section == "state":
         causality = entry.get("causality", "local")
+    if section == "parameter":
+        variability = _parameter_variability(entry, vtype)
     start = entry.get("start")
     unit = entry.get("unit")
     if unit and "|" in unit:  # mixed units (pose: m and rad) are named in the description

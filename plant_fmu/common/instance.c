@@ -1,5 +1,6 @@
 /* One FMU instance, whatever the FMI version (see instance.h).  Inputs and parameters must be
- * finite; parameters are checked by the solver and the model when initialization ends. */
+ * finite; parameters are checked by the solver and the model when initialization ends, and
+ * a tunable one set between steps when it is set. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -106,6 +107,27 @@ Status instance_prepare_read(Instance *c) {
 
 static int parameters_fixed(const Instance *c) { return c->phase != INSTANTIATED && c->phase != INITIALIZATION; }
 
+/* A tunable parameter set between steps (phase RUNNING): checked by the same rules as at
+ * initialization, and refused, the old value kept, if it breaks one.  The states stay as
+ * they are; the derivatives and outputs are evaluated anew with the value, and the adaptive
+ * solver's next step starts at step_size again, as after initialization (its step size came
+ * from the equations before the change).  The Rosenbrock solver's matrix is built from each
+ * evaluation, so nothing else is cached. */
+static Status tune(Instance *c, unsigned index, double value) {
+    char detail[MESSAGE_SIZE + 96];
+    const double old = c->model.real[index];
+    c->model.real[index] = value;
+    c->model.message[0] = '\0';
+    if (cosimulation_check_parameters(&c->model) || model_check_parameters(&c->model)) {
+        snprintf(detail, sizeof detail, "invalid parameter: %s; %s keeps %g", c->model.message, REAL_NAME[index], old);
+        c->model.real[index] = old;
+        return fail(c, "%s", detail);
+    }
+    c->model.solver_step = 0.0;
+    c->evaluated = 0;
+    return STATUS_OK;
+}
+
 Status instance_set_real(Instance *c, unsigned index, double value) {
     char detail[160];
     if (index >= N_REAL) return fail(c, "%s", "setting a Real: unknown value reference");
@@ -115,7 +137,10 @@ Status instance_set_real(Instance *c, unsigned index, double value) {
     }
     if (REAL_CAUSALITY[index] == CAUSALITY_PARAMETER) {
         if (parameters_fixed(c)) {
-            snprintf(detail, sizeof detail, "parameter %s is fixed after initialization", REAL_NAME[index]);
+            if (REAL_TUNABLE[index] && c->phase == RUNNING) return tune(c, index, value);
+            snprintf(detail, sizeof detail, REAL_TUNABLE[index] ? "parameter %s is tunable only between steps"
+                                                                : "parameter %s is fixed after initialization",
+                     REAL_NAME[index]);
             return fail(c, "%s", detail);
         }
         c->initialized = 0;

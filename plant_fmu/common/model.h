@@ -2,7 +2,8 @@
  * for FMI 3.0) and one plant model (model.c).  All variables live in arrays indexed by
  * their FMI 2.0 value reference; the generated model_variables.h names them (VR_* for Reals,
  * VI_* for Integers and Enumerations, VB_* for Booleans), lists which Reals are the
- * continuous states and their derivatives, and gives each state's position (STATE_*).
+ * continuous states and their derivatives and which parameters are tunable (REAL_TUNABLE),
+ * and gives each state's position (STATE_*).
  * The wrappers own the FMI state machine and input checks, cosimulation.c the solvers of
  * Co-Simulation; the model only evaluates its equations, says where they have kinks and
  * jumps and, for the linearly implicit solver, solves with the Jacobian of its stiff terms. */
@@ -37,10 +38,13 @@ typedef struct {
 size_t model_data_size(void);
 
 /* Check the parameters; on failure write a message naming the parameter into
- * m->message and return nonzero. */
+ * m->message and return nonzero.  Called when initialization ends, and again while the
+ * model runs whenever a tunable parameter is set (between steps). */
 int model_check_parameters(Model *m);
 
-/* Compute derived constants from the parameters and set the initial states. */
+/* Compute derived constants from the parameters and set the initial states.  A tunable
+ * parameter (REAL_TUNABLE) enters no derived constant: model_evaluate reads it each time,
+ * so that a value set between steps holds from the next evaluation on. */
 void model_initialize(Model *m);
 
 /* From time, parameters, inputs and states: compute every derivative and output in
