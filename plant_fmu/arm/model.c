@@ -2,7 +2,9 @@
  * (SPEC section 3; arm seed A-1..A-3 and A-22..A-33).
  *   M(theta) theta_dd + v(theta, omega) + g(theta) + f(omega) = tau
  * The Coulomb term c sgn(omega) is regularised as c tanh(omega / w_stick) so that the
- * fixed-step solver and Model Exchange integrators see a continuous right-hand side. */
+ * fixed-step solver and Model Exchange integrators see a continuous right-hand side.  The
+ * masses and the friction coefficients are tunable: model_evaluate reads them, and builds
+ * M(theta) from them, at every call. */
 #include <math.h>
 #include <stdio.h>
 
