@@ -56,7 +56,6 @@ typedef struct {
 struct ModelData {
     double base[LEGS][3]; /* B_i, base frame (S-3.1) */
     double top[LEGS][3];  /* T_i, top frame (S-3.2 with erratum, SPEC 7) */
-    double mass;          /* m + payload_mass */
     double stroke;        /* c = l_max - l_min */
     StiffTerms stiff;     /* of the last model_evaluate */
     StiffFactor w;        /* of the last model_stiff_prepare */
@@ -191,10 +190,14 @@ static int reject(Model *m, unsigned vr, const char *rule) {
     return 1;
 }
 
-/* Mass of the top at the model's time: m + payload_mass, and payload_step_mass from
+/* Mass of the top without the payload step: m + payload_mass (both read at each call, as
+ * payload_mass is tunable). */
+static double resting_mass(const Model *m) { return P(m) + P(payload_mass); }
+
+/* Mass of the top at the model's time: resting_mass, and payload_step_mass from
  * payload_step_time on. */
 static double top_mass(const Model *m) {
-    const double mass = m->data->mass;
+    const double mass = resting_mass(m);
     return m->time >= P(payload_step_time) ? mass + P(payload_step_mass) : mass;
 }
 
@@ -213,7 +216,6 @@ static void setup(Model *m) {
         d->top[i][1] = P(r_t) * sin(lam);
         d->top[i][2] = -P(z_t);
     }
-    d->mass = P(m) + P(payload_mass);
     d->stroke = P(l_max) - P(l_min);
 }
 
@@ -231,7 +233,7 @@ static int static_leg_forces(Model *m, const double X[6], double f[LEGS]) {
     }
     for (i = 0; i < 6; i++)
         for (j = 0; j < 6; j++) jt[i][j] = k.jac[j][i];
-    rhs[2] = d->mass * P(g);
+    rhs[2] = resting_mass(m) * P(g);
     if (solve6(jt, rhs, f)) return 1;
     for (i = 0; i < LEGS; i++) f[i] += P(m_p) * P(g) * k.up[i];
     return 0;
