@@ -185,6 +185,7 @@ class StewartParams(_TableParams):
     P_r: float
     beta_c: float
     dp_laminar: float
+    leak_coefficient: float
     zmd: float
     zme: float
     md: float

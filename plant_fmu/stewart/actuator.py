@@ -21,6 +21,7 @@ __all__ = [
     "flow_coefficients",
     "flows",
     "chamber_volumes",
+    "leak_flow",
     "pressure_rates",
     "hydraulic_force",
     "friction_force",
@@ -121,16 +122,25 @@ def chamber_volumes(x, p: StewartParams):
     return p.V_10 + x * p.A_1, p.V_20 + (p.c - x) * p.A_2
 
 
-def pressure_rates(u_e, P1, P2, x, x_d, p: StewartParams):
-    """(P1_d, P2_d) [Pa/s] (S-4.12 .. S-4.17).
+def leak_flow(P1, P2, p: StewartParams):
+    """Internal leakage across the piston [m^3/s], from chamber 1 into chamber 2:
+    q_leak = leak_coefficient (P1 - P2) (docs/models/stewart-hydraulics.md#leakage; the thesis
+    has no such term, and the default leak_coefficient = 0 leaves it out)."""
+    return p.leak_coefficient * (np.asarray(P1, dtype=float) - np.asarray(P2, dtype=float))
 
-    P1_d = beta_c / (V_10 + x A_1) (q1 - A_1 x_d), P2_d = beta_c / (V_20 + (c - x) A_2) (q2 + A_2 x_d).
+
+def pressure_rates(u_e, P1, P2, x, x_d, p: StewartParams):
+    """(P1_d, P2_d) [Pa/s] (S-4.12 .. S-4.17, with the internal leakage q_leak of ``leak_flow``).
+
+    P1_d = beta_c / (V_10 + x A_1) (q1 - A_1 x_d - q_leak),
+    P2_d = beta_c / (V_20 + (c - x) A_2) (q2 + A_2 x_d + q_leak).
     """
     x_d = np.asarray(x_d, dtype=float)
     q1, q2 = flows(u_e, P1, P2, x_d, p)
+    q_leak = leak_flow(P1, P2, p)
     V1, V2 = chamber_volumes(x, p)
-    P1_d = p.beta_c / V1 * (q1 - p.A_1 * x_d)  # S-4.12, S-4.14, S-4.16
-    P2_d = p.beta_c / V2 * (q2 + p.A_2 * x_d)  # S-4.13, S-4.15, S-4.17
+    P1_d = p.beta_c / V1 * (q1 - p.A_1 * x_d - q_leak)  # S-4.12, S-4.14, S-4.16
+    P2_d = p.beta_c / V2 * (q2 + p.A_2 * x_d + q_leak)  # S-4.13, S-4.15, S-4.17
     return P1_d, P2_d
 
 

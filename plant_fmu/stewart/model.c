@@ -5,13 +5,14 @@
  * (base frame, m and rad, R = Rx(alpha) Ry(beta) Rz(gamma)), so no forward kinematics
  * runs inside the FMU (SPEC 2.2):
  *   (M + m_p J^T J) X_dd = J^T (F_h - F_a - F_g + F_stop) - C X_d - m_p J^T (J_dot X_d) - G
- * Each leg adds two chamber pressures (S-4.12..S-4.17) and, with valve_dynamics, a
- * second-order spool (S-4.1).  Friction: Stribeck with a regularised stick region,
- * F = F_stribeck(v) tanh(v / v_stick) (S-6.3; see plant_fmu/README.md for the choice).
+ * Each leg adds two chamber pressures (S-4.12..S-4.17), with an internal leakage across the
+ * piston that the thesis does not have (leak_coefficient, 0 by default), and, with
+ * valve_dynamics, a second-order spool (S-4.1).  Friction: Stribeck with a regularised stick
+ * region, F = F_stribeck(v) tanh(v / v_stick) (S-6.3; see plant_fmu/README.md for the choice).
  *
  * Test bench (test_bench_leg = N > 0, S-6.2.4, S-6.3): leg N alone is an unloaded vertical
  * piston, m_p x_dd = F_h - F_a - m_p g + F_stop; the other legs are held at rest (their valve
- * inputs are ignored, so their chambers stay sealed).  The top carries no load and follows
+ * inputs are ignored: no oil passes their valves).  The top carries no load and follows
  * the legs kinematically: J X_dd = q_dd - J_dot X_d. */
 #include <math.h>
 #include <stdio.h>
@@ -38,10 +39,10 @@ typedef struct {
     double stick[LEGS];     /* slope of the regularised friction at zero velocity [N s/m] */
     double damping[LEGS];   /* -d(leg force)/d(rod velocity) apart from stick: viscous + end-stop [N s/m] */
     double stiffness[LEGS]; /* -d(leg force)/d(piston position): end-stop stiffness [N/m] */
-    /* chambers 1 and 2: P rate = bulk (q -+ A v) (S-4.16, S-4.17) */
-    double bulk[2][LEGS];     /* beta_c / V [Pa/m3] */
-    double leak[2][LEGS];     /* d q / d P of the chamber's orifice [m3/(s Pa)], <= 0 */
-    double coupling[2][LEGS]; /* d q / d v -+ A: volume rate per rod velocity [m2] */
+    /* chambers 1 and 2: P rate = bulk (q -+ A v -+ q_leak) (S-4.16, S-4.17 and the leak) */
+    double bulk[2][LEGS];       /* beta_c / V [Pa/m3] */
+    double flow_slope[2][LEGS]; /* d(q -+ q_leak) / d P of the chamber [m3/(s Pa)], <= 0 */
+    double coupling[2][LEGS];   /* d q / d v -+ A: volume rate per rod velocity [m2] */
 } StiffTerms;
 
 /* W = I - g T, reduced to the six pose-rate components (see model_stiff_prepare). */
@@ -50,6 +51,8 @@ typedef struct {
     double lu[6][6];            /* LU factors of the reduced matrix */
     int pivot[6];
     double gain[2][LEGS];       /* 1 / (1 - g d(P rate)/dP) of chambers 1 and 2 */
+    double mix[2][2][LEGS];     /* the leak's part of the inverse pressure block (zero without a leak) */
+    double mixed_area[2][LEGS]; /* sum_k a_k mix[k][j]: the leak's part of chamber j's area in the leg force [m2] */
     double bench_gain;          /* 1 / (1 + w_N / m_p) of the bench leg N */
 } StiffFactor;
 
@@ -251,7 +254,8 @@ int model_check_parameters(Model *m) {
                                         VR_stick_tolerance};
     static const unsigned non_negative[] = {VR_payload_mass, VR_payload_step_mass, VR_payload_step_time, VR_g,
                                             VR_m_p, VR_P_r, VR_zmd, VR_zme, VR_F_c_pos, VR_F_s_pos, VR_F_c_neg,
-                                            VR_F_s_neg, VR_F_coulomb, VR_b_viscous, VR_d_stop, VR_stick_band};
+                                            VR_F_s_neg, VR_F_coulomb, VR_b_viscous, VR_d_stop, VR_stick_band,
+                                            VR_leak_coefficient};
     for (i = 0; i < (int)(sizeof positive / sizeof *positive); i++)
         if (!(m->real[positive[i]] > 0.0)) return reject(m, positive[i], "must be positive");
     for (i = 0; i < (int)(sizeof non_negative / sizeof *non_negative); i++)
@@ -362,17 +366,21 @@ int model_evaluate(Model *m) {
         const int held = is_held(m, i);
         const double ue = dead_zone(m, valve_input(m, i));
         const double v1 = P(V_10) + x * P(A_1), v2 = P(V_20) + (c - x) * P(A_2); /* S-4.14, S-4.15 */
+        /* internal leakage across the piston, chamber 1 -> 2 (docs/models/stewart-hydraulics.md#leakage) */
+        const double q_leak = P(leak_coefficient) * (AT(P1, i) - AT(P2, i));
         const int contact = x < 0.0 || x > c;
         double q1, q2, dq1_dv, dq2_dv, viscous, stop = 0.0;
         if (ue >= 0.0) { /* S-4.9, S-4.10: P_s -> chamber 1, chamber 2 -> P_r */
-            q1 = orifice_flow(m, 0, ue, v, P(P_s) - AT(P1, i), -1.0, &st->leak[0][i], &dq1_dv);
-            q2 = orifice_flow(m, 2, -ue, v, AT(P2, i) - P(P_r), 1.0, &st->leak[1][i], &dq2_dv);
+            q1 = orifice_flow(m, 0, ue, v, P(P_s) - AT(P1, i), -1.0, &st->flow_slope[0][i], &dq1_dv);
+            q2 = orifice_flow(m, 2, -ue, v, AT(P2, i) - P(P_r), 1.0, &st->flow_slope[1][i], &dq2_dv);
         } else { /* chamber 1 -> P_r, P_s -> chamber 2 */
-            q1 = orifice_flow(m, 1, ue, v, AT(P1, i) - P(P_r), 1.0, &st->leak[0][i], &dq1_dv);
-            q2 = orifice_flow(m, 3, -ue, v, P(P_s) - AT(P2, i), -1.0, &st->leak[1][i], &dq2_dv);
+            q1 = orifice_flow(m, 1, ue, v, AT(P1, i) - P(P_r), 1.0, &st->flow_slope[0][i], &dq1_dv);
+            q2 = orifice_flow(m, 3, -ue, v, P(P_s) - AT(P2, i), -1.0, &st->flow_slope[1][i], &dq2_dv);
         }
-        AT(der_P1, i) = P(beta_c) / v1 * (q1 - P(A_1) * v);  /* S-4.12, S-4.16 */
-        AT(der_P2, i) = P(beta_c) / v2 * (q2 + P(A_2) * v);  /* S-4.13, S-4.17 */
+        AT(der_P1, i) = P(beta_c) / v1 * (q1 - P(A_1) * v - q_leak);  /* S-4.12, S-4.16 */
+        AT(der_P2, i) = P(beta_c) / v2 * (q2 + P(A_2) * v + q_leak);  /* S-4.13, S-4.17 */
+        st->flow_slope[0][i] -= P(leak_coefficient);
+        st->flow_slope[1][i] -= P(leak_coefficient);
         if (x < 0.0) stop = -P(k_stop) * x - P(d_stop) * v;
         if (x > c) stop = -P(k_stop) * (x - c) - P(d_stop) * v;
         AT(hydraulic_force, i) = AT(P1, i) * P(A_1) - AT(P2, i) * P(A_2); /* S-4.18 */
@@ -445,16 +453,24 @@ int model_evaluate(Model *m) {
  * velocity v_i = (J X_d)_i of the last evaluation, and chamber k = 1, 2 with area
  * a_1 = A_1, a_2 = -A_2 in the leg force:
  *   df/dx = -stiffness, df/dv = -damping, df/dP_k = a_k,
- *   d(P_k rate)/dP_k = bulk_k leak_k, d(P_k rate)/dv = bulk_k coupling_k (S-4.16, S-4.17),
+ *   d(P_k rate)/dP_k = bulk_k flow_slope_k, d(P_k rate)/dv = bulk_k coupling_k (S-4.16, S-4.17),
+ *   d(P_k rate)/dP_l = bulk_k leak_coefficient for the other chamber l (the leak),
  * the pose acceleration is (M + m_p J^T J)^-1 J^T f (platform) or J^-1 e_N f_N / m_p (bench
  * leg N), and the friction memory (-1 / tau_friction) and the spool (S-4.1) are linear.
- * Eliminating pose, pressures, memory and spool from W k = r leaves six equations for the
- * pose-rate part k_v, with gain_k = 1 / (1 - g bulk_k leak_k) and the leg weights and loads
- *   w_i = g damping + g^2 stiffness - g^2 sum_k a_k bulk_k coupling_k gain_k,
- *   s_i = -g stiffness (J r_x)_i + g sum_k a_k gain_k r_P_k:
+ * A leg's two pressures form the block W_P = [[d_1, -c_1], [-c_2, d_2]] of W, with
+ * d_k = 1 - g bulk_k flow_slope_k and c_k = g bulk_k leak_coefficient; its inverse is
+ * diag(gain) + mix, gain_k = 1 / d_k and mix = [[c_1 c_2 gain_1, c_1], [c_2, c_1 c_2 gain_2]]
+ * / (d_1 d_2 - c_1 c_2), which is zero without a leak.  Eliminating pose, pressures, memory
+ * and spool from W k = r leaves six equations for the pose-rate part k_v, with each
+ * chamber's area as the pressures pass it on, e_j = a_j gain_j + mixed_area_j
+ * (mixed_area_j = sum_k a_k mix_kj), and the leg weights and loads
+ *   w_i = g damping + g^2 stiffness - g^2 sum_j e_j bulk_j coupling_j,
+ *   s_i = -g stiffness (J r_x)_i + g sum_j e_j r_P_j:
  *   platform: (M + m_p J^T J + J^T diag(w) J) k_v = (M + m_p J^T J) r_v + J^T s,
  *   bench:    J k_v = y, y_i = (J r_v)_i for a held leg, y_N = ((J r_v)_N + s_N / m_p) bench_gain;
- * then k_x = r_x + g k_v and k_P_k = gain_k (r_P_k + g bulk_k coupling_k (J k_v)). */
+ * then k_x = r_x + g k_v and k_P = (diag(gain) + mix) (r_P + g bulk coupling (J k_v)).
+ * The leak's terms are added apart (mix, mixed_area), so that without a leak every number
+ * is the one of the chambers alone. */
 
 /* The velocity of rod i nearest zero on the step ahead, along v + a t, 0 <= t <= step_size [m/s]. */
 static double nearest_velocity(const Model *m, int i) {
@@ -490,13 +506,25 @@ int model_stiff_prepare(Model *m, double g) {
     StiffFactor *w = &d->w;
     const double area[2] = {P(A_1), -P(A_2)};
     double weight[LEGS];
-    int i, k;
+    int i, j, k;
     w->g = g;
     for (i = 0; i < LEGS; i++) {
+        double diagonal[2], cross[2], det;
         weight[i] = g * (st->damping[i] + stick_slope(m, i)) + g * g * st->stiffness[i];
         for (k = 0; k < 2; k++) {
-            w->gain[k][i] = 1.0 / (1.0 - g * st->bulk[k][i] * st->leak[k][i]);
+            diagonal[k] = 1.0 - g * st->bulk[k][i] * st->flow_slope[k][i];
+            cross[k] = g * st->bulk[k][i] * P(leak_coefficient);
+            w->gain[k][i] = 1.0 / diagonal[k];
             weight[i] -= g * g * area[k] * st->bulk[k][i] * st->coupling[k][i] * w->gain[k][i];
+        }
+        det = diagonal[0] * diagonal[1] - cross[0] * cross[1]; /* >= 1 + c_1 + c_2, as d_k >= 1 + c_k */
+        w->mix[0][0][i] = cross[0] * cross[1] * w->gain[0][i] / det;
+        w->mix[0][1][i] = cross[0] / det;
+        w->mix[1][0][i] = cross[1] / det;
+        w->mix[1][1][i] = cross[0] * cross[1] * w->gain[1][i] / det;
+        for (j = 0; j < 2; j++) {
+            w->mixed_area[j][i] = area[0] * w->mix[0][j][i] + area[1] * w->mix[1][j][i];
+            weight[i] -= g * g * w->mixed_area[j][i] * st->bulk[j][i] * st->coupling[j][i];
         }
     }
     if (bench_leg(m) > 0) {
@@ -528,6 +556,7 @@ void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STAT
         for (j = 0; j < 6; j++) jrx += st->jac[i][j] * rx[j];
         s[i] = -g * st->stiffness[i] * jrx;
         for (k = 0; k < 2; k++) s[i] += g * area[k] * w->gain[k][i] * rp[k][i];
+        for (k = 0; k < 2; k++) s[i] += g * w->mixed_area[k][i] * rp[k][i];
     }
     for (i = 0; i < 6; i++) {
         b[i] = 0.0;
@@ -543,8 +572,10 @@ void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STAT
         for (j = 0; j < 6; j++) jkv[i] += st->jac[i][j] * kv[j];
     }
     for (i = 0; i < 6; i++) {
+        double bp[2];
         x[STATE_pose + i] = rx[i] + g * kv[i];
-        for (k = 0; k < 2; k++) kp[k][i] = w->gain[k][i] * (rp[k][i] + g * st->bulk[k][i] * st->coupling[k][i] * jkv[i]);
+        for (k = 0; k < 2; k++) bp[k] = rp[k][i] + g * st->bulk[k][i] * st->coupling[k][i] * jkv[i];
+        for (k = 0; k < 2; k++) kp[k][i] = w->gain[k][i] * bp[k] + (w->mix[k][0][i] * bp[0] + w->mix[k][1][i] * bp[1]);
         if (m->integer[VI_friction_model] == FRICTION_STRIBECK)
             x[STATE_friction_speed + i] = r[STATE_friction_speed + i] / (1.0 + g / P(tau_friction));
     }

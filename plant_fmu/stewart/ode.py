@@ -70,7 +70,7 @@ def state_derivative(state, u, p: StewartParams, t: float = 0.0) -> np.ndarray:
     x = L - p.l_min  # piston position
     x_d = J @ X_dot  # rod velocity = leg rate (S-3.14)
     u_e = act.dead_zone(_valve_input(u, spool, p), p)  # S-4.3.7
-    P1_d, P2_d = act.pressure_rates(u_e, P1, P2, x, x_d, p)  # S-4.9 .. S-4.17
+    P1_d, P2_d = act.pressure_rates(u_e, P1, P2, x, x_d, p)  # S-4.9 .. S-4.17, and the leak
     F_h = act.hydraulic_force(P1, P2, p)  # S-4.18
     F_a = act.friction_force(x_d, p, _remembered(fr_speed, p))  # S-6.3 / S-6.4
     F_stop, _ = act.end_stop_force(x, x_d, p)
