@@ -47,7 +47,8 @@ def test_cs_and_me_agree_on_a_moving_platform():
 
 
 @pytest.mark.parametrize("overrides", [{}, {"valve_dynamics": True, "flow_model": 2, "friction_model": 2},
-                                       {"friction_model": 3, "payload_mass": 120.0}])
+                                       {"friction_model": 3, "payload_mass": 120.0},
+                                       {"leak_coefficient": 2e-11}])
 def test_model_exchange_derivatives_match_python_model(overrides):
     """>= 1000 random states: C derivatives vs the numpy model written from the SPEC."""
     me = ModelExchangeFMU(**overrides)
