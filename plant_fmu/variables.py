@@ -97,7 +97,8 @@ def _parameter_variability(entry: dict, vtype: str) -> str:
     """"fixed" (the default) or "tunable", as the entry says; only a Real can be tunable."""
     variability = entry.get("variability", "fixed")
     if variability not in ("fixed", "tunable"):
-        raise ValueError(f"parameter {entry['name']}: variability must be \"fixed\" or \"tunable\", got {variability!r}")
+        raise ValueError(f"parameter {entry['name']}: variability must be \"fixed\" or \"tunable\", "
+                         f"got {variability!r}")
     if variability == "tunable" and vtype != "Real":
         raise ValueError(f"parameter {entry['name']}: only a Real parameter can be tunable, not a {vtype}")
     return variability

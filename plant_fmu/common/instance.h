@@ -50,7 +50,8 @@ Status instance_exit_initialization(Instance *c);
 
 /* Before reading variables: derivatives and outputs up to date. */
 Status instance_prepare_read(Instance *c);
-/* Set element `index` of Model.real / .integer / .boolean, with the checks of its causality. */
+/* Set element `index` of Model.real / .integer / .boolean, with the checks of its causality
+ * and variability (after initialization only a tunable Real parameter, between steps). */
 Status instance_set_real(Instance *c, unsigned index, double value);
 Status instance_set_integer(Instance *c, unsigned index, int value);
 Status instance_set_boolean(Instance *c, unsigned index, int value);
