@@ -30,3 +30,19 @@ def third_party_fmus(tmp_path_factory):
     from testkit import build_third_party_fmus
 
     return build_third_party_fmus(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def live_runs_dir(tmp_path_factory):
+    """Where the session's live runs leave their operator credentials (io_bridge.live.registry):
+    a folder of the session's own, inherited by every process a test starts."""
+    import os
+
+    path = tmp_path_factory.mktemp("live_runs")
+    before = os.environ.get("HIL_RUNS_DIR")
+    os.environ["HIL_RUNS_DIR"] = str(path)
+    yield path
+    if before is None:
+        os.environ.pop("HIL_RUNS_DIR")
+    else:
+        os.environ["HIL_RUNS_DIR"] = before

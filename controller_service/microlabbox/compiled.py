@@ -23,7 +23,7 @@ import numpy as np
 
 from controller_service.microlabbox.build import LIBRARY
 from controller_service.microlabbox.chain import IOChain
-from controller_service.microlabbox.signals import LowPass, Quantizer
+from controller_service.microlabbox.signals import LowPass, Quantizer, butter1
 
 
 class _Quantizer(ctypes.Structure):
@@ -100,6 +100,15 @@ class _NoiseFeed:
     def refill(self) -> None:
         self._rows = np.ascontiguousarray(self._noise.block())
         self._c.row, self._c.rows_left = self._rows.ctypes.data, self._rows.shape[0]
+
+    def rescale(self, column: int, std: float) -> None:
+        """Noise column ``column`` at ``std`` [V] from the next tick on: the rows C has not read
+        yet scaled to it, and the blocks to come drawn at it."""
+        old = float(self._noise._std[column])
+        left = self._c.rows_left
+        if left and old > 0:
+            self._rows[-left:, column] *= std / old
+        self._noise._std[column] = std
 
 
 class CompiledChain(IOChain):
@@ -194,6 +203,37 @@ class CompiledChain(IOChain):
         s = self._sensors[self.channels.names[name]]
         for key, value in conditioning.items():
             setattr(s, key, value)
+
+    # ---- settings changed while the loop runs (hil tune) ----
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the chain draws noise (its level may then change while the loop runs)."""
+        return self._noise is not None
+
+    def tune_sensor(self, index: int, name: str, value: float) -> None:
+        """Sensor channel ``index``'s ``cutoff``, ``derivative_cutoff``, ``derivative_cutoff_2``
+        [rad/s] (a filter's coefficients; its state goes on) or ``noise_std`` [unit], from the
+        next tick on."""
+        s = self._sensors[index]
+        if name == "noise_std":
+            j = self._measured.index(index)
+            std = value * self._gain[j] * self.channels.noise  # V, as the chain draws it
+            self._noise_std[j] = std
+            self._feed.rescale(self.noise_columns.index(j), std)
+            return
+        target = {"cutoff": s.filter, "derivative_cutoff": s.rate_filter, "derivative_cutoff_2": s.rate_filter_2}[name]
+        (b0, b1), (_, a1) = butter1(value, self.dt)
+        target.b0, target.b1, target.a1 = b0, b1, a1
+
+    def tune_actuator(self, index: int, name: str, value: float) -> None:
+        """Actuator channel ``index``'s command ``cutoff`` [rad/s] or saturation ``limit`` [V]."""
+        a = self._actuators[index]
+        if name == "limit":
+            a.limit = value
+        else:
+            (b0, b1), (_, a1) = butter1(value, self.dt)
+            a.filter.b0, a.filter.b1, a.filter.a1 = b0, b1, a1
 
     def last_raw(self, name: str) -> float:
         """Measured channel ``name``'s raw reading of the last tick (its converter's output)."""

@@ -34,6 +34,8 @@ from .keys import keys
 from .session import TransportConfigError
 
 CONTROLLER_USER = "controller"
+SWAP_USER = "swap"  # a controller started beside the running one, to take over (a swap)
+OPERATOR_USER = "operator"  # hil tune, hil swap, hil status, the live view: a holder of the run's credentials
 BRIDGE_USER = "bridge"  # only a router set-up authenticates the bridge too (see session.py)
 
 
@@ -45,12 +47,17 @@ class Role:
     subscribes: tuple[str, ...]
     tokens: tuple[str, ...] = ()   # liveliness tokens it declares
     watches: tuple[str, ...] = ()  # liveliness tokens it subscribes to
+    queries: tuple[str, ...] = ()  # keys it sends queries to (and is sent their replies on)
 
 
 #: wire.proto's "who publishes what", as zenoh's access control enforces it
 ROLES: dict[str, Role] = {
     "controller": Role(publishes=("command", "hello"), subscribes=("sensors", "layout", "status"), watches=("bridge",)),
-    "bridge": Role(publishes=("sensors", "layout", "status"), subscribes=("command", "hello"), tokens=("bridge",)),
+    "swap": Role(publishes=("command_swap", "hello_swap"), subscribes=("sensors", "layout", "status"),
+                 watches=("bridge",)),
+    "operator": Role(publishes=(), subscribes=("view", "status", "layout"), watches=("bridge",), queries=("control",)),
+    "bridge": Role(publishes=("sensors", "layout", "status", "view"),
+                   subscribes=("command", "hello", "command_swap", "hello_swap"), tokens=("bridge",)),
 }
 
 
@@ -144,6 +151,8 @@ def access_control(run_id: str, users: Mapping[str, str], subject: str = "userna
             ("declare_liveliness_subscriber", "ingress", r.watches),
             ("put", "egress", r.subscribes), ("declare_subscriber", "egress", r.publishes),
             ("liveliness_token", "egress", r.watches),
+            ("query", "ingress", r.queries), ("reply", "egress", r.queries),
+            ("declare_queryable", "egress", r.queries),
         ]
         ids = []
         for message, flow, names in mine:
@@ -157,12 +166,29 @@ def access_control(run_id: str, users: Mapping[str, str], subject: str = "userna
             "policies": policies}
 
 
-def bridge_settings(run_id: str, credentials: Credentials, dictionary: Path) -> dict:
-    """zenoh settings of the bridge's listening session: only a peer with ``credentials``
-    (listed in ``dictionary``, see :func:`dictionary_file`) gets in, and it may act only as
-    the run's controller."""
-    return {"transport/auth/usrpwd/dictionary_file": str(dictionary),
-            "access_control": access_control(run_id, {"controller": credentials.user})}
+@dataclass(frozen=True)
+class RunCredentials:
+    """Every credential of one run: its controller's, the swap slot's and the operator's."""
+
+    controller: Credentials
+    swap: Credentials
+    operator: Credentials
+
+    @classmethod
+    def new(cls) -> "RunCredentials":
+        return cls(new_credentials(CONTROLLER_USER), new_credentials(SWAP_USER), new_credentials(OPERATOR_USER))
+
+    def all(self) -> tuple[Credentials, ...]:
+        return self.controller, self.swap, self.operator
+
+
+def bridge_settings(run_id: str, credentials: RunCredentials, dictionary: Path) -> dict:
+    """zenoh settings of the bridge's listening session: only a peer with one of the run's
+    ``credentials`` (listed in ``dictionary``, see :func:`dictionary_file`) gets in, and it may
+    act only as that role: the run's controller, the swap slot's, or the operator."""
+    users = {"controller": credentials.controller.user, "swap": credentials.swap.user,
+             "operator": credentials.operator.user}
+    return {"transport/auth/usrpwd/dictionary_file": str(dictionary), "access_control": access_control(run_id, users)}
 
 
 def controller_settings(credentials: Credentials) -> dict:
@@ -173,7 +199,8 @@ def controller_settings(credentials: Credentials) -> dict:
 
 
 __all__ = [
-    "CONTROLLER_USER", "BRIDGE_USER", "ROLES", "Role", "Credentials", "new_credentials", "dump_credentials",
+    "CONTROLLER_USER", "SWAP_USER", "OPERATOR_USER", "BRIDGE_USER", "ROLES", "Role", "Credentials", "RunCredentials",
+    "new_credentials", "dump_credentials",
     "parse_credentials", "load_credentials", "credentials_settings", "dictionary_file", "access_control",
     "bridge_settings", "controller_settings",
 ]

@@ -20,6 +20,10 @@ class Keys:
     command: str   # controller -> bridge, the layout's command message
     hello: str     # controller -> bridge, ControllerHello
     layout: str    # bridge -> controller, ChannelLayout
+    command_swap: str  # the swap slot's controller -> bridge: a controller started beside the running one
+    hello_swap: str    # the swap slot's ControllerHello
+    control: str   # operator -> bridge, a query: ControlRequest, answered with a ControlReply
+    view: str      # bridge -> operator, ViewFrame: a run's records, a few times a second
     status: str    # bridge -> controller, BridgeStatus
     bridge: str    # the bridge's liveliness token: there while the bridge's session lives
 
@@ -34,9 +38,11 @@ def validate_run_id(run_id: str) -> str:
 
 
 def keys(run_id: str) -> Keys:
-    """Key expressions ``hil/<run_id>/{sensors,command,hello,layout,status,bridge}``."""
+    """Key expressions ``hil/<run_id>/{sensors,command,hello,layout,status,bridge,control,view}`` and
+    the swap slot's ``hil/<run_id>/swap/{command,hello}``."""
     validate_run_id(run_id)
     base = f"hil/{run_id}"
     return Keys(run_id=run_id, sensors=f"{base}/sensors", command=f"{base}/command",
                 hello=f"{base}/hello", layout=f"{base}/layout", status=f"{base}/status",
-                bridge=f"{base}/bridge")
+                bridge=f"{base}/bridge", command_swap=f"{base}/swap/command", hello_swap=f"{base}/swap/hello",
+                control=f"{base}/control", view=f"{base}/view")

@@ -45,9 +45,17 @@ ChannelSensors = wire_pb2.ChannelSensors
 ChannelCommand = wire_pb2.ChannelCommand
 Channel = wire_pb2.Channel
 ChannelLayout = wire_pb2.ChannelLayout
+Setting = wire_pb2.Setting
+ControlRequest = wire_pb2.ControlRequest
+ControlReply = wire_pb2.ControlReply
+Swap = wire_pb2.Swap
+Change = wire_pb2.Change
+ViewFrame = wire_pb2.ViewFrame
+ViewRecord = wire_pb2.ViewRecord
 
 #: the protocol revision this package speaks: hil.v1 plus the channel messages and the layout
-PROTOCOL_REVISION = f"{PROTOCOL_VERSION}.1"
+#: (.1), and a live run's control, view, swap slot and tune settings (.2)
+PROTOCOL_REVISION = f"{PROTOCOL_VERSION}.2"
 
 Kind = Literal["stewart", "arm", "channels"]
 
@@ -221,7 +229,8 @@ def _kind(kind: str) -> tuple[type, type, str]:
 __all__ = [
     "PROTOCOL_VERSION", "KINDS", "FLAG_FK_FAILED", "FINAL_STATES", "WireError", "StewartReference",
     "StewartSensors", "StewartCommand", "StewartEstimates", "ArmReference", "ArmSensors", "ArmCommand", "ControllerHello",
-    "BridgeStatus", "ChannelSensors", "ChannelCommand", "Channel", "ChannelLayout", "PROTOCOL_REVISION",
+    "BridgeStatus", "ChannelSensors", "ChannelCommand", "Channel", "ChannelLayout", "Setting", "ControlRequest",
+    "ControlReply", "Swap", "Change", "ViewFrame", "ViewRecord", "PROTOCOL_REVISION",
     "encode", "parse", "decode", "decode_sensors", "schema_mismatch", "command", "estimates_of", "controller_hello",
     "speaks_this_major", "bridge_status", "sensors_type",
 ]

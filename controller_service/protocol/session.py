@@ -17,11 +17,11 @@ controller, authenticated with the run's fresh credentials, which reach the cont
 its stdin, and allowed by zenoh's access control to publish only command and hello
 (``access.py``; ``io_bridge.run.controller`` does this)::
 
-    credentials = new_credentials()
-    with dictionary_file(credentials) as users:  # zenoh reads it as the session opens
+    credentials = RunCredentials.new()  # the controller's, the swap slot's, the operator's
+    with dictionary_file(*credentials.all()) as users:  # zenoh reads it as the session opens
         bridge = open_session(config=zenoh_config(listen=[endpoint],
                                                   extra=bridge_settings(run_id, credentials, users)))
-    ctrl = open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(credentials)))
+    ctrl = open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(credentials.controller)))
 
 Multi-host configuration (documented, never a default)
 ------------------------------------------------------

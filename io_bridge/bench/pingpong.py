@@ -24,8 +24,8 @@ import zenoh
 
 from controller_service import realtime
 from controller_service.protocol import messages
-from controller_service.protocol.access import (bridge_settings, controller_settings, dictionary_file,
-                                                dump_credentials, load_credentials, new_credentials)
+from controller_service.protocol.access import (RunCredentials, bridge_settings, controller_settings,
+                                                dictionary_file, dump_credentials, load_credentials)
 from controller_service.protocol.keys import keys
 from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session, zenoh_config
 
@@ -80,8 +80,8 @@ class Link:
     def __init__(self, way: Way):
         self.way = way
         self.endpoint = loopback_endpoint(free_tcp_port())
-        credentials = new_credentials()
-        with dictionary_file(credentials) as users:
+        credentials = RunCredentials.new()
+        with dictionary_file(*credentials.all()) as users:
             self.session = open_session(config=zenoh_config(listen=[self.endpoint],
                                                             extra=_settings(way, "bridge", credentials, users)))
         k = keys(RUN_ID)
@@ -95,7 +95,7 @@ class Link:
         self.seq = 0
         self.responder = subprocess.Popen([sys.executable, "-m", "io_bridge.bench.pingpong", self.endpoint,
                                            json.dumps(asdict(way))], stdin=subprocess.PIPE, text=True)
-        self.responder.stdin.write(dump_credentials(credentials))
+        self.responder.stdin.write(dump_credentials(credentials.controller))
         self.responder.stdin.close()
 
     def _next(self, timeout: float) -> bytes | None:

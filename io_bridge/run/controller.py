@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 
-from controller_service.protocol.access import bridge_settings, dictionary_file, dump_credentials, new_credentials
+from controller_service.protocol.access import RunCredentials, bridge_settings, dictionary_file, dump_credentials
 from controller_service.protocol.keys import keys
 from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session, zenoh_config
 
@@ -52,21 +52,22 @@ class ControllerProcess:
         self._process: subprocess.Popen | None = None
         self._session = None
         self._alive = None  # the bridge's liveliness token
+        self.credentials: RunCredentials | None = None  # the run's: its controller's, the swap slot's, the operator's
 
     def start(self, config, rig, run_id: str):
         """Listen on ``zenoh.listen`` (port 0: a free loopback port) for the run's controller
         only, declare the bridge's liveliness token, start the process."""
         listen = config.zenoh.listen
         self.endpoint = loopback_endpoint(free_tcp_port()) if listen.endswith(":0") else listen
-        credentials = new_credentials()
-        with dictionary_file(credentials) as users:  # read by zenoh as the session opens, then deleted
+        credentials = self.credentials = RunCredentials.new()
+        with dictionary_file(*credentials.all()) as users:  # read by zenoh as the session opens, then deleted
             self._session = open_session(config=zenoh_config([self.endpoint], config.zenoh.connect,
                                                              extra=bridge_settings(run_id, credentials, users)))
         self._alive = self._session.liveliness().declare_token(keys(run_id).bridge)  # goes with the session
         self._process = subprocess.Popen(self.command(config, rig, run_id, self.endpoint),
                                          stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
         try:
-            self._process.stdin.write(dump_credentials(credentials))
+            self._process.stdin.write(dump_credentials(credentials.controller))
             self._process.stdin.close()
         except BrokenPipeError:  # the process already ended: the bridge sees it exit before its hello
             pass

@@ -25,6 +25,7 @@ from io_bridge.analysis.metrics import format_table, metrics_from_log
 from io_bridge.config.load import load_config
 from io_bridge.config.plant import channel_units
 from io_bridge.errors import ConfigError, HilError, RunSetupError
+from io_bridge.live import registry
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.bridge import Bridge, RunResult
 from io_bridge.run.controller import ControllerProcess
@@ -133,6 +134,11 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             log.write_metadata("plant", rig.plant_metadata())
             session = controller.start(config, rig, run_id)
             log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
+            if getattr(controller, "credentials", None) is not None:  # hil tune, hil swap, hil status and the view find it
+                registry.publish(run_id, controller.endpoint, controller.credentials.operator)
+            if out is not None:
+                out(f"run id: {run_id}")
+                sys.stdout.flush()
             progress = None if quiet else _progress(config.run.period)
             bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
                             progress=progress, interrupts=interrupts, controller=controller)
@@ -143,6 +149,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
         except LogWriteError as exc:  # the metadata, before the bridge ran
             result = RunResult("aborted", f"the log could not be written ({exc})", 0, 0.0, 0.0)
         finally:
+            registry.withdraw(run_id)
             controller.stop()
             plant.close()
             if result is None:  # the bridge itself failed: the exception goes on after the log is closed

@@ -14,7 +14,8 @@ import zenoh
 
 from controller_service.protocol.access import (BRIDGE_USER, access_control, bridge_settings, controller_settings,
                                                 credentials_settings, dictionary_file, dump_credentials,
-                                                load_credentials, new_credentials, parse_credentials)
+                                                load_credentials, new_credentials, parse_credentials,
+                                                RunCredentials)
 from controller_service.protocol.keys import keys
 from controller_service.protocol.session import (TransportConfigError, free_tcp_port, loopback_endpoint,
                                                  open_session, zenoh_config)
@@ -69,15 +70,16 @@ def test_the_dictionary_file_is_private_and_gone_after_the_block():
     assert not path.exists() and not path.parent.exists()
 
 
-def _bridge(credentials, endpoint):
-    with dictionary_file(credentials) as users:
+def _bridge(credentials: RunCredentials, endpoint):
+    with dictionary_file(*credentials.all()) as users:
         return open_session(config=zenoh_config(listen=[endpoint], extra=bridge_settings(RUN, credentials, users)))
 
 
 def test_only_the_runs_credentials_get_in():
-    good = new_credentials()
+    run = RunCredentials.new()
+    good = run.controller
     endpoint = loopback_endpoint(free_tcp_port())
-    with _bridge(good, endpoint) as bridge:
+    with _bridge(run, endpoint) as bridge:
         for extra in ({}, credentials_settings(new_credentials()),  # none, another run's
                       {"transport/auth/usrpwd/user": "controller", "transport/auth/usrpwd/password": "guess"}):
             with pytest.raises(zenoh.ZError):
@@ -90,8 +92,8 @@ def test_only_the_runs_credentials_get_in():
             assert len(bridge.info.transports()) == 1
 
 
-def _reaches(sender, receiver, expected: set[str]) -> set[str]:
-    """The names of NAMES on which the sender's puts reach the receiver's subscribers:
+def _reaches(sender, receiver, expected: set[str], names=NAMES) -> set[str]:
+    """The ``names`` (default NAMES) on which the sender's puts reach the receiver's subscribers:
     every key is published every 20 ms until the expected ones arrived (or 5 s passed),
     then for 0.2 s more."""
     got, lock = set(), threading.Lock()
@@ -102,10 +104,10 @@ def _reaches(sender, receiver, expected: set[str]) -> set[str]:
                 got.add(name)
         return callback
 
-    subs = [receiver.declare_subscriber(key(n), on(n)) for n in NAMES]
+    subs = [receiver.declare_subscriber(key(n), on(n)) for n in names]
     deadline, settled = time.monotonic() + 5.0, None
     while time.monotonic() < (settled or deadline):
-        for n in NAMES:
+        for n in names:
             sender.put(key(n), b"x")
         time.sleep(0.02)
         if settled is None and expected <= got:
@@ -125,15 +127,44 @@ def _sees_bridge_token(session) -> bool:
 
 
 def test_on_one_host_the_controller_publishes_only_command_and_hello_and_gets_only_sensors_and_status():
-    credentials = new_credentials()
+    credentials = RunCredentials.new()
     endpoint = loopback_endpoint(free_tcp_port())
     with _bridge(credentials, endpoint) as bridge, \
-            open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(credentials))) as controller:
+            open_session(config=zenoh_config(connect=[endpoint],
+                                             extra=controller_settings(credentials.controller))) as controller:
         token = bridge.liveliness().declare_token(K.bridge)
         assert _reaches(controller, bridge, {"command", "hello"}) == {"command", "hello"}
         assert _reaches(bridge, controller, {"sensors", "status"}) == {"sensors", "status"}
         assert _sees_bridge_token(controller)
         token.undeclare()
+
+
+LIVE_NAMES = NAMES + ("swap/command", "swap/hello", "view", "control")
+
+
+def _answers_control(session) -> bool:
+    """Whether a query from ``session`` to the run's control key gets the bridge's answer."""
+    return any(reply.ok is not None for reply in session.get(K.control, timeout=2.0))
+
+
+def test_the_swap_slot_publishes_only_its_command_and_hello_and_the_operator_only_asks_control():
+    credentials = RunCredentials.new()
+    endpoint = loopback_endpoint(free_tcp_port())
+
+    def joined(c):
+        return open_session(config=zenoh_config(connect=[endpoint], extra=controller_settings(c)))
+
+    with _bridge(credentials, endpoint) as bridge, joined(credentials.swap) as swap, \
+            joined(credentials.operator) as operator:
+        queryable = bridge.declare_queryable(K.control, lambda query: query.reply(K.control, b"ok"))
+        assert _reaches(swap, bridge, {"swap/command", "swap/hello"}, LIVE_NAMES) == {"swap/command", "swap/hello"}
+        assert _reaches(bridge, swap, {"sensors", "status"}, LIVE_NAMES) == {"sensors", "status"}
+        assert _reaches(operator, bridge, set(), LIVE_NAMES) == set()
+        assert _reaches(bridge, operator, {"view", "status"}, LIVE_NAMES) == {"view", "status"}
+        time.sleep(0.2)  # the queryable's declaration reaches the operator's session
+        assert _answers_control(operator)
+        assert not _answers_control(swap)
+        queryable.undeclare()
 
 
 def test_through_a_router_the_same_rules_hold_for_both_sides():

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from testkit import SUPPORT, hil, log_path
 
+from controller_service.protocol import messages
 from io_bridge.log.reader import read_run_log
 from io_bridge.log.rundata import read_run
 from io_bridge.run.controller import ControllerProcess
@@ -155,4 +156,4 @@ def test_a_hello_of_another_major_version_is_refused(tmp_path, third_party_fmus)
     result = run(_motor_for_the_peer(tmp_path, third_party_fmus), quiet=True, out=None,
                  controller=_peer("hil.v2.0"))
     assert result.status == "aborted" and result.ticks == 0
-    assert result.reason == "the controller speaks protocol 'hil.v2.0'; this bridge speaks hil.v1.1"
+    assert result.reason == "the controller speaks protocol 'hil.v2.0'; this bridge speaks " + messages.PROTOCOL_REVISION
