@@ -30,12 +30,14 @@ def runs_dir() -> Path:
 
 @dataclass(frozen=True)
 class RunAccess:
-    """How to reach a live run: its zenoh endpoint and the operator's credentials."""
+    """How to reach a live run: its zenoh endpoint and the operator's credentials, and the
+    MCAP log it writes (its metadata, written before tick 0, reads while the run runs)."""
 
     run_id: str
     endpoint: str
     credentials: Credentials
     pid: int  # the bridge's process
+    log: Path
 
     @property
     def alive(self) -> bool:
@@ -48,13 +50,13 @@ class RunAccess:
         return True
 
 
-def publish(run_id: str, endpoint: str, credentials: Credentials) -> Path:
+def publish(run_id: str, endpoint: str, credentials: Credentials, log: Path) -> Path:
     """Leave the run's access for its user (module docstring)."""
     path = runs_dir() / f"{run_id}.json"
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as f:
         json.dump({"run_id": run_id, "endpoint": endpoint, "user": credentials.user,
-                   "password": credentials.password, "pid": os.getpid()}, f)
+                   "password": credentials.password, "pid": os.getpid(), "log": str(log)}, f)
     return path
 
 
@@ -73,7 +75,8 @@ def lookup(run_id: str) -> RunAccess:
                        + (f"; live: {', '.join(live)}" if live else "")) from None
     except (OSError, json.JSONDecodeError) as exc:
         raise HilError(f"run {run_id}: its access file {path} does not read ({exc})") from None
-    access = RunAccess(data["run_id"], data["endpoint"], Credentials(data["user"], data["password"]), data["pid"])
+    access = RunAccess(data["run_id"], data["endpoint"], Credentials(data["user"], data["password"]), data["pid"],
+                       Path(data["log"]))
     if not access.alive:
         path.unlink(missing_ok=True)
         raise HilError(f"run {run_id!r} has ended")

@@ -135,7 +135,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             session = controller.start(config, rig, run_id)
             log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
             if getattr(controller, "credentials", None) is not None:  # hil tune, hil swap, hil status and the view find it
-                registry.publish(run_id, controller.endpoint, controller.credentials.operator)
+                registry.publish(run_id, controller.endpoint, controller.credentials.operator, log.path)
             if out is not None:
                 out(f"run id: {run_id}")
                 sys.stdout.flush()
