@@ -1,5 +1,5 @@
 """``python -m controller_service NAME --run-id ID --connect ENDPOINT [--credentials -|FILE]
-[--parameters JSON] [--rig JSON] [--scheduling pin,fifo,gc]``: one controller process against a run (``hil run`` starts
+[--parameters JSON] [--rig JSON] [--scheduling pin,fifo,gc] [--slot controller|swap] [--from-seq N]``: one controller process against a run (``hil run`` starts
 it and writes the run's credentials to its stdin; ``hil controller`` is an alias)."""
 
 from __future__ import annotations
@@ -34,6 +34,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduling", default="", metavar="pin,fifo,gc",
                    help="what this process gets (controller_service.realtime): pin (to core 1), fifo "
                         "(SCHED_FIFO where permitted), gc (frozen, off in the loop); default none")
+    p.add_argument("--slot", default="controller", choices=("controller", "swap"),
+                   help="swap: start beside the running controller, to take over from it (hil swap); "
+                        "its credentials are the swap slot's")
+    p.add_argument("--from-seq", type=int, default=0, metavar="N",
+                   help="answer the sensors of tick N and after (a scheduled swap's shadow starts there)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     return serve(args.name, args.run_id, args.connect, credentials, json.loads(args.parameters), Rig.from_json(rig),
-                 scheduling=realtime.Scheduling.of(options, realtime.CONTROLLER_CPU))
+                 scheduling=realtime.Scheduling.of(options, realtime.CONTROLLER_CPU), slot=args.slot, from_seq=args.from_seq)
 
 
 def main(argv=None) -> int:

@@ -1,12 +1,13 @@
 """A controller as its own process: joins the run's link with the run's credentials,
 subscribes to the run's sensors over zenoh, answers each tick with a command, says hello
 (with the id of the channel layout the bridge announced, once it has checked it names the
-channels it was given) until the bridge starts, stops when the bridge reports the run's end
-or its liveliness token goes away (``python -m controller_service NAME --run-id ID --connect
+channels it was given) until the bridge starts, stops when the bridge reports the run's end,
+retires it (after a swap) or its liveliness token goes away (``python -m controller_service NAME --run-id ID --connect
 ENDPOINT``, credentials on stdin)."""
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import threading
@@ -40,7 +41,8 @@ class ControllerNode:
     waits for the one running, and the ones after it return at once, so nothing uses the
     session once it is closed."""
 
-    def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session, main_thread: bool = False):
+    def __init__(self, name: str, run_id: str, parameters: dict, rig: Rig, session, main_thread: bool = False,
+                 slot: str = "controller", from_seq: int = 0):
         self.name, self.run_id = name, run_id
         self.rig = rig
         self.layout_id = 0  # of the layout the bridge announced, once checked
@@ -49,8 +51,12 @@ class ControllerNode:
         self.kind = self.controller.kind
         self._sensors_type = messages.sensors_type(self.kind)
         self.keys = keys(run_id)
+        self.from_seq = from_seq  # sensors of earlier ticks are not answered
+        swap = slot == "swap"  # started beside the running controller, to take over from it
+        self.beside = swap or from_seq > 0  # sensors do not mean the bridge took its hello: a status does
+        self.hello_key = self.keys.hello_swap if swap else self.keys.hello
         self.session = session
-        self.publisher = loop_publisher(session, self.keys.command)
+        self.publisher = loop_publisher(session, self.keys.command_swap if swap else self.keys.command)
         self.ended = threading.Event()
         self.started = threading.Event()
         self.failure: list[str] = []
@@ -76,10 +82,15 @@ class ControllerNode:
         with self._lock:
             if self._closed:
                 return
-            self.started.set()
+            if not self.beside:
+                self.started.set()
             self.last_seen = time.monotonic()
             try:
                 msg = messages.decode(self._sensors_type, payload)
+                if msg.seq < self.from_seq:
+                    return
+                for setting in msg.tune:
+                    self._tune(setting)
                 cmd = self.controller.step(from_sensors(msg))
                 out = messages.command(self.kind, msg.seq, cmd.volts, cmd.flags, time.perf_counter() - began,
                                        cmd.estimates)
@@ -87,6 +98,14 @@ class ControllerNode:
             except Exception:
                 self.failure.append(traceback.format_exc())
                 self.ended.set()
+
+    def _tune(self, setting) -> None:
+        """A parameter change the sensors message brought (hil tune; the bridge checked it on its
+        twin of this controller): applied before this tick's step."""
+        try:
+            self.controller.tune(setting.key, json.loads(setting.value_json))
+        except (AttributeError, ValueError, TypeError) as exc:  # reported; the controller goes on as it was
+            print(f"controller {self.name}: tune {setting.key}: {exc}", file=sys.stderr)
 
     def on_status(self, sample) -> None:
         try:
@@ -97,8 +116,10 @@ class ControllerNode:
             if self._closed:
                 return
             self.last_seen = time.monotonic()
-            if status.state in messages.FINAL_STATES:
+            if status.state in messages.FINAL_STATES or os.getpid() in status.retired:
                 self.ended.set()
+            elif os.getpid() in status.welcomed:
+                self.started.set()
             elif status.state == messages.BridgeStatus.STARTING and not self.started.is_set():
                 self.say_hello()  # the bridge is waiting for its controller
 
@@ -131,7 +152,7 @@ class ControllerNode:
 
     def say_hello(self) -> None:
         hello = messages.controller_hello(self.run_id, self.name, VERSION, os.getpid(), self.layout_id)
-        self.session.put(self.keys.hello, hello.SerializeToString())
+        self.session.put(self.hello_key, hello.SerializeToString())
 
     def close(self) -> None:
         with self._lock:
@@ -141,18 +162,23 @@ class ControllerNode:
 
 
 def serve(name: str, run_id: str, connect: str, credentials: Credentials, parameters: dict, rig: Rig,
-          idle_timeout: float = 30.0, scheduling: realtime.Scheduling = realtime.Scheduling()) -> int:
+          idle_timeout: float = 30.0, scheduling: realtime.Scheduling = realtime.Scheduling(),
+          slot: str = "controller", from_seq: int = 0) -> int:
     """Run controller ``name`` against the bridge at ``connect``, authenticated with the
-    run's ``credentials``, until the run ends, its threads scheduled as ``scheduling`` says.
-    Returns the process exit code (0 when the bridge reported the end of the run)."""
+    run's ``credentials``, until the run ends, its threads scheduled as ``scheduling`` says;
+    ``slot`` "swap": as the controller that takes over from the running one (its own command
+    and hello keys), answering the sensors of tick ``from_seq`` and after.  Returns the process
+    exit code (0 when the bridge reported the end of
+    the run, or retired this controller after a swap)."""
     sys.setswitchinterval(50e-6)  # zenoh's callback threads get in quickly while the main thread computes
     try:
         session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
     except zenoh.ZError as exc:
         print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
         return 1
-    node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True)
+    node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True, slot=slot, from_seq=from_seq)
     node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge, history=True))
+    normal = realtime.current()
     realtime.apply(scheduling, f"controller {name}")
     looked = 0.0
     try:
@@ -172,6 +198,7 @@ def serve(name: str, run_id: str, connect: str, credentials: Credentials, parame
                     break
     except KeyboardInterrupt:
         node.failure.append("interrupted")
+    realtime.restore(normal)  # the rest at normal priority: a controller swapped out ends beside the new one
     node.close()
     session.close()
     if node.failure:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import errno
 import gc
 import os
+from contextlib import contextmanager
 import struct
 import sys
 import threading
@@ -115,6 +116,27 @@ def restore(state: dict[int, tuple]) -> None:
             os.sched_setaffinity(tid, affinity)
         except OSError:
             pass
+
+
+@contextmanager
+def ordinary():
+    """The calling thread at normal priority on every core for the block, as it was after: a
+    process it starts there (which inherits both) does not compete with a pinned realtime loop."""
+    try:
+        saved = os.sched_getaffinity(0), os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    except OSError:
+        saved = None
+    try:
+        yield
+    finally:
+        if saved is not None:
+            try:
+                os.sched_setscheduler(0, saved[1], saved[2])
+                os.sched_setaffinity(0, saved[0])
+            except OSError:
+                pass
 
 
 def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,

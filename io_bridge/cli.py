@@ -99,6 +99,51 @@ def _check(args) -> int:
     return 0 if all(v.passed for v in verdicts) else 1
 
 
+def _tune(args) -> int:
+    from io_bridge.live.client import connect
+
+    with connect(args.run_id) as run:
+        for change in run.tune(args.settings):
+            print(f"{change.key}: {change.old} -> {change.new} at tick {change.tick}")
+    return 0
+
+
+def _swap(args) -> int:
+    from io_bridge.config.toml import parse_value
+    from io_bridge.live.client import LiveError, connect
+
+    try:
+        parameters = json.loads(args.parameters)
+    except json.JSONDecodeError:
+        parameters = parse_value(args.parameters)
+    if not isinstance(parameters, dict):
+        raise LiveError(f"--parameters {args.parameters!r}: a JSON object or a TOML inline table, e.g. '{{k_d = 600}}'")
+    with connect(args.run_id) as run:
+        print(run.swap(args.controller, parameters, args.shadow_ticks or 0, args.blend_ticks or 0))
+    return 0
+
+
+def _status(args) -> int:
+    from io_bridge.config.toml import toml_literal
+    from io_bridge.live.client import connect
+
+    with connect(args.run_id) as run:
+        status = run.status()
+    if args.json:
+        print(json.dumps(status, indent=2))
+        return 0
+    c, swap = status["counters"], status["swap"]
+    print(f"run {status['run_id']}: tick {status['tick']} of {status['ticks']} (t = {status['time']:.3f} s, "
+          f"{status['mode']})")
+    print(f"controller: {status['controller']}" + (f"; swapping to {swap['controller']} ({swap['phase']})" if swap else ""))
+    print(f"late {c['late_commands']}, missing {c['missing_commands']}, rejected {c['rejected_commands']}, clamped "
+          f"{c['clamped_commands']} commands; {c['overrun_ticks']} overrun ticks")
+    print("tunable:")
+    for key, value in status["tunable"].items():
+        print(f"  {key} = {toml_literal(value, exact=False) if value is not None else 'none'}")
+    return 0
+
+
 def _campaign(args) -> int:
     from io_bridge.campaign.driver import run_campaign
 
@@ -200,6 +245,30 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", metavar="dotted.key=value", help="override a config value (after --overlay)")
     run.add_argument("--quiet", action="store_true", help="no progress line")
     run.set_defaults(func=_run)
+
+    tune = sub.add_parser("tune", help="change settings of a live run at its next tick boundary: controller "
+                                       "parameters it declares tunable, tunable FMU parameters, I/O cutoffs, noise "
+                                       "and saturation limits")
+    tune.add_argument("run_id", metavar="RUN_ID", help="the run's id (hil run prints it: run id: ID)")
+    tune.add_argument("settings", nargs="+", metavar="KEY=VALUE",
+                      help="keys as --set writes them, e.g. controller.parameters.kp=600 "
+                           "plant.parameters.payload_mass=100 io.position_cutoff=80")
+    tune.set_defaults(func=_tune)
+
+    swap = sub.add_parser("swap", help="swap a live run's controller: the new one in shadow, then in control, "
+                                       "its command blended in")
+    swap.add_argument("run_id", metavar="RUN_ID")
+    swap.add_argument("controller", metavar="NAME", help="registered controller name or module:Class")
+    swap.add_argument("--parameters", default="{}", help="its [controller.parameters]: a JSON object or a TOML "
+                                                         "inline table, e.g. '{k_d = 600}'")
+    swap.add_argument("--shadow-ticks", type=int, help="ticks it answers in shadow first (default 200)")
+    swap.add_argument("--blend-ticks", type=int, help="ticks its command blends in over (default 100)")
+    swap.set_defaults(func=_swap)
+
+    status = sub.add_parser("status", help="a live run's tick, late ticks, controller and tunable values")
+    status.add_argument("run_id", metavar="RUN_ID")
+    status.add_argument("--json", action="store_true")
+    status.set_defaults(func=_status)
 
     campaign = sub.add_parser("campaign", help="many lockstep runs of a sweep on Ray, into one results table and a report")
     campaign.add_argument("campaign", help="campaign TOML file: a path, or the name of a bundled campaign "

@@ -6,14 +6,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller_service.controllers.base import ArmMeasurement, Command, Rig, check_names, parameter, setting
+from controller_service.controllers.base import (ArmMeasurement, Command, NumberTunables, Rig, check_names, parameter,
+                                                  setting)
 from plant_fmu.arm.dynamics import gravity_terms
 from plant_fmu.params import ArmParams
 
 
-class ArmPD:
+class ArmPD(NumberTunables):
+    """Tunable live: the gains."""
+
     kind = "arm"
+    NAME = "arm-pd"
     PARAMETERS = ("kp", "kd", "gravity_compensation", "model")
+    TUNABLE = ("kp", "kd")
 
     def __init__(self, parameters: dict, rig: Rig):
         check_names(parameters, "arm-pd", self.PARAMETERS)

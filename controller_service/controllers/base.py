@@ -7,6 +7,12 @@ built-in plants' own, "channels" for any plant's channel messages), built as
 the channels by name), with ``reset()`` before a run and ``step(measurement) -> Command`` once
 per tick.  A controller names its parameters in ``PARAMETERS`` and refuses others
 (:func:`check_names`).
+
+A controller may also let some parameters change while the loop runs (``hil tune``): it then
+has ``tunables() -> {name: value}`` (the tunable parameters and their values now) and
+``tune(name, value)``, which sets one, checked as at start (ValueError naming
+``controller.parameters.NAME``, the controller unchanged).  The controller process applies a
+tune just before the step of the tick it arrives with.
 """
 
 from __future__ import annotations
@@ -20,7 +26,8 @@ from controller_service.protocol.messages import FLAG_FK_FAILED
 from controller_service.settings import check_value, did_you_mean
 
 __all__ = ["ArmMeasurement", "Binding", "ChannelMeasurement", "Command", "FLAG_FK_FAILED", "Rig", "StewartMeasurement",
-           "check_names", "parameter", "setting"]
+           "NumberTunables", "check_names", "not_tunable", "parameter",
+           "setting"]
 
 
 @dataclass
@@ -68,6 +75,28 @@ def setting(parameters: dict[str, Any], name: str, kind: str, default: Any, **ru
     if why is not None:
         raise ValueError(f"controller.parameters.{name} {why}")
     return value
+
+
+def not_tunable(name: str, controller: str, tunable) -> ValueError:
+    """The error of a ``tune`` of a parameter that is not tunable."""
+    return ValueError(f"controller.parameters.{name}: not a tunable parameter of {controller}; tunable: "
+                      f"{', '.join(tunable) or 'none'}")
+
+
+class NumberTunables:
+    """``tunables`` and ``tune`` of a controller whose tunable parameters (``TUNABLE``) are
+    numbers kept in attributes of the same names; ``NAME``: its registered name."""
+
+    NAME = ""
+    TUNABLE: tuple[str, ...] = ()
+
+    def tunables(self) -> dict:
+        return {name: getattr(self, name) for name in self.TUNABLE}
+
+    def tune(self, name: str, value) -> None:
+        if name not in self.TUNABLE:
+            raise not_tunable(name, self.NAME, self.TUNABLE)
+        setattr(self, name, parameter({name: value}, name, 0.0))
 
 
 def parameter(parameters: dict[str, Any], name: str, default: float) -> float:

@@ -13,6 +13,10 @@ The derivative acts on the measurement, not the error, so a setpoint step gives 
 filtered by a first-order lag of time constant ``tf`` (backward Euler); it starts at 0 with
 y_{-1} = y_0.  Anti-windup by clamping: when v_k lies beyond a limit and e_k would push it
 further, the tick's integration is undone (I_k = I_{k-1}).  An actuator with no loop gets 0 V.
+
+Tunable live, per loop (named by its actuator, ``loop.ACTUATOR.kp``): ``kp``, ``ki``, ``kd``
+and ``setpoint`` (a loop given a setpoint holds it in place of its sensor's signal from then
+on); the integral and the filtered rate stay as they are.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller_service.controllers.base import ChannelMeasurement, Command, Rig, check_names
+from controller_service.controllers.base import ChannelMeasurement, Command, Rig, check_names, not_tunable
 from controller_service.settings import check_value
 
 #: a loop's keys: name -> (default, unit, meaning), for the configuration reference
@@ -38,6 +42,8 @@ LOOP_DOCS = {
     "setpoint": ("the sensor's signal", "unit", "a constant setpoint in place of the sensor's [[reference.signal]]"),
 }
 LOOP_KEYS = tuple(LOOP_DOCS)
+#: a loop's numbers that may change while the loop runs
+LOOP_TUNABLE = ("kp", "ki", "kd", "setpoint")
 #: a loop's numbers: name -> (default, rules); tf's default is ten periods
 NUMBERS = {"kp": (0.0, {}), "ki": (0.0, {}), "kd": (0.0, {}), "tf": (None, {"gt": 0}), "umin": (-10.0, {}),
            "umax": (10.0, {}), "bias": (0.0, {}), "setpoint": (0.0, {})}
@@ -112,10 +118,28 @@ class PID:
                 raise ValueError(f"controller.parameters.loop[{n}].actuator: {rig.channels.actuators[loop.actuator]!r} "
                                  "is driven by another loop too")
         self.n_actuators = len(rig.channels.actuators)
+        self.names = [rig.channels.actuators[loop.actuator] for loop in self.loops]
 
     def reset(self) -> None:
         for loop in self.loops:
             loop.integral, loop.rate, loop.previous = 0.0, 0.0, None
+
+    def tunables(self) -> dict:
+        """Each loop's gains and setpoint (None while it follows its sensor's signal)."""
+        return {f"loop.{name}.{key}": None if key == "setpoint" and loop.reference is not None else getattr(loop, key)
+                for name, loop in zip(self.names, self.loops) for key in LOOP_TUNABLE}
+
+    def tune(self, name: str, value) -> None:
+        if name not in self.tunables():
+            raise not_tunable(name, "pid", list(self.tunables()))
+        _, actuator, key = name.split(".")
+        number, why = check_value("float", value, **NUMBERS[key][1])
+        if why is not None:
+            raise ValueError(f"controller.parameters.{name}: {why}")
+        loop = self.loops[self.names.index(actuator)]
+        setattr(loop, key, number)
+        if key == "setpoint":
+            loop.reference = None
 
     def step(self, m: ChannelMeasurement) -> Command:
         h = self.h

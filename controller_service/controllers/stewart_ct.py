@@ -149,14 +149,14 @@ whole tick's outputs too, and a lockstep run gives the same metrics.  The contro
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from math import sqrt
 from typing import NamedTuple
 
 import numpy as np
 
 from controller_service.controllers.base import (FLAG_FK_FAILED, Command, Rig, StewartMeasurement, check_names,
-                                                 parameter, setting)
+                                                 not_tunable, parameter, setting)
 from controller_service.controllers.composite_adaptation import CompositeAdaptation, stribeck_regressor
 from controller_service.controllers.leg_observer import LegObserver, ObserverNoise
 from controller_service.controllers.payload_adaptation import PayloadAdaptation, payload_regressor
@@ -732,6 +732,20 @@ class StewartCT:
             "u", "pose.X", "pose.X_dot", "pose.Ji", "pose.J_dot", "tau_d", "sliding.s", "Y", "rate.tau_d_dot",
             "hydraulic.F_h", "valve.u_hat", "valve.h_hat", "u_d", "unloaded.mass", "unloaded.load")}
         return n
+
+    TUNABLE = ("k_d", "k_t", "k_a", "lam")
+
+    def tunables(self) -> dict:
+        """The gains, tunable live: six numbers each, one per leg."""
+        return {name: getattr(self.gains, name).tolist() for name in self.TUNABLE}
+
+    def tune(self, name: str, value) -> None:
+        """A gain, live (one number for every leg, or six); checked as at start."""
+        if name not in self.TUNABLE:
+            raise not_tunable(name, "stewart-ct", self.TUNABLE)
+        self.gains = replace(self.gains, **{name: _diagonal({name: value}, name, 0.0)})
+        if self._native is not None:
+            self._native.set(self._native.work.gains, **asdict(self.gains))
 
     @property
     def backend(self) -> str:

@@ -5,14 +5,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller_service.controllers.base import Command, Rig, StewartMeasurement, check_names, parameter
+from controller_service.controllers.base import (Command, NumberTunables, Rig, StewartMeasurement, check_names,
+                                                  parameter)
 from plant_fmu.params import StewartParams
 from plant_fmu.stewart.actuator import dead_zone_compensation
 
 
-class StewartPI:
+class StewartPI(NumberTunables):
+    """Tunable live: the gains and the compensation band (the integral stays as it is)."""
+
     kind = "stewart"
+    NAME = "stewart-pi"
     PARAMETERS = ("kp", "ki", "l_c", "model")
+    TUNABLE = ("kp", "ki", "l_c")
 
     def __init__(self, parameters: dict, rig: Rig):
         check_names(parameters, "stewart-pi", self.PARAMETERS)

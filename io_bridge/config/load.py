@@ -25,6 +25,7 @@ from controller_service.trajectories import REFERENCES
 from hil_configs import bundled
 from io_bridge.config.checks import check_errors
 from io_bridge.config.faults import fault_errors
+from io_bridge.config.schedule import PREFIXES, schedule_errors
 from io_bridge.config.plant import channel_map_of, plant_kind, referenced_channels, tunable_parameters
 from io_bridge.config.schema import ENDPOINT, SCHEMA, Table
 from io_bridge.config.toml import parse_value
@@ -193,6 +194,18 @@ def _check_faults_and_checks(cfg: dict, errors: list) -> None:
     errors.extend(problems)
     if not problems:
         cfg["check"] = [{k: v for k, v in c.__dict__.items() if v is not None} for c in checks]
+    entries, problems = schedule_errors(cfg.get("schedule", []), cfg.get("run", {}).get("duration"))
+    errors.extend(problems)
+    for entry in entries:
+        for key, _ in entry.settings:
+            name = key.removeprefix("plant.parameters.")
+            if not key.startswith(PREFIXES):
+                errors.append((f"{entry.where}.set.{key}", "not a setting that may change while the run runs: "
+                                                           "controller.parameters.*, plant.parameters.* and io.* are"))
+            elif name != key and tunable is not None and name not in tunable:
+                hint = did_you_mean(name, tunable)
+                errors.append((f"{entry.where}.set.{key}", "no tunable FMU parameter "
+                               + (f"{name!r}; {hint}" if hint else f"{name!r}; tunable: {', '.join(sorted(tunable))}")))
     for n, table in enumerate(cfg.get("fault", []), start=1):
         duration = cfg.get("run", {}).get("duration")
         if duration is not None and table.get("start", 0.0) >= duration:
@@ -255,7 +268,8 @@ _KEY_PART = re.compile(r"^[A-Za-z0-9_-]+$")
 def apply_overrides(raw: Mapping, overrides: Iterable[str]) -> dict:
     """A copy of ``raw`` with each ``dotted.key=value`` set (value parsed by
     :func:`parse_value`); missing tables are created.  A part after an array of tables names
-    one of its tables by its ``name`` (``io.sensor.speed.cutoff=50``)."""
+    one of its tables by its ``name`` (``io.sensor.speed.cutoff=50``), a table without one by
+    its ``actuator`` (a pid loop: ``controller.parameters.loop.voltage.kp=2``)."""
     out = copy.deepcopy(dict(raw))
     errors = []
     for item in overrides:
@@ -271,7 +285,7 @@ def apply_overrides(raw: Mapping, overrides: Iterable[str]) -> dict:
         cur = out
         for i, part in enumerate(parts[:-1]):
             if isinstance(cur, list):  # an array of tables: the one with this name
-                nxt = next((t for t in cur if isinstance(t, dict) and t.get("name") == part), None)
+                nxt = next((t for t in cur if isinstance(t, dict) and t.get("name", t.get("actuator")) == part), None)
                 if nxt is None:
                     errors.append((".".join(parts[: i + 1]), f"no [[{'.'.join(parts[:i])}]] table named {part!r}"))
                     break

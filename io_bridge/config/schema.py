@@ -126,6 +126,8 @@ SCHEMA = Table({
     "fault": Field("tables", "faults applied at tick boundaries, [[fault]] (keys: the Testing page)", []),
     "check": Field("tables", "the run's checks, [[check]]: what `hil test` asserts of it (keys: the Testing page)",
                    []),
+    "schedule": Field("tables", "changes the run makes to itself at set times, [[schedule]]: at, and set or swap "
+                                "(keys: the page Working with a live run)", []),
     "zenoh": Table({
         "listen": Field("str", "endpoint the bridge listens on; port 0 = a free port", "tcp/127.0.0.1:0",
                         pattern=ENDPOINT, pattern_doc="protocol/address, e.g. tcp/127.0.0.1:7447"),

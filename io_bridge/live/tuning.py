@@ -1,27 +1,33 @@
-"""What a live change may touch, and how: each ``KEY=VALUE`` (keys as ``hil run --set`` writes
-them) checked before anything changes and turned into a :class:`Change` that the bridge applies
-at a tick boundary.
+"""What a live change may touch, and how: each ``KEY = value`` (keys as ``hil run --set``
+writes them) checked before anything changes and turned into a :class:`Change` that the
+bridge's loop applies at a tick boundary.
 
-- ``controller.parameters.NAME``: a parameter the controller declares tunable; checked by the
-  controller's own ``tune`` on the bridge's twin of it, then sent to the controller process in
-  the next sensors message (``tune``), which it applies before that tick's step.
-- ``plant.parameters.NAME``: an FMU parameter the FMU declares tunable, set between steps.
-- ``io.KEY``: an I/O setting that is safe to change while the loop runs: a filter's cutoff, a
-  sensor's noise, an actuator's saturation limit (the built-in plants' ``io.position_cutoff``,
+- ``controller.parameters.NAME``: a parameter the controller declares tunable (its
+  ``tunables()``).  Checked by building the controller again with the changed parameters (the
+  same checks as at start, on the bridge's side); sent to the controller process with the next
+  sensors message, whose ``tune`` it applies before that tick's step.
+- ``plant.parameters.NAME``: an FMU parameter of variability tunable, set between steps.
+- ``io.KEY``: an I/O setting that may change while the loop runs: a filter's cutoff, a sensor's
+  noise, an actuator's saturation limit (the built-in plants' ``io.position_cutoff``,
   ``io.pressure_noise_std``, ``io.saturation_limit``, ...; a user FMU's
-  ``io.sensor.NAME.cutoff``, ``io.actuator.NAME.limit``, ...).  The config with the change is
-  checked as a whole, the channel map made again, and only those fields may differ.
+  ``io.sensor.NAME.cutoff``, ``io.actuator.NAME.limit``, ...).  The config with every I/O
+  change so far and this one is checked whole, its channel map made, and only those fields may
+  differ from the map before it.
+
+A request's changes are checked together and applied together, or none is.  The state a check
+starts from is the run's now (:class:`LiveState`), changed only on the loop's thread.
 """
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field, fields
-from typing import Callable
+from typing import Any, Callable
 
+from controller_service.controllers.registry import resolve
 from io_bridge.config.load import apply_overrides, validate_config
-from io_bridge.config.plant import channel_map_of
-from io_bridge.config.toml import parse_value, toml_literal
+from io_bridge.config.plant import channel_map_of, plant_kind
+from io_bridge.config.schedule import PREFIXES
+from io_bridge.config.toml import toml_literal
 from io_bridge.errors import ConfigError
 
 #: the fields of a channel that may change while the loop runs
@@ -30,91 +36,169 @@ ACTUATOR_FIELDS = ("cutoff", "limit")
 
 
 @dataclass
+class LiveState:
+    """What a run may change of itself, as it stands: the controller in control (its name,
+    its parameters with every tune so far, the rig it was given and an instance of it built
+    with them: ``twin``), and the ``--set`` overrides of every I/O change so far."""
+
+    controller: str
+    parameters: dict
+    rig: Any  # controller_service.controllers.base.Rig
+    twin: Any
+    io_overrides: list[str] = field(default_factory=list)
+
+    @classmethod
+    def of(cls, controller: str, parameters: dict, rig, io_overrides=()) -> "LiveState":
+        """The state of controller ``controller`` built with ``parameters`` (ValueError and the
+        like when they do not hold: the controller's own checks)."""
+        return cls(controller, parameters, rig, resolve(controller)(parameters, rig), list(io_overrides))
+
+    def tunables(self) -> dict:
+        return self.twin.tunables() if hasattr(self.twin, "tunables") else {}
+
+
+@dataclass
 class Change:
-    """One checked change: what it sets (``key``, old and new values as TOML literals) and
-    ``apply(tick)``, run by the bridge's loop at the tick boundary."""
+    """One checked change: what it sets (``key``, ``new``; ``old`` once applied, both as TOML
+    literals) and ``apply()``, run by the loop at the tick boundary, which returns the old
+    value."""
 
     key: str
-    old: str
     new: str
-    apply: Callable[[int], None]
-    controller: tuple[str, object] | None = None  # (key, value) the controller process gets
+    apply: Callable[[], Any]
+    old: str = ""
+    controller: tuple[str, Any] | None = None  # (NAME, value): for the controller process
 
 
 @dataclass
 class Plan:
-    """The changes of one request, all checked: applied together or not at all; ``config``:
-    the run's config once they are (None: unchanged, no I/O setting among them)."""
+    """The changes of one request, all checked; ``state``: the run's live state once they
+    are applied (None: unchanged)."""
 
     changes: list[Change] = field(default_factory=list)
-    config: object | None = None
+    state: LiveState | None = None
 
 
-def _literal(value) -> str:
+def literal(value) -> str:
+    """A value as people read it in /events and replies (a TOML literal; none for None)."""
     return toml_literal(value, exact=False) if value is not None else "none"
 
 
-def plan(bridge, settings: list[tuple[str, str]]) -> Plan:
-    """The checked changes of ``settings`` ((key, TOML literal) each) on the running ``bridge``;
+def plan(run, state: LiveState, settings: list[tuple[str, Any]]) -> Plan:
+    """The checked changes of ``settings`` ((key, value) each) on ``run`` (a bridge: its
+    ``config`` as the run started, ``rig``, ``plant``) whose live state is ``state``;
     ConfigError naming the first key that cannot change (nothing changes then)."""
+    if not settings:
+        raise ConfigError([("", "nothing to change: give KEY=VALUE settings")])
     out = Plan()
-    io_settings = []
-    for key, text in settings:
-        value = parse_value(text)
-        if key.startswith("controller.parameters."):
-            out.changes.append(_controller_change(bridge, key, value))
-        elif key.startswith("plant.parameters."):
-            out.changes.append(_plant_change(bridge, key, value))
-        elif key.startswith("io."):
-            io_settings.append((key, text))
-        else:
+    controller = [(k, v) for k, v in settings if k.startswith(PREFIXES[0])]
+    io = [(k, v) for k, v in settings if k.startswith(PREFIXES[2])]
+    for key, value in settings:
+        if key.startswith(PREFIXES[1]):
+            out.changes.append(_plant_change(run.plant, key, value))
+        elif not key.startswith(PREFIXES):
             raise ConfigError([(key, "not tunable while the run runs: controller.parameters.*, plant.parameters.* "
                                      "(tunable FMU parameters) and io.* (cutoffs, noise, saturation limits) are")])
-    if io_settings:
-        changes, out.config = _io_changes(bridge, io_settings)
+    after = state
+    if controller:
+        changes, after = _controller_changes(after, controller)
         out.changes.extend(changes)
+    if io:
+        changes, overrides = _io_changes(run, after, io)
+        out.changes.extend(changes)
+        after = LiveState(after.controller, after.parameters, after.rig, after.twin, overrides)
+    out.state = after if after is not state else None
     return out
 
 
-def _controller_change(bridge, key: str, value) -> Change:
-    name = key.removeprefix("controller.parameters.")
-    twin = bridge.controller_twin
-    tunables = twin.tunables() if twin is not None and hasattr(twin, "tunables") else {}
-    if name not in tunables:
-        known = ", ".join(sorted(tunables)) or "none"
-        raise ConfigError([(key, f"not a tunable parameter of {bridge.config.controller.name}; tunable: {known}")])
-    old = tunables[name]
+def _controller_changes(state: LiveState, settings) -> tuple[list[Change], LiveState]:
+    tunable = state.tunables()
+    for key, _ in settings:
+        if key.removeprefix(PREFIXES[0]) not in tunable:
+            raise ConfigError([(key, f"not a tunable parameter of {state.controller}; tunable: "
+                                     f"{', '.join(sorted(tunable)) or 'none'}")])
+    parameters = apply_overrides(state.parameters, [f"{k.removeprefix(PREFIXES[0])}={_override(v)}"
+                                                    for k, v in settings])
     try:
-        twin.tune(name, value)  # the controller's own check, on the bridge's twin of it
-    except (ValueError, TypeError) as exc:
-        raise ConfigError([(key, str(exc))]) from None
-    return Change(key, _literal(old), _literal(value), lambda tick: None, controller=(name, value))
+        after = LiveState.of(state.controller, parameters, state.rig, state.io_overrides)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ConfigError([controller_error(exc, settings[0][0])]) from None
+    twin = after.twin
+    changes = []
+    for key, value in settings:
+        tuned = key.removeprefix(PREFIXES[0])
+        new = twin.tunables()[tuned]
+        changes.append(Change(key, literal(new), lambda tuned=tuned: state.tunables()[tuned],
+                              controller=(tuned, new)))
+    return changes, after
 
 
-def _plant_change(bridge, key: str, value) -> Change:
-    name = key.removeprefix("plant.parameters.")
-    plant = bridge.plant
+def _override(value) -> str:
+    return toml_literal(value)
+
+
+def _plant_change(plant, key: str, value) -> Change:
+    name = key.removeprefix(PREFIXES[1])
     if name not in plant.tunable():
-        known = ", ".join(sorted(plant.tunable())) or "none"
-        raise ConfigError([(key, f"not a tunable parameter of {plant.description.modelName}; tunable: {known}")])
-    if isinstance(value, bool) or not isinstance(value, (int, float, list)):
+        raise ConfigError([(key, f"not a tunable parameter of {plant.description.modelName}; tunable: "
+                                 f"{', '.join(sorted(plant.tunable())) or 'none'}")])
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError([(key, f"must be a number, got {value!r}")])
-    change = Change(key, "", _literal(value), lambda tick: None)
 
-    def apply(tick: int) -> None:  # on the loop's thread: the FMU is called by one thread only
-        change.old = _literal(plant.get_parameter(name))
-        plant.set_parameter(name, value)
+    def apply():  # on the loop's thread: the FMU is called by one thread only
+        old = plant.get_parameter(name)
+        plant.set_parameter(name, float(value))
+        return old
 
-    change.apply = apply
-    return change
+    return Change(key, literal(value), apply)
 
 
-def _io_changes(bridge, settings: list[tuple[str, str]]) -> tuple[list[Change], dict]:
-    """Changes of I/O settings and the config after them: the config with them is checked whole,
-    its channel map made, and each channel's field that differs must be one that may change live."""
-    raw = apply_overrides(_checkable(bridge.config.to_dict()), [f"{k}={v}" for k, v in settings])
-    after = validate_config(raw, source=bridge.config.source)
-    before_map, after_map = bridge.rig.map, channel_map_of(after)
+def config_after(config, overrides: list[str]):
+    """``config`` (the run's, as it started) with the ``--set`` ``overrides`` of I/O changes,
+    checked whole (ConfigError)."""
+    raw = config.to_dict()
+    for signal in raw.get("reference", {}).get("signal", []):  # a table's rows are read from its file again
+        signal.pop("times", None)
+        signal.pop("values", None)
+    return validate_config(apply_overrides(raw, overrides), source=config.source)
+
+
+#: the built-in plants' [io] settings that may change while the loop runs, each with the switch
+#: that puts it in effect
+LIVE_IO = {"stewart": {"position_noise_std": "noise", "pressure_noise_std": "noise",
+                       "position_cutoff": "filter_position", "pressure_cutoff": "filter_pressure",
+                       "velocity_cutoff_1": "filter_velocity", "velocity_cutoff_2": "filter_velocity",
+                       "command_cutoff": "filter_command", "saturation_limit": "saturation"},
+           "arm": {"velocity_noise_std": "noise", "saturation_limit": "saturation"}}
+
+
+def live_io(config) -> dict:
+    """The I/O settings of ``config`` in effect that may change while the loop runs, key ->
+    value: a built-in plant's LIVE_IO whose switch is on, a user FMU's channel fields that have
+    a value."""
+    kind = plant_kind(config)
+    if kind in LIVE_IO:
+        io = config["io"]
+        return {f"io.{key}": io[key] for key, switch in LIVE_IO[kind].items() if io.get(switch) and key in io}
+    out = {}
+    channels = channel_map_of(config)
+    for role, allowed, items in (("sensor", SENSOR_FIELDS, channels.sensors),
+                                 ("actuator", ACTUATOR_FIELDS, channels.actuators)):
+        for channel in items:
+            for name in allowed:
+                if getattr(channel, name, None) is not None:
+                    out[f"io.{role}.{channel.name}.{name}"] = getattr(channel, name)
+    return out
+
+
+def _io_changes(run, state: LiveState, settings) -> tuple[list[Change], list[str]]:
+    """Changes of I/O settings and the overrides after them: the config with every I/O change
+    so far and these is checked whole, its channel map made, and each channel field that differs
+    from the map of the changes so far must be one that may change live."""
+    overrides = state.io_overrides + [f"{k}={_override(v)}" for k, v in settings]
+    before_map = channel_map_of(config_after(run.config, state.io_overrides))
+    after_map = channel_map_of(config_after(run.config, overrides))
+    first = settings[0][0]
     changes = []
     for role, allowed, old_list, new_list in (("sensor", SENSOR_FIELDS, before_map.sensors, after_map.sensors),
                                               ("actuator", ACTUATOR_FIELDS, before_map.actuators, after_map.actuators)):
@@ -125,37 +209,34 @@ def _io_changes(bridge, settings: list[tuple[str, str]]) -> tuple[list[Change], 
                     continue
                 key = f"io.{role}.{a.name}.{f.name}"
                 if f.name not in allowed:
-                    raise ConfigError([(settings[0][0], f"changes {key}, which cannot change while the run runs "
-                                                        f"(a channel's {', '.join(allowed)} can)")])
+                    raise ConfigError([(first, f"changes {key}, which cannot change while the run runs "
+                                               f"(a channel's {', '.join(allowed)} can)")])
                 if f.name != "noise_std" and (old is None or new is None):
-                    raise ConfigError([(settings[0][0], f"would switch {key} {'on' if old is None else 'off'}: a "
-                                                        "filter's cutoff can change while the run runs, not whether "
-                                                        "it has one")])
-                if f.name == "noise_std" and not bridge.rig.io.noisy:
-                    raise ConfigError([(settings[0][0], "the run's I/O has no noise to change (its noise is off)")])
-                changes.append(Change(key, _literal(old), _literal(new), _io_apply(bridge, role, i, f.name, new)))
+                    raise ConfigError([(first, f"would switch {key} {'on' if old is None else 'off'}: a filter's "
+                                               "cutoff can change while the run runs, not whether it has one")])
+                if f.name == "noise_std" and not run.rig.io.noisy:
+                    raise ConfigError([(first, "the run's I/O draws no noise (io noise off): its level cannot "
+                                               "change while the run runs")])
+                changes.append(Change(key, literal(new), _io_apply(run.rig.io, role, i, f.name, new, old)))
     if not changes:
-        raise ConfigError([(settings[0][0], "changes nothing")])
-    return changes, after
+        raise ConfigError([(first, "changes nothing")])
+    return changes, overrides
 
 
-def _checkable(config: dict) -> dict:
-    """The run's config as it can be checked again: a table signal's rows read from its file
-    are read again."""
-    out = copy.deepcopy(config)
-    for signal in out.get("reference", {}).get("signal", []):
-        signal.pop("times", None)
-        signal.pop("values", None)
-    return out
-
-
-def _io_apply(bridge, role: str, index: int, name: str, value) -> Callable[[int], None]:
-    chain = bridge.rig.io
-
-    def apply(tick: int) -> None:
+def _io_apply(chain, role: str, index: int, name: str, value, old) -> Callable[[], Any]:
+    def apply():
         (chain.tune_sensor if role == "sensor" else chain.tune_actuator)(index, name, value)
+        return old
 
     return apply
+
+
+def controller_error(exc: Exception, key: str) -> tuple[str, str]:
+    """A controller's refusal of its parameters as (key, message): a message that starts with
+    its own ``controller.parameters...`` key keeps it, any other goes under ``key``."""
+    text = str(exc).strip("'\"")
+    named, sep, message = text.partition(": ")
+    return (named, message) if sep and named.startswith("controller.parameters") else (key, text)
 
 
 def first_line(error: ConfigError) -> str:

@@ -15,6 +15,9 @@ Tick k (period h, simulated time t_k = k h):
 SIGINT and SIGTERM (``interrupts``, a flag set by io_bridge.run.interrupts) are looked at
 between ticks and while the bridge waits; a log the disk refuses (``LogWriteError``) ends the
 run the same way, with the rest of the log left as it stands.
+Live changes (``io_bridge.live``: ``hil tune``, ``hil status``, ``[[schedule]]``) are applied
+at the start of a tick, when one is due (one comparison a tick); a swap (``io_bridge.run.swap``)
+adds its shadow controller's answer to the tick while one is under way.
 The watchdog trips when no valid command came for ``watchdog_timeout`` seconds of the run's
 clock (realtime: the wall clock; lockstep: simulated time, so the trip tick is deterministic),
 when a lockstep answer takes longer than ``stall_timeout`` wall-clock seconds (a hung
@@ -41,9 +44,13 @@ from controller_service.protocol.mailbox import CallbackInbox, Mailbox, blocking
 from io_bridge.log import log_pb2
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.config.faults import faults_of
+from io_bridge.config.schedule import schedule_of
+from io_bridge.live.control import Control, Worker
+from io_bridge.live.tuning import LiveState
 from io_bridge.run.commands import decode_command
 from io_bridge.run.faults import FaultSchedule
 from io_bridge.run.plant import PlantError, PlantFMU
+from io_bridge.run.swap import Swap, Swaps
 from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
 
 LIVENESS_EVERY = 10  # realtime: ticks between checks that the controller process still runs
@@ -98,10 +105,14 @@ class _NoInterrupts:
 
 class Bridge:
     """One run of one plant against one controller.  ``session`` is an open zenoh session,
-    ``controller_alive`` a callable telling whether the controller process still runs."""
+    ``controller_alive`` a callable telling whether the controller process still runs,
+    ``controller`` the controller side (:class:`~io_bridge.run.controller.ControllerProcess`:
+    faults and swaps act on it), ``live`` the run's live state (``io_bridge.live.tuning``) with
+    ``swap_states``, the live state of each scheduled swap's controller, in time order."""
 
     def __init__(self, config, rig, plant: PlantFMU, log: RunLogWriter, session, run_id: str,
-                 controller_alive=lambda: True, progress=None, interrupts=_NoInterrupts(), controller=None):
+                 controller_alive=lambda: True, progress=None, interrupts=_NoInterrupts(), controller=None,
+                 live=None, swap_states=()):
         self.config, self.rig, self.plant, self.log = config, rig, plant, log
         self.run_id = run_id
         self.period = config.run.period
@@ -120,7 +131,7 @@ class Bridge:
         self._hello = threading.Event()
         self._hello_msg = None
         self._refused = None  # why a hello was refused (another protocol major version)
-        self._session = session
+        self.session = session
         self.layout = rig.layout(run_id)
         self._layout = self.layout.SerializeToString()
         self._sensor_pub = loop_publisher(session, self.keys.sensors)
@@ -129,7 +140,8 @@ class Bridge:
         # lockstep blocks on the answer: taken in this thread (one hand-off less); realtime
         # sleeps between looks: stamped on arrival by zenoh's thread
         self._inbox = (CallbackInbox if self.realtime else Mailbox)(session, self.keys.command)
-        self._subs = [self._inbox, session.declare_subscriber(self.keys.hello, self._on_hello)]
+        self._subs = [session.declare_subscriber(self.keys.hello, self._on_hello),
+                      session.declare_subscriber(self.keys.hello_swap, self._on_swap_hello)]
         self.scheduling = realtime.Scheduling.of(config.run.scheduling, realtime.BRIDGE_CPU,
                                                  fifo_allowed=self.realtime, io_cpu=realtime.CONTROLLER_CPU)
         self._clock = StageClock(STAGES[config.run.mode], wait=None if self.realtime else "wait")
@@ -139,32 +151,61 @@ class Bridge:
         self._tick = 0  # the tick being worked on
         self._pending: list[tuple] = []  # arguments of _log_tick for stepped ticks not yet written
         self._start: float | None = None  # perf_counter time of tick 0
+        self.controller_pid = 0  # of the controller in control, as its hello says
+        self.worker = Worker()
+        self.control = Control(self, live or LiveState.of(config.controller.name, config.controller.parameters.to_dict(),
+                                                          rig.controller_rig()), schedule_of(config), self.worker)
+        self.swaps = Swaps(self, controller, self.worker)
+        h = self.period
+        for entry, state in zip([e for e in schedule_of(config) if e.swap is not None], swap_states):
+            self.swaps.add(Swap(entry.swap, state, take_over_at=int(round(entry.at / h))))
+        self.control.open(session, self.keys.control)
 
     # ---- zenoh callbacks (zenoh's threads) ----
 
     def _on_hello(self, sample) -> None:
         """A hello starts the run when it names this run's layout (a built-in plant's also with
-        none); any other is answered with the layout."""
+        none); any other is answered with the layout.  Once the run runs, a hello on this key
+        is a swap's."""
         try:
             hello = messages.decode(messages.ControllerHello, sample.payload.to_bytes())
         except messages.WireError:
             return
-        if not messages.speaks_this_major(hello):
-            self._refused = (f"the controller speaks protocol {hello.protocol!r}; this bridge speaks "
-                             f"{messages.PROTOCOL_REVISION}")
-            self._hello.set()
-        elif hello.layout_id == self.layout.layout_id or (hello.layout_id == 0 and self.rig.kind != "channels"):
+        if self._hello.is_set():
+            self.swaps.on_hello("controller", hello)
+            return
+        verdict = self.hello_verdict(hello)
+        if verdict == "ok":
             self._hello_msg = hello
             self._hello.set()
-        else:
-            self._layout_pub.put(self._layout)
+        elif verdict != "layout":
+            self._refused = verdict
+            self._hello.set()
+
+    def _on_swap_hello(self, sample) -> None:
+        try:
+            self.swaps.on_hello("swap", messages.decode(messages.ControllerHello, sample.payload.to_bytes()))
+        except messages.WireError:
+            return
+
+    def hello_verdict(self, hello) -> str:
+        """"ok" for a hello naming this run's layout (a built-in plant's also none); "layout"
+        when it names none or another (the layout goes out again); else why it is refused."""
+        if not messages.speaks_this_major(hello):
+            return f"the controller speaks protocol {hello.protocol!r}; this bridge speaks {messages.PROTOCOL_REVISION}"
+        if hello.layout_id == self.layout.layout_id or (hello.layout_id == 0 and self.rig.kind != "channels"):
+            return "ok"
+        self._layout_pub.put(self._layout)
+        return "layout"
 
     # ---- helpers ----
 
-    def _status(self, state, tick: int, reason: str = "") -> None:
+    def _status(self, state, tick: int, reason: str = "", retired=(), welcomed=()) -> None:
         """Publish the run's state to the controller, and log it while the log takes writes (a
         failed log is noticed by the next tick's records)."""
         msg = messages.bridge_status(self.run_id, state, tick, reason, **self.counters)
+        msg.retired.extend(retired)
+        msg.welcomed.extend(welcomed)
         self._status_pub.put(msg.SerializeToString())
         self._on_the_way_out(self.log.write, "/status", msg, int(round(tick * self.period * 1e9)))
 
@@ -176,19 +217,59 @@ class Bridge:
             except LogWriteError:
                 pass
 
-    def _check_interrupts(self) -> None:
+    def check_interrupts(self) -> None:
         if self.interrupts.reason:
             raise Aborted(self.interrupts.reason)
 
-    def _event(self, seq: int, kind: str, detail: str) -> None:
+    def event(self, seq: int, kind: str, detail: str) -> None:
+        """Log an event at tick ``seq`` (the loop's thread)."""
         t = seq * self.period
         self.log.write("/events", log_pb2.RunEvent(time=t, kind=kind, detail=detail, seq=seq), int(round(t * 1e9)))
+
+    def event_later(self, kind: str, detail: str) -> None:
+        """An event from another thread, logged at the next tick boundary."""
+        self.control.at(0, lambda k: self.event(k, kind, detail))
+
+    # ---- live: what control and swaps ask of the run ----
+
+    @property
+    def tick(self) -> int:
+        return self._tick
+
+    def status(self, k: int) -> dict:
+        """The run's status at tick k (the loop's thread: the FMU's tunable values are read here)."""
+        swap = self.swaps.active
+        plant = {f"plant.parameters.{name}": self.plant.get_parameter(name) for name in sorted(self.plant.tunable())}
+        return {"run_id": self.run_id, "tick": k, "time": k * self.period, "mode": self.config.run.mode,
+                "ticks": self.n_ticks, "controller": self.control.state.controller,
+                "swap": None if swap is None else {"controller": swap.name, "phase": swap.phase},
+                "counters": dict(self.counters), "plant": plant}
+
+    def request_swap(self, spec, state, reply) -> None:
+        """A live swap to ``spec`` (its controller's live state ``state``), answered by ``reply``
+        (ok, tick, detail); refused while another is under way (the worker's thread)."""
+        if self.swaps.active is not None or self.swaps.waiting:
+            return reply(False, self._tick, "a swap is under way; try again once it is done")
+        self.swaps.add(Swap(spec, state, reply=reply))
+
+    def swap_inbox(self, inbox):
+        """The commands of the controller in control come from ``inbox`` from now on; the inbox before it."""
+        old, self._inbox = self._inbox, inbox
+        return old
+
+    def retire(self, pid: int) -> None:
+        """Tell the controller of ``pid`` to end (a swap is done with it)."""
+        self._status(Status.RUNNING, self._tick, retired=[pid])
+
+    def welcome(self, pid: int) -> None:
+        """Tell the swap-slot controller of ``pid`` its hello was taken (its shadow begins)."""
+        self._status(Status.RUNNING, self._tick, welcomed=[pid])
 
     def wait_for_controller(self) -> messages.ControllerHello:
         deadline = time.monotonic() + self.config.run.start_timeout
         self._layout_pub.put(self._layout)
         while not self._hello.wait(0.1):
-            self._check_interrupts()
+            self.check_interrupts()
             self._layout_pub.put(self._layout)
             self._status(Status.STARTING, 0)
             if not self.controller_alive():
@@ -207,17 +288,17 @@ class Bridge:
         seq = result.seq
         if seq is not None and seq > tick:
             self.counters["ahead_commands"] += 1
-            self._event(tick, "ahead_command", f"a command answers tick {seq}, ahead of tick {tick}: not applied")
+            self.event(tick, "ahead_command", f"a command answers tick {seq}, ahead of tick {tick}: not applied")
             return None
         if result.status == "rejected":
             self.counters["rejected_commands"] += 1
-            self._event(tick, "rejected_command", result.reason)
+            self.event(tick, "rejected_command", result.reason)
             return None if seq is None else (seq, None, received)
         if seq is None:
             return None
         if result.status == "clamped":
             self.counters["clamped_commands"] += 1
-            self._event(tick, "clamped_command", result.reason)
+            self.event(tick, "clamped_command", result.reason)
         ticks, i = self._ticks, self._ticks.slot(seq)
         if i is None:  # a tick not yet published, or too long ago to matter
             return None
@@ -228,7 +309,7 @@ class Bridge:
         ticks.flags[i] = result.command.flags
         ticks.estimates[i] = messages.estimates_of(result.command)
         if result.command.flags & messages.FLAG_FK_FAILED:
-            self._event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
+            self.event(seq, "fk_failure", "the controller's forward kinematics failed; it holds a safe command")
         ticks.latency[i] = received - ticks.published[i]
         ticks.compute[i] = result.command.compute_time
         if first:  # counted here, not as logged: an answer after its tick's log counts too
@@ -248,7 +329,7 @@ class Bridge:
             got = self._inbox.get(timeout=min(max(self.stall_timeout - waited, 0.0), LIVENESS_POLL))
             if got is None:
                 waited += min(time.perf_counter() - before, 2 * LIVENESS_POLL)
-                self._check_interrupts()
+                self.check_interrupts()
                 if waited >= self.stall_timeout or not self.controller_alive():
                     return None
                 continue
@@ -274,9 +355,10 @@ class Bridge:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         began, self._start = time.perf_counter(), None
         normal = realtime.current()
-        got, notes = realtime.apply(self.scheduling, "bridge", background=(self.log.thread_id,))
+        got, notes = realtime.apply(self.scheduling, "bridge", background=(self.log.thread_id, self.worker.thread_id))
         try:
             hello = self.wait_for_controller()
+            self.controller_pid = hello.pid
             self._start = time.perf_counter()  # tick 0: TickTiming.wall_time and RunResult.wall_time count from here
             self.log.write_metadata("controller", {"name": hello.controller, "version": hello.version,
                                                    "pid": str(hello.pid)})
@@ -292,18 +374,22 @@ class Bridge:
                 f"the log could not be written ({exc}); valves set to 0 V at tick {self._tick}, the log ends "
                 "at its last complete record")
             self._on_the_way_out(self._flush_log)
-            self._on_the_way_out(self._event, self._tick, "abort", reason)
+            self._on_the_way_out(self.event, self._tick, "abort", reason)
             self._hold_safe(self._tick)
             self._status(Status.ABORTED, self._tick, reason)
         except PlantError as exc:
             status, reason = "failed", str(exc)
             self._on_the_way_out(self._flush_log)
-            self._on_the_way_out(self._event, self._tick, "fmu_error", reason)
+            self._on_the_way_out(self.event, self._tick, "fmu_error", reason)
             self._set_safe()
             self._status(Status.FAILED, self._tick, reason)
         self._on_the_way_out(self._flush_log)
+        self.control.close()
+        self.swaps.close()
+        self._inbox.undeclare()
         for sub in self._subs:
             sub.undeclare()
+        self.worker.close()
         self.counters["missing_commands"] = min(self._tick, self.n_ticks) - self._answers
         end = time.perf_counter()
         realtime.restore(normal)
@@ -314,6 +400,7 @@ class Bridge:
 
     def _loop(self, gc_loop: realtime.Loop) -> None:
         plant, rig, h, clock, faults = self.plant, self.rig, self.period, self._clock, self.faults
+        control, swaps = self.control, self.swaps
         now = time.perf_counter
         outputs = rig.read()
         rig.start()
@@ -324,7 +411,7 @@ class Bridge:
         t0 = now() + 0.01
         for k in range(self.n_ticks):
             self._tick = k
-            self._check_interrupts()
+            self.check_interrupts()
             t = k * h
             jitter = math.nan
             if self.realtime:
@@ -337,13 +424,22 @@ class Bridge:
             else:
                 began = now()
             clock.begin(began)
+            if k >= control.next_due:  # a live change, a scheduled one, a status read
+                control.apply(k)
+            shadow = None  # the other controller's answer, while a swap is under way
+            if swaps.active is not None:
+                swaps.before_tick(k)
+                if self.realtime and swaps.active is not None:  # its newest, before this tick's sensors go out
+                    shadow = swaps.shadow(k)
             faulty = k >= faults.due  # one comparison on a tick with no fault to start, end or apply
             if faulty:
                 for kind, detail in faults.step(k):
-                    self._event(k, kind, detail)
+                    self.event(k, kind, detail)
             sensors = rig.sensors(k, t)
             sent = faults.sensors(k, sensors) if faulty else sensors  # None: dropped
             unanswered = sent is None or (faults.stopped and not self.realtime)  # lockstep: nothing to wait for
+            if sent is not None and control.settings:  # controller parameters tuned at this boundary
+                sent.tune.extend(control.take_settings())
             clock.stamp(now())
             payload = sent.SerializeToString() if sent is not None else None
             clock.stamp(now())
@@ -372,6 +468,10 @@ class Bridge:
                 clock.stamp(answer[2])  # the wait ends as the answer arrives; then its decoding
             clock.stamp(now())
             volts = answer[1] if answer is not None else None
+            if swaps.active is not None and not unanswered:
+                if not self.realtime:  # lockstep: its answer to this very tick
+                    shadow = swaps.shadow(k)
+                volts = swaps.mix(k, volts)
             if faulty:
                 volts = faults.command(k, volts)
             if not self.realtime and volts is None and t - last_valid > self.watchdog:
@@ -389,10 +489,10 @@ class Bridge:
             after = now()
             clock.stamp(after)
             self._ticks.step[k % RING] = after - before
-            self._pending.append((k, t, sent if sent is not None else sensors, command, outputs, applied))
+            self._pending.append((k, t, sent if sent is not None else sensors, command, outputs, applied, shadow))
             outputs = rig.read()
             for kind, detail in rig.events(outputs):
-                self._event(k + 1, kind, detail)
+                self.event(k + 1, kind, detail)
             clock.stamp(now())
             if self.realtime:
                 if len(self._pending) > REALTIME_LOG_EVERY:  # the ticks before k: their answers had their chance
@@ -425,7 +525,7 @@ class Bridge:
         return (f"watchdog: no answer to tick {k} within run.stall_timeout = {self.stall_timeout} s (wall clock); "
                 f"outputs set to safe values")
 
-    def _log_tick(self, k, t, sensors, command, outputs, applied) -> None:
+    def _log_tick(self, k, t, sensors, command, outputs, applied, shadow) -> None:
         """Records of tick k, built on the log's thread (:meth:`_records`) from what is taken
         here; ``command`` is (seq, volts) of the command applied in it."""
         ticks, i = self._ticks, k % RING
@@ -437,13 +537,14 @@ class Bridge:
         if command is not None:  # with the flags and estimates its answer carried
             j = command[0] % RING
             command = (*command, ticks.flags[j], ticks.estimates[j])
-        self.log.write_later(self._records, k, t, sensors, command, outputs, applied, timing)
+        self.log.write_later(self._records, k, t, sensors, command, outputs, applied, timing, shadow)
 
-    def _records(self, k, t, sensors, command, outputs, applied, timing):
+    def _records(self, k, t, sensors, command, outputs, applied, timing, shadow):
         """The log's records of tick k, (topic, message, log time [ns]) each (on the log's
         thread).  The command goes as applied (after clamping), with the controller's
         estimates; its timing goes to /timing, so that lockstep runs log identical /command
-        records."""
+        records.  While a swap is under way, the other controller's command goes to
+        /shadow/command."""
         t_ns = int(round(t * 1e9))
         if self.rig.kind != "channels":  # published already; a reader recomputes it (io_bridge.reference)
             sensors.ClearField("reference")
@@ -454,6 +555,9 @@ class Bridge:
             if estimates is not None:
                 msg.estimates.CopyFrom(estimates)
             yield "/command", msg, int(round(seq * self.period * 1e9))
+        if shadow is not None:
+            yield "/shadow/command", messages.command(self.rig.kind, shadow[0], shadow[1]), \
+                int(round(shadow[0] * self.period * 1e9))
         yield "/truth", self.rig.truth(k, t, outputs, applied), t_ns
         yield "/timing", log_pb2.TickTiming(**timing), t_ns
         yield from self.rig.scene(outputs, k, t_ns)

@@ -15,6 +15,7 @@ import platform
 import re
 import shutil
 import sys
+from types import SimpleNamespace
 from importlib import metadata as pkg_metadata
 from pathlib import Path
 
@@ -24,8 +25,10 @@ from controller_service.controllers.registry import resolve
 from io_bridge.analysis.metrics import format_table, metrics_from_log
 from io_bridge.config.load import load_config
 from io_bridge.config.plant import channel_units
+from io_bridge.config.schedule import schedule_of
 from io_bridge.errors import ConfigError, HilError, RunSetupError
 from io_bridge.live import registry
+from io_bridge.live.tuning import LiveState, controller_error, plan
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.bridge import Bridge, RunResult
 from io_bridge.run.controller import ControllerProcess
@@ -52,13 +55,7 @@ def prepare(config_path: str | Path, overrides=()):
     """Validated config, controller class and an initialised plant; raises ConfigError or
     RunSetupError (before any process starts)."""
     config = load_config(config_path, overrides, known_parameters=parameter_names)
-    try:
-        controller = resolve(config.controller.name)
-    except ValueError as exc:
-        raise ConfigError([("controller.name", str(exc))]) from None
-    if getattr(controller, "kind", None) != config.plant_kind:
-        raise ConfigError([("controller.name", f"{config.controller.name} controls "
-                                               f"{_PLANT_NAMES.get(controller.kind)}, not {_PLANT_NAMES[config.plant_kind]}")])
+    _controller_class(config.controller.name, config.plant_kind, "controller.name")
     try:
         plant = PlantFMU(config.plant.get("model"), path=config.plant.get("fmu"),
                          fmi_version=config.plant.get("fmi_version", 2))
@@ -75,18 +72,52 @@ def prepare(config_path: str | Path, overrides=()):
     return config, plant
 
 
-def _check_controller_parameters(config, rig, plant) -> None:
-    """The controller's own parameter checks, before its process starts (ConfigError, the
-    plant closed).  A message that starts with its own ``controller.parameters...`` key keeps it."""
+def _controller_class(name: str, kind: str, key: str):
+    """The controller class ``name`` names, if it controls plants of ``kind`` (ConfigError at ``key``)."""
     try:
-        resolve(config.controller.name)(config.controller.parameters.to_dict(), rig.controller_rig())
+        controller = resolve(name)
+    except ValueError as exc:
+        raise ConfigError([(key, str(exc))]) from None
+    if getattr(controller, "kind", None) != kind:
+        raise ConfigError([(key, f"{name} controls {_PLANT_NAMES.get(controller.kind)}, not {_PLANT_NAMES[kind]}")])
+    return controller
+
+
+def _swap_states(config, rig, plant, live: LiveState) -> list[LiveState]:
+    """Every scheduled change checked against the run as it will stand at its time
+    (ConfigError naming its entry, the plant closed); the live state of each scheduled swap's
+    controller, in time order."""
+    run, state, swaps = SimpleNamespace(config=config, rig=rig, plant=plant), live, []
+    try:
+        for entry in schedule_of(config):
+            if entry.swap is not None:
+                _controller_class(entry.swap.controller, config.plant_kind, f"{entry.where}.swap.controller")
+                try:
+                    state = LiveState.of(entry.swap.controller, entry.swap.parameters, rig.controller_rig())
+                except (ValueError, TypeError, KeyError) as exc:
+                    key, message = controller_error(exc, "controller.parameters")
+                    raise ConfigError([(f"{entry.where}.swap.{key.removeprefix('controller.')}", message)]) from None
+                swaps.append(state)
+            else:
+                try:
+                    state = plan(run, state, list(entry.settings)).state or state
+                except ConfigError as exc:
+                    key, message = exc.errors[0]
+                    raise ConfigError([(f"{entry.where}.set.{key}", message)]) from None
+    except ConfigError:
+        plant.close()
+        raise
+    return swaps
+
+
+def _live_state(config, rig, plant) -> LiveState:
+    """The controller's own parameter checks, before its process starts (ConfigError, the
+    plant closed); the run's live state, with the bridge's instance of the controller."""
+    try:
+        return LiveState.of(config.controller.name, config.controller.parameters.to_dict(), rig.controller_rig())
     except (ValueError, TypeError, KeyError) as exc:
         plant.close()
-        text = str(exc).strip("'\"")
-        key, sep, message = text.partition(": ")
-        if sep and key.startswith("controller.parameters"):
-            raise ConfigError([(key, message)]) from None
-        raise ConfigError([("controller.parameters", text)]) from None
+        raise ConfigError([controller_error(exc, "controller.parameters")]) from None
 
 
 def _rig(config, plant) -> Rig:
@@ -101,7 +132,8 @@ def check(config_path: str | Path, overrides=()):
     """Every check :func:`run` makes before anything starts (config, controller, plant and
     controller parameters), starting nothing; the validated config."""
     config, plant = prepare(config_path, overrides)
-    _check_controller_parameters(config, _rig(config, plant), plant)
+    rig = _rig(config, plant)
+    _swap_states(config, rig, plant, _live_state(config, rig, plant))
     plant.close()
     return config
 
@@ -115,7 +147,13 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
     (``Interrupts``): the bridge ends the run as an abort, and the log is finalised."""
     config, plant = prepare(config_path, overrides)
     rig = _rig(config, plant)
-    _check_controller_parameters(config, rig, plant)
+    live = _live_state(config, rig, plant)
+    swap_states = _swap_states(config, rig, plant, live)
+    controller = controller or ControllerProcess()
+    if swap_states and not hasattr(controller, "spawn"):
+        plant.close()
+        raise ConfigError([("schedule", "a scheduled swap starts a controller process: this run's controller "
+                                        "side has none")])
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     try:
         log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}", int(round(config.run.duration / config.run.period)))
@@ -123,7 +161,6 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
         plant.close()
         raise
     run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log.path.stem)
-    controller = controller or ControllerProcess()
     result = None
     with Interrupts() as interrupts:
         try:
@@ -141,7 +178,8 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
                 sys.stdout.flush()
             progress = None if quiet else _progress(config.run.period)
             bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
-                            progress=progress, interrupts=interrupts, controller=controller)
+                            progress=progress, interrupts=interrupts, controller=controller, live=live,
+                            swap_states=swap_states)
             log.write_metadata("layout", {"json": json_format.MessageToJson(bridge.layout, indent=None)})
             result = bridge.run()
             if progress:
