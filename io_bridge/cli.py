@@ -100,10 +100,11 @@ def _check(args) -> int:
 
 
 def _tune(args) -> int:
-    from io_bridge.live.client import connect
+    from io_bridge.live.client import connect, settings_of
 
+    settings = dict(settings_of(args.settings))  # a bad one is named before anything connects
     with connect(args.run_id) as run:
-        for change in run.tune(args.settings):
+        for change in run.tune(settings):
             print(f"{change.key}: {change.old} -> {change.new} at tick {change.tick}")
     return 0
 

@@ -38,10 +38,13 @@ def live_runs_dir(tmp_path_factory):
     a folder of the session's own, inherited by every process a test starts."""
     import os
 
+    import testkit
+
     path = tmp_path_factory.mktemp("live_runs")
     before = os.environ.get("HIL_RUNS_DIR")
-    os.environ["HIL_RUNS_DIR"] = str(path)
+    os.environ["HIL_RUNS_DIR"] = testkit.ENV["HIL_RUNS_DIR"] = str(path)
     yield path
+    testkit.ENV.pop("HIL_RUNS_DIR")
     if before is None:
         os.environ.pop("HIL_RUNS_DIR")
     else:

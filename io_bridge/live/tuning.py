@@ -20,6 +20,7 @@ starts from is the run's now (:class:`LiveState`), changed only on the loop's th
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable
 
@@ -86,23 +87,21 @@ def literal(value) -> str:
 
 def plan(run, state: LiveState, settings: list[tuple[str, Any]]) -> Plan:
     """The checked changes of ``settings`` ((key, value) each) on ``run`` (a bridge: its
-    ``config`` as the run started, ``rig``, ``plant``) whose live state is ``state``;
-    ConfigError naming the first key that cannot change (nothing changes then)."""
+    ``config`` as the run started, ``rig``, ``plant``) whose live state is ``state``, the
+    controller's first, then the plant's, then the I/O's; ConfigError naming the first key
+    that cannot change (nothing changes then)."""
     if not settings:
         raise ConfigError([("", "nothing to change: give KEY=VALUE settings")])
-    out = Plan()
-    controller = [(k, v) for k, v in settings if k.startswith(PREFIXES[0])]
-    io = [(k, v) for k, v in settings if k.startswith(PREFIXES[2])]
-    for key, value in settings:
-        if key.startswith(PREFIXES[1]):
-            out.changes.append(_plant_change(run.plant, key, value))
-        elif not key.startswith(PREFIXES):
+    for key, _ in settings:
+        if not key.startswith(PREFIXES):
             raise ConfigError([(key, "not tunable while the run runs: controller.parameters.*, plant.parameters.* "
                                      "(tunable FMU parameters) and io.* (cutoffs, noise, saturation limits) are")])
-    after = state
+    out, after = Plan(), state
+    controller, plant, io = ([(k, v) for k, v in settings if k.startswith(prefix)] for prefix in PREFIXES)
     if controller:
         changes, after = _controller_changes(after, controller)
         out.changes.extend(changes)
+    out.changes.extend(_plant_change(run.plant, key, value) for key, value in plant)
     if io:
         changes, overrides = _io_changes(run, after, io)
         out.changes.extend(changes)
@@ -233,10 +232,11 @@ def _io_apply(chain, role: str, index: int, name: str, value, old) -> Callable[[
 
 def controller_error(exc: Exception, key: str) -> tuple[str, str]:
     """A controller's refusal of its parameters as (key, message): a message that starts with
-    its own ``controller.parameters...`` key keeps it, any other goes under ``key``."""
+    its own ``controller.parameters...`` key (then a colon or not) keeps it, any other goes
+    under ``key``."""
     text = str(exc).strip("'\"")
-    named, sep, message = text.partition(": ")
-    return (named, message) if sep and named.startswith("controller.parameters") else (key, text)
+    named = re.match(r"(controller\.parameters[\w.\[\]]*):? (.+)", text, re.S)
+    return (named[1], named[2]) if named else (key, text)
 
 
 def first_line(error: ConfigError) -> str:

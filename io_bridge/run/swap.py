@@ -174,12 +174,14 @@ class Swaps:
             return None
         realtime = self.bridge.realtime
         answer = self._realtime_answer(k, swap) if realtime else self._lockstep_answer(k, swap)
+        if answer is not None and answer[0] < swap.shadow_start - 1:  # a backlog from before its shadow
+            answer = None
         if swap.phase == "shadow":
             swap.on_time = answer is not None and answer[0] == (k - 1 if realtime else k)
         if answer is None or answer[1] is None:
             if swap.phase == "shadow" and answer is not None:
                 self._fail(k, f"its command was rejected in shadow: {answer[2]}")
-            elif swap.phase == "shadow" and not realtime:
+            elif swap.phase == "shadow" and not realtime and k >= swap.shadow_start:
                 self._fail(k, f"no answer to tick {k} within run.stall_timeout = {self.bridge.stall_timeout} s")
             return None
         seq, volts = answer[0], answer[1]
@@ -224,7 +226,7 @@ class Swaps:
         """The command to apply at tick k: in the blend, the new controller's ``volts`` blended
         with the old one's last; the blend's last tick ends the swap."""
         swap = self.active
-        if swap.phase != "blend":
+        if swap is None or swap.phase != "blend":  # none, or it failed in this tick's shadow
             return volts
         j = k - swap.blend_start
         a = (j + 1) / swap.spec.blend_ticks

@@ -80,11 +80,15 @@ def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = Non
     return done.stdout, run_with_metrics(path, max_rows=None), path
 
 
-def data_messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
-    """(log time, raw bytes) of every /sensors, /command, /truth and /events record of a log."""
+DATA_TOPICS = ("/sensors", "/command", "/truth", "/events")
+
+
+def data_messages(path: Path, topics=DATA_TOPICS) -> dict[str, list[tuple[int, bytes]]]:
+    """(log time, raw bytes) of every record of ``topics`` (default: /sensors, /command,
+    /truth and /events) of a log."""
     with open(path, "rb") as f:
         out: dict[str, list[tuple[int, bytes]]] = {}
-        for _, channel, message in make_reader(f).iter_messages(topics=["/sensors", "/command", "/truth", "/events"]):
+        for _, channel, message in make_reader(f).iter_messages(topics=list(topics)):
             out.setdefault(channel.topic, []).append((message.log_time, message.data))
     return out
 
@@ -116,13 +120,23 @@ class HilRun:
     def __init__(self, *args: str):
         self.process = subprocess.Popen([sys.executable, "-m", "io_bridge.cli", "run", *args], stdout=subprocess.PIPE,
                                         stderr=subprocess.PIPE, env=ENV, cwd=ROOT, start_new_session=True)
-        self.stderr = b""
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
+        self.stdout = self.stderr = b""
+        self._readers = [threading.Thread(target=self._read, args=(name,), daemon=True) for name in ("stdout", "stderr")]
+        for reader in self._readers:
+            reader.start()
 
-    def _read(self) -> None:
-        while chunk := os.read(self.process.stderr.fileno(), 4096):
-            self.stderr += chunk
+    def _read(self, name: str) -> None:
+        while chunk := os.read(getattr(self.process, name).fileno(), 4096):
+            setattr(self, name, getattr(self, name) + chunk)
+
+    def run_id(self, timeout: float = 120) -> str:
+        """The run's id, once ``hil run`` printed it (``run id: ID``, before the loop starts)."""
+        deadline = time.monotonic() + timeout
+        while (found := re.search(rb"^run id: (\S+)$", self.stdout, re.M)) is None:
+            assert self.process.poll() is None, f"hil run ended early:\n{self.stdout.decode()}{self.stderr.decode()}"
+            assert time.monotonic() < deadline, f"no run id within {timeout} s"
+            time.sleep(0.01)
+        return found.group(1).decode()
 
     def wait_for_time(self, seconds: float, timeout: float = 120) -> None:
         """Until the run's progress shows ``seconds`` of simulated time."""
@@ -140,10 +154,10 @@ class HilRun:
 
     def finish(self, timeout: float = 120) -> tuple[int, str, str]:
         """(exit code, stdout, stderr) once ``hil run`` has ended."""
-        stdout = self.process.stdout.read()
         self.process.wait(timeout)
-        self._reader.join(timeout)
-        return self.process.returncode, stdout.decode(), self.stderr.decode()
+        for reader in self._readers:
+            reader.join(timeout)
+        return self.process.returncode, self.stdout.decode(), self.stderr.decode()
 
 
 def filled(msg, seed: int = 1):
