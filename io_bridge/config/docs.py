@@ -113,5 +113,13 @@ def fault_and_check_keys_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
+def schedule_keys_markdown() -> str:
+    """The keys of ``[[schedule]]`` tables and of their ``swap``."""
+    from io_bridge.config import schedule
+
+    return "\n".join(["### `[[schedule]]`", "", *fields_markdown(schedule.FIELDS.items()).splitlines(), "",
+                      "### `[[schedule]]`'s `swap`", "", *fields_markdown(schedule.SWAP_FIELDS.items()).splitlines()]) + "\n"
+
+
 if __name__ == "__main__":
     print(schema_markdown(), end="")

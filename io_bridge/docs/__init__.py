@@ -12,7 +12,8 @@ import re
 from pathlib import Path
 from typing import Callable
 
-from io_bridge.config.docs import channel_keys_markdown, fault_and_check_keys_markdown, schema_markdown
+from io_bridge.config.docs import (channel_keys_markdown, fault_and_check_keys_markdown, schedule_keys_markdown,
+                                   schema_markdown)
 from io_bridge.docs.commands import commands_markdown
 from io_bridge.docs.protobuf import messages_markdown, read_proto
 from io_bridge.docs.tables import (bundled_campaigns_markdown, bundled_configs_markdown, campaign_keys_markdown,
@@ -40,6 +41,7 @@ SECTIONS: dict[str, Callable[[], str]] = {
     "config-keys": schema_markdown,
     "channel-keys": channel_keys_markdown,
     "fault-and-check-keys": fault_and_check_keys_markdown,
+    "schedule-keys": schedule_keys_markdown,
     "fmu-parameters": fmu_parameters_markdown,
     "bundled-configs": bundled_configs_markdown,
     "bundled-campaigns": bundled_campaigns_markdown,

@@ -32,11 +32,15 @@ TOPICS: tuple[Topic, ...] = (
     Topic("/truth", _every("hil.v1.StewartTruth", "hil.v1.ArmTruth", "hil.v1.ChannelTruth"), "every tick",
           "the plant's ground truth after the FMU step, and the inputs applied after the DAC (a user's FMU: "
           "every Real output and the actuators' inputs, named in the plant metadata)"),
+    Topic("/shadow/command", _every("hil.v1.StewartCommand", "hil.v1.ArmCommand", "hil.v1.ChannelCommand"),
+          "every tick of a swap's shadow and blend",
+          "the command of the controller not in control while a swap is under way (hil swap, a scheduled "
+          "swap): the new one's in its shadow, the old one's while the new one's blends in"),
     Topic("/timing", _every("hil.v1.TickTiming"), "every tick",
           "jitter, sensor-to-command latency, FMU step and controller compute of the tick"),
     Topic("/events", _every("hil.v1.RunEvent"), "when something happens",
           "end stops, forward kinematics failures, rejected, clamped or ahead commands, the watchdog, "
-          "FMU errors"),
+          "FMU errors, faults, live changes (tune: key, old and new value) and swaps"),
     Topic("/status", _every("hil.v1.BridgeStatus"), "on every change of the run's state",
           "the state the bridge published to the controller, with the command counters"),
     Topic("/tf", {"stewart": "foxglove.FrameTransform"}, "50 Hz",
@@ -46,7 +50,7 @@ TOPICS: tuple[Topic, ...] = (
 )
 
 #: topics a run writes only when something happens
-OCCASIONAL = ("/events",)
+OCCASIONAL = ("/events", "/shadow/command")
 
 #: the metadata records of a log, in the order a run writes them: name -> what it holds
 METADATA: dict[str, str] = {
