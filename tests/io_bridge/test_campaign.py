@@ -167,7 +167,8 @@ def test_a_bad_campaign_file_names_the_key(tmp_path, text, key, message):
     ('"run.duration" = [0.5, -1.0]', "run.duration", "must be > 0, got -1.0 (point 1: run.duration=-1.0)"),
     ('"plant.parameters.payload_mas" = [10.0, 20.0]', "plant.parameters.payload_mas",
      "did you mean 'payload_mass'? (2 points: 0, 1; point 0: plant.parameters.payload_mas=10.0)"),
-    ('"controller.name" = ["arm-pd"]', "controller.name", "controls a arm plant"),
+    ('"controller.name" = ["arm-pd"]', "controller.name",
+     "arm-pd controls the arm (PlanarArm2DOF), not the Stewart platform"),
     ('"controller.parameters.kp" = ["stiff"]', "controller.parameters", "kp"),
 ])
 def test_every_point_is_checked_as_its_run_will_be(tmp_path, sweep, key, message):
