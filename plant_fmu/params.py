@@ -24,6 +24,9 @@ __all__ = [
     "ArmParams",
     "FlowModel",
     "FrictionModel",
+    "STEWART_ONE_TOLERANCE",
+    "STEWART_REFERENCE",
+    "STEWART_RK4",
     "Solver",
     "StewartParams",
 ]
@@ -264,3 +267,15 @@ class ArmParams(_TableParams):
     step_size: float
     solver: Solver
     tolerance: float
+
+
+# The Stewart FMU's Co-Simulation solver set otherwise than by default (ROS34PW2 with a
+# tighter tolerance where a rod is at rest), as parameter overrides by FMU name; what the
+# solver tests and ``hil bench fmu`` hold the default against:
+#: classical Runge-Kutta 4 at a fixed 0.1 ms, the Stewart FMU's first solver
+STEWART_RK4 = {"solver": "rk4", "step_size": 1e-4}
+#: the reference the solvers are held to: the same RK4 at 1e-5 s
+STEWART_REFERENCE = {"solver": "rk4", "step_size": 1e-5}
+#: ROS34PW2 with one tolerance for every state (``stick_tolerance`` = ``tolerance``): what the
+#: tighter tolerance at rest changes
+STEWART_ONE_TOLERANCE = {"stick_tolerance": StewartParams.defaults().tolerance}

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from hil_configs import bundled
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from io_bridge.campaign.execute import execute
 from io_bridge.errors import HilError
 

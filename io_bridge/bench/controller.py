@@ -16,7 +16,7 @@ from controller_service.protocol.measurement import from_sensors
 from controller_service.protocol.messages import StewartSensors
 from hil_configs import bundled
 from io_bridge.analysis.metrics import percentiles
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from io_bridge.config.load import load_config
 from io_bridge.errors import ExperimentError
 from io_bridge.log.rundata import sensors_as_sent

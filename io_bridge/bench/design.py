@@ -7,7 +7,7 @@ import time
 from controller_service.robust import design, eta_bounds, identified_masses
 from controller_service.robust.lmi import METHODS
 from hil_configs import ARM_IDENTIFICATION
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 
 
 def bench_design(samples: int = 100_000, repeats: int = 3) -> dict:

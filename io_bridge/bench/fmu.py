@@ -14,17 +14,12 @@ from pathlib import Path
 import numpy as np
 from fmpy import read_model_description
 
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from io_bridge.run.plant import PlantFMU
 from plant_fmu import plant
 from plant_fmu.build import binary_dir, fmi_headers_dir
-from plant_fmu.params import StewartParams
+from plant_fmu.params import STEWART_ONE_TOLERANCE, STEWART_RK4
 from plant_fmu.variables import PACKAGE_DIR
-
-# The Stewart FMU's Co-Simulation solver before issue 13, kept selectable to measure against
-OLD_STEWART = {"solver": "rk4", "step_size": 1e-4}
-# The default solver without the tighter tolerance of a leg at rest: what stick_tolerance costs
-ONE_TOLERANCE = {"stick_tolerance": StewartParams.defaults().tolerance}
 
 
 def _parameter_lists(md, parameters: dict) -> tuple[str, str]:
@@ -85,8 +80,8 @@ def bench_fmu(steps: int = 5000) -> list[dict]:
     """Cost of one 1 ms communication step of each FMU, C alone and through fmpy, the
     Stewart FMU's solver of today beside itself without the stick tolerance and beside the
     one before issue 13, in the same run."""
-    cases = [("StewartHydraulic", "default", {}), ("StewartHydraulic", "one tolerance", ONE_TOLERANCE),
-             ("StewartHydraulic", "old", OLD_STEWART),
+    cases = [("StewartHydraulic", "default", {}), ("StewartHydraulic", "one tolerance", STEWART_ONE_TOLERANCE),
+             ("StewartHydraulic", "old", STEWART_RK4),
              ("PlanarArm2DOF", "default", {}), ("PlanarArm2DOF", "rosenbrock", {"solver": "rosenbrock", "step_size": 1e-3})]
     rows = []
     print(f"FMU step cost per 1 ms communication step ({machine()}), {steps} steps each, p50 (mean)")

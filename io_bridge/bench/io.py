@@ -17,7 +17,7 @@ from controller_service.microlabbox.compiled import CompiledArmIO, CompiledStewa
 from controller_service.microlabbox.stewart import StewartIO
 from controller_service.trajectories import TRAJECTORY_1, arm_excitation
 from io_bridge.analysis.metrics import percentiles
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from plant_fmu.params import StewartParams
 
 CHAINS = {"stewart": {"numpy": StewartIO, "compiled": CompiledStewartIO},

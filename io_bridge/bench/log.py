@@ -99,7 +99,7 @@ def bytes_per_tick(path: str | Path, chunk_size: int = DEFAULT_CHUNK_SIZE) -> di
 def bench_log(duration: float = 5.0) -> dict:
     """A ``duration`` s run's log written again and timed per tick; prints a table."""
     from hil_configs import bundled
-    from io_bridge.bench.inprocess import InProcessController
+    from io_bridge.run.inprocess import InProcessController
     from io_bridge.run.launch import run
 
     with tempfile.TemporaryDirectory() as tmp:

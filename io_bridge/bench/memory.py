@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from hil_configs import bundled
-from io_bridge.bench.machine import machine, rss_mb
+from io_bridge.run.machine import machine, rss_mb
 from io_bridge.errors import ExperimentError
 from io_bridge.run.launch import run
 

@@ -16,8 +16,8 @@ import tempfile
 from pathlib import Path
 
 from hil_configs import bundled
-from io_bridge.bench.inprocess import InProcessController
-from io_bridge.bench.machine import machine, machine_floor, rss_mb
+from io_bridge.run.inprocess import InProcessController
+from io_bridge.run.machine import machine, machine_floor, rss_mb
 from io_bridge.config.schema import SCHEMA
 from io_bridge.run.launch import run
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from io_bridge.analysis.metrics import percentiles
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from io_bridge.bench.pingpong import Way, sensors_payload, take_turns
 
 VARIANTS = {

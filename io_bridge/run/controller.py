@@ -8,8 +8,8 @@ lets that peer act only as the run's controller.  The session holds the bridge's
 token, so the controller ends soon after the bridge does, however it ends.
 
 A controller side has ``start(config, rig, run_id) -> session`` (the session the bridge
-publishes and subscribes on), ``endpoint``, ``alive()`` and ``stop()``; the benchmark's
-in-process baseline (``io_bridge.bench.inprocess``) is the other one.
+publishes and subscribes on), ``endpoint``, ``alive()`` and ``stop()``; the controller
+called in the bridge's process (``io_bridge.run.inprocess``) is the other one.
 """
 
 from __future__ import annotations

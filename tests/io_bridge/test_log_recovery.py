@@ -12,7 +12,7 @@ import pytest
 from testkit import CONFIGS
 
 from controller_service.protocol import messages
-from io_bridge.bench.inprocess import InProcessController, InProcessSession
+from io_bridge.run.inprocess import InProcessController, InProcessSession
 from io_bridge.log.reader import read_run_log
 from io_bridge.log.rundata import sensors_as_sent
 from io_bridge.run.launch import run

@@ -13,7 +13,7 @@ from testkit import (CONFIGS, ENV, ROOT, SUPPORT, cpu_latency_limit, data_messag
                      wait_until_ticking)
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
-from io_bridge.bench.machine import machine, machine_floor
+from io_bridge.run.machine import machine, machine_floor
 from io_bridge.log.reader import read_run_log
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import CONTROLLERS
@@ -155,7 +155,7 @@ def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, ove
 
 def test_realtime_run_holds_its_ticks(tmp_path):
     """CI timing test: 3 s of CT at 1 kHz wall clock, between two 2 s floors (a bare 1 ms
-    sleep loop, io_bridge.bench.machine, with idle cores polling as the run's default
+    sleep loop, io_bridge.run.machine, with idle cores polling as the run's default
     ``poll_idle`` has them) measured on the same machine right before and after.
     Asserted: the late-tick fraction against the worse floor with a margin a loaded shared
     2-core machine meets (load 3-8 from other jobs here); the cores let halt again after."""

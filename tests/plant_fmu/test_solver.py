@@ -16,14 +16,12 @@ from controller_service.controllers.base import Rig, StewartMeasurement
 from controller_service.controllers.stewart_ct import StewartCT
 from controller_service.controllers.stewart_pi import StewartPI
 from controller_service.trajectories import TRAJECTORY_1
-from io_bridge.bench.fmu import OLD_STEWART as OLD
-from io_bridge.bench.fmu import ONE_TOLERANCE
 from io_bridge.run.plant import PlantError, PlantFMU
+from plant_fmu.params import STEWART_ONE_TOLERANCE as ONE_TOLERANCE
+from plant_fmu.params import STEWART_REFERENCE as REFERENCE
+from plant_fmu.params import STEWART_RK4 as OLD
 from plant_fmu.params import StewartParams
 
-REFERENCE = {"solver": "rk4", "step_size": 1e-5}
-# OLD (from the bench): the solver before issue 13; ONE_TOLERANCE: the default without the
-# tighter tolerance of a leg at rest (stick_tolerance)
 LEG_TOLERANCE = 0.01e-3  # m, issue 13
 PRESSURE_TOLERANCE = 0.05e5  # Pa, issue 13
 

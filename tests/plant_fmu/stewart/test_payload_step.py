@@ -10,7 +10,7 @@ import pytest
 from fmpy import simulate_fmu
 
 from plant_fmu.stewart import ode as stewart_plant
-from plant_fmu.params import StewartParams
+from plant_fmu.params import STEWART_REFERENCE, STEWART_RK4, StewartParams
 from io_bridge.run.plant import PlantError, PlantFMU
 from plant_fmu import FMI_VERSIONS, plant
 from stewart_fmu import ModelExchangeFMU, random_states
@@ -77,13 +77,19 @@ def sinking(parameters: dict, steps: int = 400):
     return legs, pressures
 
 
-@pytest.mark.parametrize("solver", [{}, {"tolerance": 1e-2, "stick_tolerance": 1e-2}, {"solver": "rk4", "step_size": 1e-4}],
+@pytest.fixture(scope="module")
+def sinking_reference():
+    """:func:`sinking` on the reference solver (RK4 at 1e-5 s)."""
+    return sinking(STEWART_REFERENCE)
+
+
+@pytest.mark.parametrize("solver", [{}, {"tolerance": 1e-2, "stick_tolerance": 1e-2}, STEWART_RK4],
                          ids=["rosenbrock", "rosenbrock-loose", "rk4"])
-def test_the_solvers_end_a_step_at_the_payload_step(solver):
-    """Against RK4 at 1e-5 s, within issue 13's 0.01 mm and 0.05 bar, even at a tolerance
-    300 times the default: no step straddles the jump (rosenbrock's error estimate would
-    refuse such steps only down to its tolerance: 0.18 bar at 1e-2 before the time event)."""
-    reference = sinking({"solver": "rk4", "step_size": 1e-5})
+def test_the_solvers_end_a_step_at_the_payload_step(solver, sinking_reference):
+    """Against RK4 at 1e-5 s, within the solver's bounds of 0.01 mm and 0.05 bar, even at a
+    tolerance 300 times the default: no step straddles the jump (rosenbrock's error estimate
+    would refuse such steps only down to its tolerance: 0.18 bar at 1e-2 before the time event)."""
+    reference = sinking_reference
     legs, pressures = sinking(solver)
     d_leg, d_p = np.abs(legs - reference[0]).max(), np.abs(pressures - reference[1]).max()
     print(f"{solver or 'defaults'}: legs {d_leg * 1e3:.6f} mm, pressures {d_p / 1e5:.5f} bar from the reference "

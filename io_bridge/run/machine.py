@@ -1,4 +1,6 @@
-"""The machine a benchmark runs on, and its floor: what it does to a loop with no work."""
+"""The machine a run is on, and its floor: what it does to a loop with no work, the floor
+under a realtime run's timing figures (the realtime test and ``hil bench`` measure it beside
+their runs), and a process's peak memory."""
 
 from __future__ import annotations
 

@@ -1,7 +1,12 @@
-"""The benchmark's in-process baseline (SPEC 5: "the same controller called in-process"):
-a link whose put calls the subscribers of its key at once, in the caller's thread.  It
-measures what the bridge loop costs without zenoh and a second process; runs and tests
-always use real zenoh sessions."""
+"""The controller side of a run in the bridge's own process (SPEC 5: "the same controller
+called in-process"): a link whose put calls the subscribers of its key at once, in the
+caller's thread, and the configured controller on a ``ControllerNode`` over it.
+
+A lockstep run gives the same data on it as with the controller in its own process over
+zenoh (the bridge puts the same bytes whatever the link); ``hil bench runtime`` and ``hil
+bench log`` use it to measure what the bridge loop costs without zenoh and a second process.
+``hil run`` always starts the controller in its own process
+(``io_bridge.run.controller.ControllerProcess``)."""
 
 from __future__ import annotations
 
