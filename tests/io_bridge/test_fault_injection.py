@@ -29,7 +29,10 @@ CASES = [  # (function, its N-th call, signals)
     ("io_bridge.run.controller.ControllerProcess.stop", 1, ("INT", "TERM")),
     ("io_bridge.run.launch._report", 1, ("INT",)),
 ]
-OUTCOMES: Counter = Counter()
+SIGNALLED = [(f, n, s) for f, n, signals in CASES for s in signals]
+# called once the run's ticks are over: a signal there finds the run completed
+AFTER_THE_RUN = {"mcap.writer.Writer.finish", "os.fsync", "io_bridge.run.controller.ControllerProcess.stop",
+                 "io_bridge.run.launch._report"}
 
 
 def interrupted_run(function: str, call: int, signal: str, folder):
@@ -42,26 +45,51 @@ def interrupted_run(function: str, call: int, signal: str, folder):
     return code, (folder / "stderr").read_text()
 
 
-@pytest.mark.parametrize("function,call,signal", [(f, n, s) for f, n, signals in CASES for s in signals],
-                         ids=lambda v: str(v).rsplit(".", 1)[-1])
-def test_a_signal_at_any_point_leaves_a_valid_log(function, call, signal, tmp_path):
-    code, stderr = interrupted_run(function, call, signal, tmp_path)
-    (path,) = tmp_path.glob("*.mcap")
-    log = read_run_log(path)  # every message decoded, or a reason in log.error
+class Outcomes:
+    """Each case of SIGNALLED run once per session, on first asking: (exit code, stderr, log)."""
+
+    def __init__(self, tmp_path_factory):
+        self._tmp, self._done = tmp_path_factory, {}
+
+    def __call__(self, function: str, call: int, signal: str):
+        case = (function, call, signal)
+        if case not in self._done:
+            folder = self._tmp.mktemp(f"{function.rsplit('.', 1)[-1].strip('_')}-{signal}")
+            code, stderr = interrupted_run(function, call, signal, folder)
+            (path,) = folder.glob("*.mcap")
+            self._done[case] = code, stderr, read_run_log(path)  # every message decoded, or a reason in log.error
+        return self._done[case]
+
+
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory):
+    return Outcomes(tmp_path_factory)
+
+
+@pytest.mark.parametrize("function,call,signal", SIGNALLED, ids=lambda v: str(v).rsplit(".", 1)[-1])
+def test_a_signal_at_any_point_leaves_a_valid_log(function, call, signal, outcomes):
+    code, stderr, log = outcomes(function, call, signal)
     assert "Traceback" not in stderr, stderr
     if signal == "KILL":
         assert code == -9
         assert log.error is None or log.truncated, log.error  # readable to its last complete chunk
-        OUTCOMES["killed: finalised" if log.complete else "killed: readable to its last chunk"] += 1
     else:
         assert log.complete and log.error is None, log.error
         assert (log.status, code) in {("completed", 0), ("aborted", 1)}, (log.status, code)
-        OUTCOMES[f"{signal}: {log.status}"] += 1
     print(f"{signal} at call {call} of {function}: exit {code}, status {log.status}, "
           f"{sum(len(m) for m in log.topics.values())} messages, complete {log.complete}")
 
 
-def test_print_the_outcomes():
-    """The counts of the cases above (run after them, in file order)."""
-    print(dict(OUTCOMES))
-    assert sum(OUTCOMES.values()) == sum(len(signals) for *_, signals in CASES)
+def test_a_signal_before_the_runs_end_aborts_it_and_one_after_finds_it_completed(outcomes):
+    """Across the cases: SIGINT or SIGTERM while the ticks run ends the run as an abort; once
+    the ticks are over, the run stays completed.  The counts of the outcomes are printed."""
+    counts = Counter()
+    for function, call, signal in SIGNALLED:
+        code, _, log = outcomes(function, call, signal)
+        if signal == "KILL":
+            counts["killed: finalised" if log.complete else "killed: readable to its last chunk"] += 1
+            continue
+        counts[f"{signal}: {log.status}"] += 1
+        assert log.status == ("completed" if function in AFTER_THE_RUN else "aborted"), (function, signal)
+    print(dict(counts))
+
