@@ -1,18 +1,16 @@
 """``python -m controller_service NAME --run-id ID --connect ENDPOINT [--credentials -|FILE]
 [--parameters JSON] [--rig JSON] [--scheduling pin,fifo,gc]``: one controller process against a run (``hil run`` starts
-it and writes the run's credentials to its stdin; ``hil controller`` is an alias)."""
+it and writes the run's credentials to its stdin; ``hil controller`` is an alias).
+
+The controller side (zenoh, numpy, the controllers) is imported by :func:`run`, not here, so
+that ``hil``'s parser, which takes these arguments, stays light, and a Ctrl-C that comes while
+it loads is one line (:func:`main`)."""
 
 from __future__ import annotations
 
 import argparse
-import json
+import signal
 import sys
-
-from controller_service import realtime
-from controller_service.controllers.base import Rig
-from controller_service.node import serve
-from controller_service.protocol.access import load_credentials
-from controller_service.protocol.session import TransportConfigError
 
 
 def parser(prog: str = "python -m controller_service") -> argparse.ArgumentParser:
@@ -36,6 +34,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import json
+
+    from controller_service import realtime
+    from controller_service.controllers.base import Rig
+    from controller_service.node import serve
+    from controller_service.protocol.access import load_credentials
+    from controller_service.protocol.session import TransportConfigError
+
     try:
         credentials = load_credentials(args.credentials)
     except TransportConfigError as exc:
@@ -54,7 +60,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv=None) -> int:
-    return run(parser().parse_args(argv))
+    """The process: a Ctrl-C at any moment, from the imports on, is one line on stderr (exit
+    130), as once it serves (:func:`controller_service.node.serve`)."""
+    who = "controller"
+    try:
+        args = parser().parse_args(argv)
+        who = f"controller {args.name}"
+        return run(args)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second one while the line goes out changes nothing
+        print(f"{who}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

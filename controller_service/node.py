@@ -7,6 +7,7 @@ on stdin)."""
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 import time
@@ -119,18 +120,29 @@ def serve(name: str, run_id: str, connect: str, credentials: Credentials, parame
           idle_timeout: float = 30.0, scheduling: realtime.Scheduling = realtime.Scheduling()) -> int:
     """Run controller ``name`` against the bridge at ``connect``, authenticated with the
     run's ``credentials``, until the run ends, its threads scheduled as ``scheduling`` says.
-    Returns the process exit code (0 when the bridge reported the end of the run)."""
+    Returns the process exit code (0 when the bridge reported the end of the run).
+
+    A Ctrl-C (SIGINT) ends it with one line, ``interrupted``, at any moment.  ``hil run``
+    starts the process with SIGINT blocked, so that a terminal's Ctrl-C, which reaches the
+    whole process group, cannot land in its imports; it is unblocked here, and one that came
+    meanwhile is taken at once."""
     sys.setswitchinterval(50e-6)  # zenoh's callback threads get in quickly while the main thread computes
+    session = node = None
+    failure: list[str] = []
     try:
-        session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
-    except zenoh.ZError as exc:
-        print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
-        return 1
-    node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True)
-    node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge, history=True))
-    realtime.apply(scheduling, f"controller {name}")
-    looked = 0.0
-    try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        try:
+            session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
+        except zenoh.ZError as exc:
+            print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}",
+                  file=sys.stderr)
+            return 1
+        node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True)
+        failure = node.failure
+        node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge,
+                                                                        history=True))
+        realtime.apply(scheduling, f"controller {name}")
+        looked = 0.0
         with realtime.Loop(scheduling) as gc_loop:
             answered = 0
             while not node.ended.is_set():
@@ -146,10 +158,13 @@ def serve(name: str, run_id: str, connect: str, credentials: Credentials, parame
                     node.failure.append(f"no word from the bridge for {idle_timeout} s")
                     break
     except KeyboardInterrupt:
-        node.failure.append("interrupted")
-    node.close()
-    session.close()
-    if node.failure:
-        print(f"controller {name}: {node.failure[0]}", file=sys.stderr)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # one is enough: the ones after it change nothing
+        failure.insert(0, "interrupted")
+    if node is not None:
+        node.close()
+    if session is not None:
+        session.close()
+    if failure:
+        print(f"controller {name}: {failure[0]}", file=sys.stderr)
         return 1
     return 0

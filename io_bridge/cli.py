@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 
 from io_bridge.errors import HilError
@@ -256,17 +257,33 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    name = "hil " + " ".join(str(getattr(args, k)) for k in ("command", "plant", "action") if getattr(args, k, None))
+    """``hil ARGS``: the exit code.  A Ctrl-C is one line (exit 130) from the parser on; a run
+    takes it as a flag and ends as an abort instead (io_bridge.run.interrupts)."""
+    name = "hil"
     try:
+        args = parser().parse_args(argv)
+        name = "hil " + " ".join(str(getattr(args, k)) for k in ("command", "plant", "action") if getattr(args, k, None))
         return args.func(args)
     except (HilError, OSError) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # outside a run: a run takes signals as a flag and ends cleanly
+    except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)
         return 130
 
 
+def command() -> None:
+    """``hil`` as a process (the console script, ``python -m io_bridge.cli``): :func:`main`,
+    then exit with its code.  Once the command is done, a Ctrl-C changes nothing: it is
+    ignored while the process exits, where it would be a traceback."""
+    try:
+        code = main()
+    except KeyboardInterrupt:  # in the instant between the command's end and here
+        code = 130
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    command()

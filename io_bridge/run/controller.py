@@ -15,6 +15,7 @@ called in the bridge's process (``io_bridge.run.inprocess``) is the other one.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 
@@ -63,8 +64,17 @@ class ControllerProcess:
             self._session = open_session(config=zenoh_config([self.endpoint], config.zenoh.connect,
                                                              extra=bridge_settings(run_id, credentials, users)))
         self._alive = self._session.liveliness().declare_token(keys(run_id).bridge)  # goes with the session
-        self._process = subprocess.Popen(self.command(config, rig, run_id, self.endpoint),
-                                         stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        # A terminal's Ctrl-C reaches the whole process group, the controller too: the process
+        # starts with SIGINT blocked (the mask goes through fork and exec), so that it cannot
+        # land in its imports; python -m controller_service takes it once it serves
+        # (controller_service.node.serve), and a command that leaves it blocked ends as the
+        # bridge ends the run
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self._process = subprocess.Popen(self.command(config, rig, run_id, self.endpoint),
+                                             stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         try:
             self._process.stdin.write(dump_credentials(credentials))
             self._process.stdin.close()

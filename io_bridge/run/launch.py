@@ -86,34 +86,39 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
     configured controller in its own process).  ``out`` receives the report (metrics read back
     from the log, timing, log path); ``out=None``: no report, the log is not read back.
 
-    From the moment the log exists until the report is out, SIGINT and SIGTERM only set a flag
-    (``Interrupts``): the bridge ends the run as an abort, and the log is finalised."""
+    From just before the log exists until the report is out, SIGINT and SIGTERM only set a flag
+    (``Interrupts``): the bridge ends the run as an abort, and the log is finalised.  Before,
+    a SIGINT is a KeyboardInterrupt (``hil`` prints one line), and nothing has been written."""
     config, plant = prepare(config_path, overrides)
     rig = make_rig(config)
     _check_controller_parameters(config, rig, plant)
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    try:
-        log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}", int(round(config.run.duration / config.run.period)))
-    except RunSetupError:
-        plant.close()
-        raise
-    run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log.path.stem)
     controller = controller or ControllerProcess()
     result = None
-    with Interrupts() as interrupts:
+    with Interrupts() as interrupts:  # from before the log exists: a signal cannot leave it unfinalised
+        try:
+            log = _new_log(Path(config.run.log_dir), f"{config.name}-{stamp}",
+                           int(round(config.run.duration / config.run.period)))
+        except RunSetupError:
+            plant.close()
+            raise
+        run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log.path.stem)
         try:
             log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
                                           "overrides": json.dumps(list(overrides))})
             log.write_metadata("versions", versions())
             log.write_metadata("io", {"json": json.dumps(rig.io.describe(), default=str)})
-            session = controller.start(config, rig, run_id)
-            log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
-            progress = None if quiet else _progress(config.run.period)
-            bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
-                            progress=progress, interrupts=interrupts)
-            result = bridge.run()
-            if progress:
-                print(file=sys.stderr)
+            if interrupts.reason:  # before the controller started: no run
+                result = RunResult("aborted", interrupts.reason, 0, 0.0, 0.0)
+            else:
+                session = controller.start(config, rig, run_id)
+                log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
+                progress = None if quiet else _progress(config.run.period)
+                bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
+                                progress=progress, interrupts=interrupts)
+                result = bridge.run()
+                if progress:
+                    print(file=sys.stderr)
         except LogWriteError as exc:  # the metadata, before the bridge ran
             result = RunResult("aborted", f"the log could not be written ({exc})", 0, 0.0, 0.0)
         finally:

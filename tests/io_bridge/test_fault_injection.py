@@ -35,13 +35,15 @@ AFTER_THE_RUN = {"mcap.writer.Writer.finish", "os.fsync", "io_bridge.run.control
                  "io_bridge.run.launch._report"}
 
 
-def interrupted_run(function: str, call: int, signal: str, folder):
+def interrupted_run(function: str, call: int, signal: str, folder, *flags: str, start_new_session: bool = False):
     """(exit code, stderr) of the run; its output goes to files, not pipes, so that a
-    controller outliving a killed ``hil run`` cannot hold the test up."""
-    cmd = [sys.executable, str(SUPPORT / "interrupt_run.py"), function, str(call), signal,
+    controller outliving a killed ``hil run`` cannot hold the test up.  ``flags``: interrupt_run.py's
+    (``--group``, ``--controller``); ``start_new_session``: the run in a process group of its own."""
+    cmd = [sys.executable, str(SUPPORT / "interrupt_run.py"), *flags, function, str(call), signal,
            "run", "stewart_pi_traj1_ideal", "--duration", "0.5", "--log-dir", str(folder), "--quiet"]
     with open(folder / "stdout", "w") as out, open(folder / "stderr", "w") as err:
-        code = subprocess.run(cmd, stdout=out, stderr=err, timeout=120, env=ENV, cwd=ROOT).returncode
+        code = subprocess.run(cmd, stdout=out, stderr=err, timeout=120, env=ENV, cwd=ROOT,
+                              start_new_session=start_new_session).returncode
     return code, (folder / "stderr").read_text()
 
 
@@ -93,3 +95,45 @@ def test_a_signal_before_the_runs_end_aborts_it_and_one_after_finds_it_completed
         assert log.status == ("completed" if function in AFTER_THE_RUN else "aborted"), (function, signal)
     print(dict(counts))
 
+
+# A terminal's Ctrl-C: SIGINT to the whole process group (hil and its controller) at moments of
+# the start-up and after: (the process whose call sends it, function, its N-th call)
+CTRL_C = [
+    ("hil", "import:numpy", 1),  # hil's own imports: no run yet
+    ("hil", "mcap.writer.Writer.start", 1),  # the log's file just created, its header not yet written
+    ("hil", "io_bridge.run.bridge.Bridge.wait_for_controller", 1),  # the controller process just started
+    ("controller", "import:zenoh", 1),  # the controller's imports
+    ("controller", "import:scipy", 1),
+    ("controller", "controller_service.node.ControllerNode.__init__", 1),  # connected, before its hello
+    ("hil", "io_bridge.run.plant.PlantFMU.step", 300),  # mid-run
+    ("hil", "io_bridge.run.launch._report", 1),  # the run over, its report
+    ("hil", "sys.exit", 1),  # the process exiting
+]
+ONE_LINE = {"hil run: interrupted", "controller stewart-pi: interrupted"}
+
+
+@pytest.mark.parametrize("where,function,call", CTRL_C, ids=lambda v: str(v).rsplit(".", 1)[-1].replace("import:", ""))
+def test_ctrl_c_at_any_moment_is_at_most_one_line_per_process(where, function, call, tmp_path):
+    """No traceback, from either process: each prints at most the one line that says it was
+    interrupted; a log, once created, is finalised and valid."""
+    flags = ("--group", "--controller") if where == "controller" else ("--group",)
+    code, stderr = interrupted_run(function, call, "INT", tmp_path, *flags, start_new_session=True)
+    print(f"Ctrl-C at call {call} of {function} in the {where} process: exit {code}, stderr {stderr!r}")
+    assert "Traceback" not in stderr, stderr
+    lines = stderr.splitlines()
+    assert set(lines) <= ONE_LINE and len(lines) == len(set(lines)), stderr
+    logs = list(tmp_path.glob("*.mcap"))
+    if function == "import:numpy":  # before the run: the command's one line, and nothing written
+        assert (code, lines, logs) == (130, ["hil run: interrupted"], [])
+        return
+    (path,) = logs
+    log = read_run_log(path)
+    assert log.complete and log.error is None, log.error
+    assert "hil run: interrupted" not in lines  # a run takes the signal as a flag and says so in its report
+    if function in ("io_bridge.run.launch._report", "sys.exit"):
+        assert (log.status, code) == ("completed", 0)
+    else:
+        assert (log.status, code) == ("aborted", 1) and "Ctrl-C" in log.metadata["run_status"]["reason"]
+    if where == "controller" or function in ("mcap.writer.Writer.start",
+                                             "io_bridge.run.bridge.Bridge.wait_for_controller"):
+        assert "controller" not in log.metadata  # it came before the controller's hello
