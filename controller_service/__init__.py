@@ -1,4 +1,7 @@
-"""Controller service: controller processes, their plug-ins, the wire protocol they speak, and
-the model-based work done on the controller's side (reference trajectories, identification,
-robust design).  It builds on the plants' physics in ``plant_fmu`` and never imports the
-bridge (``io_bridge``)."""
+"""Controller service: controller processes (``node``, ``python -m controller_service``), their
+plug-ins (``controllers``), the wire protocol they speak (``protocol``), the MicroLabBox I/O
+chain of each plant (``microlabbox``: the bridge runs it, and a model-based controller models
+it), the scheduling of the loop's processes (``realtime``), the one rule set of typed settings
+(``settings``), and the model-based work done on the controller's side (``trajectories``,
+``identification``, ``robust`` design).  It builds on the plants' physics in ``plant_fmu``
+and never imports the bridge (``io_bridge``)."""
