@@ -1,7 +1,8 @@
 """The computed-torque controller (stewart-ct, SPEC 2.4): real runs (bridge, controller in its
 own process over zenoh on loopback, MCAP logs read back) against the seed's Table 7.6, the
 MicroLabBox I/O, a payload the controller does not know, its inverse dynamics on a logged PI
-run, and forward-kinematics failures.  Each run is made once per module and shared."""
+run, and forward-kinematics failures.  Each run is made once and shared (the bundled configs'
+runs once per session: conftest.bundled_run)."""
 
 from __future__ import annotations
 
@@ -33,15 +34,15 @@ def table_rows(m: dict) -> tuple:
 
 
 @pytest.fixture(scope="module")
-def ct_ideal(tmp_path_factory):
+def ct_ideal(bundled_run):
     """CT, Trajectory 1, ideal I/O, the full 20 s (the seed's CT simulation column)."""
-    return hil_run("stewart_ct_traj1_ideal", tmp_path_factory.mktemp("ct_ideal"))
+    return bundled_run("stewart_ct_traj1_ideal")
 
 
 @pytest.fixture(scope="module")
-def ct_microlabbox(tmp_path_factory):
+def ct_microlabbox(bundled_run):
     """CT, Trajectory 1, MicroLabBox I/O, 20 s (the seed's CT experiment column)."""
-    return hil_run("stewart_ct_traj1_microlabbox", tmp_path_factory.mktemp("ct_mlb"))
+    return bundled_run("stewart_ct_traj1_microlabbox")
 
 
 # ---------------------------------------------------------------- against the seed and PI

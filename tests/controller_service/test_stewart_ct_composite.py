@@ -28,10 +28,10 @@ LEVELS = np.array([PLANT.F_c_pos, PLANT.F_s_pos, PLANT.F_c_neg, PLANT.F_s_neg])
 
 
 @pytest.fixture(scope="module")
-def loaded_run(tmp_path_factory):
+def loaded_run(bundled_run):
     """The bundled config as a user runs it (20 s): 200 kg and the friction the controller
     starts without."""
-    return hil_run(CONFIG, tmp_path_factory.mktemp("loaded"))
+    return bundled_run(CONFIG)
 
 
 @pytest.fixture(scope="module")

@@ -1,16 +1,18 @@
 """The co-simulation runtime end to end: real bridge, real controller processes over zenoh
-on loopback, real MCAP logs read back."""
+on loopback, real MCAP logs read back; the controller called in the bridge's process held to
+the same runs."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
-from testkit import (CONFIGS, ENV, ROOT, SUPPORT, cpu_latency_limit, data_messages, hil, log_path, process_tree,
-                     wait_until_ticking)
+from testkit import (CONFIGS, ENV, ROOT, SUPPORT, cpu_latency_limit, data_messages, hil, hil_run_log, log_path,
+                     process_tree, wait_until_ticking)
 
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_from_log
 from io_bridge.run.machine import machine, machine_floor
@@ -62,6 +64,29 @@ def test_two_lockstep_runs_give_identical_data_channels(tmp_path):
         assert set(a) >= {"/sensors", "/command", "/truth"}
         assert len(a["/truth"]) == 1000
         assert a == b, f"{preset}: lockstep runs differ"
+
+
+@pytest.mark.parametrize("config,duration", [("stewart_pi_traj1_ideal", None),
+                                             ("stewart_ct_observer_adaptive_traj1_microlabbox_200kg", 2.0),
+                                             ("arm_hinf_decay_quintic", 2.0)])
+def test_the_controller_called_in_process_gives_the_run_of_hil_run(config, duration, bundled_run, tmp_path):
+    """A lockstep run with the controller called in the bridge's process (io_bridge.run.inprocess)
+    and no run.scheduling gives the data channels of ``hil run`` at its defaults, with the
+    controller in its own process over zenoh, pinned: the main job over its full 20 s (the
+    session's run of it), the leg observer with payload adaptation on MicroLabBox I/O (noise,
+    quantisation) and an arm run."""
+    from inprocess_runs import run_in_process
+
+    if duration is None:
+        _, real = bundled_run.log(config)
+    else:
+        _, real = hil_run_log(config, tmp_path / "hil", duration=duration)
+    in_process = Path(run_in_process(config, [] if duration is None else [f"run.duration={duration}"],
+                                     str(tmp_path / "in_process")))
+    a, b = data_messages(real), data_messages(in_process)
+    assert set(a) >= {"/sensors", "/command", "/truth"} and len(a["/truth"]) == round((duration or 20.0) * 1e3)
+    assert read_run_log(in_process).metadata["run"]["endpoint"] == "in-process"
+    assert a == b
 
 
 @pytest.mark.parametrize("fault", ["DiesMidRun", "StallsMidRun", "SendsOnlyBadValues"])

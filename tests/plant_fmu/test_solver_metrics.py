@@ -1,19 +1,26 @@
-"""Issue 13: the Table 7.6 metrics of every bundled Stewart run config, as ``hil run`` prints
-them, with the Stewart FMU's solver of today and with the one before (RK4 at 0.1 ms): the same
-printed digits, or a changed digit explained by the reference (RK4 at 1e-5 s)."""
+"""The Table 7.6 metrics of every bundled Stewart run config, as ``hil run`` prints them, with
+the Stewart FMU's default solver and with RK4 at 0.1 ms (its first solver): the same printed
+digits, or a changed digit explained by the reference (RK4 at 1e-5 s).
+
+Each config's default is its real ``hil run`` at its full length: the session's one run of it,
+which the other tests of that config share (conftest.bundled_run).  The runs under the other
+two solvers are the same configs with the controller called in the bridge's process, in two
+workers (tests/support/inprocess_runs.py): a lockstep run gives the same data on that link as
+over zenoh, so the same metrics, at about half the cost; they are all started at the module's
+first test and run while the real runs are made."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
-from testkit import CONFIGS, ENV, ROOT, log_path
+from inprocess_runs import InProcessRuns
 
 from io_bridge.analysis.metrics import metrics_from_log
+from io_bridge.config.toml import toml_literal
+from plant_fmu.params import STEWART_REFERENCE, STEWART_RK4
+from testkit import CONFIGS
 
-OLD = ("plant.parameters.solver=\"rk4\"", "plant.parameters.step_size=1e-4")
-REFERENCE = ("plant.parameters.solver=\"rk4\"", "plant.parameters.step_size=1e-5")
+OLD = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_RK4.items())
+REFERENCE = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_REFERENCE.items())
 # the identification configs set solver = "rk4" themselves: their runs are the old method's
 STEWART_CONFIGS = sorted(p.stem for p in CONFIGS.glob("stewart_*.toml")
                          if not p.stem.startswith("stewart_ident") and "[run]" in p.read_text())
@@ -21,25 +28,6 @@ STEWART_CONFIGS = sorted(p.stem for p in CONFIGS.glob("stewart_*.toml")
 PRINTED = [("translation_rmse_m", 1e3, 2), ("translation_max_m", 1e3, 2), ("rotation_rmse_deg", 1, 3),
            ("rotation_max_deg", 1, 3), ("joint_rmse_m", 1e3, 2), ("joint_max_m", 1e3, 2), ("valve_min_v", 1, 2),
            ("valve_max_v", 1, 2)]
-
-
-def hil_runs(config, log_dir, *variants):
-    """``hil run`` of a bundled config once per variant (a tuple of --set), all at the same
-    time; the metrics of each run's log."""
-    procs = []
-    for i, sets in enumerate(variants):
-        args = [sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / f"{config}.toml"), "--quiet",
-                "--log-dir", str(log_dir / str(i))]
-        for s in sets:
-            args += ["--set", s]
-        procs.append(subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV,
-                                      cwd=ROOT))
-    out = []
-    for p in procs:
-        stdout = p.communicate(timeout=900)[0]
-        assert p.returncode == 0, stdout
-        out.append(metrics_from_log(log_path(stdout)))
-    return out
 
 
 def printed(m):
@@ -59,17 +47,50 @@ SENSITIVE_HELD = ("translation_rmse_m", "joint_rmse_m")
 SENSITIVE_TOLERANCE = 0.10  # relative to the reference
 
 
+class SolverRuns:
+    """The runs of each of ``configs`` under the old solver, and under the reference for the
+    SENSITIVE ones (the others' only when a printed digit changed), submitted at once."""
+
+    def __init__(self, folder, configs):
+        self.folder, self.runs, self._futures = folder, InProcessRuns(), {}
+        for config in configs:
+            self.submit(config, "old")
+        for config in configs:
+            if config in SENSITIVE:
+                self.submit(config, "reference")
+
+    def submit(self, config: str, solver: str) -> None:
+        if (config, solver) not in self._futures:
+            sets = {"old": OLD, "reference": REFERENCE}[solver]
+            self._futures[config, solver] = self.runs.metrics(config, sets, self.folder / config / solver)
+
+    def metrics(self, config: str, solver: str) -> dict:
+        self.submit(config, solver)
+        return self._futures[config, solver].result(timeout=1800)
+
+
+@pytest.fixture(scope="module")
+def solver_runs(request, tmp_path_factory):
+    """The SolverRuns of the configs whose test this session runs."""
+    selected = [item.callspec.params["config"] for item in request.session.items
+                if item.module is request.module and hasattr(item, "callspec")]
+    runs = SolverRuns(tmp_path_factory.mktemp("solvers"), selected)
+    yield runs
+    runs.runs.close()
+
+
 @pytest.mark.parametrize("config", STEWART_CONFIGS)
-def test_table_7_6_digits_unchanged_by_the_solver(config, tmp_path):
+def test_table_7_6_digits_unchanged_by_the_solver(config, bundled_run, solver_runs):
     """A changed printed digit is accepted only when a rounding boundary was crossed by less
     than half a unit of the last digit, and the reference is within half a unit of today's
     value too; in the SENSITIVE runs every figure is printed, the RMSEs held."""
-    today, old = hil_runs(config, tmp_path, (), OLD)
+    today = metrics_from_log(bundled_run.log(config)[1])
+    old = solver_runs.metrics(config, "old")
     changed = [(key, scale, decimals) for key, scale, decimals in PRINTED if printed(today)[key] != printed(old)[key]]
     print(f"{config}: {len(PRINTED) - len(changed)} of {len(PRINTED)} printed figures unchanged")
-    if not changed:
+    if not changed and config not in SENSITIVE:
         return
-    reference, = hil_runs(config, tmp_path / "reference", REFERENCE)
+    reference = solver_runs.metrics(config, "reference")
     for key, scale, decimals in PRINTED if config in SENSITIVE else changed:
         now, before, ref = (m[key] * scale for m in (today, old, reference))
         print(f"  {key}: old {before:.{decimals + 3}f} -> {now:.{decimals + 3}f} (printed {printed(old)[key]} -> "

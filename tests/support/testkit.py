@@ -67,8 +67,8 @@ def wait_until_ticking(log_dir: Path, timeout: float = 120.0) -> Path:
     raise TimeoutError(f"no run ticking in {log_dir} after {timeout} s")
 
 
-def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
-    """``hil run`` of a bundled config; (stdout, RunData of its log with its metrics, log path)."""
+def hil_run_log(config: str, log_dir: Path, *sets: str, duration: float | None = None) -> tuple[str, Path]:
+    """``hil run`` of a bundled config, which must complete; (stdout, log path)."""
     args = ["run", str(CONFIGS / f"{config}.toml"), "--log-dir", str(log_dir), "--quiet"]
     if duration is not None:
         args += ["--duration", str(duration)]
@@ -76,8 +76,13 @@ def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = Non
         args += ["--set", s]
     done = hil(*args)
     assert done.returncode == 0, done.stdout + done.stderr
-    path = log_path(done.stdout)
-    return done.stdout, run_with_metrics(path, max_rows=None), path
+    return done.stdout, log_path(done.stdout)
+
+
+def hil_run(config: str, log_dir: Path, *sets: str, duration: float | None = None):
+    """``hil run`` of a bundled config; (stdout, RunData of its log with its metrics, log path)."""
+    stdout, path = hil_run_log(config, log_dir, *sets, duration=duration)
+    return stdout, run_with_metrics(path, max_rows=None), path
 
 
 def data_messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
