@@ -1,4 +1,5 @@
-"""The runs several test files share, each made once per session as a user makes it."""
+"""The runs several test files share, each made once per session as a user makes it, and the
+long work a session starts at its beginning, beside the other tests."""
 
 import pytest
 from testkit import hil_run_log
@@ -52,3 +53,44 @@ def nothing_written_into_the_checkout():
     yield
     added = set((ROOT / "logs").iterdir()) - before
     assert not added, f"tests wrote into the checkout: {sorted(str(p) for p in added)}"
+
+
+class Background:
+    """Long work that tests wait for, started when the session starts, so that it runs beside
+    the session's other tests (which leave a core idle most of the time) instead of holding
+    them up.  A test module declares it as ``start_early(tmp_path_factory, items)``, which
+    starts what its selected ``items`` need and returns what they use (with a ``close()`` for
+    the session's end); it is called only when a selected test of the module asks for the
+    ``background`` fixture (itself or through another fixture), and ``background.early(NAME)``
+    gives what the start_early of module NAME returned.  Such work must leave the machine as
+    it is for the tests beside it: no ``run.scheduling`` (its poll_idle holds every core
+    awake, which tests/controller_service/test_realtime.py reads)."""
+
+    def __init__(self, modules: dict, tmp_path_factory):
+        self._early = {module.__name__: module.start_early(tmp_path_factory, items)
+                       for module, items in modules.items() if hasattr(module, "start_early")}
+
+    def early(self, module: str):
+        return self._early[module]
+
+    def stop(self) -> None:
+        for started in self._early.values():
+            started.close()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _background_started(request, tmp_path_factory):
+    """The session's Background, started before its first test."""
+    modules: dict = {}
+    for item in request.session.items:
+        if "background" in item.fixturenames:
+            modules.setdefault(item.module, []).append(item)
+    work = Background(dict(sorted(modules.items(), key=lambda kv: kv[0].__name__)), tmp_path_factory)
+    yield work
+    work.stop()
+
+
+@pytest.fixture(scope="session")
+def background(_background_started):
+    """The session's Background (see the class)."""
+    return _background_started

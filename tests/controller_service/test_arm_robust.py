@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess_runs import InProcessRuns
 from testkit import CONFIGS
 
 from controller_service.controllers.arm_robust import ArmRobust
@@ -265,17 +266,26 @@ def test_compare_ranks_the_designs_on_the_quintic_as_the_seed(closed_loop_logs):
 
 def test_robust_stability_with_plant_masses_at_the_polytope_extremes(tmp_path):
     """Each design on plants with m_i = m_hat_i +- 3 sigma_i (the corners of the mass box the
-    polytope was drawn from): every run stays stable, and the error decays like the nominal."""
+    polytope was drawn from): every run stays stable, and the error decays like the nominal.
+    The twelve lockstep runs call the controller in-process, two at a time
+    (tests/support/inprocess_runs.py: the same runs as hil run's, without two processes to
+    start for each)."""
     ident = json.loads(DEFAULT_IDENTIFICATION.read_text())
     corners = [(s1, s2) for s1 in (-1, 1) for s2 in (-1, 1)]
-    jobs = []
-    for method in DESIGNS:
-        config = CONFIGS / f"arm_{method.replace('-', '_')}_step.toml"
-        for s1, s2 in corners:
-            masses = [ident[n]["value"] * (1 + s * 3 * ident[n]["sigma_percent"] / 100) for n, s in (("m1", s1), ("m2", s2))]
-            jobs.append((f"{method}_{s1:+d}{s2:+d}", [config, "run.duration=4", f"plant.parameters.m1={masses[0]}",
-                                                     f"plant.parameters.m2={masses[1]}"]))
-    logs = _hil_runs(jobs, tmp_path)
+    runs = InProcessRuns()
+    try:
+        logs = {}
+        for method in DESIGNS:
+            config = f"arm_{method.replace('-', '_')}_step"
+            for s1, s2 in corners:
+                masses = [ident[n]["value"] * (1 + s * 3 * ident[n]["sigma_percent"] / 100)
+                          for n, s in (("m1", s1), ("m2", s2))]
+                label = f"{method}_{s1:+d}{s2:+d}"
+                logs[label] = runs.log(config, ["run.duration=4", f"plant.parameters.m1={masses[0]}",
+                                                f"plant.parameters.m2={masses[1]}"], tmp_path / label)
+        logs = {label: Path(future.result(timeout=1800)) for label, future in logs.items()}
+    finally:
+        runs.close()
     for label, log in logs.items():
         run = read_run(log)
         error = np.abs(run.reference["theta"] - run.truth["theta"]).max(axis=1)

@@ -4,10 +4,10 @@ digits, or a changed digit explained by the reference (RK4 at 1e-5 s).
 
 Each config's default is its real ``hil run`` at its full length: the session's one run of it,
 which the other tests of that config share (conftest.bundled_run).  The runs under the other
-two solvers are the same configs with the controller called in the bridge's process, in two
-workers (tests/support/inprocess_runs.py): a lockstep run gives the same data on that link as
-over zenoh, so the same metrics, at about half the cost; they are all started at the module's
-first test and run while the real runs are made."""
+two solvers are the same configs with the controller called in the bridge's process, in a
+worker process (tests/support/inprocess_runs.py): a lockstep run gives the same data on that
+link as over zenoh, so the same metrics, at about half the cost; they start with the session
+and run beside its other tests (conftest.Background)."""
 
 from __future__ import annotations
 
@@ -51,8 +51,8 @@ class SolverRuns:
     """The runs of each of ``configs`` under the old solver, and under the reference for the
     SENSITIVE ones (the others' only when a printed digit changed), submitted at once."""
 
-    def __init__(self, folder, configs):
-        self.folder, self.runs, self._futures = folder, InProcessRuns(), {}
+    def __init__(self, folder, configs, workers: int):
+        self.folder, self.runs, self._futures = folder, InProcessRuns(workers), {}
         for config in configs:
             self.submit(config, "old")
         for config in configs:
@@ -66,17 +66,22 @@ class SolverRuns:
 
     def metrics(self, config: str, solver: str) -> dict:
         self.submit(config, solver)
-        return self._futures[config, solver].result(timeout=1800)
+        return self._futures[config, solver].result(timeout=3600)
+
+    def close(self) -> None:
+        self.runs.close()
+
+
+def start_early(tmp_path_factory, items) -> SolverRuns:
+    """The SolverRuns of the configs whose test this session runs, started with the session
+    (conftest.Background) in one worker: it has the whole session to do them beside the
+    other tests."""
+    return SolverRuns(tmp_path_factory.mktemp("solvers"), [item.callspec.params["config"] for item in items], 1)
 
 
 @pytest.fixture(scope="module")
-def solver_runs(request, tmp_path_factory):
-    """The SolverRuns of the configs whose test this session runs."""
-    selected = [item.callspec.params["config"] for item in request.session.items
-                if item.module is request.module and hasattr(item, "callspec")]
-    runs = SolverRuns(tmp_path_factory.mktemp("solvers"), selected)
-    yield runs
-    runs.runs.close()
+def solver_runs(background):
+    return background.early(__name__)
 
 
 @pytest.mark.parametrize("config", STEWART_CONFIGS)

@@ -40,15 +40,19 @@ def metrics_in_process(config: str, overrides: list[str], log_dir: str) -> dict:
 
 
 class InProcessRuns:
-    """WORKERS worker processes (started fresh, not forked from the test process), each doing
-    one run at a time in submission order."""
+    """``workers`` worker processes (started fresh, not forked from the test process), each
+    doing one run at a time in submission order."""
 
-    def __init__(self):
-        self._pool = ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context("spawn"))
+    def __init__(self, workers: int = WORKERS):
+        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
 
     def metrics(self, config: str, overrides, log_dir: Path) -> Future:
         """A future of the metrics of the run (:func:`metrics_in_process`)."""
         return self._pool.submit(metrics_in_process, config, list(overrides), str(log_dir))
+
+    def log(self, config: str, overrides, log_dir: Path) -> Future:
+        """A future of the log's path of the run (:func:`run_in_process`)."""
+        return self._pool.submit(run_in_process, config, list(overrides), str(log_dir))
 
     def close(self) -> None:
         self._pool.shutdown(cancel_futures=True)
