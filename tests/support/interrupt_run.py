@@ -110,6 +110,9 @@ if __name__ == "__main__":
         sys.argv = [module, *rest]
         runpy.run_module(module, run_name="__main__", alter_sys=True)
         sys.exit(0)
+    # SIGINT as a terminal's foreground job has it, whatever this process inherited (a runner
+    # started in the background of a shell has it ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     flags = []
     while args[0] in ("--group", "--controller"):
         flags.append(args.pop(0))
