@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import threading
 import time
@@ -168,20 +169,31 @@ def serve(name: str, run_id: str, connect: str, credentials: Credentials, parame
     run's ``credentials``, until the run ends, its threads scheduled as ``scheduling`` says;
     ``slot`` "swap": as the controller that takes over from the running one (its own command
     and hello keys), answering the sensors of tick ``from_seq`` and after.  Returns the process
-    exit code (0 when the bridge reported the end of
-    the run, or retired this controller after a swap)."""
+    exit code (0 when the bridge reported the end of the run, or retired this controller after
+    a swap).
+
+    A Ctrl-C (SIGINT) ends it with one line, ``interrupted``, at any moment.  ``hil run``
+    starts the process with SIGINT blocked, so that a terminal's Ctrl-C, which reaches the
+    whole process group, cannot land in its imports; it is unblocked here, and one that came
+    meanwhile is taken at once."""
     sys.setswitchinterval(50e-6)  # zenoh's callback threads get in quickly while the main thread computes
-    try:
-        session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
-    except zenoh.ZError as exc:
-        print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}", file=sys.stderr)
-        return 1
-    node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True, slot=slot, from_seq=from_seq)
-    node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge, history=True))
+    session = node = None
+    failure: list[str] = []
     normal = realtime.current()
-    realtime.apply(scheduling, f"controller {name}")
-    looked = 0.0
     try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        try:
+            session = open_session(config=zenoh_config(connect=[connect], extra=controller_settings(credentials)))
+        except zenoh.ZError as exc:
+            print(f"controller {name}: the bridge at {connect} refused the link or is not there: {exc}",
+                  file=sys.stderr)
+            return 1
+        node = ControllerNode(name, run_id, parameters, rig, session, main_thread=True, slot=slot, from_seq=from_seq)
+        failure = node.failure
+        node.subscribers.append(session.liveliness().declare_subscriber(node.keys.bridge, node.on_bridge,
+                                                                        history=True))
+        realtime.apply(scheduling, f"controller {name}")
+        looked = 0.0
         with realtime.Loop(scheduling) as gc_loop:
             answered = 0
             while not node.ended.is_set():
@@ -197,11 +209,14 @@ def serve(name: str, run_id: str, connect: str, credentials: Credentials, parame
                     node.failure.append(f"no word from the bridge for {idle_timeout} s")
                     break
     except KeyboardInterrupt:
-        node.failure.append("interrupted")
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # one is enough: the ones after it change nothing
+        failure.insert(0, "interrupted")
     realtime.restore(normal)  # the rest at normal priority: a controller swapped out ends beside the new one
-    node.close()
-    session.close()
-    if node.failure:
-        print(f"controller {name}: {node.failure[0]}", file=sys.stderr)
+    if node is not None:
+        node.close()
+    if session is not None:
+        session.close()
+    if failure:
+        print(f"controller {name}: {failure[0]}", file=sys.stderr)
         return 1
     return 0

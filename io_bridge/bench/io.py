@@ -17,7 +17,7 @@ from controller_service.microlabbox.compiled import CompiledChain
 from controller_service.microlabbox.rigs import channel_map
 from controller_service.trajectories import TRAJECTORY_1, arm_excitation
 from io_bridge.analysis.metrics import percentiles
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from plant_fmu.params import StewartParams
 
 CHAINS = {"numpy": IOChain, "compiled": CompiledChain}

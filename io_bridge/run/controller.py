@@ -8,8 +8,8 @@ lets that peer act only as the run's controller.  The session holds the bridge's
 token, so the controller ends soon after the bridge does, however it ends.
 
 A controller side has ``start(config, rig, run_id) -> session`` (the session the bridge
-publishes and subscribes on), ``endpoint``, ``alive()`` and ``stop()``; the benchmark's
-in-process baseline (``io_bridge.bench.inprocess``) is the other one.
+publishes and subscribes on), ``endpoint``, ``alive()`` and ``stop()``; the controller
+called in the bridge's process (``io_bridge.run.inprocess``) is the other one.
 """
 
 from __future__ import annotations
@@ -77,9 +77,19 @@ class ControllerProcess:
 
     def _popen(self, command: list[str], credentials) -> subprocess.Popen:
         """The process of ``command``, started at normal priority on every core (it sets its own
-        scheduling), its ``credentials`` on its stdin."""
-        with realtime.ordinary():
-            process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        scheduling), its ``credentials`` on its stdin.
+
+        A terminal's Ctrl-C reaches the whole process group, the controller too: the process
+        starts with SIGINT blocked (the mask goes through fork and exec), so that it cannot land
+        in its imports; python -m controller_service takes it once it serves
+        (controller_service.node.serve), and a command that leaves it blocked ends as the bridge
+        ends the run."""
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            with realtime.ordinary():
+                process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         try:
             process.stdin.write(dump_credentials(credentials))
             process.stdin.close()
