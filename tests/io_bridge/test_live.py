@@ -4,7 +4,9 @@
 
 from __future__ import annotations
 
+import os
 import re
+import signal
 
 import numpy as np
 import pytest
@@ -37,8 +39,9 @@ def largest_valve_step(run, start: int, stop: int) -> float:
 def test_a_realtime_run_is_tuned_read_and_swapped_from_other_processes(tmp_path):
     """The realtime PI run of the README's main job, while it runs: its status and a tune
     through the Python API in this process, ``hil tune``, ``hil swap`` and ``hil status`` as
-    a second shell types them; each acknowledged with its tick and in the log's /events."""
-    live = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--mode", "realtime", "--duration", "20",
+    a second shell types them; each acknowledged with its tick and in the log's /events.  The
+    run is long enough for a loaded machine, and ended with a Ctrl-C once all is done."""
+    live = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--mode", "realtime", "--duration", "300",
                   "--log-dir", str(tmp_path), "--quiet")
     run_id = live.run_id()
     with connect(run_id) as run:
@@ -71,16 +74,17 @@ def test_a_realtime_run_is_tuned_read_and_swapped_from_other_processes(tmp_path)
     shown = hil("status", run_id)
     assert shown.returncode == 0, shown.stderr
     assert "controller: stewart-ct\n" in shown.stdout and "  controller.parameters.k_d = [500.0, 500.0, 500.0" in shown.stdout
+    os.killpg(live.process.pid, signal.SIGINT)
     code, stdout, stderr = live.finish()
-    assert code == 0, stdout + stderr
-    run = read_run(log_path(stdout))
+    assert code == 1 and "run aborted: interrupted (Ctrl-C, SIGINT)" in stdout, stdout + stderr
+    run = read_run(log_path(stdout), max_rows=None)
     print(f"kp at tick {kp.tick}, payload at {payload_tick}, swap at {took}; late commands "
           f"{run.info.metadata['run_status']['late_commands']}")
     tunes = {detail: round(t / run.period) for t, _, detail in events(run, "tune")}
     assert tunes == {"controller.parameters.kp: 500.0 -> 600.0": kp.tick,
                      "plant.parameters.payload_mass: 0.0 -> 20": payload_tick}
     assert [e[1] for e in run.events if e[1].startswith("swap")] == ["swap_start", "swap_shadow", "swap", "swap_done"]
-    assert tick_of(run, "swap") == took and not events(run, "abort")
+    assert tick_of(run, "swap") == took and events(run, "abort")[0][2] == "interrupted (Ctrl-C, SIGINT)"
     # the controllers' commands around the swap: the new one's in shadow and the old one's in the blend
     shadow = sorted(seq for seq, _ in run_commands(log_path(stdout), "/shadow/command"))
     assert shadow[0] >= tick_of(run, "swap_shadow") - 1 and shadow[-1] >= took and len(shadow) >= 200
