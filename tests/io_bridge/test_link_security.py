@@ -1,5 +1,6 @@
 """Only the run's own controller is on the run's link (SPEC 6: any other process on the
-host can neither read it, nor get a command applied, nor end the run), and a command that
+host can neither read it, nor get a command applied, nor end the run, nor tune or swap it:
+``hil tune`` and ``hil swap`` need the run's operator credentials), and a command that
 answers a tick ahead of the current one is counted and logged."""
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ def test_an_outsider_can_neither_read_nor_drive_nor_end_a_run(tmp_path):
     """A lockstep run with a hostile process on the host (tests/support/outsider.py, which
     reads the run id and port off the controller's command line and attacks from then
     until the controller exits) is the very run made without it."""
-    _, _, alone_log = hil_run("stewart_pi_traj1_ideal", tmp_path / "alone", duration=2)
-    attacked = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "2", "--log-dir",
+    _, _, alone_log = hil_run("stewart_pi_traj1_ideal", tmp_path / "alone", duration=4)
+    attacked = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "4", "--log-dir",
                       str(tmp_path / "attacked"), "--quiet")
     report = tmp_path / "outsider.json"
     outsider = subprocess.Popen([sys.executable, str(SUPPORT / "outsider.py"), str(attacked.process.pid), str(report)],
@@ -41,24 +42,26 @@ def test_an_outsider_can_neither_read_nor_drive_nor_end_a_run(tmp_path):
     print("outsider:", json.dumps(got))
     assert got["run_id"] == attacked.metadata["run"]["run_id"]  # it attacked this run
     # every attempt was made, for as long as the controller lived. The attack lasts as long as
-    # the run (0.75 s on a quiet machine, seconds on a loaded one) and its counts follow it: per
+    # the run (1.5 s on a quiet machine, seconds on a loaded one) and its counts follow it: per
     # 1 ms, a command from each of its two sessions and 10 garbage payloads, a status every 10,
-    # a TCP connection every 50. Held: over 0.2 s of attack (a run at 10x real time), and the
+    # a TCP connection every 50. Held: over 0.2 s of attack (a run at 20x real time), and the
     # counts of 0.1 s at that pace (an outsider slowed by the machine's load)
     assert got["client_sessions_tried"] == 2 and got["peer_sessions"] == 2
     assert got["attack_seconds"] > 0.2
     assert got["commands_injected"] >= 200 and got["status_spoofed"] >= 20
     assert got["garbage_payloads"] >= 1000 and got["tcp_garbage_connections"] >= 2
+    assert got["control_requests"] >= 20  # hil tune and hil swap of the live run, without its credentials
     # ... and refused at the transport: no session got in, nothing was read
     assert got["client_sessions_refused"] == 2
     assert got["transports_seen"] == 0
     assert got["received"] == 0, got["received_keys"]
+    assert got["control_replies"] == 0
     # nothing reached the bridge, nothing was applied, the controller did not quit
     status = attacked.metadata["run_status"]
     assert status["status"] == "completed"
     assert {c: status[c] for c in COUNTERS} == {c: "0" for c in COUNTERS}
     a, b = data_messages(alone_log), data_messages(attacked_log)
-    assert len(b["/truth"]) == 2000
+    assert len(b["/truth"]) == 4000
     for channel in ("/sensors", "/command", "/truth", "/events"):
         assert a.get(channel) == b.get(channel), f"{channel} differs from the run without the outsider"
     assert metrics_from_log(alone_log) == metrics_from_log(attacked_log)

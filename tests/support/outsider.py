@@ -9,6 +9,8 @@ alone), and until that controller exits it tries everything at once:
 - drive: through each session, a +10 V command for every tick, blind (seq 0, 1, ...,
   BLIND_TICKS - 1, again and again) and in answer to every sensors message it receives;
 - end the run: a BridgeStatus COMPLETED on the run's status key, every 10 ms;
+- act on the live run: a ``hil tune`` of kp to 0 and a ``hil swap`` to its own controller on
+  the run's control key, and commands on the swap slot's key, every 20 ms;
 - flood: 10,000 garbage payloads a second on the command key, and TCP connections to the
   bridge's port that send 4 kB of random bytes each.
 
@@ -32,7 +34,7 @@ from controller_service.protocol.session import zenoh_config
 from testkit import children, running
 
 GARBAGE_PER_S = 10_000
-BLIND_TICKS = 2000  # the test's run: 2 s at 1 ms
+BLIND_TICKS = 4000  # the test's run: 4 s at 1 ms (long enough for the attack to begin on a loaded machine)
 GUESSED = {"transport/auth/usrpwd/user": "controller", "transport/auth/usrpwd/password": "hunter2"}
 
 
@@ -57,7 +59,11 @@ def main(parent: int, report_path: str) -> None:
     host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
     report = {"run_id": run_id, "endpoint": endpoint, "client_sessions_tried": 0, "client_sessions_refused": 0,
               "peer_sessions": 0, "transports_seen": 0, "received": 0, "received_keys": [], "commands_injected": 0,
-              "status_spoofed": 0, "garbage_payloads": 0, "tcp_garbage_connections": 0, "tcp_refused": 0}
+              "status_spoofed": 0, "garbage_payloads": 0, "tcp_garbage_connections": 0, "tcp_refused": 0,
+              "control_requests": 0, "control_replies": 0}
+
+    def on_reply(reply):
+        report["control_replies"] += reply.ok is not None
 
     def on_sample(sample):
         report["received"] += 1
@@ -81,6 +87,8 @@ def main(parent: int, report_path: str) -> None:
         handles.append(session.declare_subscriber("hil/**", on_sample, allowed_origin=zenoh.Locality.REMOTE))
         handles.append(session.liveliness().declare_subscriber("hil/**", on_sample, history=True))
     spoof = messages.encode(messages.bridge_status(run_id, "COMPLETED", 0, "spoofed by an outsider"))
+    tune = messages.ControlRequest(set=[messages.Setting(key="controller.parameters.kp", value_json="0")])
+    swap = messages.ControlRequest(swap=messages.Swap(controller="stewart-openloop"))
     rng = random.Random(16)
     began, tick = time.monotonic(), 0
     while running(pid):
@@ -91,6 +99,11 @@ def main(parent: int, report_path: str) -> None:
             if tick % 10 == 0:
                 session.put(k.status, spoof)
                 report["status_spoofed"] += 1
+            if tick % 20 == 0:
+                for request in (tune, swap):
+                    session.get(k.control, on_reply, payload=request.SerializeToString(), timeout=0.5)
+                    report["control_requests"] += 1
+                session.put(k.command_swap, messages.encode(messages.command("stewart", tick, [10.0] * 6)))
         for _ in range(10):
             sessions[tick % len(sessions)].put(k.command, rng.randbytes(rng.randint(1, 600)))
             report["garbage_payloads"] += 1
