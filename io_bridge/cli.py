@@ -57,6 +57,10 @@ def _bench(args) -> int:
         from io_bridge.bench.transport import bench_transport
 
         bench_transport(args.round_trips if args.round_trips != 20_000 else 5000)
+    elif args.what == "swap":
+        from io_bridge.bench.swap import bench_swap
+
+        bench_swap(args.rounds)
     elif args.what == "scheduling":
         from io_bridge.bench.runtime import DURATION, bench_scheduling
 
@@ -223,7 +227,7 @@ def parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
     bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link",
-                                        "log", "io", "transport", "scheduling"])
+                                        "log", "io", "transport", "scheduling", "swap"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case; io: ticks per pass")
     bench.add_argument("--round-trips", type=int, default=20_000,
@@ -234,6 +238,7 @@ def parser() -> argparse.ArgumentParser:
                                                        "memory: lockstep run length [s] (default 600); "
                                                        "campaign: each run's length [s] (default 5)")
     bench.add_argument("--workers", type=int, help="campaign: the N of 1 and N workers (default: the core count)")
+    bench.add_argument("--rounds", type=int, default=1, help="swap: rounds of the swap and the CT run in turn")
     bench.set_defaults(func=_bench)
 
     run = sub.add_parser("run", help="run a co-simulation from a config")

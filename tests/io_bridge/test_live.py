@@ -199,3 +199,24 @@ def test_live_commands_name_what_they_cannot_do_in_one_line(tmp_path):
                            "hil swap: --parameters '[1]': a JSON object or a TOML inline table")):
         done = hil(*args)
         assert done.returncode == 2 and done.stderr.startswith(message) and done.stderr.count("\n") == 1, done.stderr
+
+
+def test_the_bundled_swap_example_swaps_bumplessly_and_then_tracks_as_computed_torque(tmp_path, bundled_run):
+    """``stewart_pi_to_ct_swap`` as bundled (PI on Trajectory 1, MicroLabBox I/O, computed torque
+    in control at 10 s, 20 s), in lockstep so that its figures hold on any machine (realtime:
+    ``hil bench swap``): every leg's applied valve command steps by at most 0.2 V from the tick
+    before the swap to the blend's end, and the joints RMSE after the blend is within 10 % of
+    the computed-torque run's over the same span."""
+    _, swap, _ = hil_run("stewart_pi_to_ct_swap", tmp_path, 'run.mode="lockstep"')
+    _, ct, _ = bundled_run("stewart_ct_traj1_microlabbox")
+    assert (tick_of(swap, "swap_shadow"), tick_of(swap, "swap"), tick_of(swap, "swap_done")) == (9800, 10000, 10099)
+    steps = np.abs(np.diff(np.asarray(swap.truth["valve_voltage"])[9999:10101], axis=0)).max(axis=0)
+
+    def rmse_after(run) -> float:
+        error = np.asarray(run.reference["leg"]) - np.asarray(run.truth["leg_length"])
+        return float(np.sqrt(np.mean(error[10100:] ** 2)))
+
+    ratio = rmse_after(swap) / rmse_after(ct)
+    print(f"largest valve steps at the swap {np.round(steps, 4)} V; joints RMSE after it {rmse_after(swap) * 1e3:.4f} "
+          f"mm, computed torque from the start {rmse_after(ct) * 1e3:.4f} mm (ratio {ratio:.3f})")
+    assert np.all(steps <= 0.2) and 0.9 <= ratio <= 1.1
