@@ -141,7 +141,8 @@ def _status(args) -> int:
     c, swap = status["counters"], status["swap"]
     print(f"run {status['run_id']}: tick {status['tick']} of {status['ticks']} (t = {status['time']:.3f} s, "
           f"{status['mode']})")
-    print(f"controller: {status['controller']}" + (f"; swapping to {swap['controller']} ({swap['phase']})" if swap else ""))
+    swapping = f"; swapping to {swap['controller']} ({swap['phase']})" if swap else ""
+    print(f"controller: {status['controller']}{swapping}")
     print(f"late {c['late_commands']}, missing {c['missing_commands']}, rejected {c['rejected_commands']}, clamped "
           f"{c['clamped_commands']} commands; {c['overrun_ticks']} overrun ticks")
     print("tunable:")

@@ -153,8 +153,8 @@ class Bridge:
         self._start: float | None = None  # perf_counter time of tick 0
         self.controller_pid = 0  # of the controller in control, as its hello says
         self.worker = Worker()
-        self.control = Control(self, live or LiveState.of(config.controller.name, config.controller.parameters.to_dict(),
-                                                          rig.controller_rig()), schedule_of(config), self.worker)
+        live = live or LiveState.of(config.controller.name, config.controller.parameters.to_dict(), rig.controller_rig())
+        self.control = Control(self, live, schedule_of(config), self.worker)
         self.swaps = Swaps(self, controller, self.worker)
         h = self.period
         for entry, state in zip([e for e in schedule_of(config) if e.swap is not None], swap_states):

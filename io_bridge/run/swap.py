@@ -38,7 +38,6 @@ from __future__ import annotations
 import threading
 import time
 
-from controller_service.protocol import messages
 from controller_service.protocol.mailbox import CallbackInbox, Mailbox
 from io_bridge.config.load import RunConfig
 from io_bridge.config.schedule import SwapSpec

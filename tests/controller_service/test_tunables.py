@@ -109,7 +109,8 @@ def test_a_retuned_filter_follows_the_new_cutoff_from_the_state_the_old_one_left
     form II), z the state the old filter left, read off the outputs it gave."""
     io = stewart_chain({"preset": "ideal", "filter_position": True, "position_cutoff": 100.0})
     rng = np.random.default_rng(5)
-    x = (L_MIN + L_MAX) / 2 + 0.05 * np.sin(np.arange(120)[:, None] * 0.03 + np.arange(6)) + rng.normal(0, 1e-3, (120, 6))
+    wave = 0.05 * np.sin(np.arange(120)[:, None] * 0.03 + np.arange(6))
+    x = (L_MIN + L_MAX) / 2 + wave + rng.normal(0, 1e-3, (120, 6))
     stewart_reset(io, x[0])
     y = []
     for k in range(120):

@@ -1,5 +1,5 @@
-"""The bundled test suite, ``hil test tests`` (hil_configs/tests/), as a user runs it after the
-install: every check of every config passes, and its JUnit file, read back by junitparser,
+"""The bundled test suite, ``hil test hil_configs/tests``, as a user runs it in the checkout
+after the install: every check of every config passes, and its JUnit file, read back by junitparser,
 has one testsuite per config and one passing testcase per check."""
 
 import tomllib
@@ -13,7 +13,8 @@ from io_bridge.config.checks import check_errors
 def test_the_bundled_suite_passes_and_its_junit_file_reads_back(tmp_path):
     configs = sorted((CONFIGS / "tests").glob("*.toml"))
     assert len(configs) >= 8
-    done = hil("test", "tests", "--junit", str(tmp_path / "suite.xml"), "--out", str(tmp_path / "logs"), timeout=1800)
+    done = hil("test", "hil_configs/tests", "--junit", str(tmp_path / "suite.xml"), "--out", str(tmp_path / "logs"),
+               timeout=1800)
     print(done.stdout)
     assert done.returncode == 0, done.stdout + done.stderr
     xml = JUnitXml.fromfile(str(tmp_path / "suite.xml"))

@@ -73,7 +73,8 @@ def test_a_realtime_run_is_tuned_read_and_swapped_from_other_processes(tmp_path)
             run.tune({"controller.parameters.k_d": -1})
     shown = hil("status", run_id)
     assert shown.returncode == 0, shown.stderr
-    assert "controller: stewart-ct\n" in shown.stdout and "  controller.parameters.k_d = [500.0, 500.0, 500.0" in shown.stdout
+    assert "controller: stewart-ct\n" in shown.stdout
+    assert "  controller.parameters.k_d = [500.0, 500.0, 500.0" in shown.stdout
     os.killpg(live.process.pid, signal.SIGINT)
     code, stdout, stderr = live.finish()
     assert code == 1 and "run aborted: interrupted (Ctrl-C, SIGINT)" in stdout, stdout + stderr
@@ -182,8 +183,8 @@ def test_a_new_controller_that_fails_is_never_switched_in(tmp_path, scheduled, c
     answers NaN in shadow, or that dies in shadow (all from 0.5 s): the swap fails with the
     reason, the PI keeps control, and the plant's run is the plain run's, tick for tick."""
     _, _, plain = scheduled
-    _, run, path = hil_run("stewart_pi_traj1_ideal", tmp_path, f'schedule=[{{at=1.0, swap={{controller="{controller}"}}}}]',
-                           duration=3.0)
+    swap = f'schedule=[{{at=1.0, swap={{controller="{controller}"}}}}]'
+    _, run, path = hil_run("stewart_pi_traj1_ideal", tmp_path, swap, duration=3.0)
     (failed,) = events(run, "swap_failed")
     assert re.search(why, failed[2]) and failed[2].endswith("; stewart-pi keeps control")
     assert not events(run, "swap")
