@@ -6,7 +6,8 @@ mcap-protobuf-support's DecoderFactory.  It stops cleanly where a truncated or c
 ends, and a message whose bytes do not decode is counted, not raised: the :class:`LogInfo`
 it fills says what it could not read, and ``complete`` is True only for a whole log.
 
-:func:`read_run_log` keeps every message of a short log in memory (:class:`RunLog`).
+:func:`read_run_log` keeps every message of a short log in memory (:class:`RunLog`);
+:func:`read_metadata` reads only the metadata records, skipping the chunks.
 """
 
 from __future__ import annotations
@@ -141,6 +142,37 @@ def stream_log(path: str | os.PathLike, topics: Iterable[str] | None = None, inf
                 info.header = record
             elif isinstance(record, Footer):
                 info.has_footer = True
+
+
+def read_metadata(path: str | os.PathLike) -> LogInfo:
+    """The metadata records (and header and footer) of a log, read without decompressing its
+    chunks: cheap on a long log, and on a live run's log while it is written (its config, io,
+    plant, run and layout records precede tick 0); a cut end stops it as :func:`stream_log`."""
+    info = LogInfo(Path(path))
+    with open(path, "rb") as f:
+        stream = _StrictInput(f)
+        records = StreamReader(stream, emit_chunks=True).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except EndOfFile:
+                info.truncated = True
+                break
+            except Exception as exc:  # corrupt data: keep what came before
+                if info.header is None:  # not an MCAP file at all
+                    raise
+                info.error = f"{type(exc).__name__}: {exc}"
+                break
+            info.bytes_read = stream.offset
+            if isinstance(record, Metadata):
+                info.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Header):
+                info.header = record
+            elif isinstance(record, Footer):
+                info.has_footer = True
+    return info
 
 
 @dataclass

@@ -9,7 +9,10 @@ sees every complete tick (``io_bridge.analysis.metrics`` computes the metrics th
 
 Every plant's channels are read by name (the run's channel map, from its config):
 :meth:`RunData.sensor` (what the controller saw), :meth:`RunData.truth_of` (the plant variable
-behind a channel), :meth:`RunData.reference_of` and :meth:`RunData.command`."""
+behind a channel), :meth:`RunData.reference_of` and :meth:`RunData.command`.
+
+:class:`RunReader` is the per-record half of :func:`read_run`; the live view feeds it the
+records of a running run's view frames (``io_bridge.live.view``)."""
 
 from __future__ import annotations
 
@@ -169,80 +172,121 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
     called with ``(time, sensors, truth)`` of every complete tick.  LogError for a file that
     is missing, not MCAP, or not a run log of this project."""
     info = LogInfo(Path(path))
-    run = rows = on_tick = reference = None
-    pending, last_status = {}, None
+    reader = None
     try:
         for topic, _, msg in stream_log(path, None, info):
-            if run is None:
+            if reader is None:
                 run = _start(info, path, max_rows)
-                on_tick = on_tick_of(run) if on_tick_of is not None else None
-                if max_rows != 0:
-                    capacity = int(round(run.config["run"]["duration"] / run.period)) // run.stride + 1
-                    rows = {"truth": _Rows(["time", *TRUTH_FIELDS[run.kind]], capacity),
-                            "reference": _Rows(REFERENCE_FIELDS[run.kind], capacity,
-                                               "" if run.kind == "channels" else "reference."),
-                            "values": _Rows(SENSOR_ARRAYS[run.kind], capacity),
-                            "command": _Rows(["seq", COMMAND_FIELD[run.kind]], capacity),
-                            "timing": _Rows(["seq", *TIMING_FIELDS.values()], capacity)}
-            if topic == "/sensors":
-                if run.kind != "channels" and not msg.HasField("reference"):  # recomputed, as the bridge sent it
-                    reference = reference or reference_blocks(run.config)
-                    set_reference(msg, reference.row(msg.seq))
-                pending = {msg.seq: msg}  # its truth follows before the next tick's sensors
-            elif topic == "/truth":
-                sensors = pending.pop(msg.seq, None)
-                if sensors is None:  # the hold after an abort: the plant's truth, no sensors went out
-                    if rows is not None and msg.seq % run.stride == 0:
-                        rows["truth"].add(msg)
-                        rows["reference"].add_missing()
-                        rows["values"].add_missing()
-                    continue
-                run.ticks += 1
-                run.last_time = msg.time
-                if on_tick is not None:
-                    on_tick(msg.time, sensors, msg)
-                if rows is not None and msg.seq % run.stride == 0:
-                    rows["truth"].add(msg)
-                    rows["reference"].add(sensors)
-                    rows["values"].add(sensors)
-            elif topic == "/timing" and rows is not None and msg.seq % run.stride == 0:
-                rows["timing"].add(msg)
-            elif topic == "/command" and rows is not None and msg.seq % run.stride == 0:
-                rows["command"].add(msg)
-                _add_estimates(rows, msg)
-            elif topic == "/events":
-                _event(run, (float(msg.time), msg.kind, msg.detail))
-            elif topic == "/status":
-                state = type(msg).State.Name(msg.state)
-                if (state, msg.reason) != last_status:  # STARTING repeats until the controller answers
-                    _event(run, (msg.tick * run.period, f"status {state}", msg.reason))
-                last_status = (state, msg.reason)
+                capacity = int(round(run.config["run"]["duration"] / run.period)) // run.stride + 1
+                reader = RunReader(run, capacity if max_rows != 0 else 0,
+                                   on_tick_of(run) if on_tick_of is not None else None)
+            reader.add(topic, msg)
     except OSError as exc:
         raise LogError(f"{path}: {exc.strerror or exc}") from None
     except McapError as exc:
         raise LogError(f"{path}: not an MCAP file ({exc})") from None
-    if run is None:  # no message at all: a run killed before its first tick, or no run log
-        run = _start(info, path, max_rows)
-    if rows is not None:
-        run.truth, run.reference = rows["truth"].arrays(), rows["reference"].arrays()
-        run.time = run.truth.pop("time")
-        values = rows["values"].arrays()
-        run.values = np.column_stack([values[n] for n in SENSOR_ARRAYS[run.kind]]) if run.time.size else \
-            np.zeros((0, len(run.channels.sensors)))
-        command = rows["command"].arrays()
-        run.commands = {"time": command["seq"] * run.period, "values": command[COMMAND_FIELD[run.kind]].reshape(
-            len(command["seq"]), -1) if len(command["seq"]) else np.zeros((0, len(run.channels.actuators)))}
-        timing = rows["timing"].arrays()
-        run.timing = {"time": timing.get("seq", np.zeros(0)) * run.period,
-                      **{key: timing.get(f, np.zeros(0)) for key, f in TIMING_FIELDS.items()}}
-        if "estimates" in rows:
-            estimates = rows["estimates"].arrays()
-            run.estimates = {"time": estimates.pop("seq") * run.period,
-                             **{name.removeprefix("estimates."): a for name, a in estimates.items()}}
-    else:
-        run.timing = {key: np.zeros(0) for key in ("time", *TIMING_FIELDS)}
-    run.events.sort(key=lambda e: e[0])
-    return run
+    if reader is None:  # no message at all: a run killed before its first tick, or no run log
+        reader = RunReader(_start(info, path, max_rows), 0)
+    return reader.finish()
+
+
+class RunReader:
+    """The records of a run, decoded, fed in the log's order (:meth:`add`) into ``run``'s
+    arrays (:meth:`finish`): :func:`read_run` feeds it a log file, the live view the records of
+    a running run's view frames.  ``capacity``: rows the arrays hold (0: none, only the ticks,
+    events and ``on_tick`` of each complete tick); the arrays keep every ``run.stride``-th tick
+    by seq, or every row with ``thin=False`` (the view's frames are thinned already)."""
+
+    def __init__(self, run: RunData, capacity: int, on_tick=None, thin: bool = True):
+        self.run, self.capacity, self.on_tick = run, capacity, on_tick
+        self.every = run.stride if thin else 1
+        self.rows = self._new_rows() if capacity else None
+        self._pending: dict = {}  # seq -> the sensors whose truth comes next
+        self._last_status = None
+        self._reference = None
+
+    def _new_rows(self) -> dict[str, _Rows]:
+        kind, capacity = self.run.kind, self.capacity
+        return {"truth": _Rows(["time", *TRUTH_FIELDS[kind]], capacity),
+                "reference": _Rows(REFERENCE_FIELDS[kind], capacity, "" if kind == "channels" else "reference."),
+                "values": _Rows(SENSOR_ARRAYS[kind], capacity),
+                "command": _Rows(["seq", COMMAND_FIELD[kind]], capacity),
+                "timing": _Rows(["seq", *TIMING_FIELDS.values()], capacity)}
+
+    def add(self, topic: str, msg) -> None:
+        """One decoded record of the run's log."""
+        run, rows, every = self.run, self.rows, self.every
+        if topic == "/sensors":
+            if run.kind != "channels" and not msg.HasField("reference"):  # recomputed, as the bridge sent it
+                self._reference = self._reference or reference_blocks(run.config)
+                set_reference(msg, self._reference.row(msg.seq))
+            self._pending = {msg.seq: msg}  # its truth follows before the next tick's sensors
+        elif topic == "/truth":
+            sensors = self._pending.pop(msg.seq, None)
+            if sensors is None:  # the hold after an abort: the plant's truth, no sensors went out
+                if rows is not None and msg.seq % every == 0:
+                    rows["truth"].add(msg)
+                    rows["reference"].add_missing()
+                    rows["values"].add_missing()
+                return
+            run.ticks += 1
+            run.last_time = msg.time
+            if self.on_tick is not None:
+                self.on_tick(msg.time, sensors, msg)
+            if rows is not None and msg.seq % every == 0:
+                rows["truth"].add(msg)
+                rows["reference"].add(sensors)
+                rows["values"].add(sensors)
+        elif topic == "/timing" and rows is not None and msg.seq % every == 0:
+            rows["timing"].add(msg)
+        elif topic == "/command" and rows is not None and msg.seq % every == 0:
+            rows["command"].add(msg)
+            _add_estimates(rows, msg)
+        elif topic == "/events":
+            _event(run, (float(msg.time), msg.kind, msg.detail))
+        elif topic == "/status":
+            state = type(msg).State.Name(msg.state)
+            if (state, msg.reason) != self._last_status:  # STARTING repeats until the controller answers
+                _event(run, (msg.tick * run.period, f"status {state}", msg.reason))
+            self._last_status = (state, msg.reason)
+
+    @property
+    def full(self) -> bool:
+        """Whether the arrays hold ``capacity`` rows (the next row would not fit)."""
+        return self.rows is not None and any(r.count >= self.capacity for r in self.rows.values())
+
+    def finish(self) -> RunData:
+        """The run with the arrays of the rows gathered."""
+        run, rows = self.run, self.rows
+        if rows is not None:
+            run.truth, run.reference = rows["truth"].arrays(), rows["reference"].arrays()
+            run.time = run.truth.pop("time")
+            values = rows["values"].arrays()
+            run.values = np.column_stack([values[n] for n in SENSOR_ARRAYS[run.kind]]) if run.time.size else \
+                np.zeros((0, len(run.channels.sensors)))
+            command = rows["command"].arrays()
+            run.commands = {"time": command["seq"] * run.period, "values": command[COMMAND_FIELD[run.kind]].reshape(
+                len(command["seq"]), -1) if len(command["seq"]) else np.zeros((0, len(run.channels.actuators)))}
+            timing = rows["timing"].arrays()
+            run.timing = {"time": timing.get("seq", np.zeros(0)) * run.period,
+                          **{key: timing.get(f, np.zeros(0)) for key, f in TIMING_FIELDS.items()}}
+            if "estimates" in rows:
+                estimates = rows["estimates"].arrays()
+                run.estimates = {"time": estimates.pop("seq") * run.period,
+                                 **{name.removeprefix("estimates."): a for name, a in estimates.items()}}
+        else:
+            run.timing = {key: np.zeros(0) for key in ("time", *TIMING_FIELDS)}
+        run.events.sort(key=lambda e: e[0])
+        return run
+
+    def take(self) -> RunData:
+        """The run gathered so far (:meth:`finish`), and a fresh one of the same log to gather
+        into from here (the live view's next chunk): the sensors awaiting their truth, the
+        last status and the reference go on."""
+        done = self.finish()
+        self.run = RunData(done.info, done.config, done.kind, stride=done.stride)
+        self.rows = self._new_rows() if self.capacity else None
+        return done
 
 
 def _add_estimates(rows: dict, command) -> None:
