@@ -35,6 +35,10 @@ Every plant: ``timing/*`` (controller compute, sensor-to-command latency, tick j
 us, from /timing), ``events`` (TextLog: /events records and /status changes), and
 ``run/summary`` (TextDocument: status, metrics table, timing, notes, config).  A truncated
 log is reviewed as far as it goes and marked INCOMPLETE in the summary and the event log.
+
+The live view of a running run (``hil run --view``, ``hil view``: ``io_bridge.live.view``)
+logs the same entities with the same blueprint through :class:`Recording`, a chunk of its
+frames at a time, and this summary once the run's log is whole.
 """
 
 from __future__ import annotations
@@ -95,25 +99,263 @@ def _hexagon_mesh(points: np.ndarray):
     return vertices, triangles, np.vstack([ring, ring[:1]])
 
 
-class _Sender:
-    def __init__(self, rr, rec, time: np.ndarray):
-        self.rr, self.rec = rr, rec
-        self.time = np.asarray(time, dtype=float)
-        self.n = len(self.time)
+class Recording:
+    """The entities of a run's recording (module docstring) in the recording stream ``rec``, as
+    one plant ``run`` has them: :meth:`rows` logs a RunData's rows into them, a whole run at
+    once (``hil review``) or a live run's chunks of view frames one after the other
+    (``io_bridge.live.view``), :meth:`events` its events.  What is static (the plates and joints,
+    each series' names and colours) goes with the first rows that need it; the legs' colour
+    scale is the largest force seen so far (:func:`nice_ceiling`)."""
 
-    def series(self, path: str, values: np.ndarray, names, colors=None, time=None) -> None:
-        """One entity with k scalars per row (k lines), one row per tick."""
+    def __init__(self, rec, run: RunData):
+        import rerun as rr
+
+        self.rr, self.rec, self.kind = rr, rec, run.kind
+        self.params = runinfo.plant_params(run) if run.kind != "channels" else None
+        self.force_scale = 0.0  # N, of the legs' colours
+        self._styled: set[str] = set()  # entities whose static part is logged
+        self.estimates: list[str] = []  # the estimates fields the commands carried so far
+        self._index: tuple = (None, None)  # the last time array given to series() and its time column
+
+    def _first(self, path: str) -> bool:
+        """Whether ``path``'s static part is still to be logged (True once)."""
+        if path in self._styled:
+            return False
+        self._styled.add(path)
+        return True
+
+    def series(self, path: str, time: np.ndarray, values: np.ndarray, names, colors=None) -> None:
+        """One entity with k scalars per row (k lines), one row per time [s]."""
         rr = self.rr
-        t = self.time if time is None else np.asarray(time, dtype=float)
+        t = np.asarray(time, dtype=float)
         v = np.asarray(values, dtype=float).reshape(len(t), -1)
         k = v.shape[1]
-        colors = colors or [LEG_COLORS[i % len(LEG_COLORS)] for i in range(k)]
-        self.rec.log(path, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
+        if self._first(path):
+            colors = colors or [LEG_COLORS[i % len(LEG_COLORS)] for i in range(k)]
+            self.rec.log(path, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
         if len(t) == 0:
             return
-        rr.send_columns(path, indexes=[_time_column(rr, t)],
+        if self._index[0] is not time:  # the series of one run share their time column
+            self._index = (time, [_time_column(rr, t)])
+        rr.send_columns(path, indexes=self._index[1],
                         columns=rr.Scalars.columns(scalars=v.reshape(-1)).partition([k] * len(t)),
                         recording=self.rec)
+
+    def rows(self, run: RunData, notes: list[str] | None = None) -> None:
+        """Log the rows of ``run`` (one plant's, as this recording's); ``notes`` gets how they were
+        decimated and what the colours say."""
+        notes = [] if notes is None else notes
+        {"stewart": self._stewart, "arm": self._arm, "channels": self._channels}[self.kind](run, notes)
+        self._timing(run)
+        self.estimates += [name for name in run.estimates if name != "time" and name not in self.estimates]
+
+    def legend(self) -> list[str]:
+        """What the 3D scene's colours and ghosts say (the summary's notes)."""
+        if self.kind == "stewart":
+            return [f"Leg colour = hydraulic force on a diverging scale: blue = -{self.force_scale:g} N (pulling), "
+                    f"grey = 0 N, red = +{self.force_scale:g} N (pushing), clipped beyond.",
+                    "The translucent green hexagon (world/desired) is the top plate at the reference pose."]
+        if self.kind == "arm":
+            return ["world/arm: the links at the true angles (blue); world/reference: at the reference angles "
+                    "(pale green ghost)."]
+        return []
+
+    def _stewart(self, run: RunData, notes: list[str]) -> None:
+        from scipy.spatial.transform import Rotation
+
+        from plant_fmu.stewart.kinematics import base_joints, leg_vectors, top_joints
+
+        rr, rec, p = self.rr, self.rec, self.params
+        B, T = np.asarray(base_joints(p)), np.asarray(top_joints(p))
+        tr, ref, n = run.truth, run.reference, len(run.time)
+
+        # ---- 3D
+        if self._first("world"):
+            rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            v, tri, ring = _hexagon_mesh(B)
+            rec.log("world/base/plate", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
+                                                  albedo_factor=(150, 150, 150, 255)), static=True)
+            rec.log("world/base/joints", rr.Points3D(B, radii=0.015, colors=(60, 60, 60),
+                                                     labels=[f"B{i + 1}" for i in range(6)]), static=True)
+            v, tri, ring = _hexagon_mesh(T)
+            rec.log("world/top/plate", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
+                                                 albedo_factor=(70, 110, 160, 255)), static=True)
+            rec.log("world/top/joints", rr.Points3D(T, radii=0.015, colors=(30, 50, 90),
+                                                    labels=[f"T{i + 1}" for i in range(6)]), static=True)
+            rec.log("world/desired/ghost", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
+                                                     albedo_factor=(*GHOST, 70)), static=True)
+            rec.log("world/desired/outline", rr.LineStrips3D([ring], radii=0.004, colors=GHOST), static=True)
+
+        every = _decimation(run)
+        idx = np.arange(0, n, every)
+        if n:
+            self.force_scale = max(self.force_scale, nice_ceiling(float(np.nanmax(np.abs(tr["hydraulic_force"])))))
+        if len(idx):
+            t3 = run.time[idx]
+            pose, pose_d = tr["pose"][idx], ref["pose"][idx]
+            index = [_time_column(rr, t3)]
+            for path, X in (("world/top", pose), ("world/desired", pose_d)):
+                quat = Rotation.from_euler("XYZ", X[:, 3:]).as_quat()  # R = Rx Ry Rz (SPEC 2.1)
+                rr.send_columns(path, indexes=index,
+                                columns=rr.Transform3D.columns(translation=X[:, :3], quaternion=quat), recording=rec)
+            S, _ = leg_vectors(pose, p)  # (m, 6, 3) top joint - base joint
+            strips = np.stack([np.broadcast_to(B, S.shape), B + S], axis=2).reshape(-1, 2, 3)
+            colors = force_colors(tr["hydraulic_force"][idx], self.force_scale or 1.0).reshape(-1, 4)
+            rr.send_columns("world/legs", indexes=index,
+                            columns=rr.LineStrips3D.columns(strips=strips, colors=colors,
+                                                            radii=np.full(len(strips), 0.012))
+                            .partition([6] * len(idx)), recording=rec)
+        if not _note_scene(notes, every, len(idx), n, run.stride):
+            return
+        notes += self.legend()
+
+        # ---- time series
+        t = run.time
+        scale = np.array([1e3, 1e3, 1e3, *(3 * [np.degrees(1.0)])])
+        units = ["mm"] * 3 + ["deg"] * 3
+        for j, c in enumerate(runinfo.STEWART_COORDS):
+            self.series(f"pose/{c}", t, np.stack([ref["pose"][:, j], tr["pose"][:, j]], axis=1) * scale[j],
+                        [f"{c} desired [{units[j]}]", f"{c} actual [{units[j]}]"], [DESIRED, ACTUAL])
+        for i in range(6):
+            self.series(f"legs/leg_{i + 1}", t, np.stack([ref["leg"][:, i], tr["leg_length"][:, i]], axis=1) * 1e3,
+                        [f"L{i + 1} desired [mm]", f"L{i + 1} actual [mm]"], [DESIRED, ACTUAL])
+        err = (ref["pose"] - tr["pose"]) * scale
+        self.series("errors/translation", t, err[:, :3], [f"e_{c} [mm]" for c in ("x", "y", "z")])
+        self.series("errors/rotation", t, err[:, 3:], [f"e_{c} [deg]" for c in ("alpha", "beta", "gamma")])
+        self.series("errors/joint", t, (ref["leg"] - tr["leg_length"]) * 1e3, [f"e_L{i + 1} [mm]" for i in range(6)])
+        self.series("valves/voltage", t, tr["valve_voltage"], [f"u{i + 1} [V]" for i in range(6)])
+        self.series("hydraulics/p1", t, tr["p1"] / 1e5, [f"p1 leg {i + 1} [bar]" for i in range(6)])
+        self.series("hydraulics/p2", t, tr["p2"] / 1e5, [f"p2 leg {i + 1} [bar]" for i in range(6)])
+        self.series("hydraulics/force", t, tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
+        self._estimates(run)
+
+    def _estimates(self, run: RunData) -> None:
+        """``estimates/<field>`` of every estimate the commands carried (module docstring); a per-leg
+        quantity the plant has, as one entity per leg with [estimated, true] (the truth of the same
+        tick: commands and truth are thinned alike, by seq)."""
+        est = run.estimates
+        if not est:
+            return
+        tick = np.searchsorted(run.time, est["time"])  # the kept truth rows of the estimates' ticks
+        tick = np.minimum(tick, max(len(run.time) - 1, 0))
+        for name, values in est.items():
+            if name == "time" or name not in ESTIMATES:
+                continue
+            scale, unit, names, true = ESTIMATES[name]
+            if true is None:
+                self.series(f"estimates/{name}", est["time"], values * scale, [f"{n} [{unit}]" for n in names])
+                continue
+            for i in range(values.shape[1]):
+                self.series(f"estimates/{name}/leg_{i + 1}", est["time"],
+                            np.stack([values[:, i], run.truth[true][tick, i]], axis=1) * scale,
+                            [f"{names}{i + 1} estimated [{unit}]", f"{names}{i + 1} true [{unit}]"], [ACTUAL, DESIRED])
+
+    def _arm(self, run: RunData, notes: list[str]) -> None:
+        from plant_fmu.arm.dynamics import tip_position
+
+        rr, rec, p = self.rr, self.rec, self.params
+        tr, ref, n = run.truth, run.reference, len(run.time)
+
+        if self._first("world"):
+            rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)  # the arm's plane is x-y, gravity -y
+            reach = p.l1 + p.l2
+            a = np.linspace(0, 2 * np.pi, 73)
+            circle = np.stack([reach * np.cos(a), reach * np.sin(a), 0 * a], axis=1)
+            rec.log("world/workspace", rr.LineStrips3D([circle], radii=0.001, colors=(200, 200, 200)), static=True)
+            rec.log("world/base", rr.Points3D([[0.0, 0.0, 0.0]], radii=0.02, colors=(60, 60, 60), labels=["base"]),
+                    static=True)
+        every = _decimation(run)
+        idx = np.arange(0, n, every)
+        if len(idx):
+            index = [_time_column(rr, run.time[idx])]
+            for path, theta, color, radius in (("world/reference", ref["theta"][idx], GHOST, 0.006),
+                                               ("world/arm", tr["theta"][idx], ACTUAL, 0.012)):
+                elbow = np.stack([p.l1 * np.cos(theta[:, 0]), p.l1 * np.sin(theta[:, 0])], axis=1)
+                tip = tip_position(theta, p)
+                pts = np.zeros((len(idx), 3, 3))
+                pts[:, 1, :2], pts[:, 2, :2] = elbow, tip
+                rr.send_columns(path, indexes=index,
+                                columns=rr.LineStrips3D.columns(strips=pts,
+                                                                colors=np.tile([*color, 255], (len(idx), 1)),
+                                                                radii=np.full(len(idx), radius)), recording=rec)
+                if path == "world/arm":
+                    rr.send_columns("world/joints", indexes=index,
+                                    columns=rr.Points3D.columns(positions=pts.reshape(-1, 3))
+                                    .partition([3] * len(idx)), recording=rec)
+        if not _note_scene(notes, every, len(idx), n, run.stride):
+            return
+        notes += self.legend()
+        t = run.time
+        for j in range(2):
+            self.series(f"angles/theta_{j + 1}", t, np.stack([ref["theta"][:, j], tr["theta"][:, j]], axis=1),
+                        [f"theta_{j + 1} reference [rad]", f"theta_{j + 1} actual [rad]"], [DESIRED, ACTUAL])
+            self.series(f"velocities/omega_{j + 1}", t, np.stack([ref["omega"][:, j], tr["omega"][:, j]], axis=1),
+                        [f"omega_{j + 1} reference [rad/s]", f"omega_{j + 1} actual [rad/s]"], [DESIRED, ACTUAL])
+        self.series("errors/joint", t, ref["theta"] - tr["theta"], ["e_1 [rad]", "e_2 [rad]"])
+        self.series("torque", t, tr["torque"], ["tau_1 [N m]", "tau_2 [N m]"])
+
+    def _channels(self, run: RunData, notes: list[str]) -> None:
+        """A user FMU's channels: one plot per sensor and per actuator channel (module docstring)."""
+        n = len(run.time)
+        if n == 0:
+            notes.append("The log holds no complete tick: no time series.")
+            return
+        notes.append("No 3D scene (a user's FMU); " + (
+            f"every time series has one row per logged tick ({n} rows)." if run.stride == 1 else
+            f"the time series have every {run.stride}th tick ({n} rows); the metrics use every tick."))
+        channels = run.channels
+        for c in channels.sensors:
+            lines, names, colors = [], [], []
+            series = ((run.reference_of(c.name), "reference", DESIRED), (run.sensor(c.name), "sensor", ACTUAL),
+                      (run.truth_of(c.name), "plant", GHOST))
+            for values, label, color in series:
+                if values is not None:
+                    lines.append(values)
+                    names.append(f"{c.name} {label} [{c.unit}]")
+                    colors.append(color)
+            self.series(f"channels/{c.name}", run.time, np.stack(lines, axis=1), names, colors)
+        for a in channels.actuators:
+            self.series(f"commands/{a.name}/applied", run.time, run.truth_of(a.name),
+                        [f"{a.name} plant input [{a.unit}]"], [ACTUAL])
+            self.series(f"commands/{a.name}/command", run.commands["time"], run.command(a.name),
+                        [f"{a.name} command [V]"], [DESIRED])
+
+    def _timing(self, run: RunData) -> None:
+        timing = run.timing
+        if len(timing["time"]) == 0:
+            return
+        for key, path, name in (("compute", "timing/controller_compute", "controller compute [us]"),
+                                ("latency", "timing/latency", "sensor-to-command latency [us]"),
+                                ("jitter", "timing/tick_jitter", "tick jitter [us]"),
+                                ("step", "timing/fmu_step", "FMU step [us]")):
+            values = timing[key]
+            if np.isfinite(values).any():  # tick jitter is NaN throughout a lockstep run
+                self.series(path, timing["time"], values * 1e6, [name], [ACTUAL])
+
+    def events(self, run: RunData, status: runinfo.Status | None = None) -> None:
+        """The run's events (and its status changes) into ``events``; an incomplete ``status``
+        adds its headline at the last tick."""
+        rr = self.rr
+        errors = {"watchdog", "fmu_error", "fk_failure"}
+        texts, levels, times = [], [], []
+        for t, kind, detail in run.events:
+            times.append(t)
+            texts.append(f"{kind}: {detail}" if detail else kind)
+            levels.append("ERROR" if kind in errors or kind.endswith(("ABORTED", "FAILED")) else
+                          "INFO" if kind.startswith("status") else "WARN")
+        if status is not None and status.incomplete:
+            times.append(float(run.time[-1]) if len(run.time) else 0.0)
+            texts.append(status.headline)
+            levels.append("ERROR")
+        if texts:
+            order = np.argsort(np.asarray(times), kind="stable")
+            rr.send_columns("events", indexes=[_time_column(rr, np.asarray(times)[order])],
+                            columns=rr.TextLog.columns(text=[texts[i] for i in order],
+                                                       level=[levels[i] for i in order]), recording=self.rec)
+
+    def summary(self, text: str) -> None:
+        """The run/summary document (markdown); a later one replaces it."""
+        self.rec.log("run/summary", self.rr.TextDocument(text, media_type=self.rr.MediaType.MARKDOWN), static=True)
 
 
 def _time_column(rr, seconds):
@@ -128,98 +370,6 @@ def _decimation(run: RunData) -> int:
     return max(1, int(round(1.0 / (SCENE_RATE * run.period * run.stride))))
 
 
-def _log_stewart(rr, rec, run: RunData, notes: list[str]) -> None:
-    from scipy.spatial.transform import Rotation
-
-    from plant_fmu.stewart.kinematics import base_joints, leg_vectors, top_joints
-
-    p = runinfo.plant_params(run)
-    B, T = np.asarray(base_joints(p)), np.asarray(top_joints(p))
-    send = _Sender(rr, rec, run.time)
-    tr, ref = run.truth, run.reference
-
-    # ---- 3D
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    v, tri, ring = _hexagon_mesh(B)
-    rec.log("world/base/plate", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
-                                          albedo_factor=(150, 150, 150, 255)), static=True)
-    rec.log("world/base/joints", rr.Points3D(B, radii=0.015, colors=(60, 60, 60),
-                                             labels=[f"B{i + 1}" for i in range(6)]), static=True)
-    v, tri, ring = _hexagon_mesh(T)
-    rec.log("world/top/plate", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
-                                         albedo_factor=(70, 110, 160, 255)), static=True)
-    rec.log("world/top/joints", rr.Points3D(T, radii=0.015, colors=(30, 50, 90),
-                                            labels=[f"T{i + 1}" for i in range(6)]), static=True)
-    rec.log("world/desired/ghost", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
-                                             albedo_factor=(*GHOST, 70)), static=True)
-    rec.log("world/desired/outline", rr.LineStrips3D([ring], radii=0.004, colors=GHOST), static=True)
-
-    every = _decimation(run)
-    idx = np.arange(0, send.n, every)
-    force_scale = nice_ceiling(float(np.nanmax(np.abs(tr["hydraulic_force"]))) if send.n else 1.0)
-    if len(idx):
-        t3 = run.time[idx]
-        pose, pose_d = tr["pose"][idx], ref["pose"][idx]
-        index = [_time_column(rr, t3)]
-        for path, X in (("world/top", pose), ("world/desired", pose_d)):
-            quat = Rotation.from_euler("XYZ", X[:, 3:]).as_quat()  # R = Rx Ry Rz (SPEC 2.1)
-            rr.send_columns(path, indexes=index,
-                            columns=rr.Transform3D.columns(translation=X[:, :3], quaternion=quat), recording=rec)
-        S, _ = leg_vectors(pose, p)  # (m, 6, 3) top joint - base joint
-        strips = np.stack([np.broadcast_to(B, S.shape), B + S], axis=2).reshape(-1, 2, 3)
-        colors = force_colors(tr["hydraulic_force"][idx], force_scale).reshape(-1, 4)
-        rr.send_columns("world/legs", indexes=index,
-                        columns=rr.LineStrips3D.columns(strips=strips, colors=colors, radii=np.full(len(strips), 0.012))
-                        .partition([6] * len(idx)), recording=rec)
-    if not _note_scene(notes, every, len(idx), send.n, run.stride):
-        return
-    notes.append(f"Leg colour = hydraulic force on a diverging scale: blue = -{force_scale:g} N (pulling), "
-                 f"grey = 0 N, red = +{force_scale:g} N (pushing), clipped beyond.")
-    notes.append("The translucent green hexagon (world/desired) is the top plate at the reference pose.")
-
-    # ---- time series
-    scale = np.array([1e3, 1e3, 1e3, *(3 * [np.degrees(1.0)])])
-    units = ["mm"] * 3 + ["deg"] * 3
-    for j, c in enumerate(runinfo.STEWART_COORDS):
-        send.series(f"pose/{c}", np.stack([ref["pose"][:, j], tr["pose"][:, j]], axis=1) * scale[j],
-                    [f"{c} desired [{units[j]}]", f"{c} actual [{units[j]}]"], [DESIRED, ACTUAL])
-    for i in range(6):
-        send.series(f"legs/leg_{i + 1}", np.stack([ref["leg"][:, i], tr["leg_length"][:, i]], axis=1) * 1e3,
-                    [f"L{i + 1} desired [mm]", f"L{i + 1} actual [mm]"], [DESIRED, ACTUAL])
-    err = (ref["pose"] - tr["pose"]) * scale
-    send.series("errors/translation", err[:, :3], [f"e_{c} [mm]" for c in ("x", "y", "z")])
-    send.series("errors/rotation", err[:, 3:], [f"e_{c} [deg]" for c in ("alpha", "beta", "gamma")])
-    send.series("errors/joint", (ref["leg"] - tr["leg_length"]) * 1e3, [f"e_L{i + 1} [mm]" for i in range(6)])
-    send.series("valves/voltage", tr["valve_voltage"], [f"u{i + 1} [V]" for i in range(6)])
-    send.series("hydraulics/p1", tr["p1"] / 1e5, [f"p1 leg {i + 1} [bar]" for i in range(6)])
-    send.series("hydraulics/p2", tr["p2"] / 1e5, [f"p2 leg {i + 1} [bar]" for i in range(6)])
-    send.series("hydraulics/force", tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
-    _log_estimates(send, run)
-
-
-def _log_estimates(send: _Sender, run: RunData) -> None:
-    """``estimates/<field>`` of every estimate the commands carried (module docstring); a per-leg
-    quantity the plant has, as one entity per leg with [estimated, true] (the truth of the same
-    tick: commands and truth are thinned alike, by seq)."""
-    est = run.estimates
-    if not est:
-        return
-    tick = np.searchsorted(run.time, est["time"])  # the kept truth rows of the estimates' ticks
-    tick = np.minimum(tick, max(len(run.time) - 1, 0))
-    for name, values in est.items():
-        if name == "time" or name not in ESTIMATES:
-            continue
-        scale, unit, names, true = ESTIMATES[name]
-        if true is None:
-            send.series(f"estimates/{name}", values * scale, [f"{n} [{unit}]" for n in names], time=est["time"])
-            continue
-        for i in range(values.shape[1]):
-            send.series(f"estimates/{name}/leg_{i + 1}",
-                        np.stack([values[:, i], run.truth[true][tick, i]], axis=1) * scale,
-                        [f"{names}{i + 1} estimated [{unit}]", f"{names}{i + 1} true [{unit}]"], [ACTUAL, DESIRED],
-                        time=est["time"])
-
-
 def _note_scene(notes: list[str], every: int, frames: int, rows: int, stride: int) -> bool:
     """Say how the scene was decimated; False (and say so) when no tick was logged."""
     if rows == 0:
@@ -229,109 +379,6 @@ def _note_scene(notes: list[str], every: int, frames: int, rows: int, stride: in
                  + (f"every time series has one row per logged tick ({rows} rows)." if stride == 1 else
                     f"the time series have every {stride}th tick ({rows} rows); the metrics use every tick."))
     return True
-
-
-def _log_arm(rr, rec, run: RunData, notes: list[str]) -> None:
-    from plant_fmu.arm.dynamics import tip_position
-
-    p = runinfo.plant_params(run)
-    send = _Sender(rr, rec, run.time)
-    tr, ref = run.truth, run.reference
-
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)  # the arm's plane is x-y, gravity -y
-    reach = p.l1 + p.l2
-    rec.log("world/workspace", rr.LineStrips3D(
-        [np.stack([reach * np.cos(a := np.linspace(0, 2 * np.pi, 73)), reach * np.sin(a), 0 * a], axis=1)],
-        radii=0.001, colors=(200, 200, 200)), static=True)
-    rec.log("world/base", rr.Points3D([[0.0, 0.0, 0.0]], radii=0.02, colors=(60, 60, 60), labels=["base"]),
-            static=True)
-    every = _decimation(run)
-    idx = np.arange(0, send.n, every)
-    if len(idx):
-        index = [_time_column(rr, run.time[idx])]
-        for path, theta, color, radius in (("world/reference", ref["theta"][idx], GHOST, 0.006),
-                                           ("world/arm", tr["theta"][idx], ACTUAL, 0.012)):
-            elbow = np.stack([p.l1 * np.cos(theta[:, 0]), p.l1 * np.sin(theta[:, 0])], axis=1)
-            tip = tip_position(theta, p)
-            pts = np.zeros((len(idx), 3, 3))
-            pts[:, 1, :2], pts[:, 2, :2] = elbow, tip
-            rr.send_columns(path, indexes=index,
-                            columns=rr.LineStrips3D.columns(strips=pts, colors=np.tile([*color, 255], (len(idx), 1)),
-                                                            radii=np.full(len(idx), radius)), recording=rec)
-            if path == "world/arm":
-                rr.send_columns("world/joints", indexes=index,
-                                columns=rr.Points3D.columns(positions=pts.reshape(-1, 3))
-                                .partition([3] * len(idx)), recording=rec)
-    if not _note_scene(notes, every, len(idx), send.n, run.stride):
-        return
-    notes.append("world/arm: the links at the true angles (blue); world/reference: at the reference angles "
-                 "(pale green ghost).")
-    for j in range(2):
-        send.series(f"angles/theta_{j + 1}", np.stack([ref["theta"][:, j], tr["theta"][:, j]], axis=1),
-                    [f"theta_{j + 1} reference [rad]", f"theta_{j + 1} actual [rad]"], [DESIRED, ACTUAL])
-        send.series(f"velocities/omega_{j + 1}", np.stack([ref["omega"][:, j], tr["omega"][:, j]], axis=1),
-                    [f"omega_{j + 1} reference [rad/s]", f"omega_{j + 1} actual [rad/s]"], [DESIRED, ACTUAL])
-    send.series("errors/joint", ref["theta"] - tr["theta"], ["e_1 [rad]", "e_2 [rad]"])
-    send.series("torque", tr["torque"], ["tau_1 [N m]", "tau_2 [N m]"])
-
-
-def _log_channels(rr, rec, run: RunData, notes: list[str]) -> None:
-    """A user FMU's channels: one plot per sensor and per actuator channel (module docstring)."""
-    send = _Sender(rr, rec, run.time)
-    if send.n == 0:
-        notes.append("The log holds no complete tick: no time series.")
-        return
-    notes.append("No 3D scene (a user's FMU); " + (
-        f"every time series has one row per logged tick ({send.n} rows)." if run.stride == 1 else
-        f"the time series have every {run.stride}th tick ({send.n} rows); the metrics use every tick."))
-    for c in run.channels.sensors:
-        lines, names, colors = [], [], []
-        series = ((run.reference_of(c.name), "reference", DESIRED), (run.sensor(c.name), "sensor", ACTUAL),
-                  (run.truth_of(c.name), "plant", GHOST))
-        for values, label, color in series:
-            if values is not None:
-                lines.append(values)
-                names.append(f"{c.name} {label} [{c.unit}]")
-                colors.append(color)
-        send.series(f"channels/{c.name}", np.stack(lines, axis=1), names, colors)
-    for a in run.channels.actuators:
-        send.series(f"commands/{a.name}/applied", run.truth_of(a.name), [f"{a.name} plant input [{a.unit}]"], [ACTUAL])
-        send.series(f"commands/{a.name}/command", run.command(a.name), [f"{a.name} command [V]"], [DESIRED],
-                    time=run.commands["time"])
-
-
-def _log_timing(rr, rec, run: RunData) -> None:
-    timing = run.timing
-    send = _Sender(rr, rec, timing["time"])
-    if send.n == 0:
-        return
-    for key, path, name in (("compute", "timing/controller_compute", "controller compute [us]"),
-                            ("latency", "timing/latency", "sensor-to-command latency [us]"),
-                            ("jitter", "timing/tick_jitter", "tick jitter [us]"),
-                            ("step", "timing/fmu_step", "FMU step [us]")):
-        values = timing[key]
-        if np.isfinite(values).any():  # tick jitter is NaN throughout a lockstep run
-            send.series(path, values * 1e6, [name], [ACTUAL])
-
-
-def _log_events(rr, rec, run: RunData, status: runinfo.Status) -> None:
-    events = run.events
-    errors = {"watchdog", "fmu_error", "fk_failure"}
-    texts, levels, times = [], [], []
-    for t, kind, detail in events:
-        times.append(t)
-        texts.append(f"{kind}: {detail}" if detail else kind)
-        levels.append("ERROR" if kind in errors or kind.endswith(("ABORTED", "FAILED")) else
-                      "INFO" if kind.startswith("status") else "WARN")
-    if status.incomplete:
-        times.append(float(run.time[-1]) if len(run.time) else 0.0)
-        texts.append(status.headline)
-        levels.append("ERROR")
-    if texts:
-        order = np.argsort(np.asarray(times), kind="stable")
-        rr.send_columns("events", indexes=[_time_column(rr, np.asarray(times)[order])],
-                        columns=rr.TextLog.columns(text=[texts[i] for i in order], level=[levels[i] for i in order]),
-                        recording=rec)
 
 
 def summary_markdown(run: RunData, status: runinfo.Status, notes: list[str]) -> str:
@@ -406,16 +453,18 @@ def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
 
 def record(run: RunData, rec) -> runinfo.Status:
     """Log the whole run into the recording stream ``rec``."""
-    import rerun as rr
-
     status = runinfo.status_of(run)
     notes: list[str] = []
-    {"stewart": _log_stewart, "arm": _log_arm, "channels": _log_channels}[run.kind](rr, rec, run, notes)
-    _log_timing(rr, rec, run)
-    _log_events(rr, rec, run, status)
-    rec.log("run/summary", rr.TextDocument(summary_markdown(run, status, notes),
-                                           media_type=rr.MediaType.MARKDOWN), static=True)
+    recording = Recording(rec, run)
+    recording.rows(run, notes)
+    recording.events(run, status)
+    recording.summary(summary_markdown(run, status, notes))
     return status
+
+
+def recording_blueprint(run: RunData, estimates=()):
+    """:func:`blueprint` of ``run``'s plant and mode, with the tab of the ``estimates`` fields."""
+    return blueprint(run.kind, run.config["run"]["mode"] == "realtime", estimates, run.channels)
 
 
 def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False
@@ -433,8 +482,7 @@ def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool
     run = run_with_metrics(log_path, max_rows=MAX_ROWS)
     recording_id = run.info.metadata.get("run", {}).get("run_id") or log_path.stem
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id, send_properties=True)
-    rec.save(out, default_blueprint=blueprint(run.kind, run.config["run"]["mode"] == "realtime",
-                                              [name for name in run.estimates if name != "time"], run.channels))
+    rec.save(out, default_blueprint=recording_blueprint(run, [name for name in run.estimates if name != "time"]))
     rec.send_recording_name(log_path.stem)
     status = record(run, rec)
     rec.flush()
