@@ -24,9 +24,9 @@ from io_bridge.log.writer import DEFAULT_CHUNK_SIZE, RunLogWriter
 FIELDS_OF = ("/truth", "/sensors")  # the 1 kHz topics whose fields bytes_per_tick takes apart
 
 
-def replay(path: str | Path, out_dir: str | Path) -> dict:
-    """Write the records of log ``path`` again, grouped by tick (log time), into ``out_dir``;
-    per-tick wall time [us] percentiles, mean, and the new file's kB per simulated second."""
+def ticks_of(path: str | Path) -> list[list]:
+    """The records of log ``path``, (topic, message, log time [ns]) each, grouped by log time
+    (a lockstep run's tick: its sensors, command, truth, timing and scene)."""
     ticks: list[list] = []
     last = None
     for topic, log_time, msg in stream_log(path):
@@ -34,6 +34,13 @@ def replay(path: str | Path, out_dir: str | Path) -> dict:
             ticks.append([])
             last = log_time
         ticks[-1].append((topic, msg, log_time))
+    return ticks
+
+
+def replay(path: str | Path, out_dir: str | Path) -> dict:
+    """Write the records of log ``path`` again, grouped by tick (log time), into ``out_dir``;
+    per-tick wall time [us] percentiles, mean, and the new file's kB per simulated second."""
+    ticks = ticks_of(path)
     out = Path(out_dir) / "replay.mcap"
     writer = RunLogWriter(out)
     cost = np.empty(len(ticks))
@@ -69,10 +76,10 @@ def _compressed(records: list[bytes], chunk_size: int) -> int:
 def _field_alone(msg, field):
     """A message of ``msg``'s type holding only ``field`` of it."""
     one = type(msg)()
-    if field.type == field.TYPE_MESSAGE:
-        getattr(one, field.name).CopyFrom(getattr(msg, field.name))
-    elif is_repeated_field(field):
+    if is_repeated_field(field):  # of scalars or of messages (StewartSensors.tune)
         getattr(one, field.name).extend(getattr(msg, field.name))
+    elif field.type == field.TYPE_MESSAGE:
+        getattr(one, field.name).CopyFrom(getattr(msg, field.name))
     else:
         setattr(one, field.name, getattr(msg, field.name))
     return one
