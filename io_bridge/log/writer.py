@@ -29,6 +29,10 @@ project code.
   unless given, ``publish_time = log_time``; the per-topic ``sequence`` counts from 0.  So
   two lockstep runs of the same configuration produce byte-identical data messages (and
   chunks); wall-clock facts belong in metadata or in TickTiming messages.
+- A **tap** (:attr:`RunLogWriter.tap`, the live view's frames) is shown the records on the
+  writer thread as they are written: a list of (topic, message type's full name, serialised
+  bytes, log time [ns]), one tick's records for a ``write_later``, one record for a ``write``.
+  It must not block; one that raises is dropped, and the log goes on whole.
 - :meth:`RunLogWriter.close` writes a final metadata record ``run_status``
   (``{"status": ..., ...}``), then the summary and footer.
 
@@ -151,6 +155,8 @@ class RunLogWriter:
         self._batch: list | None = None  # records of the open batch, handed over at its end
         self._queue: queue.SimpleQueue = queue.SimpleQueue()  # lists of records; None: closing
         self.message_count = 0  # messages written (by the thread)
+        #: shown every record once written, on the writer thread (the module docstring); None: none
+        self.tap: Callable[[list], None] | None = None
         self.status: str | None = None
         self.error: LogWriteError | None = None
         self._thread = threading.Thread(target=self._drain, name="hil-log", daemon=True)
@@ -195,14 +201,29 @@ class RunLogWriter:
                         self._writer.add_metadata(record[1], record[2])
                     elif record[0] == "message":
                         self._add(*record[1:])
+                        if self.tap is not None:
+                            self._tapped([(record[1], record[2].DESCRIPTOR.full_name, record[3], record[4])])
                     else:  # "build": the records a function returns
+                        built = [] if self.tap is not None else None
                         for topic, message, log_time in record[1](*record[2]):
                             self._check_type(topic, message)
-                            self._add(topic, type(message), message.SerializeToString(), log_time, log_time)
+                            data = message.SerializeToString()
+                            self._add(topic, type(message), data, log_time, log_time)
+                            if built is not None:
+                                built.append((topic, message.DESCRIPTOR.full_name, data, log_time))
+                        if built:
+                            self._tapped(built)
             except OSError as exc:
                 self._broken(exc.strerror or str(exc))
             except Exception as exc:  # a record that cannot be built: the caller's next write says so
                 self.error = self.error or LogWriteError(f"{self.path}: a record could not be built ({exc!r})")
+
+    def _tapped(self, records: list) -> None:
+        """Show the records just written to :attr:`tap`; one that raises is dropped, never a record."""
+        try:
+            self.tap(records)
+        except Exception:
+            self.tap = None
 
     def _add(self, topic: str, message_type, data: bytes, log_time: int, publish_time: int) -> None:
         """One message into the MCAP writer, with the topic's next sequence number."""
