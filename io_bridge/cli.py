@@ -56,6 +56,10 @@ def _bench(args) -> int:
         from io_bridge.bench.transport import bench_transport
 
         bench_transport(args.round_trips if args.round_trips != 20_000 else 5000)
+    elif args.what == "view":
+        from io_bridge.bench.view import bench_view
+
+        bench_view(args.duration or 5.0, args.pairs)
     elif args.what == "scheduling":
         from io_bridge.bench.runtime import DURATION, bench_scheduling
 
@@ -76,7 +80,28 @@ def _run(args) -> int:
     for key, value in (("run.mode", args.mode), ("run.duration", args.duration), ("run.log_dir", args.log_dir)):
         if value is not None:
             overrides.append(f"{key}={toml_literal(value)}")
-    return 0 if run(config_path(args.config), overrides, quiet=args.quiet).ok else 1
+    return 0 if run(config_path(args.config), overrides, quiet=args.quiet, view=_view_mode(args.view)).ok else 1
+
+
+def _view_mode(mode: str | None) -> str | None:
+    """``spawn`` or ``web``; ``--view`` or ``hil view`` alone: the native viewer with a display, else the web one."""
+    if mode is None:
+        return None
+    from io_bridge.live.view import check_mode, default_mode
+
+    return check_mode(default_mode() if mode == "auto" else mode)
+
+
+def _mode(value: str) -> str:
+    if value not in ("spawn", "web"):
+        raise argparse.ArgumentTypeError(f"invalid view {value!r} (choose spawn or web)")
+    return value
+
+
+def _view(args) -> int:
+    from io_bridge.live.view import main
+
+    return main(args.run_id, _view_mode(args.mode))
 
 
 def _test(args) -> int:
@@ -176,7 +201,7 @@ def parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks (print their figures)")
     bench.add_argument("what", choices=["fmu", "runtime", "controller", "design", "memory", "campaign", "link",
-                                        "log", "io", "transport", "scheduling"])
+                                        "log", "io", "transport", "scheduling", "view"])
     bench.add_argument("--samples", type=int, default=100_000, help="design: Monte Carlo samples of eta")
     bench.add_argument("--steps", type=int, default=5000, help="fmu: steps per case; io: ticks per pass")
     bench.add_argument("--round-trips", type=int, default=20_000,
@@ -185,8 +210,10 @@ def parser() -> argparse.ArgumentParser:
                                                        "runtime takes about 2-4 min); log: the run [s] (default 5); "
                                                        "controller: lockstep CT run length [s] (default 20); "
                                                        "memory: lockstep run length [s] (default 600); "
-                                                       "campaign: each run's length [s] (default 5)")
+                                                       "campaign: each run's length [s] (default 5); "
+                                                       "view: each realtime run's length [s] (default 5)")
     bench.add_argument("--workers", type=int, help="campaign: the N of 1 and N workers (default: the core count)")
+    bench.add_argument("--pairs", type=int, default=3, help="view: pairs of runs, with and without the view")
     bench.set_defaults(func=_bench)
 
     run = sub.add_parser("run", help="run a co-simulation from a config")
@@ -199,7 +226,19 @@ def parser() -> argparse.ArgumentParser:
                      help="a partial config whose values override the config's (e.g. identified parameters)")
     run.add_argument("--set", action="append", metavar="dotted.key=value", help="override a config value (after --overlay)")
     run.add_argument("--quiet", action="store_true", help="no progress line")
+    run.add_argument("--view", nargs="?", const="auto", type=_mode, metavar="spawn|web",
+                     help="watch the run live in rerun: spawn (the native viewer) or web (a web viewer on 127.0.0.1, "
+                          "its URL printed, up until Ctrl-C after the run); alone: spawn with a display, else web")
     run.set_defaults(func=_run)
+
+    view = sub.add_parser("view", help="watch a live run in rerun (from another shell; hil run prints its id)")
+    view.add_argument("run_id", metavar="RUN_ID", help="the run's id, as hil run printed it (run id: ...)")
+    how = view.add_mutually_exclusive_group()
+    how.add_argument("--web", dest="mode", action="store_const", const="web",
+                     help="a web viewer on 127.0.0.1, its URL printed; it stays up after the run until Ctrl-C")
+    how.add_argument("--spawn", dest="mode", action="store_const", const="spawn",
+                     help="the native rerun viewer (needs a display)")
+    view.set_defaults(func=_view, mode="auto")
 
     campaign = sub.add_parser("campaign", help="many lockstep runs of a sweep on Ray, into one results table and a report")
     campaign.add_argument("campaign", help="campaign TOML file: a path, or the name of a bundled campaign "

@@ -26,6 +26,8 @@ from io_bridge.config.load import load_config
 from io_bridge.config.plant import channel_units
 from io_bridge.errors import ConfigError, HilError, RunSetupError
 from io_bridge.live import registry
+from io_bridge.live.frames import FramePublisher
+from io_bridge.live.view import ViewerProcess
 from io_bridge.log.writer import LogWriteError, RunLogWriter
 from io_bridge.run.bridge import Bridge, RunResult
 from io_bridge.run.controller import ControllerProcess
@@ -106,10 +108,20 @@ def check(config_path: str | Path, overrides=()):
     return config
 
 
-def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, controller=None) -> RunResult:
+#: s that a run with a view waits, before tick 0, for its viewer to subscribe (the viewer
+#: imports rerun and opens its viewer first: 2-4 s on a loaded machine); then it starts anyway
+VIEW_WAIT = 30.0
+
+
+def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, controller=None,
+        view: str | None = None, view_linger: bool = True) -> RunResult:
     """One run.  ``controller``: the controller side (default :class:`ControllerProcess`, the
     configured controller in its own process).  ``out`` receives the report (metrics read back
     from the log, timing, log path); ``out=None``: no report, the log is not read back.
+    ``view``: ``spawn`` or ``web`` watches the run live (``hil view RUN_ID`` in a process of its
+    own, started before tick 0, its lines to ``out``); a web viewer stays up after the report
+    until Ctrl-C, or goes once it has the run's summary (``view_linger=False``).  A run with a
+    link of its own offers its view frames to any viewer (``io_bridge.live.frames``).
 
     From the moment the log exists until the report is out, SIGINT and SIGTERM only set a flag
     (``Interrupts``): the bridge ends the run as an abort, and the log is finalised."""
@@ -124,7 +136,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
         raise
     run_id = re.sub(r"[^A-Za-z0-9_-]", "_", log.path.stem)
     controller = controller or ControllerProcess()
-    result = None
+    result = viewer = None
     with Interrupts() as interrupts:
         try:
             log.write_metadata("config", {"json": json.dumps(config.to_dict()), "source": str(config_path),
@@ -136,6 +148,8 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
             if getattr(controller, "credentials", None) is not None:  # hil tune, hil swap, hil status and the view find it
                 registry.publish(run_id, controller.endpoint, controller.credentials.operator, log.path)
+                log.tap = frames = FramePublisher(session, run_id, config.run.period)
+                viewer = ViewerProcess(run_id, view, out) if view else None
             if out is not None:
                 out(f"run id: {run_id}")
                 sys.stdout.flush()
@@ -143,6 +157,9 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
                             progress=progress, interrupts=interrupts, controller=controller)
             log.write_metadata("layout", {"json": json_format.MessageToJson(bridge.layout, indent=None)})
+            why = viewer and viewer.wait_until_watching(frames, VIEW_WAIT, lambda: interrupts.reason)
+            if why and out is not None:
+                out(f"{why}: the run starts without its view")
             result = bridge.run()
             if progress:
                 print(file=sys.stderr)
@@ -159,6 +176,8 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
         result.log = log.path
         if out is not None:
             _report(result, log, config, out)
+    if viewer is not None:
+        viewer.finish(view_linger)
     return result
 
 

@@ -39,3 +39,33 @@ class Rrd:
 
     def text(self, entity: str) -> str:
         return self.static[entity]["TextDocument:text"][0]
+
+
+def download(url: str, folder: Path, settle: float = 1.5, timeout: float = 120) -> Path:
+    """The recording a rerun gRPC server (a relay, as the web viewer reads it) serves at
+    ``url``, saved by rerun's own client (``rerun download``) into ``folder``: once the file
+    has stopped growing for ``settle`` s (a live relay's stream never ends), the client is
+    stopped and the file's path returned."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / "output.rrd"
+    client = subprocess.Popen([str(Path(sys.executable).with_name("rerun")), "download", url, "-o", str(folder)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        size, since, deadline = -1, time.monotonic(), time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            now = out.stat().st_size if out.exists() else 0
+            if now != size:
+                size, since = now, time.monotonic()
+            elif size > 0 and time.monotonic() - since >= settle:
+                return out
+            time.sleep(0.1)
+        raise TimeoutError(f"rerun download {url}: {size} bytes after {timeout} s")
+    finally:  # the rerun command and the binary it runs: the client's process group
+        os.killpg(client.pid, signal.SIGTERM)
+        client.wait(timeout=30)
