@@ -63,6 +63,7 @@ nav:
   - Guides:
       - Bring your own FMU: guides/own-fmu.md
       - Testing a controller: guides/testing.md
+      - Working with a live run: guides/live.md
   - Models:
       - models/index.md
       - "Stewart platform: kinematics": models/stewart-kinematics.md

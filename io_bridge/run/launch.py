@@ -109,7 +109,7 @@ def check(config_path: str | Path, overrides=()):
 
 
 #: s that a run with a view waits, before tick 0, for its viewer to subscribe (the viewer
-#: imports rerun and opens its viewer first: 2-4 s on a loaded machine); then it starts anyway
+#: imports rerun and starts its viewer first: 2-10 s measured at load 5-7); then it starts anyway
 VIEW_WAIT = 30.0
 
 
