@@ -23,7 +23,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 import pytest
 from scipy import stats
-from testkit import (CONFIGS, ENV, HIL, ROOT, STRACE, connected_addresses, hil, on_loopback, process_tree, sockets_of,
+from testkit import (ENV, HIL, ROOT, STRACE, connected_addresses, hil, on_loopback, process_tree, sockets_of,
                      traced)
 
 from controller_service.protocol.session import free_tcp_port
