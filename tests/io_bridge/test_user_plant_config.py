@@ -3,11 +3,16 @@ key, before any process starts; a good one is resolved completely (paths, units,
 The FMUs are built by third-party exporters (pythonfmu, pythonfmu3) in the session."""
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 import zipfile
 
+import fmpy
 import pytest
-from testkit import hil
+from fmpy import supported_platforms
+from testkit import SUPPORT, hil
 
 from io_bridge.config.load import load_config
 from io_bridge.errors import ConfigError, RunSetupError
@@ -52,7 +57,7 @@ def config_error(path, overrides=()) -> ConfigError:
 
 @pytest.fixture
 def motor(tmp_path, third_party_fmus):
-    """The issue's config form beside a copy of the DC motor FMU (its path relative to the file)."""
+    """The documented config form beside a copy of the DC motor FMU (its path relative to the file)."""
     shutil.copy(third_party_fmus["DCMotor"], tmp_path / "DCMotor.fmu")
     return write(tmp_path, DC_MOTOR, fmu="DCMotor.fmu")
 
@@ -189,3 +194,19 @@ def test_the_logged_config_is_complete_and_reads_back(motor, tmp_path):
     signal = c.reference.signal[0]
     assert (signal["times"], signal["values"]) == ([0.0, 0.5, 1.0], [0.0, 1.0, 1.0])
     assert load_config(motor).to_dict() == json.loads(json.dumps(load_config(motor).to_dict()))
+
+
+def test_the_test_fmus_build_whole_after_a_pythonfmu_fmu_ran_in_the_process(third_party_fmus, tmp_path):
+    """A pythonfmu FMU simulated in a process before pythonfmu is imported leaves the FMU's own
+    pythonfmu, which carries no binaries, first on sys.path; the session's FMUs are built by
+    the exporters' own commands and carry this platform's binary even so."""
+    script = (f"import fmpy, sys; fmpy.simulate_fmu({str(third_party_fmus['DCMotor'])!r}, stop_time=0.01); "
+              f"from testkit import build_third_party_fmus; from pathlib import Path; "
+              f"print('\\n'.join(map(str, build_third_party_fmus(Path({str(tmp_path)!r})).values())))")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(SUPPORT)}, timeout=300)
+    assert done.returncode == 0, done.stderr
+    built = done.stdout.split()
+    assert len(built) == len(third_party_fmus)
+    for path in built:
+        assert fmpy.platform in supported_platforms(path) or fmpy.platform_tuple in supported_platforms(path), path

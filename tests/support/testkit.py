@@ -265,15 +265,15 @@ THIRD_PARTY = {"mass_spring_damper.py": ("pythonfmu3", "MassSpringDamper"),
 
 
 def build_third_party_fmus(out: Path) -> dict[str, Path]:
-    """Build every test FMU with its third-party exporter (pythonfmu for FMI 2.0, pythonfmu3
-    for FMI 3.0), and the bundled DC motor's script too (hil_configs/fmus/dc_motor.py):
-    model name -> .fmu path."""
-    from pythonfmu.builder import FmuBuilder as Fmi2Builder
-    from pythonfmu3.builder import FmuBuilder as Fmi3Builder
-
-    builders = {"pythonfmu": Fmi2Builder, "pythonfmu3": Fmi3Builder}
+    """Build every test FMU with its third-party exporter's command (``python -m pythonfmu
+    build`` for FMI 2.0, ``pythonfmu3`` for FMI 3.0), and the bundled DC motor's script too
+    (hil_configs/fmus/dc_motor.py): model name -> .fmu path.  Each build is a process of its
+    own, as a user runs it: a pythonfmu FMU loaded in this process puts its own copy of
+    pythonfmu, which carries no binaries, first on ``sys.path``."""
     out.mkdir(parents=True, exist_ok=True)
-    built = {"DCMotor": Path(Fmi2Builder.build_FMU(CONFIGS / "fmus" / "dc_motor.py", dest=out))}
-    for script, (exporter, model) in THIRD_PARTY.items():
-        built[model] = Path(builders[exporter].build_FMU(SUPPORT / "fmus" / script, dest=out))
-    return built
+    scripts = {"DCMotor": ("pythonfmu", CONFIGS / "fmus" / "dc_motor.py")}
+    scripts |= {model: (exporter, SUPPORT / "fmus" / script) for script, (exporter, model) in THIRD_PARTY.items()}
+    for exporter, script in scripts.values():
+        subprocess.run([sys.executable, "-m", exporter, "build", "-f", str(script), "-d", str(out)], check=True,
+                       capture_output=True)
+    return {model: out / f"{model}.fmu" for model in scripts}
