@@ -20,7 +20,8 @@ Stewart seed's chapter 7; errors are desired - actual, as in the metrics):
 
 Arm: ``world/arm`` (links from forward kinematics of the true angles), ``world/reference``
 (the same at the reference angles, pale), ``world/joints``; ``angles/theta_<i>`` and
-``velocities/omega_<i>``: [desired, actual]; ``errors/joint``; ``torque``.
+``velocities/omega_<i>``: [desired, actual]; ``errors/joint``; ``torque``; ``commands/applied``
+(the amplifier voltages as applied) and ``commands/not_applied`` (below).
 
 ``estimates/<field>``, when the controller sent estimates with its commands (stewart-ct's
 observer and adaptation): each field the commands carry, in the units of its series names,
@@ -29,7 +30,13 @@ and where the plant has the same quantity the true one beside it: ``estimates/le
 
 A user's FMU (no 3D scene): ``channels/<name>`` for every sensor channel, [reference, as the
 controller saw it, the plant variable behind it] in its unit; ``commands/<name>`` for every
-actuator, [the command as applied (V), the plant input it made (its unit)].
+actuator, [the command as applied (V), the plant input it made (its unit)], and
+``commands/<name>/not_applied``.
+
+A controller swap: the commands answered but not applied, every one, beside the applied ones
+(``valves/not_applied``, ``commands/not_applied``, ``commands/<name>/not_applied``): the new
+controller's in its shadow, the old one's while the new one blends in (the log's
+/shadow/command); the swap's steps are in the event log.
 
 Every plant: ``timing/*`` (controller compute, sensor-to-command latency, tick jitter, FMU step, in
 us, from /timing), ``events`` (TextLog: /events records and /status changes), and
@@ -224,6 +231,7 @@ class Recording:
         self.series("errors/rotation", t, err[:, 3:], [f"e_{c} [deg]" for c in ("alpha", "beta", "gamma")])
         self.series("errors/joint", t, (ref["leg"] - tr["leg_length"]) * 1e3, [f"e_L{i + 1} [mm]" for i in range(6)])
         self.series("valves/voltage", t, tr["valve_voltage"], [f"u{i + 1} [V]" for i in range(6)])
+        self._not_applied(run, "valves/not_applied", [f"u{i + 1} not applied [V]" for i in range(6)])
         self.series("hydraulics/p1", t, tr["p1"] / 1e5, [f"p1 leg {i + 1} [bar]" for i in range(6)])
         self.series("hydraulics/p2", t, tr["p2"] / 1e5, [f"p2 leg {i + 1} [bar]" for i in range(6)])
         self.series("hydraulics/force", t, tr["hydraulic_force"], [f"F{i + 1} [N]" for i in range(6)])
@@ -293,6 +301,8 @@ class Recording:
                         [f"omega_{j + 1} reference [rad/s]", f"omega_{j + 1} actual [rad/s]"], [DESIRED, ACTUAL])
         self.series("errors/joint", t, ref["theta"] - tr["theta"], ["e_1 [rad]", "e_2 [rad]"])
         self.series("torque", t, tr["torque"], ["tau_1 [N m]", "tau_2 [N m]"])
+        self.series("commands/applied", run.commands["time"], run.commands["values"], ["u_1 [V]", "u_2 [V]"])
+        self._not_applied(run, "commands/not_applied", ["u_1 not applied [V]", "u_2 not applied [V]"])
 
     def _channels(self, run: RunData, notes: list[str]) -> None:
         """A user FMU's channels: one plot per sensor and per actuator channel (module docstring)."""
@@ -319,6 +329,16 @@ class Recording:
                         [f"{a.name} plant input [{a.unit}]"], [ACTUAL])
             self.series(f"commands/{a.name}/command", run.commands["time"], run.command(a.name),
                         [f"{a.name} command [V]"], [DESIRED])
+        for j, a in enumerate(channels.actuators):
+            self._not_applied(run, f"commands/{a.name}/not_applied", [f"{a.name} not applied [V]"], j)
+
+    def _not_applied(self, run: RunData, path: str, names, column: int | None = None) -> None:
+        """The commands a swap's controllers answered but were not applied (module docstring), at
+        ``path`` once there are any: every actuator's, or ``column``'s."""
+        values = run.not_applied.get("values")
+        if values is None or len(values) == 0:
+            return
+        self.series(path, run.not_applied["time"], values if column is None else values[:, column], names)
 
     def _timing(self, run: RunData) -> None:
         timing = run.timing
@@ -443,7 +463,8 @@ def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
         overview = rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="arm"),
             rrb.Vertical(ts("angles/theta_1", "theta_1 [rad]"), ts("angles/theta_2", "theta_2 [rad]"),
-                         ts("errors/joint", "joint error [rad]"), ts("torque", "torque [N m]")),
+                         ts("errors/joint", "joint error [rad]"), ts("torque", "torque [N m]"),
+                         ts("commands", "command [V]")),
             column_shares=[3, 2], name="overview")
         tabs = [overview, rrb.Grid(ts("velocities/omega_1", "omega_1 [rad/s]"),
                                    ts("velocities/omega_2", "omega_2 [rad/s]"), name="velocities"),

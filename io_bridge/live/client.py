@@ -9,6 +9,8 @@ user (``registry.py``).  ``hil tune``, ``hil swap`` and ``hil status`` are this 
         for change in run.tune({"controller.parameters.kp": 600}):
             print(change)  # Change(key='controller.parameters.kp', old='500', new='600', tick=4210)
         run.swap("stewart-ct")
+        with run.watch("web") as view:  # rerun's web viewer, at view.url
+            view.wait()
 
 Each call waits for the tick boundary that applies it and returns what it did, or raises
 :class:`LiveError` with one line naming what could not be done (nothing changed then).
@@ -120,6 +122,13 @@ class LiveRun:
         """The run's tick, time, counters (late, missing, ... commands), controller, a swap under
         way, and every tunable value (key -> value)."""
         return json.loads(self._ask(messages.ControlRequest(status=True), timeout).status_json)
+
+    def watch(self, mode: str | None = None):
+        """Watch the run in rerun, ``spawn`` or ``web`` (None: spawn with a display, else web):
+        the :class:`io_bridge.live.view.Watch` of ``view.watch``, a context manager of its own."""
+        from io_bridge.live.view import watch
+
+        return watch(self.access, mode)
 
 
 def connect(run_id: str) -> LiveRun:

@@ -62,6 +62,9 @@ class RunData:
     estimates: dict[str, np.ndarray] = field(default_factory=dict)  # "time" [s] and the commands' estimates fields
     values: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # sensor channels as the controller saw them
     commands: dict[str, np.ndarray] = field(default_factory=dict)  # "time" [s], "values" (rows, actuators) [V]
+    #: commands answered but not applied (/shadow/command: a swap's new controller in its shadow,
+    #: the old one while the new one blends in), every one: "time" [s], "values" (rows, actuators) [V]
+    not_applied: dict[str, np.ndarray] = field(default_factory=dict)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (time [s], kind, detail)
     events_left_out: int = 0
     metrics: dict | None = None  # set by io_bridge.analysis.metrics.run_with_metrics
@@ -204,6 +207,7 @@ class RunReader:
         self._pending: dict = {}  # seq -> the sensors whose truth comes next
         self._last_status = None
         self._reference = None
+        self._not_applied: list = []  # (seq, values) of the /shadow/command records
 
     def _new_rows(self) -> dict[str, _Rows]:
         kind, capacity = self.run.kind, self.capacity
@@ -242,6 +246,8 @@ class RunReader:
         elif topic == "/command" and rows is not None and msg.seq % every == 0:
             rows["command"].add(msg)
             _add_estimates(rows, msg)
+        elif topic == "/shadow/command":
+            self._not_applied.append((msg.seq, list(getattr(msg, COMMAND_FIELD[run.kind]))))
         elif topic == "/events":
             _event(run, (float(msg.time), msg.kind, msg.detail))
         elif topic == "/status":
@@ -276,6 +282,9 @@ class RunReader:
                                  **{name.removeprefix("estimates."): a for name, a in estimates.items()}}
         else:
             run.timing = {key: np.zeros(0) for key in ("time", *TIMING_FIELDS)}
+        seqs = np.array([seq for seq, _ in self._not_applied], dtype=float)
+        run.not_applied = {"time": seqs * run.period, "values": np.array(
+            [v for _, v in self._not_applied], dtype=float).reshape(len(seqs), len(run.channels.actuators))}
         run.events.sort(key=lambda e: e[0])
         return run
 
@@ -286,6 +295,7 @@ class RunReader:
         done = self.finish()
         self.run = RunData(done.info, done.config, done.kind, stride=done.stride)
         self.rows = self._new_rows() if self.capacity else None
+        self._not_applied = []
         return done
 
 

@@ -173,6 +173,25 @@ def test_the_blend_applies_the_two_controllers_commands_in_proportion(scheduled)
     assert 1550 not in old and min(old) == 1400  # the new one's shadow from 1400, the old one's blend to 1549
 
 
+def test_review_shows_the_swap_and_the_commands_not_applied_beside_the_applied_ones(scheduled, tmp_path):
+    """``hil review`` of the scheduled run: ``valves/not_applied`` holds every /shadow/command
+    record (the new controller's in its shadow, the old one's in the blend) at its tick, and
+    the event log has the tunes and the swap's steps."""
+    from rrd import Rrd
+
+    first, _, _ = scheduled
+    done = hil("review", str(first), "--rrd", str(tmp_path / "run.rrd"))
+    assert done.returncode == 0, done.stderr
+    rrd = Rrd(tmp_path / "run.rrd")
+    shadow = run_commands(first, "/shadow/command")
+    np.testing.assert_allclose(rrd.times("/valves/not_applied"), [seq * 1e-3 for seq, _ in shadow], atol=1e-9)
+    np.testing.assert_allclose(np.array(rrd.column("/valves/not_applied", "Scalars:scalars")),
+                               [volts for _, volts in shadow])
+    logged = "\n".join(" ".join(map(str, text)) for text in rrd.column("/events", "TextLog:text"))
+    for kind in ("tune", "swap_shadow", "swap", "swap_done"):
+        assert re.search(rf"\b{kind}\b", logged), kind
+
+
 @pytest.mark.parametrize("controller, why", [
     ("fault_controllers:DiesAtStart", "its process ended before its hello"),
     ("fault_controllers:SendsOnlyBadValues", "its command was rejected in shadow: non-finite"),

@@ -34,6 +34,7 @@ from testkit import CONFIGS, ENV, ROOT, SUPPORT, data_messages, hil_run, running
 from io_bridge.analysis.review import review
 from io_bridge.errors import HilError
 from io_bridge.live import registry
+from io_bridge.live.client import connect
 from io_bridge.live.frames import EVERY
 from io_bridge.live.registry import RunAccess
 from io_bridge.live.view import watch
@@ -120,7 +121,7 @@ def test_a_viewer_receives_frames_while_the_run_runs_and_the_relay_serves_the_re
     access = registry.lookup(run_id)
     with pytest.raises(HilError, match="refused the link"):  # an outsider's guess at the operator's password
         watch(RunAccess(run_id, access.endpoint, Credentials("operator", "guessed"), access.pid, access.log), "web")
-    with watch(access, "web") as view:
+    with connect(run_id) as operator, operator.watch("web") as view:  # the Python API's watch
         while view.frames == 0:
             assert not view.done, view.error
             time.sleep(0.01)
