@@ -218,7 +218,11 @@ def _io_changes(run, state: LiveState, settings) -> tuple[list[Change], list[str
                                                "change while the run runs")])
                 changes.append(Change(key, literal(new), _io_apply(run.rig.io, role, i, f.name, new, old)))
     if not changes:
-        raise ConfigError([(first, "changes nothing")])
+        config = run.config.to_dict()
+        switch = LIVE_IO.get(plant_kind(config), {}).get(first.removeprefix("io."))
+        off = switch is not None and not config["io"].get(switch)
+        raise ConfigError([(first, f"changes nothing: io.{switch} is off in this run" if off else
+                                   "changes nothing: the run has this value already")])
     return changes, overrides
 
 

@@ -54,7 +54,7 @@ def test_a_realtime_run_is_tuned_read_and_swapped_from_other_processes(tmp_path)
         with pytest.raises(LiveError, match=r"^controller\.parameters\.kq: not a tunable parameter of stewart-pi; "
                                             r"tunable: ki, kp, l_c$"):
             run.tune(["controller.parameters.kq=1", "controller.parameters.ki=7"])
-        with pytest.raises(LiveError, match=r"^io\.position_cutoff: changes nothing"):  # ideal I/O: no filter
+        with pytest.raises(LiveError, match=r"^io\.position_cutoff: changes nothing: io\.filter_position is off in this run$"):
             run.tune({"io.position_cutoff": 80})
         with pytest.raises(LiveError, match=r"^plant\.parameters\.payload_mass: must be a number"):
             run.tune({"plant.parameters.payload_mass": "heavy"})

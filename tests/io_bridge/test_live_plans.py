@@ -84,7 +84,7 @@ def test_an_io_change_touches_only_what_may_change_live(live_run):
     for setting, why in ((("io.adc_bits", 12), "io.adc_bits: changes io.sensor."),
                          (("io.filter_pressure", False), "io.filter_pressure: would switch io.sensor."),
                          (("io.position_cutoff", 1e9), "io.position_cutoff: must be < pi / run.period"),
-                         (("io.position_cutoff", 100.0), "io.position_cutoff: changes nothing")):
+                         (("io.position_cutoff", 100.0), "io.position_cutoff: changes nothing: the run has this value already")):
         with pytest.raises(ConfigError) as exc:
             plan(run, state, [setting])
         assert message(exc).startswith(why), message(exc)
