@@ -9,6 +9,9 @@ Where Ray runs:
   started with it, see the README);
 - a non-loopback ``HOST:PORT``: a multi-host cluster, with the environment the user gives it.
 
+Runs that run at once on a node never share a core: each takes a set of the node's cores of its
+own and confines its bridge and controller to it (:mod:`io_bridge.campaign.cores`).
+
 The log comes back as bytes in the task's result, whatever node ran it: the driver is the one
 writer of OUT, and no node needs a shared folder.  A run's scratch folder (its log while it
 runs) is ``$TMPDIR/hil-campaign/RUN_NAME`` on the node, removed when the task returns.
@@ -28,6 +31,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from io_bridge.campaign.cores import claim, confined, core_sets, slots_here
 from io_bridge.errors import HilError, LogError
 
 LOOPBACK_MODE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
@@ -55,8 +59,9 @@ class ClusterError(HilError):
 @dataclass
 class Outcome:
     """What one point's run gave: status (completed | aborted | failed) and reason, its
-    metrics (``hil metrics --json``; empty without a log), where it ran, its log as bytes, and
-    times [s since the epoch, or s] of its parts for the benchmark."""
+    metrics (``hil metrics --json``; empty without a log), where it ran (node and cores), its log
+    as bytes, and times [s since the epoch, or s] of its parts and the CPU time of its two
+    processes for the benchmark."""
 
     status: str = "failed"
     reason: str = ""
@@ -69,21 +74,36 @@ class Outcome:
     metrics_s: float | None = None  # metrics_from_log took
     ended_at: float | None = None  # the task's body returned
     worker: int | None = None  # pid of the Ray worker
+    cpus: list[int] | None = None  # the cores the run's processes were confined to
+    bridge_cpu_s: float | None = None  # CPU time of the bridge's process (the Ray worker) in run()
+    controller_cpu_s: float | None = None  # and of the controller's process
 
 
-def run_point(base_text: str, overrides: list[str], name: str) -> Outcome:
+def run_point(base_text: str, overrides: list[str], name: str, workers: int | None = None) -> Outcome:
     """The Ray task: one lockstep run of the config ``base_text`` with ``overrides``, named
-    ``name``; its metrics and its log.  A run that fails is an Outcome with the reason."""
+    ``name``, on a set of this node's cores no other run of it holds (``workers``: the
+    campaign's, how many run at once; :mod:`io_bridge.campaign.cores`); its metrics and its
+    log.  A run that fails is an Outcome with the reason."""
+    out = Outcome(node=socket.gethostname(), started_at=time.time(), worker=os.getpid())
+    cores = sorted(os.sched_getaffinity(0))
+    with claim(core_sets(cores, slots_here(workers))) as cpus, confined(cpus):
+        out.cpus = cpus
+        _run_point(base_text, overrides, name, out)
+    out.ended_at = time.time()
+    return out
+
+
+def _run_point(base_text: str, overrides: list[str], name: str, out: Outcome) -> None:
     from io_bridge.analysis.metrics import metrics_from_log
     from io_bridge.run.launch import run
 
-    out = Outcome(node=socket.gethostname(), started_at=time.time(), worker=os.getpid())
     scratch = Path(tempfile.gettempdir()) / "hil-campaign" / name
     scratch.mkdir(parents=True, exist_ok=True)
     try:
         base = scratch / "base.toml"
         base.write_text(base_text, encoding="utf-8")
         logs = scratch / "logs"
+        cpu = os.times()
         try:
             result = run(base, [*overrides, f"run.log_dir={json.dumps(str(logs))}"], quiet=True, out=None)
             out.status, out.reason = result.status, result.reason
@@ -92,6 +112,9 @@ def run_point(base_text: str, overrides: list[str], name: str) -> Outcome:
         except Exception as exc:  # noqa: BLE001 -- a run that crashes is a row with its reason; the campaign goes on
             out.reason = f"{type(exc).__name__}: {exc}"
         out.wall_time_s = time.time() - out.started_at
+        after = os.times()  # the controller's process counts once it has been waited for (run() does)
+        out.bridge_cpu_s = after.user + after.system - cpu.user - cpu.system
+        out.controller_cpu_s = after.children_user + after.children_system - cpu.children_user - cpu.children_system
         log = next(iter(sorted(logs.glob("*.mcap"))), None)
         if log is not None:
             t = time.time()
@@ -103,8 +126,6 @@ def run_point(base_text: str, overrides: list[str], name: str) -> Outcome:
             out.log_name, out.log_bytes = log.name, log.read_bytes()
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    out.ended_at = time.time()
-    return out
 
 
 def is_loopback(address: str | None) -> bool:
@@ -172,7 +193,7 @@ def execute(jobs: list[tuple[str, str, list[str]]], address: str | None,
             while queue and len(pending) < limit:
                 index, (name, text, overrides) = queue.pop(0)
                 submitted[index] = time.time()
-                pending[task.remote(text, overrides, name)] = index
+                pending[task.remote(text, overrides, name, workers)] = index
             (ref,), _ = ray.wait(list(pending), num_returns=1)
             index = pending.pop(ref)
             try:

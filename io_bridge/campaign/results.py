@@ -5,7 +5,8 @@ Columns: ``index`` (the point's place in the campaign) and ``point`` (its key, s
 :class:`~io_bridge.campaign.spec.Point`), the swept parameters, ``status`` (completed |
 aborted | failed) and ``reason``, every metric of ``hil metrics --json`` (empty when the run
 left no log), ``wall_time_s`` (the run, s), ``started_at`` (s since the epoch), ``node`` (the
-host that ran it) and ``log`` (the log's path relative to the folder).  Rows are in point
+host that ran it), ``cpus`` (the cores its processes had, as ``0`` or ``0-1``: see
+:mod:`io_bridge.campaign.cores`) and ``log`` (the log's path relative to the folder).  Rows are in point
 order; both files are rewritten after every run (write then rename), so a campaign that
 stops keeps every row it had.
 """
@@ -19,18 +20,21 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
+from io_bridge.campaign.cores import cpulist
+
 PARQUET = "results.parquet"
 CSV = "results.csv"
 LEAD = ("index", "point")
 STATUS = ("status", "reason")
-TAIL = ("wall_time_s", "started_at", "node", "log")
+TAIL = ("wall_time_s", "started_at", "node", "cpus", "log")
 
 
 def make_row(point, outcome, log: str | None) -> dict:
     """The row of ``point`` (a campaign Point) run with ``outcome`` (an execute.Outcome)."""
     return {"index": point.index, "point": point.key, **point.params, "status": outcome.status,
             "reason": outcome.reason, **outcome.metrics, "wall_time_s": outcome.wall_time_s,
-            "started_at": outcome.started_at, "node": outcome.node, "log": log}
+            "started_at": outcome.started_at, "node": outcome.node,
+            "cpus": None if outcome.cpus is None else cpulist(outcome.cpus), "log": log}
 
 
 def metric_columns(rows: list[dict], params: list[str]) -> list[str]:
