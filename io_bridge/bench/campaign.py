@@ -11,7 +11,12 @@ Per run, from the times the task and the driver take (one clock, one machine):
 - log transfer: from the end of the metrics to the log written in OUT by the driver (reading
   the file, the result through Ray's object store, writing it);
 - metrics: ``metrics_from_log`` on the node (what ``hil run`` also does at the end of a run);
-- busy: the task bodies' time over N x the span from the first submission to the last result.
+- busy: the task bodies' time over N x the span from the first submission to the last result;
+- CPU per run: the CPU time [s] of the bridge's process (the Ray worker: bridge, its zenoh
+  threads, the log's writer, and Ray's own threads) and of the controller's process during
+  the run (start-up included), and the cores the run had (:mod:`io_bridge.campaign.cores`).
+
+Then N workers' runs per minute over 1 worker's: up to N on N free cores.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import numpy as np
 
 from hil_configs import bundled
 from io_bridge.bench.machine import machine
+from io_bridge.campaign.cores import cpulist
 from io_bridge.campaign.execute import execute
 from io_bridge.errors import HilError
 
@@ -54,11 +60,15 @@ def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
     metrics = np.array([o.metrics_s for o, _, _ in done])
     transfer = np.array([w - o.started_at - o.wall_time_s - o.metrics_s for o, _, w in done])
     busy = sum(o.ended_at - o.started_at for o, _, _ in done) / (workers * span)
+    cpus = sorted({cpulist(o.cpus) for o, _, _ in done if o.cpus is not None})
     return {"workers": workers, "runs": runs, "ray_start_s": first - began, "runs_per_min": 60 * runs / span,
             "busy": busy, "run_s": float(run.mean()), "task_start_s": float(np.mean(starts)),
             "first_task_start_s": float(np.mean(first_starts)),
             "transfer_s": float(transfer.mean()), "metrics_s": float(metrics.mean()),
-            "log_mb": float(np.mean([len(o.log_bytes) for o, _, _ in done])) / 1e6}
+            "log_mb": float(np.mean([len(o.log_bytes) for o, _, _ in done])) / 1e6,
+            "bridge_cpu_s": float(np.mean([o.bridge_cpu_s for o, _, _ in done])),
+            "controller_cpu_s": float(np.mean([o.controller_cpu_s for o, _, _ in done])),
+            "cpus": " / ".join("{" + c + "}" for c in cpus)}
 
 
 def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_worker: int = 4) -> list[dict]:
@@ -71,14 +81,21 @@ def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_w
             figures.append(_campaign(w, w * runs_per_worker, duration, Path(tmp)))
     print(f"Campaign benchmark, local Ray on loopback, PI Stewart Trajectory 1 ideal, {duration:g} s lockstep runs "
           f"({machine()})")
-    print("| workers | runs | runs/min | worker busy | run (wall) | task start | log transfer | "
-          "overhead per run (task start + transfer) | metrics | a worker's first task start (imports) | Ray start |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| workers | runs | runs/min | worker busy | run (wall) | CPU per run: bridge + controller | cores of the runs "
+          "| task start | log transfer | overhead per run (task start + transfer) | metrics "
+          "| a worker's first task start (imports) | Ray start |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in figures:
         overhead = f["task_start_s"] + f["transfer_s"]
         print(f"| {f['workers']} | {f['runs']} | {f['runs_per_min']:.1f} | {f['busy'] * 100:.1f} % | {f['run_s']:.2f} s "
+              f"| {f['bridge_cpu_s']:.2f} + {f['controller_cpu_s']:.2f} s | {f['cpus']} "
               f"| {f['task_start_s'] * 1e3:.0f} ms | {f['transfer_s'] * 1e3:.0f} ms ({f['log_mb']:.1f} MB) "
               f"| {overhead * 1e3:.0f} ms = {100 * overhead / f['run_s']:.1f} % of the run, "
               f"{100 * overhead / duration:.1f} % of {duration:g} s | {f['metrics_s'] * 1e3:.0f} ms "
               f"| {f['first_task_start_s']:.2f} s | {f['ray_start_s']:.1f} s |")
+    if len(figures) > 1:
+        one, many = figures[0], figures[-1]
+        print(f"{many['workers']} workers: {many['runs_per_min']:.1f} runs/min against {one['runs_per_min']:.1f} with 1: "
+              f"{many['runs_per_min'] / one['runs_per_min']:.2f}x (at most {many['workers']}x on "
+              f"{many['workers']} free cores); load {machine().rsplit('load ', 1)[-1]} at the end")
     return figures
