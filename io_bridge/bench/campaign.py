@@ -14,7 +14,9 @@ Per run, from the times the task and the driver take (one clock, one machine):
 - busy: the task bodies' time over N x the span from the first submission to the last result;
 - CPU per run: the CPU time [s] of the bridge's process (the Ray worker: bridge, its zenoh
   threads, the log's writer, and Ray's own threads) and of the controller's process during
-  the run (start-up included), and the cores the run had (:mod:`io_bridge.campaign.cores`).
+  the run (start-up included), and the cores the run had (:mod:`io_bridge.campaign.cores`);
+- the bridge's loop thread (the task's): its time on a CPU and its time runnable, waiting for
+  one (the kernel's schedstat); the rest of the run it waits for the controller (or sleeps).
 
 Then N workers' runs per minute over 1 worker's: up to N on N free cores.
 """
@@ -34,6 +36,10 @@ from io_bridge.bench.machine import machine
 from io_bridge.campaign.cores import cpulist
 from io_bridge.campaign.execute import execute
 from io_bridge.errors import HilError
+
+
+def _mean(values: list) -> float:
+    return float(np.mean(values)) if values and None not in values else float("nan")
 
 
 def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
@@ -68,6 +74,8 @@ def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
             "log_mb": float(np.mean([len(o.log_bytes) for o, _, _ in done])) / 1e6,
             "bridge_cpu_s": float(np.mean([o.bridge_cpu_s for o, _, _ in done])),
             "controller_cpu_s": float(np.mean([o.controller_cpu_s for o, _, _ in done])),
+            "loop_cpu_s": _mean([o.loop_cpu_s for o, _, _ in done]),
+            "loop_runqueue_s": _mean([o.loop_runqueue_s for o, _, _ in done]),
             "cpus": " / ".join("{" + c + "}" for c in cpus)}
 
 
@@ -83,8 +91,8 @@ def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_w
           f"({machine()})")
     print("| workers | runs | runs/min | worker busy | run (wall) | CPU per run: bridge + controller | cores of the runs "
           "| task start | log transfer | overhead per run (task start + transfer) | metrics "
-          "| a worker's first task start (imports) | Ray start |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| bridge's loop thread: on a CPU / waiting for one | a worker's first task start (imports) | Ray start |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in figures:
         overhead = f["task_start_s"] + f["transfer_s"]
         print(f"| {f['workers']} | {f['runs']} | {f['runs_per_min']:.1f} | {f['busy'] * 100:.1f} % | {f['run_s']:.2f} s "
@@ -92,7 +100,7 @@ def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_w
               f"| {f['task_start_s'] * 1e3:.0f} ms | {f['transfer_s'] * 1e3:.0f} ms ({f['log_mb']:.1f} MB) "
               f"| {overhead * 1e3:.0f} ms = {100 * overhead / f['run_s']:.1f} % of the run, "
               f"{100 * overhead / duration:.1f} % of {duration:g} s | {f['metrics_s'] * 1e3:.0f} ms "
-              f"| {f['first_task_start_s']:.2f} s | {f['ray_start_s']:.1f} s |")
+              f"| {f['loop_cpu_s']:.2f} / {f['loop_runqueue_s']:.2f} s | {f['first_task_start_s']:.2f} s | {f['ray_start_s']:.1f} s |")
     if len(figures) > 1:
         one, many = figures[0], figures[-1]
         print(f"{many['workers']} workers: {many['runs_per_min']:.1f} runs/min against {one['runs_per_min']:.1f} with 1: "

@@ -77,6 +77,8 @@ class Outcome:
     cpus: list[int] | None = None  # the cores the run's processes were confined to
     bridge_cpu_s: float | None = None  # CPU time of the bridge's process (the Ray worker) in run()
     controller_cpu_s: float | None = None  # and of the controller's process
+    loop_cpu_s: float | None = None  # the bridge's loop thread (the task's) on a CPU in run()
+    loop_runqueue_s: float | None = None  # and runnable, waiting for a CPU (its schedstat)
 
 
 def run_point(base_text: str, overrides: list[str], name: str, workers: int | None = None) -> Outcome:
@@ -103,7 +105,7 @@ def _run_point(base_text: str, overrides: list[str], name: str, out: Outcome) ->
         base = scratch / "base.toml"
         base.write_text(base_text, encoding="utf-8")
         logs = scratch / "logs"
-        cpu = os.times()
+        cpu, loop = os.times(), _schedstat()
         try:
             result = run(base, [*overrides, f"run.log_dir={json.dumps(str(logs))}"], quiet=True, out=None)
             out.status, out.reason = result.status, result.reason
@@ -115,6 +117,8 @@ def _run_point(base_text: str, overrides: list[str], name: str, out: Outcome) ->
         after = os.times()  # the controller's process counts once it has been waited for (run() does)
         out.bridge_cpu_s = after.user + after.system - cpu.user - cpu.system
         out.controller_cpu_s = after.children_user + after.children_system - cpu.children_user - cpu.children_system
+        if loop is not None and (now := _schedstat()) is not None:
+            out.loop_cpu_s, out.loop_runqueue_s = now[0] - loop[0], now[1] - loop[1]
         log = next(iter(sorted(logs.glob("*.mcap"))), None)
         if log is not None:
             t = time.time()
@@ -126,6 +130,16 @@ def _run_point(base_text: str, overrides: list[str], name: str, out: Outcome) ->
             out.log_name, out.log_bytes = log.name, log.read_bytes()
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _schedstat() -> tuple[float, float] | None:
+    """This thread's time on a CPU and runnable waiting for one [s], from the kernel's
+    schedstat (None where the kernel keeps none)."""
+    try:
+        on_cpu, waiting, _ = Path("/proc/thread-self/schedstat").read_text().split()
+    except (OSError, ValueError):
+        return None
+    return int(on_cpu) / 1e9, int(waiting) / 1e9
 
 
 def is_loopback(address: str | None) -> bool:
