@@ -1,12 +1,14 @@
 """``hil campaign``: the campaign file and its points, checked before anything starts; real
 campaigns of short lockstep runs (real bridge and controller processes, zenoh on loopback)
 on a local Ray and on a Ray head this test starts, their table read back, a run killed
-mid-campaign, the determinism of two campaigns and the sockets they open (loopback only)."""
+mid-campaign, the determinism of two campaigns, the sockets they open (loopback only) and
+the cores their processes get (runs at once never share one)."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
 import socket
@@ -30,6 +32,7 @@ from controller_service.protocol.session import free_tcp_port
 from hil_configs import ARM_IDENTIFICATION, CAMPAIGNS
 from io_bridge.analysis.metrics import metrics_from_log
 from io_bridge.campaign import results
+from io_bridge.campaign.cores import claim, core_sets, cpulist
 from io_bridge.campaign.execute import LOOPBACK_ENV
 from io_bridge.campaign.report import interval95, summary_table, write_report
 from io_bridge.campaign.spec import check_points, draw, load_campaign
@@ -89,6 +92,47 @@ def assert_loopback(sockets: set, trace: Path) -> None:
 
 
 needs_strace = pytest.mark.skipif(STRACE is None, reason="strace is not installed: it shows every connect()")
+
+
+def allowed_cpus(path: Path) -> str | None:
+    """The Cpus_allowed_list of a /proc/PID/status or /proc/PID/task/TID/status (None: gone)."""
+    try:
+        return next(line.split(":", 1)[1].strip() for line in path.read_text().splitlines()
+                    if line.startswith("Cpus_allowed_list:"))
+    except (OSError, StopIteration):
+        return None
+
+
+def cores_of_runs(pids: set[int]) -> dict[str, tuple[str | None, set[str | None]]]:
+    """run id -> (the cores of its bridge's loop thread, those of each thread of its controller
+    process) for every controller process among ``pids``, now; the bridge is the controller's
+    parent, the Ray worker, whose main thread runs the task and the bridge's loop."""
+    runs = {}
+    for pid in pids:
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+            if "controller_service" not in argv or "--run-id" not in argv:
+                continue
+            parent = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            threads = {allowed_cpus(t / "status") for t in Path(f"/proc/{pid}/task").iterdir()}
+        except (OSError, ValueError):
+            continue
+        runs[argv[argv.index("--run-id") + 1]] = (allowed_cpus(Path(f"/proc/{parent}/status")), threads - {None})
+    return runs
+
+
+def cpu_set(cpus: str | None) -> set[int]:
+    """``0-2,5`` (a Cpus_allowed_list) as {0, 1, 2, 5}; None as {}."""
+    out = set()
+    for part in (cpus or "").split(","):
+        if part:
+            lo, _, hi = part.partition("-")
+            out |= set(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def run_id_of(row: dict) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", Path(row["log"]).stem)
 
 
 # --------------------------------------------------------------------------- the file and its points
@@ -167,7 +211,7 @@ def test_a_bad_campaign_file_names_the_key(tmp_path, text, key, message):
     ('"run.duration" = [0.5, -1.0]', "run.duration", "must be > 0, got -1.0 (point 1: run.duration=-1.0)"),
     ('"plant.parameters.payload_mas" = [10.0, 20.0]', "plant.parameters.payload_mas",
      "did you mean 'payload_mass'? (2 points: 0, 1; point 0: plant.parameters.payload_mas=10.0)"),
-    ('"controller.name" = ["arm-pd"]', "controller.name", "controls a arm plant"),
+    ('"controller.name" = ["arm-pd"]', "controller.name", "controls the arm (PlanarArm2DOF), not the Stewart"),
     ('"controller.parameters.kp" = ["stiff"]', "controller.parameters", "kp"),
 ])
 def test_every_point_is_checked_as_its_run_will_be(tmp_path, sweep, key, message):
@@ -254,23 +298,61 @@ def test_the_report_of_repeats_shows_mean_and_interval(tmp_path):
     assert (tmp_path / "plots" / "repeats.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+# --------------------------------------------------------------------------- the runs' cores
+
+def test_the_cores_are_split_among_the_runs_at_once():
+    assert core_sets([0, 1], 1) == [[0, 1]]
+    assert core_sets([1, 0], 2) == [[0], [1]]
+    assert core_sets([0, 1], 3) == [[0], [1], [0]]  # more runs than cores: they must share
+    assert core_sets([0, 1, 2, 3], 2) == [[0, 1], [2, 3]]
+    assert core_sets([0, 1, 2, 4, 5, 6, 7], 3) == [[0, 1, 2], [4, 5], [6, 7]]
+    assert cpulist([0, 1, 2, 5]) == "0-2,5" and cpulist([1]) == "1"
+
+
+def test_a_run_claims_a_core_set_no_other_holds_and_a_dead_one_lets_go(tmp_path):
+    """Each claim takes the lowest set no other holds (a lock per set); with every set held, a
+    claim shares one instead of waiting; a process killed while it holds a set lets go of it."""
+    sets = [[0], [1]]
+    with claim(sets, tmp_path) as a, claim(sets, tmp_path) as b:
+        assert (a, b) == ([0], [1])
+        with claim(sets, tmp_path) as c:
+            assert c in sets
+    holder = subprocess.Popen([sys.executable, "-c", "import time; from pathlib import Path; "
+                               "from io_bridge.campaign.cores import claim\n"
+                               f"with claim({sets!r}, Path({str(tmp_path)!r})) as cpus:\n"
+                               "    print(cpus, flush=True); time.sleep(600)"],
+                              env=ENV, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "[0]"
+        with claim(sets, tmp_path) as held:
+            assert held == [1]
+    finally:
+        holder.kill()
+        holder.wait()
+    with claim(sets, tmp_path) as freed:
+        assert freed == [0]
+
+
 # --------------------------------------------------------------------------- campaigns on Ray
 
 @needs_strace
 def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     """Three runs on a local Ray with 2 workers: PI and CT at once, then a run whose process is
-    killed; every socket and every connect() of the campaign's processes on loopback; the
-    table read back; the same campaign on 1 worker gives the same metrics; --resume runs only
-    the failed point."""
+    killed; every socket and every connect() of the campaign's processes on loopback; PI and CT
+    each on a core set of its own, read live from /proc (bridge and controller threads alike),
+    as their rows say; the table read back; the same campaign on 1 worker gives the same
+    metrics, every run on every core; --resume runs only the failed point."""
     path = campaign_file(tmp_path, SMALL)
     first, second = tmp_path / "first", tmp_path / "second"
     trace = tmp_path / "connects.strace"
     campaign = subprocess.Popen(traced([*HIL, "campaign", str(path), "--out", str(first), "--workers", "2"], trace),
                                 cwd=ROOT, env={**ENV, **ray_env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
-    seen = set()
+    seen, cores = set(), []
     while campaign.poll() is None:
-        seen |= sockets_of(process_tree(campaign.pid))
+        tree = process_tree(campaign.pid)
+        seen |= sockets_of(tree)
+        cores.append(cores_of_runs(tree))
         time.sleep(0.2)
     stdout, stderr = campaign.communicate()
     print(stdout, stderr)
@@ -303,6 +385,22 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
                                                         ct["started_at"] + ct["wall_time_s"])
     links = [read_run_log(first / r["log"], topics=()).metadata["run"] for r in (pi, ct)]
     assert links[0]["run_id"] != links[1]["run_id"] and links[0]["endpoint"] != links[1]["endpoint"]
+
+    # ... and each on its own cores: 2 workers split the machine's cores in two sets
+    # ({0} and {1} on 2 cores), bridge and controller of a run in its set, for the run's length
+    machine = sorted(os.sched_getaffinity(0))
+    assert sorted([pi["cpus"], ct["cpus"]]) == sorted(cpulist(c) for c in core_sets(machine, 2))
+    assert killed["cpus"] is None  # its worker died with its Outcome
+    both = [c for c in cores if {run_id_of(pi), run_id_of(ct)} <= set(c)]
+    assert both, f"no look at PI's and CT's processes both alive: {cores}"
+    for look in both:
+        held = {}
+        for row in (pi, ct):
+            bridge, controller = look[run_id_of(row)]
+            held[row["case"]] = cpu_set(bridge) | set().union(*map(cpu_set, controller))
+            assert held[row["case"]] <= cpu_set(row["cpus"]), (row["case"], row["cpus"], look)
+        if len(machine) >= 2:  # (on one core both runs have it)
+            assert not held["pi"] & held["ct"], look
     report = (first / "report.md").read_text()
     assert "| pi | 1/1 |" in report and "| killed | 0/1 |" in report and "| 2 | " + killed["point"] in report
     assert (first / "plots" / "against_case.png").read_bytes()[:4] == b"\x89PNG"
@@ -310,6 +408,7 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     done = hil("campaign", str(path), "--out", str(second), "--workers", "1", env=ray_env)
     assert done.returncode == 1, done.stderr
     assert metric_columns(results.read(second)) == metric_columns(rows)
+    assert [r["cpus"] for r in results.read(second)] == [cpulist(machine)] * 2 + [None]  # 1 worker: every core
 
     again = hil("campaign", str(path), "--out", str(first))
     assert again.returncode == 2 and "pass --resume" in again.stderr
