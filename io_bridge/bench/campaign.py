@@ -20,7 +20,9 @@ Per run, from the times the task and the driver take (one clock, one machine):
 - cores busy over the span: the runs' processes (their CPU time over the span) and the whole
   machine (``/proc/stat``: every job on it), and the time the hypervisor took (steal).
 
-Then N workers' runs per minute over 1 worker's: up to N on N free cores.
+The 1- and N-worker campaigns take turns, ``rounds`` times (other jobs on the machine come and
+go meanwhile); then N workers' runs per minute over 1 worker's, over all rounds and per round:
+up to N on N free cores.
 """
 
 from __future__ import annotations
@@ -115,7 +117,7 @@ def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
     transfer = np.array([w - o.started_at - o.wall_time_s - o.metrics_s for o, _, w in done])
     busy = sum(o.ended_at - o.started_at for o, _, _ in done) / (workers * span)
     cpus = sorted({cpulist(o.cpus) for o, _, _ in done if o.cpus is not None})
-    return {"workers": workers, "runs": runs, "ray_start_s": first - began, "runs_per_min": 60 * runs / span,
+    return {"workers": workers, "runs": runs, "span_s": span, "ray_start_s": first - began, "runs_per_min": 60 * runs / span,
             "busy": busy, "run_s": float(run.mean()), "task_start_s": float(np.mean(starts)),
             "first_task_start_s": float(np.mean(first_starts)),
             "transfer_s": float(transfer.mean()), "metrics_s": float(metrics.mean()),
@@ -129,22 +131,24 @@ def _campaign(workers: int, runs: int, duration: float, out: Path) -> dict:
             "cpus": " / ".join("{" + c + "}" for c in cpus)}
 
 
-def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_worker: int = 4) -> list[dict]:
+def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_worker: int = 4,
+                   rounds: int = 2) -> list[dict]:
     """Campaigns of ``runs_per_worker`` runs per worker of ``duration`` s, on 1 and on
-    ``workers`` (default: the core count) workers; prints a table."""
+    ``workers`` (default: the core count) workers in turn, ``rounds`` times; prints the tables."""
     n = workers or os.cpu_count() or 1
     figures = []
     with tempfile.TemporaryDirectory(prefix="hil-bench-campaign-") as tmp:
-        for w in sorted({1, n}):
-            figures.append(_campaign(w, w * runs_per_worker, duration, Path(tmp)))
-    print(f"Campaign benchmark, local Ray on loopback, PI Stewart Trajectory 1 ideal, {duration:g} s lockstep runs "
-          f"({machine()})")
-    print("| workers | runs | runs/min | worker busy | run (wall) | cores of the runs | task start | log transfer "
+        for r in range(1, rounds + 1):
+            for w in sorted({1, n}):
+                figures.append({"round": r, **_campaign(w, w * runs_per_worker, duration, Path(tmp))})
+    print(f"Campaign benchmark, local Ray on loopback, PI Stewart Trajectory 1 ideal, {duration:g} s lockstep runs, "
+          f"1 and {n} workers in turn, {rounds} rounds ({machine()})")
+    print("| round | workers | runs | runs/min | worker busy | run (wall) | cores of the runs | task start | log transfer "
           "| overhead per run (task start + transfer) | metrics | a worker's first task start (imports) | Ray start |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in figures:
         overhead = f["task_start_s"] + f["transfer_s"]
-        print(f"| {f['workers']} | {f['runs']} | {f['runs_per_min']:.1f} | {f['busy'] * 100:.1f} % | {f['run_s']:.2f} s "
+        print(f"| {f['round']} | {f['workers']} | {f['runs']} | {f['runs_per_min']:.1f} | {f['busy'] * 100:.1f} % | {f['run_s']:.2f} s "
               f"| {f['cpus']} | {f['task_start_s'] * 1e3:.0f} ms | {f['transfer_s'] * 1e3:.0f} ms ({f['log_mb']:.1f} MB) "
               f"| {overhead * 1e3:.0f} ms = {100 * overhead / f['run_s']:.1f} % of the run, "
               f"{100 * overhead / duration:.1f} % of {duration:g} s | {f['metrics_s'] * 1e3:.0f} ms "
@@ -152,17 +156,22 @@ def bench_campaign(duration: float = 5.0, workers: int | None = None, runs_per_w
     print()
     print("Where a run's time goes: the CPU time of its processes, its bridge's loop thread (on a CPU, runnable "
           "waiting for one, the rest: waiting for the controller), and the cores busy meanwhile")
-    print("| workers | run (wall) | CPU per run: bridge + controller | bridge's loop thread: on a CPU / waiting for one "
-          "/ the rest | cores busy: the runs' / the machine's (every job) | steal |")
-    print("|---|---|---|---|---|---|")
+    print("| round | workers | run (wall) | CPU per run: bridge + controller | bridge's loop thread: on a CPU / waiting "
+          "for one / the rest | cores busy: the runs' / the machine's (every job) | steal |")
+    print("|---|---|---|---|---|---|---|")
     for f in figures:
         rest = f["run_s"] - f["loop_cpu_s"] - f["loop_runqueue_s"]
-        print(f"| {f['workers']} | {f['run_s']:.2f} s | {f['bridge_cpu_s']:.2f} + {f['controller_cpu_s']:.2f} s "
+        print(f"| {f['round']} | {f['workers']} | {f['run_s']:.2f} s | {f['bridge_cpu_s']:.2f} + {f['controller_cpu_s']:.2f} s "
               f"| {f['loop_cpu_s']:.2f} / {f['loop_runqueue_s']:.2f} / {rest:.2f} s "
               f"| {f['runs_cores']:.2f} / {f['machine_cores']:.2f} of {os.cpu_count()} | {f['steal_cores']:.2f} |")
-    if len(figures) > 1:
-        one, many = figures[0], figures[-1]
-        print(f"{many['workers']} workers: {many['runs_per_min']:.1f} runs/min against {one['runs_per_min']:.1f} with 1: "
-              f"{many['runs_per_min'] / one['runs_per_min']:.2f}x (at most {many['workers']}x on "
-              f"{many['workers']} free cores); load {machine().rsplit('load ', 1)[-1]} at the end")
+    if n > 1:
+        def rate(w, rows=figures):
+            rows = [f for f in rows if f["workers"] == w]
+            return 60 * sum(f["runs"] for f in rows) / sum(f["span_s"] for f in rows)
+
+        each = [rate(n, [f for f in figures if f["round"] == r]) / rate(1, [f for f in figures if f["round"] == r])
+                for r in range(1, rounds + 1)]
+        print(f"{n} workers: {rate(n):.1f} runs/min against {rate(1):.1f} with 1: {rate(n) / rate(1):.2f}x "
+              f"(rounds: {', '.join(f'{x:.2f}x' for x in each)}; about {n}x on {n} free cores); "
+              f"load {machine().rsplit('load ', 1)[-1]} at the end")
     return figures
