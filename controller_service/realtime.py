@@ -4,7 +4,9 @@ collector frozen after set-up and off in the loop, waits that sleep to a margin 
 a deadline and spin the rest, and idle cores that poll instead of halting while the loop runs.
 
 The bridge takes core 0 and its controller core 1 (``BRIDGE_CPU``, ``CONTROLLER_CPU``, modulo
-the cores this process may use).  A setting applies to every thread of the process (zenoh's too) and to the
+the cores this process may use: a campaign's run is confined to a core set of its own first,
+``io_bridge.campaign.cores``, and its two processes take the set's first and second core, or
+its one core).  A setting applies to every thread of the process (zenoh's too) and to the
 threads they start afterwards.  The bridge's own zenoh threads go to the controller's core
 (``io_cpu``): its put then hands the sensors to a thread on the other core instead of being
 preempted on its own by the send, and the controller waits for those very sensors meanwhile
