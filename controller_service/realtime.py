@@ -65,6 +65,7 @@ class Scheduling:
 
 
 _idle_request: int | None = None  # the file of this process's CPU_LATENCY request, apply() to restore()
+_spread: list[int] | None = None  # the cores apply() found the calling thread on (a campaign run's set), to restore()
 
 
 def _poll_idle() -> str:
@@ -108,7 +109,8 @@ def current() -> dict[int, tuple]:
 
 def restore(state: dict[int, tuple]) -> None:
     """Put back what :func:`current` saw, on the threads still there, and let idle cores halt again."""
-    global _idle_request
+    global _idle_request, _spread
+    _spread = None
     if _idle_request is not None:
         os.close(_idle_request)
         _idle_request = None
@@ -122,12 +124,13 @@ def restore(state: dict[int, tuple]) -> None:
 
 @contextmanager
 def ordinary():
-    """The calling thread at normal priority on every core for the block, as it was after: a
-    process it starts there (which inherits both) does not compete with a pinned realtime loop."""
+    """The calling thread at normal priority on the cores :func:`apply` found it on (every core
+    the process may use: all of them, or a campaign run's set) for the block, as it was after:
+    a process it starts there (which inherits both) does not compete with a pinned realtime loop."""
     try:
         saved = os.sched_getaffinity(0), os.sched_getscheduler(0), os.sched_getparam(0)
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+        os.sched_setaffinity(0, _spread or saved[0])
     except OSError:
         saved = None
     try:
@@ -153,8 +156,9 @@ def apply(scheduling: Scheduling, who: str = "", quiet: bool = False,
     writer made 53 % of a realtime CT run's ticks late).  Returns (the names of what it got,
     notes on what could not be done); the notes, unless ``quiet``, are printed once to stderr
     (the run goes on without it)."""
+    global _spread
     notes = set()
-    cpus = sorted(os.sched_getaffinity(0))
+    cpus = _spread = sorted(os.sched_getaffinity(0))
     me = threading.get_native_id()
     for tid in _threads():
         try:

@@ -66,12 +66,13 @@ class Outcome:
     status: str = "failed"
     reason: str = ""
     metrics: dict = field(default_factory=dict)
+    checks: dict = field(default_factory=dict)  # the columns of the run's checks (check_columns)
     node: str | None = None
     log_name: str | None = None
     log_bytes: bytes | None = None
     started_at: float | None = None  # the task's body began
     wall_time_s: float | None = None  # run() took
-    metrics_s: float | None = None  # metrics_from_log took
+    metrics_s: float | None = None  # reading the log for its metrics and checks took
     ended_at: float | None = None  # the task's body returned
     worker: int | None = None  # pid of the Ray worker
     cpus: list[int] | None = None  # the cores the run's processes were confined to
@@ -96,7 +97,7 @@ def run_point(base_text: str, overrides: list[str], name: str, workers: int | No
 
 
 def _run_point(base_text: str, overrides: list[str], name: str, out: Outcome) -> None:
-    from io_bridge.analysis.metrics import metrics_from_log
+    from io_bridge.analysis.metrics import metrics_of, run_with_metrics
     from io_bridge.run.launch import run
 
     scratch = Path(tempfile.gettempdir()) / "hil-campaign" / name
@@ -123,13 +124,38 @@ def _run_point(base_text: str, overrides: list[str], name: str, out: Outcome) ->
         if log is not None:
             t = time.time()
             try:
-                out.metrics = metrics_from_log(log)
+                data = run_with_metrics(log, max_rows=None if has_checks(base_text, overrides) else 0)
+                out.checks = check_columns(data)
+                out.metrics = metrics_of(data)
             except LogError as exc:
                 out.reason += f" (no metrics: {exc})"
             out.metrics_s = time.time() - t
             out.log_name, out.log_bytes = log.name, log.read_bytes()
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def has_checks(base_text: str, overrides: list[str]) -> bool:
+    """Whether the point's config (the base with its overrides) has ``[[check]]`` tables."""
+    import tomllib
+
+    from io_bridge.config.load import apply_overrides
+
+    return bool(apply_overrides(tomllib.loads(base_text), overrides).get("check"))
+
+
+def check_columns(run) -> dict:
+    """The results table's columns of a run's checks (:mod:`io_bridge.campaign.results`):
+    ``check.NAME.value``, ``.bound`` and ``.passed`` of each; none when it has no checks."""
+    from io_bridge.hiltest.run import check_run
+
+    if not run.config.get("check"):
+        return {}
+    columns = {}
+    for v in check_run(run):
+        columns |= {f"check.{v.check.name}.value": v.value, f"check.{v.check.name}.bound": v.bound,
+                    f"check.{v.check.name}.passed": v.passed}
+    return columns
 
 
 def _schedstat() -> tuple[float, float] | None:

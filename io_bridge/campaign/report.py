@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from io_bridge.campaign.results import metric_columns  # noqa: E402
+from io_bridge.campaign.results import CHECK, check_names, metric_columns  # noqa: E402
 from io_bridge.campaign.spec import REPEAT_KEY  # noqa: E402
 
 MAX_GROUPS = 8  # a second parameter with more values than this is not used to group lines
@@ -163,6 +163,36 @@ def plot_repeats(campaign, rows: list[dict], metrics: list[str], path: Path) -> 
     return path
 
 
+def check_lines(rows: list[dict]) -> list[str]:
+    """The report's section on the runs' checks: passes per check, and every check that failed
+    with its value and bound (none without checks)."""
+    names = check_names(rows)
+    if not names:
+        return []
+    col = {name: {part: f"{CHECK}{name}.{part}" for part in ("value", "bound", "passed")} for name in names}
+    have = [r for r in rows if any(r.get(col[n]["passed"]) is not None for n in names)]
+    whole = sum(all(r.get(col[n]["passed"]) for n in names) for r in have)
+    lines = ["## Checks", "", f"{whole} of {len(rows)} runs passed every check"
+             + (f" ({len(rows) - len(have)} without verdicts: no log)" if len(have) < len(rows) else "") + ".", "",
+             "| check | bound | passed | failed | not measured |", "|---|---|---|---|---|"]
+    failed = []
+    for name in names:
+        c = col[name]
+        bounds = sorted({r[c["bound"]] for r in have if r.get(c["bound"]) is not None})
+        passed = sum(bool(r.get(c["passed"])) for r in have)
+        unmeasured = sum(r.get(c["value"]) is None for r in have)
+        bound = " .. ".join(_fmt(b) for b in dict.fromkeys(bounds[:1] + bounds[-1:]))
+        lines.append(f"| {name} | {bound} | {passed} | {len(have) - passed - unmeasured} | {unmeasured} |")
+        failed += [(r, name) for r in have if not r.get(c["passed"]) and r.get(c["value"]) is not None]
+    lines.append("")
+    if failed:
+        lines += ["Checks that failed:", "", "| index | point | check | value | bound |", "|---|---|---|---|---|"]
+        lines += [f"| {r['index']} | {r['point']} | {name} | {_fmt(r.get(col[name]['value']))} | "
+                  f"{_fmt(r.get(col[name]['bound']))} |" for r, name in sorted(failed, key=lambda f: f[0]["index"])]
+        lines.append("")
+    return lines
+
+
 def write_report(folder: Path, campaign, rows: list[dict]) -> Path:
     """``folder/report.md`` and its PNGs (``folder/plots/``); the report's path."""
     rows = sorted(rows, key=lambda r: r["index"])
@@ -179,6 +209,7 @@ def write_report(folder: Path, campaign, rows: list[dict]) -> Path:
                   + (", with the 95 % interval of the mean over the repeats (io.seed)" if
                      any(a.kind == "repeat" for a in campaign.axes) else "") + ".", "",
                   summary_table(campaign, rows, metrics), ""]
+    lines += check_lines(rows)
     bad = [r for r in rows if r["status"] != "completed"]
     if bad:
         lines += ["## Runs that did not complete", "", "| index | point | status | reason |", "|---|---|---|---|"]

@@ -19,6 +19,7 @@ from io_bridge.config.plant import referenced_channels
 from io_bridge.errors import ConfigError, HilError
 from io_bridge.hiltest.junit import write_junit
 from io_bridge.hiltest.table import table
+from io_bridge.log.rundata import RunData
 
 
 @dataclass
@@ -58,7 +59,12 @@ def configs_of(targets) -> list[Path]:
 
 def check_log(log: Path, checks=None) -> list[Verdict]:
     """The verdicts of ``checks`` (``[[check]]`` tables; default: the logged config's) on the log."""
-    run = run_with_metrics(log, max_rows=None)
+    return check_run(run_with_metrics(log, max_rows=None), checks)
+
+
+def check_run(run: RunData, checks=None) -> list[Verdict]:
+    """The verdicts of ``checks`` (default: the run's config's) on a run read with its metrics
+    (``run_with_metrics(log, max_rows=None)``); ConfigError when a check is bad or there is none."""
     tables = run.config.get("check", []) if checks is None else checks
     parsed, errors = check_errors(tables, run.channels, run.kind, referenced_channels(run.config, run.channels))
     if errors:

@@ -38,12 +38,14 @@ from io_bridge.campaign.report import interval95, summary_table, write_report
 from io_bridge.campaign.spec import check_points, draw, load_campaign
 from io_bridge.config.load import apply_overrides
 from io_bridge.errors import ConfigError
+from io_bridge.hiltest.run import check_log
 from io_bridge.log.reader import read_run_log
 from io_bridge.run.launch import check
 
 SMALL = """
 name = "small"
-set = ["run.duration=0.6", "run.stall_timeout=60.0"]  # a loaded test machine must not abort a run
+set = ["run.duration=0.6", "run.stall_timeout=60.0",  # a loaded test machine must not abort a run
+       'check=[{name = "leg 1 within 1 mm", kind = "max_abs", signal = "error.leg_length_1", start = 0.3, bound = 0.001}, {name = "no end stop", kind = "never", event = "end_stop"}]']
 
 [zip.case]
 labels = ["pi", "ct", "killed"]
@@ -366,13 +368,17 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     assert [r["case"] for r in rows] == ["pi", "ct", "killed"]
     killed = case["killed"]
     assert killed["status"] == "failed" and "died" in killed["reason"] and "WorkerCrashedError" in killed["reason"]
-    assert killed["log"] is None and killed["joint_rmse_m"] is None
+    assert killed["log"] is None and killed["joint_rmse_m"] is None and killed["check.no end stop.passed"] is None
     for label in ("pi", "ct"):
         row = case[label]
         assert row["status"] == "completed" and row["node"] == socket.gethostname()
         assert row["plant.parameters.payload_mass"] == (300.0 if label == "ct" else 0.0)
         log = first / row["log"]
         assert {k: row[k] for k in metrics_from_log(log)} == metrics_from_log(log)
+        verdicts = check_log(log)  # hil check's verdicts of the same log
+        assert [v.check.name for v in verdicts] == ["leg 1 within 1 mm", "no end stop"]
+        assert {k: row[k] for k in row if k.startswith("check.")} == {
+            f"check.{v.check.name}.{part}": getattr(v, part) for v in verdicts for part in ("value", "bound", "passed")}
     as_json = json.loads(hil("metrics", str(first / case["ct"]["log"]), "--json").stdout)
     assert as_json == {k: case["ct"][k] for k in as_json}
     schema = pq.read_schema(first / results.PARQUET)
@@ -403,6 +409,11 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
         if len(machine) >= 2:  # (on one core both runs have it)
             assert not held["pi"] & held["ct"], look
     report = (first / "report.md").read_text()
+    passes = {name: sum(case[c][f"check.{name}.passed"] for c in ("pi", "ct")) for name in ("leg 1 within 1 mm", "no end stop")}
+    assert f"{sum(all(case[c][f'check.{n}.passed'] for n in passes) for c in ('pi', 'ct'))} of 3 runs passed every check " \
+           "(1 without verdicts: no log)." in report
+    for (name, n), bound in zip(passes.items(), ("0.001", "0")):
+        assert f"| {name} | {bound} | {n} | {2 - n} | 0 |" in report
     assert "| pi | 1/1 |" in report and "| killed | 0/1 |" in report and "| 2 | " + killed["point"] in report
     assert (first / "plots" / "against_case.png").read_bytes()[:4] == b"\x89PNG"
 
