@@ -20,6 +20,7 @@ import numpy as np
 
 from io_bridge.analysis import runinfo
 from io_bridge.analysis.metrics import ARM_HEADER, CHANNEL_HEADER, STEWART_HEADER, percentiles
+from io_bridge.config.faults import EVENT_END, EVENT_START
 from io_bridge.config.toml import to_toml
 from io_bridge.analysis.metrics import run_with_metrics
 from io_bridge.log.rundata import RunData
@@ -55,7 +56,7 @@ class _Figures:
         self.written: list[tuple[str, Path]] = []
         self.plt = _plt()
         self.t_end = max(status.duration, status.simulated, 1e-3)  # an incomplete log: the missing part shows
-        self.faults = [(t, kind) for t, kind, _ in run.events if kind in ("fault_start", "fault_end")]
+        self.faults = [(t, kind) for t, kind, _ in run.events if kind in (EVENT_START, EVENT_END)]
 
     def grid(self, rows: int, cols: int, title: str, height: float = 2.2, width: float = 5.4, sharey=False):
         fig, axes = self.plt.subplots(rows, cols, figsize=(width * cols if cols > 1 else 2 * width, height * rows + 1.2),
@@ -79,7 +80,7 @@ class _Figures:
             ax.axvspan(0.0, self.window[0], color="0.85", alpha=0.6, linewidth=0, zorder=0)
             ax.axvline(self.window[0], color="0.4", linestyle=":", linewidth=1.0)
         for t, kind in self.faults:
-            ax.axvline(t, color="#d62728", linestyle="--" if kind == "fault_start" else ":", linewidth=0.9)
+            ax.axvline(t, color="#d62728", linestyle="--" if kind == EVENT_START else ":", linewidth=0.9)
         self.hatch_missing(ax)
 
     def hatch_missing(self, ax) -> None:

@@ -38,6 +38,9 @@ A controller swap: the commands answered but not applied, every one, beside the 
 controller's in its shadow, the old one's while the new one blends in (the log's
 /shadow/command); the swap's steps are in the event log.
 
+A run with faults: ``faults/<n>``, one series per fault named by what it does, 1 while it is
+active and 0 before and after (its start and end are in the event log too).
+
 Every plant: ``timing/*`` (controller compute, sensor-to-command latency, tick jitter, FMU step, in
 us, from /timing), ``events`` (TextLog: /events records and /status changes), and
 ``run/summary`` (TextDocument: status, metrics table, timing, notes, config).  A truncated
@@ -59,6 +62,7 @@ import numpy as np
 
 from io_bridge.analysis import runinfo
 from io_bridge.analysis.metrics import run_with_metrics
+from io_bridge.config.faults import EVENT_END as FAULT_END, EVENT_START as FAULT_START
 from io_bridge.config.toml import to_toml
 from io_bridge.errors import HilError
 from io_bridge.log import scene
@@ -73,6 +77,7 @@ LEG_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148
 DESIRED = (110, 110, 110)
 ACTUAL = (31, 119, 180)
 GHOST = (60, 200, 90)
+FAULT = (214, 39, 40)  # the faults' series, red as in hil report
 #: StewartEstimates fields (wire.proto): (scale, unit, line names or the per-leg stem, the true /truth field)
 ESTIMATES = {"leg_length": (1e3, "mm", "L", "leg_length"), "leg_velocity": (1e3, "mm/s", "v", "leg_velocity"),
              "p1": (1e-5, "bar", "p1 leg ", "p1"), "p2": (1e-5, "bar", "p2 leg ", "p2"),
@@ -123,6 +128,8 @@ class Recording:
         self._styled: set[str] = set()  # entities whose static part is logged
         self.estimates: list[str] = []  # the estimates fields the commands carried so far
         self._index: tuple = (None, None)  # the last time array given to series() and its time column
+        self._faults: dict[str, str] = {}  # a fault's description -> its entity, faults/<n>
+        self._faults_active: dict[str, bool] = {}
 
     def _first(self, path: str) -> bool:
         """Whether ``path``'s static part is still to be logged (True once)."""
@@ -363,6 +370,11 @@ class Recording:
             texts.append(f"{kind}: {detail}" if detail else kind)
             levels.append("ERROR" if kind in errors or kind.endswith(("ABORTED", "FAILED")) else
                           "INFO" if kind.startswith("status") else "WARN")
+            if kind in (FAULT_START, FAULT_END):
+                self._fault_edge(t, detail, kind == FAULT_START)
+        if status is not None:  # the whole run: a fault still active at its end lasts to the end
+            for detail in [d for d, on in self._faults_active.items() if on]:
+                self.series(self._faults[detail], np.array([run.duration]), np.array([1.0]), [detail], [FAULT])
         if status is not None and status.incomplete:
             times.append(float(run.time[-1]) if len(run.time) else 0.0)
             texts.append(status.headline)
@@ -372,6 +384,13 @@ class Recording:
             rr.send_columns("events", indexes=[_time_column(rr, np.asarray(times)[order])],
                             columns=rr.TextLog.columns(text=[texts[i] for i in order],
                                                        level=[levels[i] for i in order]), recording=self.rec)
+
+    def _fault_edge(self, t: float, detail: str, on: bool) -> None:
+        """A fault's start (``on``) or end at ``t`` [s] on its ``faults/<n>`` series: 1 while it
+        is active, 0 before and after, each edge two rows at ``t``."""
+        path = self._faults.setdefault(detail, f"faults/{len(self._faults) + 1}")
+        self._faults_active[detail] = on
+        self.series(path, np.array([t, t]), np.array([0.0, 1.0] if on else [1.0, 0.0]), [detail], [FAULT])
 
     def summary(self, text: str) -> None:
         """The run/summary document (markdown); a later one replaces it."""
@@ -418,15 +437,18 @@ def summary_markdown(run: RunData, status: runinfo.Status, notes: list[str]) -> 
     return "\n".join(lines)
 
 
-def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
+def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None, faults: bool = False):
     """The default layout: tabs overview (3D and key plots), pose/legs or velocities,
     errors, hydraulics, the controller's ``estimates`` (names of the fields it sent, if any),
     timing, run (summary document and event log); a user's FMU (``channels``, its channel
-    map): its sensor channels, its actuators, timing, run."""
+    map): its sensor channels, its actuators, timing, run.  A run with ``faults`` has their
+    plot (1 while a fault is active) in its overview, or beside its sensor channels."""
     import rerun.blueprint as rrb
 
     def ts(origin, name):
         return rrb.TimeSeriesView(origin=origin, name=name)
+
+    fault_view = [ts("faults", "faults (1: active)")] if faults else []
 
     timing = rrb.Vertical(ts("timing/controller_compute", "controller compute [us]"),
                           ts("timing/latency", "sensor-to-command latency [us]"),
@@ -436,7 +458,7 @@ def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
                              rrb.TextLogView(origin="events", name="events"), name="run")
     if kind == "channels":
         sensors = rrb.Grid(*[ts(f"channels/{c.name}", f"{c.name} [{c.unit}]") for c in channels.sensors],
-                           name="sensors")
+                           *fault_view, name="sensors")
         actuators = rrb.Grid(*[ts(f"commands/{a.name}", f"{a.name} [V | {a.unit}]") for a in channels.actuators],
                              name="actuators")
         tabs = [sensors, actuators, timing, run_tab]
@@ -446,7 +468,8 @@ def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
         overview = rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="Stewart platform"),
             rrb.Vertical(ts("errors/translation", "translation error [mm]"),
-                         ts("errors/joint", "joint error [mm]"), ts("valves/voltage", "valve voltage [V]")),
+                         ts("errors/joint", "joint error [mm]"), ts("valves/voltage", "valve voltage [V]"),
+                         *fault_view),
             column_shares=[3, 2], name="overview")
         tabs = [overview, pose,
                 rrb.Grid(*[ts(f"legs/leg_{i}", f"leg {i} [mm]") for i in range(1, 7)], name="legs"),
@@ -464,7 +487,7 @@ def blueprint(kind: str, realtime: bool = False, estimates=(), channels=None):
             rrb.Spatial3DView(origin="world", name="arm"),
             rrb.Vertical(ts("angles/theta_1", "theta_1 [rad]"), ts("angles/theta_2", "theta_2 [rad]"),
                          ts("errors/joint", "joint error [rad]"), ts("torque", "torque [N m]"),
-                         ts("commands", "command [V]")),
+                         ts("commands", "command [V]"), *fault_view),
             column_shares=[3, 2], name="overview")
         tabs = [overview, rrb.Grid(ts("velocities/omega_1", "omega_1 [rad/s]"),
                                    ts("velocities/omega_2", "omega_2 [rad/s]"), name="velocities"),
@@ -485,7 +508,8 @@ def record(run: RunData, rec) -> runinfo.Status:
 
 def recording_blueprint(run: RunData, estimates=()):
     """:func:`blueprint` of ``run``'s plant and mode, with the tab of the ``estimates`` fields."""
-    return blueprint(run.kind, run.config["run"]["mode"] == "realtime", estimates, run.channels)
+    return blueprint(run.kind, run.config["run"]["mode"] == "realtime", estimates, run.channels,
+                     bool(run.config.get("fault")))
 
 
 def review(log_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False

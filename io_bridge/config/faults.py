@@ -28,6 +28,8 @@ FRAME = ("dropped", "delayed")
 PROCESS = ("killed", "stopped")
 PLANT = ("parameter",)
 KINDS = SIGNAL + FRAME + PROCESS + PLANT
+#: the events of a fault's start and end in the log's /events (the fault's description their detail)
+EVENT_START, EVENT_END = "fault_start", "fault_end"
 
 FIELDS: dict[str, Field] = {
     "name": Field("str", "a name for the fault, which an override or a campaign addresses it by "

@@ -262,23 +262,32 @@ class RunConfig(Section):
         return {k: copy.deepcopy(v) for k, v in self._data["io"].items() if k != "seed"}
 
 
-_KEY_PART = re.compile(r"^[A-Za-z0-9_-]+$")
+#: a part of a dotted key, as TOML writes it: bare, or quoted (a table named with spaces)
+_KEY_PART = r"""[A-Za-z0-9_-]+|"[^"\\]*"|'[^']*'"""
+_OVERRIDE = re.compile(rf"\s*((?:{_KEY_PART})(?:\s*\.\s*(?:{_KEY_PART}))*)\s*=(.*)", re.S)
+
+
+def _key_parts(key: str) -> list[str]:
+    """The parts of a dotted key (``check."leg 1 tracks".bound``: check, leg 1 tracks, bound)."""
+    return [part.strip("\"'") for part in re.findall(_KEY_PART, key)]
 
 
 def apply_overrides(raw: Mapping, overrides: Iterable[str]) -> dict:
     """A copy of ``raw`` with each ``dotted.key=value`` set (value parsed by
     :func:`parse_value`); missing tables are created.  A part after an array of tables names
     one of its tables by its ``name`` (``io.sensor.speed.cutoff=50``), a table without one by
-    its ``actuator`` (a pid loop: ``controller.parameters.loop.voltage.kp=2``)."""
+    its ``actuator`` (a pid loop: ``controller.parameters.loop.voltage.kp=2``); a part is
+    quoted as in TOML where a name has spaces (``check."leg 1 tracks".bound=0.02``)."""
     out = copy.deepcopy(dict(raw))
     errors = []
     for item in overrides:
-        key, sep, text = str(item).partition("=")
-        key = key.strip()
-        parts = key.split(".")
-        if not sep or not key or not all(_KEY_PART.match(p) for p in parts):
+        match = _OVERRIDE.fullmatch(str(item))
+        if match is None:
+            key = str(item).partition("=")[0].strip()
             errors.append((key or str(item), f"override must look like dotted.key=value, got {item!r}"))
             continue
+        parts, text = _key_parts(match[1]), match[2]
+        key = ".".join(parts)
         if not text.strip():
             errors.append((key, "override has an empty value"))
             continue

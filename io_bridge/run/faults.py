@@ -24,9 +24,7 @@ from collections import deque
 
 import numpy as np
 
-from io_bridge.config.faults import FRAME, Fault
-
-EVENT_START, EVENT_END = "fault_start", "fault_end"
+from io_bridge.config.faults import EVENT_END, EVENT_START, FRAME, Fault
 
 
 class _Active:

@@ -229,6 +229,15 @@ def test_malformed_overrides(bad, key):
     assert ei.value.key == key
 
 
+def test_a_quoted_part_names_a_table_with_spaces():
+    raw = {"check": [{"name": "leg 1 tracks", "bound": 0.01}, {"name": "calm", "bound": 1.0}]}
+    out = apply_overrides(raw, ['check."leg 1 tracks".bound=0.02', "check.'calm'.end = 3.0"])
+    assert out["check"] == [{"name": "leg 1 tracks", "bound": 0.02}, {"name": "calm", "bound": 1.0, "end": 3.0}]
+    with pytest.raises(ConfigError) as ei:
+        apply_overrides(raw, ['check."leg 2 tracks".bound=0.02'])
+    assert ei.value.key == "check.leg 2 tracks" and "no [[check]] table named 'leg 2 tracks'" in str(ei.value)
+
+
 def test_overrides_are_validated_with_their_types():
     c = cfg(["run.duration=5", "plant.parameters.payload_mass=100", "io.preset=ideal", "io.adc=true",
              "io.seed=3", "run.mode=realtime", "controller.parameters.gains=[1, 2]"])
@@ -282,7 +291,8 @@ def test_the_documented_examples_load():
 
 
 def test_schema_tables_are_the_documented_ones():
-    assert list(SCHEMA.fields) == ["name", "description", "plant", "io", "reference", "controller", "run", "zenoh"]
+    assert list(SCHEMA.fields) == ["name", "description", "plant", "io", "reference", "controller", "run", "fault", "check",
+                                   "schedule", "zenoh"]
 
 
 def test_overlay_file_becomes_exact_overrides(tmp_path):

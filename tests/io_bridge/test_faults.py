@@ -251,3 +251,35 @@ def test_lockstep_runs_with_faults_and_a_seed_are_byte_identical(tmp_path, third
     a, b = data_messages(first.log), data_messages(second.log)
     assert set(a) >= {"/sensors", "/command", "/truth", "/events"}
     assert a == b
+
+
+def test_a_faulted_runs_log_passes_metrics_review_and_report_with_its_faults_marked(tmp_path, third_party_fmus):
+    """A fault from 0.5 s to 0.8 s and one from 0.5 s to the end: ``hil metrics``, ``hil review``
+    and ``hil report`` read the log; the review has each fault's series, 1 while it is active
+    (edges at its start and end, to the run's end for the one that does not end), and the
+    report lists them among its events (its figures draw them as red lines)."""
+    from rrd import Rrd
+    from testkit import hil
+
+    spec = fault("value", value=0.0) + fault("offset", channel="current", value=0.1, end=None)
+    result, data = motor_run(tmp_path, third_party_fmus, spec)
+    assert result.status == "completed"
+    log = str(result.log)
+    metrics = hil("metrics", log, "--json")
+    assert metrics.returncode == 0 and json.loads(metrics.stdout)["complete"], metrics.stderr
+    assert hil("review", log, "--rrd", str(tmp_path / "run.rrd")).returncode == 0
+    rrd = Rrd(tmp_path / "run.rrd")
+    starts = {d: t for t, k, d in data.events if k == "fault_start"}
+    assert len(starts) == 2 and set(starts.values()) == {START}
+    for entity, ends in (("/faults/1", [END, END]), ("/faults/2", [1.0])):
+        np.testing.assert_allclose(rrd.times(entity), [START, START, *ends], atol=1e-9)
+    assert [v for (v,) in rrd.column("/faults/1", "Scalars:scalars")] == [0.0, 1.0, 1.0, 0.0]
+    assert [v for (v,) in rrd.column("/faults/2", "Scalars:scalars")] == [0.0, 1.0, 1.0]
+    assert sorted(rrd.static[e]["SeriesLines:names"][0] for e in ("/faults/1", "/faults/2")) == sorted(starts)
+    report = hil("report", log, "--out", str(tmp_path / "report"))
+    assert report.returncode == 0, report.stderr
+    text = (tmp_path / "report" / "report.md").read_text()
+    for detail in starts:
+        assert f"| 0.500 | fault_start | {detail} |" in text
+    assert "| 0.800 | fault_end | speed value at 0 V, 0.5 .. 0.8 s |" in text
+    assert {p.name for p in (tmp_path / "report").glob("*/*.png")} >= {"sensors.png", "actuators.png"}
