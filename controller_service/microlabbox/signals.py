@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal as _sps
 
 __all__ = ["Quantizer", "Adc", "Dac", "LowPass", "VelocityEstimator", "Saturation", "Noise", "butter1"]
 
@@ -106,15 +105,17 @@ class Dac(Quantizer):
 
 def butter1(omega_c: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """(b, a) of the first-order Butterworth low-pass with cutoff ``omega_c`` [rad/s]
-    discretised at ``dt`` [s]: ``scipy.signal.butter(1, omega_c / 2 pi, fs=1/dt)``."""
+    discretised at ``dt`` [s] by the bilinear transform prewarped at the cutoff (what
+    ``scipy.signal.butter(1, omega_c / 2 pi, fs=1/dt)`` gives): K = tan(omega_c dt / 2),
+    b0 = b1 = K / (1 + K), a1 = (K - 1) / (K + 1)."""
     omega_c = float(omega_c)
     dt = float(dt)
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt must be > 0, got {dt}")
     if not (0 < omega_c < math.pi / dt):
         raise ValueError(f"cutoff must be in (0, pi/dt) = (0, {math.pi / dt:g}) rad/s, got {omega_c}")
-    b, a = _sps.butter(1, omega_c / (2.0 * math.pi), btype="low", fs=1.0 / dt)
-    return np.asarray(b, dtype=float), np.asarray(a, dtype=float)
+    k = math.tan(omega_c * dt / 2.0)
+    return np.array([k / (1.0 + k)] * 2), np.array([1.0, (k - 1.0) / (k + 1.0)])
 
 
 class LowPass:

@@ -63,14 +63,13 @@ def test_quantizer_rejects_bad_arguments():
 
 
 # ---------------------------------------------------------------- LowPass
-def test_lowpass_coefficients_match_bilinear_closed_form():
-    # first-order Butterworth, bilinear transform with prewarping at the cutoff:
-    # K = tan(w_c dt / 2), b0 = b1 = K / (1 + K), a1 = (K - 1) / (K + 1)
-    for wc in (10.0, 100.0, 1000.0):
+def test_lowpass_coefficients_are_scipys_butterworth():
+    """The closed form against scipy's own design (bilinear transform prewarped at the cutoff)."""
+    for wc in (10.0, 100.0, 1000.0, 3000.0):
         b, a = butter1(wc, DT)
-        K = math.tan(wc * DT / 2)
-        np.testing.assert_allclose(b, [K / (1 + K)] * 2, rtol=1e-12)
-        np.testing.assert_allclose(a, [1.0, (K - 1) / (K + 1)], rtol=1e-12)
+        sb, sa = signal.butter(1, wc / (2 * np.pi), btype="low", fs=1 / DT)
+        np.testing.assert_allclose(b, sb, rtol=1e-12)
+        np.testing.assert_allclose(a, sa, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("wc", [10.0, 100.0])

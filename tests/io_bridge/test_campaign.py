@@ -262,7 +262,13 @@ def test_the_bundled_campaigns(tmp_path):
                tomllib.loads(f"v = {point.params['plant.parameters.c_coulomb']}")["v"])
         assert np.allclose(np.hstack([got[0], got[1], got[2]]), np.hstack([expected[0], expected[1], expected[2]]),
                            rtol=0, atol=1e-6), point.params
-    for campaign in (payload, noise, polytope):
+    stuck = load_campaign(CAMPAIGNS / "stewart_stuck_sensor.toml")
+    assert [(p.params["fault.stuck.channel"], p.params["fault.stuck.start"]) for p in stuck.points] == \
+        [(f"leg_length_{leg}", onset) for leg in range(1, 7) for onset in (3.0, 5.0, 7.0)]
+    for p in stuck.points:  # each point's checks follow its stuck leg and its onset
+        assert p.params['check."the stuck leg tracks before the fault".signal'] == "error." + p.params["fault.stuck.channel"]
+        assert p.params['check."no end stop before the fault".end'] == p.params["fault.stuck.start"]
+    for campaign in (payload, noise, polytope, stuck):
         check_points(campaign, check)
     done = hil("campaign", "stewart_payload", "--dry-run")
     assert done.returncode == 0, done.stderr
