@@ -70,7 +70,7 @@ def lookup(run_id: str) -> RunAccess:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        live = sorted(p.stem for p in runs_dir().glob("*.json"))
+        live = live_runs()
         raise HilError(f"no live run {run_id!r} on this machine for this user"
                        + (f"; live: {', '.join(live)}" if live else "")) from None
     except (OSError, json.JSONDecodeError) as exc:
@@ -84,4 +84,13 @@ def lookup(run_id: str) -> RunAccess:
 
 
 def live_runs() -> list[str]:
-    return sorted(p.stem for p in runs_dir().glob("*.json"))
+    """The ids of this user's runs whose bridge is alive; the files of those that were killed
+    before they could withdraw are removed."""
+    out = []
+    for path in sorted(runs_dir().glob("*.json")):
+        try:
+            lookup(path.stem)
+        except HilError:
+            continue
+        out.append(path.stem)
+    return out

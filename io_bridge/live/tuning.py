@@ -238,7 +238,7 @@ def controller_error(exc: Exception, key: str) -> tuple[str, str]:
     """A controller's refusal of its parameters as (key, message): a message that starts with
     its own ``controller.parameters...`` key (then a colon or not) keeps it, any other goes
     under ``key``."""
-    text = str(exc).strip("'\"")
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)  # a KeyError's str is quoted
     named = re.match(r"(controller\.parameters[\w.\[\]]*):? (.+)", text, re.S)
     return (named[1], named[2]) if named else (key, text)
 

@@ -159,7 +159,8 @@ class Bridge:
         h = self.period
         for entry, state in zip([e for e in schedule_of(config) if e.swap is not None], swap_states):
             self.swaps.add(Swap(entry.swap, state, take_over_at=int(round(entry.at / h))))
-        self.control.open(session, self.keys.control)
+        if getattr(controller, "credentials", None) is not None:  # a link of its own: the run has an operator
+            self.control.open(session, self.keys.control)
 
     # ---- zenoh callbacks (zenoh's threads) ----
 

@@ -113,7 +113,7 @@ def test_hil_run_refuses_a_bad_observer_parameter_before_starting(tmp_path):
     done = hil("run", f"hil_configs/{CONFIG}.toml", "--log-dir", str(tmp_path), "--quiet",
                "--set", "controller.parameters.observer_pressure_noise=0")
     assert done.returncode == 2
-    assert "controller.parameters.observer_pressure_noise must be > 0" in done.stderr + done.stdout
+    assert done.stderr == "hil run: controller.parameters.observer_pressure_noise: must be > 0, got 0\n"
     assert not list(tmp_path.glob("*.mcap"))
 
 

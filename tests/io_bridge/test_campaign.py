@@ -215,7 +215,8 @@ def test_a_bad_campaign_file_names_the_key(tmp_path, text, key, message):
      "did you mean 'payload_mass'? (2 points: 0, 1; point 0: plant.parameters.payload_mas=10.0)"),
     ('"controller.name" = ["arm-pd"]', "controller.name",
      "arm-pd controls the arm (PlanarArm2DOF), not the Stewart platform"),
-    ('"controller.parameters.kp" = ["stiff"]', "controller.parameters", "kp"),
+    ('"controller.parameters.kp" = ["stiff"]', "controller.parameters.kp",
+     "must be a number, got 'stiff' (point 0: controller.parameters.kp='stiff')"),
 ])
 def test_every_point_is_checked_as_its_run_will_be(tmp_path, sweep, key, message):
     campaign = load_campaign(campaign_file(tmp_path, f'name = "c"\nbase = "stewart_pi_traj1_ideal"\n[grid]\n{sweep}\n'))

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -30,9 +31,9 @@ def test_controller_ends_within_a_second_of_its_bridge_being_killed(tmp_path):
 
 def test_stop_and_continue_of_the_controller_in_realtime_leaves_no_traceback(tmp_path):
     """SIGSTOP/SIGCONT of the controller for 1 s in realtime: the bridge's watchdog aborts
-    the run while the controller is stopped; resumed, the controller works through what
-    queued up, sees the end and exits without touching its closed session.  Three times
-    (before the fix, 3 of 3 printed ``zenoh.ZError: session closed``)."""
+    the run while the controller is stopped; resumed (by the bridge as the run ends, or by this
+    test), the controller works through what queued up, sees the end and exits without
+    touching its closed session.  Three times."""
     for attempt in range(3):
         run = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--mode", "realtime", "--duration", "4",
                      "--log-dir", str(tmp_path))
@@ -40,7 +41,8 @@ def test_stop_and_continue_of_the_controller_in_realtime_leaves_no_traceback(tmp
         controller = run.controller()
         os.kill(controller, signal.SIGSTOP)
         time.sleep(1.0)
-        os.kill(controller, signal.SIGCONT)
+        with contextlib.suppress(ProcessLookupError):  # the bridge may have resumed it, and it has ended
+            os.kill(controller, signal.SIGCONT)
         code, stdout, stderr = run.finish()
         print(attempt, stdout.splitlines()[0])
         assert code == 1 and "run aborted: watchdog" in stdout, stdout + stderr

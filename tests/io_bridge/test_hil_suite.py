@@ -7,7 +7,7 @@ import tomllib
 from junitparser import JUnitXml
 from testkit import CONFIGS, hil
 
-from io_bridge.config.checks import check_errors
+from io_bridge.config.load import load_config
 
 
 def test_the_bundled_suite_passes_and_its_junit_file_reads_back(tmp_path):
@@ -30,8 +30,8 @@ def test_the_bundled_suite_passes_and_its_junit_file_reads_back(tmp_path):
 
 
 def test_every_bundled_check_is_well_formed():
-    """Each bundled config's checks read without a problem, each with a name of its own."""
+    """Each bundled config loads as its run will (its checks against its channel map and its
+    references), with checks of names of their own."""
     for path in sorted((CONFIGS / "tests").glob("*.toml")):
-        tables = tomllib.loads(path.read_text())["check"]
-        checks, errors = check_errors(tables, None, "stewart", set())
-        assert not errors and len({c.name for c in checks}) == len(checks), path.stem
+        names = [c["name"] for c in load_config(path).to_dict()["check"]]
+        assert names and len(set(names)) == len(names), path.stem

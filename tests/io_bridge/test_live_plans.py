@@ -157,3 +157,7 @@ def test_a_live_runs_access_is_its_users_alone_and_goes_with_the_run(tmp_path, m
         registry.lookup("r1")
     assert not path.exists()
     registry.withdraw("r1")  # nothing left: no error
+    registry.publish("r3", "tcp/127.0.0.1:7447", credentials, tmp_path / "r3.mcap")
+    killed = registry.publish("r4", "tcp/127.0.0.1:7447", credentials, tmp_path / "r4.mcap")
+    killed.write_text(json.dumps({**json.loads(killed.read_text()), "pid": int(ended.stdout)}))  # killed, not withdrawn
+    assert registry.live_runs() == ["r3"] and not killed.exists()

@@ -28,7 +28,8 @@ def test_a_disk_that_fills_mid_run_stops_safe_with_one_line(tmp_path):
                           preexec_fn=limit, timeout=120)
     print(done.stdout, done.stderr)
     assert done.returncode == 1 and "Traceback" not in done.stderr
-    first = done.stdout.splitlines()[0]
+    run_id, first = done.stdout.splitlines()[:2]  # the run's id, printed before its first tick; then the end
+    assert run_id.startswith("run id: stewart_pi_traj1_ideal-")
     assert first.startswith("run aborted: the log could not be written") and "File too large" in first
     assert "valves set to 0 V" in first
     log = read_run_log(log_path(done.stdout))  # reads, to its last complete record

@@ -21,9 +21,11 @@ from testkit import CONFIGS
 
 OLD = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_RK4.items())
 REFERENCE = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_REFERENCE.items())
-# the identification configs set solver = "rk4" themselves: their runs are the old method's
+# the identification configs set solver = "rk4" themselves: their runs are the old method's; a
+# scheduled swap (a realtime run of two controllers, both here on their own) has no in-process run
 STEWART_CONFIGS = sorted(p.stem for p in CONFIGS.glob("stewart_*.toml")
-                         if not p.stem.startswith("stewart_ident") and "[run]" in p.read_text())
+                         if not p.stem.startswith("stewart_ident") and "[run]" in p.read_text()
+                         and "[[schedule]]" not in p.read_text())
 # the printed metrics (io_bridge.analysis.metrics.format_stewart_row): key, scale, decimals
 PRINTED = [("translation_rmse_m", 1e3, 2), ("translation_max_m", 1e3, 2), ("rotation_rmse_deg", 1, 3),
            ("rotation_max_deg", 1, 3), ("joint_rmse_m", 1e3, 2), ("joint_max_m", 1e3, 2), ("valve_min_v", 1, 2),

@@ -179,6 +179,8 @@ def filled(msg, seed: int = 1):
             vals = rng.normal(size=18).astype(np.float32).tolist()
         elif fd.type == FieldDescriptor.TYPE_STRING:
             vals = [f"{fd.name}-value"]
+        elif fd.type == FieldDescriptor.TYPE_BYTES:
+            vals = [rng.bytes(12)]
         elif fd.type == FieldDescriptor.TYPE_BOOL:
             vals = [True]
         elif fd.type == FieldDescriptor.TYPE_ENUM:
