@@ -2,10 +2,10 @@
 
 The defaults live only in ``plant_fmu/stewart/model.toml`` and ``plant_fmu/arm/model.toml``
 (``[[parameter]]`` entries).  The dataclasses below have exactly those names as fields, in the
-table's units (SI, except ``theta_b``/``theta_t`` which are in degrees as in Table S-6.1; the
-``*_rad`` properties give them in rad).  Sized parameters are tuples of floats.
+table's units (SI, except ``theta_b``/``theta_t`` which are in degrees as in Vargas (2021),
+Table 6.1; the ``*_rad`` properties give them in rad).  Sized parameters are tuples of floats.
 
-    p = StewartParams.defaults()                  # the seed's values
+    p = StewartParams.defaults()                  # the thesis' values
     p = StewartParams.defaults(payload_mass=50.0)  # with overrides (unknown names: ValueError)
     q = p.replace(friction_model=3)               # validated copy
 """
@@ -35,15 +35,15 @@ __all__ = [
 class FlowModel(enum.IntEnum):
     """Flow-coefficient model of the valve (enumeration ``FlowModel`` of the toml)."""
 
-    VARIABLE = 1  # velocity-dependent c_i (S-6.11 .. S-6.14)
-    CONSTANT = 2  # least-squares constants (Table S-6.5)
+    VARIABLE = 1  # velocity-dependent c_i (Vargas (2021), eqs. (6.11) .. (6.14))
+    CONSTANT = 2  # least-squares constants (Vargas (2021), Table 6.5)
 
 
 class FrictionModel(enum.IntEnum):
     """Rod friction model (enumeration ``FrictionModel`` of the toml)."""
 
-    STRIBECK = 1  # asymmetric Stribeck, regularised with tanh(v / v_stick) (S-6.3)
-    COULOMB = 2  # F_coulomb tanh(v / v_stick) (S-6.4)
+    STRIBECK = 1  # asymmetric Stribeck, regularised with tanh(v / v_stick) (Vargas (2021), eq. (6.3))
+    COULOMB = 2  # F_coulomb tanh(v / v_stick) (Vargas (2021), eq. (6.4))
     VISCOUS = 3  # b_viscous v
 
 
@@ -156,11 +156,11 @@ class _TableParams:
 
 @dataclasses.dataclass(frozen=True)
 class StewartParams(_TableParams):
-    """Parameters of the hydraulic Stewart platform (SPEC 2.1-2.3), names as in model.toml."""
+    """Parameters of the hydraulic Stewart platform (docs/models/stewart-*.md), names as in model.toml."""
 
     _FOLDER = "stewart"
 
-    # geometry (Table S-6.1); theta_b, theta_t in degrees
+    # geometry (Vargas (2021), Table 6.1); theta_b, theta_t in degrees
     r_b: float
     r_t: float
     theta_b: float
@@ -169,7 +169,7 @@ class StewartParams(_TableParams):
     z_t: float
     l_min: float
     l_max: float
-    # rigid body (Table S-6.2)
+    # rigid body (Vargas (2021), Table 6.2)
     m: float
     payload_mass: float
     payload_step_mass: float
@@ -179,7 +179,7 @@ class StewartParams(_TableParams):
     I_z: float
     g: float
     m_p: float
-    # actuator (Tables S-6.3 .. S-6.5)
+    # actuator (Vargas (2021), Tables 6.3 .. 6.5)
     A_1: float
     A_2: float
     V_10: float
@@ -201,7 +201,7 @@ class StewartParams(_TableParams):
     valve_dynamics: bool
     omega_v: float
     xi_v: float
-    # friction (S-6.3, S-6.4)
+    # friction (Vargas (2021), eqs. (6.3), (6.4))
     friction_model: FrictionModel
     F_c_pos: float
     F_s_pos: float
@@ -252,7 +252,8 @@ class StewartParams(_TableParams):
 
 @dataclasses.dataclass(frozen=True)
 class ArmParams(_TableParams):
-    """Parameters of the 2-DOF planar arm (SPEC 3, Table A-1), names as in model.toml."""
+    """Parameters of the 2-DOF planar arm (Costa (2016), Table 1; docs/models/arm.md#dynamics),
+    names as in model.toml."""
 
     _FOLDER = "arm"
 

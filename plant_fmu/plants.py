@@ -3,7 +3,8 @@
 A plant is named by its FMI model name (``"StewartHydraulic"``, as in a run config's
 ``plant.model``) or by its short kind (``"stewart"``, as controllers and the wire protocol
 name it).  Its sources live in ``plant_fmu/<folder>/``: ``model.toml`` (the variable table),
-``model.c`` (the C model of the FMU) and the Python physics written from the same SPEC.
+``model.c`` (the C model of the FMU) and the Python physics written from the same equations
+(docs/models/).
 """
 
 from __future__ import annotations

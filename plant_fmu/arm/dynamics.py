@@ -1,4 +1,4 @@
-"""2-DOF planar arm (SPEC 3; arm seed A-1 .. A-33, Table A-1).
+"""2-DOF planar arm (Costa (2016), eqs. (1) .. (33), Table 1; docs/models/arm.md).
 
 Frame: base at the origin, x horizontal, y up; gravity a_g along -y.  theta = [theta_1,
 theta_2] [rad]: theta_1 of link 1 from the x axis, theta_2 of link 2 relative to link 1
@@ -36,7 +36,7 @@ def _split(theta):
 
 
 def tip_position(theta, p: ArmParams) -> np.ndarray:
-    """End-effector [x, y] (..., 2) [m] (A-1): x = l1 c1 + l2 c12, y = l1 s1 + l2 s12."""
+    """End-effector [x, y] (..., 2) [m] (eq. (1)): x = l1 c1 + l2 c12, y = l1 s1 + l2 s12."""
     t1, t2 = _split(theta)
     return np.stack(
         [p.l1 * np.cos(t1) + p.l2 * np.cos(t1 + t2), p.l1 * np.sin(t1) + p.l2 * np.sin(t1 + t2)],
@@ -45,9 +45,9 @@ def tip_position(theta, p: ArmParams) -> np.ndarray:
 
 
 def inverse_kinematics(x, y, p: ArmParams, elbow: str = "down") -> np.ndarray:
-    """Joint angles (..., 2) [rad] that put the tip at (x, y) [m] (A-2, both solutions).
+    """Joint angles (..., 2) [rad] that put the tip at (x, y) [m] (eq. (2), both solutions).
 
-    elbow='down': theta_2 = +acos(D) >= 0 (the seed's A-2 solution; reaching towards +x the
+    elbow='down': theta_2 = +acos(D) >= 0 (the thesis' eq. (2) solution; reaching towards +x the
     elbow lies below the shoulder-tip line); elbow='up': theta_2 = -acos(D) <= 0.
     D = (x^2 + y^2 - l1^2 - l2^2) / (2 l1 l2).  Out of reach (|D| > 1): ValueError.
     """
@@ -67,7 +67,7 @@ def inverse_kinematics(x, y, p: ArmParams, elbow: str = "down") -> np.ndarray:
 
 
 def jacobian(theta, p: ArmParams) -> np.ndarray:
-    """Tip Jacobian d[x, y]/d theta (..., 2, 2) (A-3); singular at theta_2 = 0, +-pi."""
+    """Tip Jacobian d[x, y]/d theta (..., 2, 2) (eq. (3)); singular at theta_2 = 0, +-pi."""
     t1, t2 = _split(theta)
     s1, c1, s12, c12 = np.sin(t1), np.cos(t1), np.sin(t1 + t2), np.cos(t1 + t2)
     J = np.stack(
@@ -77,7 +77,7 @@ def jacobian(theta, p: ArmParams) -> np.ndarray:
 
 
 def mass_matrix(theta, p: ArmParams) -> np.ndarray:
-    """M(theta) (..., 2, 2) [kg m^2] (A-22 .. A-33, SPEC 3)."""
+    """M(theta) (..., 2, 2) [kg m^2] (eqs. (22) .. (33))."""
     _, t2 = _split(theta)
     c2 = np.cos(t2)
     m1, m2, l1, l2 = p.m1, p.m2, p.l1, p.l2
@@ -101,7 +101,8 @@ def coriolis_matrix(theta, omega, p: ArmParams) -> np.ndarray:
 
 
 def velocity_terms(theta, omega, p: ArmParams) -> np.ndarray:
-    """Coriolis/centrifugal torques v (..., 2) [N m] (SPEC 3, A-43 with the SPEC 7 erratum):
+    """Coriolis/centrifugal torques v (..., 2) [N m] (eq. (43), corrected as in
+    docs/models/arm.md#identification):
     v = [-m2 l1 l2 (2 w1 w2 + w2^2) s2, m2 l1 l2 w1^2 s2]."""
     _, t2 = _split(theta)
     w1, w2 = _split(omega)
@@ -120,7 +121,7 @@ def gravity_terms(theta, p: ArmParams) -> np.ndarray:
 
 def friction_torque(omega, p: ArmParams, regularised: bool = True) -> np.ndarray:
     """Joint friction f (..., 2) [N m]: v_i w_i + c_i tanh(w_i / w_stick), or c_i sgn(w_i) if not
-    regularised (SPEC 3, A-33)."""
+    regularised (eq. (33))."""
     w = np.asarray(omega, dtype=float)
     v = np.asarray(p.v_viscous)
     c = np.asarray(p.c_coulomb)

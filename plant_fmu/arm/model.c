@@ -1,5 +1,5 @@
 /* PlanarArm2DOF: two links with point masses at their tips, gravity along -y
- * (SPEC section 3; arm seed A-1..A-3 and A-22..A-33).
+ * (Costa (2016), eqs. (1) .. (3) and (22) .. (33); docs/models/arm.md).
  *   M(theta) theta_dd + v(theta, omega) + g(theta) + f(omega) = tau
  * The Coulomb term c sgn(omega) is regularised as c tanh(omega / w_stick) so that the
  * fixed-step solver and Model Exchange integrators see a continuous right-hand side.  The
@@ -66,7 +66,7 @@ int model_evaluate(Model *m) {
     const double c1 = cos(th1), s1 = sin(th1), c2 = cos(th2), s2 = sin(th2);
     const double c12 = cos(th1 + th2), s12 = sin(th1 + th2);
     const double h = m2 * l1 * l2;
-    /* A-22..A-33 */
+    /* eqs. (22) .. (33) */
     const double M11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * h * c2;
     const double M12 = m2 * l2 * l2 + h * c2;
     const double M22 = m2 * l2 * l2;
@@ -83,8 +83,8 @@ int model_evaluate(Model *m) {
 
     P_AT(alpha, 0) = (M22 * r1 - M12 * r2) / det;
     P_AT(alpha, 1) = (M11 * r2 - M12 * r1) / det;
-    P_AT(tip, 0) = l1 * c1 + l2 * c12; /* */
-    P_AT(tip, 1) = y2;                  /* */
+    P_AT(tip, 0) = l1 * c1 + l2 * c12; /* eq. (1) */
+    P_AT(tip, 1) = y2;                  /* eq. (2) */
     d->mass[0][0] = M11;
     d->mass[0][1] = d->mass[1][0] = M12;
     d->mass[1][1] = M22;

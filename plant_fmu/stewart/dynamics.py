@@ -1,10 +1,11 @@
-"""Rigid-body dynamics of the Stewart platform's top, task and joint space (SPEC 2.2).
+"""Rigid-body dynamics of the Stewart platform's top, task and joint space (Vargas (2021),
+chapters 3 and 5; docs/models/stewart-dynamics.md).
 
-Task space (S-3.53): M(X) X_dd + C(X, X_dot) X_dot + G = J^T tau, tau = axial forces the legs
+Task space (eq. (3.53)): M(X) X_dd + C(X, X_dot) X_dot + G = J^T tau, tau = axial forces the legs
 apply to the top [N].  X = [p_x, p_y, p_z, alpha, beta, gamma] (m, rad), base frame z up.
 The top has mass m + payload_mass (payload: point mass at the top-frame origin, no inertia)
 and principal inertias I_x, I_y, I_z about the top-frame axes.  Each leg adds its piston rod
-mass m_p moving along the leg (S-5.8); other leg inertia is neglected.
+mass m_p moving along the leg (eq. (5.8)); other leg inertia is neglected.
 
 Single pose per call (shapes (6,), (6, 6)); these are meant for a controller's 1 ms tick.
 """
@@ -32,14 +33,14 @@ __all__ = [
 
 
 def mass_matrix(X, p: StewartParams) -> np.ndarray:
-    """M(X) (6, 6) [kg, kg m^2] (S-3.67), translational mass m + payload_mass."""
+    """M(X) (6, 6) [kg, kg m^2] (eq. (3.67)), translational mass m + payload_mass."""
     X = _check_pose(X)
     cb, sb = math.cos(X[4]), math.sin(X[4])
     cg, sg = math.cos(X[5]), math.sin(X[5])
     Ix, Iy, Iz = p.I_x, p.I_y, p.I_z
     M = np.zeros((6, 6))
     M[0, 0] = M[1, 1] = M[2, 2] = p.m + p.payload_mass
-    M[3, 3] = Ix * cb * cb * cg * cg + Iy * cb * cb * sg * sg + Iz * sb * sb  # S-3.67 m44
+    M[3, 3] = Ix * cb * cb * cg * cg + Iy * cb * cb * sg * sg + Iz * sb * sb  # eq. (3.67) m44
     M[3, 4] = M[4, 3] = (Ix - Iy) * cb * cg * sg  # m45
     M[3, 5] = M[5, 3] = Iz * sb  # m46
     M[4, 4] = Ix * sg * sg + Iy * cg * cg  # m55 (m56 = 0)
@@ -56,7 +57,7 @@ def mass_matrix_partials(X, p: StewartParams) -> np.ndarray:
 
 
 def _rot_partials(X, p: StewartParams) -> np.ndarray:
-    """dM_rot / d(alpha, beta, gamma), shape (3, 3, 3), from S-3.67 (cf. K_1..K_3, S-3.69..S-3.71)."""
+    """dM_rot / d(alpha, beta, gamma), shape (3, 3, 3), from eq. (3.67) (cf. K_1..K_3, eqs. (3.69) .. (3.71))."""
     cb, sb = math.cos(X[4]), math.sin(X[4])
     cg, sg = math.cos(X[5]), math.sin(X[5])
     Ix, Iy, Iz = p.I_x, p.I_y, p.I_z
@@ -73,7 +74,7 @@ def _rot_partials(X, p: StewartParams) -> np.ndarray:
 
 
 def coriolis_matrix(X, X_dot, p: StewartParams) -> np.ndarray:
-    """C(X, X_dot) (6, 6) from the Christoffel symbols of M (S-3.51, S-3.52).
+    """C(X, X_dot) (6, 6) from the Christoffel symbols of M (eqs. (3.51), (3.52)).
 
     c_ij = sum_k c_ijk X_dot_k, c_ijk = (dM_ij/dX_k + dM_ik/dX_j - dM_jk/dX_i) / 2, so that
     M_dot - 2C is skew-symmetric.  Only the rotational block is non-zero.
@@ -84,17 +85,17 @@ def coriolis_matrix(X, X_dot, p: StewartParams) -> np.ndarray:
     cg, sg = math.cos(X[5]), math.sin(X[5])
     Ix, Iy, Iz = p.I_x, p.I_y, p.I_z
     wa, wb, wg = float(X_dot[3]), float(X_dot[4]), float(X_dot[5])
-    # non-zero partials of the rotational block of S-3.67 (D_alpha = 0):
+    # non-zero partials of the rotational block of eq. (3.67) (D_alpha = 0):
     # Db = dM/dbeta = [[b00, b01, b02], [b01, 0, 0], [b02, 0, 0]]
     # Dg = dM/dgamma = [[g00, g01, 0], [g01, g11, 0], [0, 0, 0]]
-    b00 = -2.0 * cb * sb * (Ix * cg * cg + Iy * sg * sg - Iz)  # 2 K_1 (S-3.69)
+    b00 = -2.0 * cb * sb * (Ix * cg * cg + Iy * sg * sg - Iz)  # 2 K_1 (eq. (3.69))
     b01 = -(Ix - Iy) * sb * cg * sg
     b02 = Iz * cb
-    g00 = -2.0 * cb * cb * cg * sg * (Ix - Iy)  # 2 K_2 (S-3.70)
-    g01 = (Ix - Iy) * cb * (cg * cg - sg * sg)  # 2 K_3 (S-3.71)
+    g00 = -2.0 * cb * cb * cg * sg * (Ix - Iy)  # 2 K_2 (eq. (3.70))
+    g01 = (Ix - Iy) * cb * (cg * cg - sg * sg)  # 2 K_3 (eq. (3.71))
     g11 = 2.0 * (Ix - Iy) * sg * cg
     # T1[i][j] = sum_k dM_ij/dX_k w_k and Dw[i][j] = sum_k dM_jk/dX_i w_k, so
-    # c_ij = (T1[i][j] + Dw[j][i] - Dw[i][j]) / 2 (S-3.51, S-3.52)
+    # c_ij = (T1[i][j] + Dw[j][i] - Dw[i][j]) / 2 (eqs. (3.51), (3.52))
     T1 = ((wb * b00 + wg * g00, wb * b01 + wg * g01, wb * b02),
           (wb * b01 + wg * g01, wg * g11, 0.0),
           (wb * b02, 0.0, 0.0))  # fmt: skip
@@ -107,14 +108,14 @@ def coriolis_matrix(X, X_dot, p: StewartParams) -> np.ndarray:
 
 
 def gravity_vector(p: StewartParams) -> np.ndarray:
-    """G = [0, 0, (m + payload_mass) g, 0, 0, 0] [N] (S-3.66; the 12.3 mm c.o.m. offset is neglected)."""
+    """G = [0, 0, (m + payload_mass) g, 0, 0, 0] [N] (eq. (3.66); the 12.3 mm c.o.m. offset is neglected)."""
     G = np.zeros(6)
     G[2] = (p.m + p.payload_mass) * p.g
     return G
 
 
 def rod_gravity(X, p: StewartParams) -> np.ndarray:
-    """F_g (6,) [N]: weight of each piston rod along its leg axis at pose X (S-4.27, S-5.8)."""
+    """F_g (6,) [N]: weight of each piston rod along its leg axis at pose X (eqs. (4.27), (5.8))."""
     return rod_gravity_of_legs(*_kin(_check_pose(X), p, 0), p)
 
 
@@ -124,13 +125,13 @@ def rod_gravity_of_legs(S, L, p: StewartParams) -> np.ndarray:
 
 
 def kinetic_energy(X, X_dot, p: StewartParams) -> float:
-    """Kinetic energy of the top, X_dot^T M X_dot / 2 [J] (S-3.65; rods not included)."""
+    """Kinetic energy of the top, X_dot^T M X_dot / 2 [J] (eq. (3.65); rods not included)."""
     X_dot = np.asarray(X_dot, dtype=float)
     return 0.5 * float(X_dot @ mass_matrix(X, p) @ X_dot)
 
 
 def joint_space_dynamics(X, X_dot, p: StewartParams, *, J=None, J_dot=None):
-    """(Mbar, Cbar, Gbar) of Mbar q_dd + Cbar q_dot + Gbar + F_a = F_h (S-5.11 .. S-5.14).
+    """(Mbar, Cbar, Gbar) of Mbar q_dd + Cbar q_dot + Gbar + F_a = F_h (eqs. (5.11) .. (5.14)).
 
     Mbar = J^-T M J^-1 + m_p I, Cbar = J^-T (C - M J^-1 J_dot) J^-1, Gbar = J^-T G + F_g.
     Shapes (6, 6), (6, 6), (6,) in kg, N s/m, N.  J, J_dot may be passed if already known.
@@ -147,15 +148,16 @@ def joint_space_dynamics(X, X_dot, p: StewartParams, *, J=None, J_dot=None):
     JiT = Ji.T
     M = mass_matrix(X, p)
     C = coriolis_matrix(X, X_dot, p)
-    Mbar = JiT @ M @ Ji + p.m_p * np.eye(6)  # S-5.11
-    Cbar = JiT @ (C - M @ Ji @ J_dot) @ Ji  # S-5.12
+    Mbar = JiT @ M @ Ji + p.m_p * np.eye(6)  # eq. (5.11)
+    Cbar = JiT @ (C - M @ Ji @ J_dot) @ Ji  # eq. (5.12)
     F_g = rod_gravity_of_legs(S, L, p)
-    Gbar = JiT @ gravity_vector(p) + F_g  # S-5.13
+    Gbar = JiT @ gravity_vector(p) + F_g  # eq. (5.13)
     return Mbar, Cbar, Gbar
 
 
 def task_space_acceleration(X, X_dot, leg_force, p: StewartParams, *, J=None, J_dot=None, F_g=None):
-    """X_dd (6,) [m/s^2, rad/s^2] of the top driven by the net axial leg forces (SPEC 2.2).
+    """X_dd (6,) [m/s^2, rad/s^2] of the top driven by the net axial leg forces (the
+    plant's equation of motion, docs/models/stewart-dynamics.md#plant-ode).
 
     Solves (M + J^T M_p J) X_dd = J^T (leg_force - F_g) - (C + J^T M_p J_dot) X_dot - G,
     leg_force = F_h - F_a + F_stop [N] per leg.  J, J_dot, F_g may be passed if already known.

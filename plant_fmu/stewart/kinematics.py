@@ -1,8 +1,9 @@
-"""Kinematics of the Stewart platform (SPEC 2.1; seed S-3.1 .. S-3.41).
+"""Kinematics of the Stewart platform (Vargas (2021), eqs. (3.1) .. (3.41);
+docs/models/stewart-kinematics.md).
 
 Frames: the base frame is fixed, z up (gravity along -z); the top frame moves with the top.
 Pose X = [p_x, p_y, p_z, alpha, beta, gamma] (m, rad): p is the top-frame origin in the base
-frame and the top's orientation is R = Rx(alpha) Ry(beta) Rz(gamma) (XYZ, S-3.9), mapping top-
+frame and the top's orientation is R = Rx(alpha) Ry(beta) Rz(gamma) (XYZ, eq. (3.9)), mapping top-
 frame vectors into the base frame.  Leg i runs from base joint B_i (base frame) to top joint
 T_i (top frame): S_i = R T_i + p - B_i, L_i = |S_i|.
 
@@ -36,13 +37,13 @@ __all__ = [
     "singularity_measure",
 ]
 
-# ---------------------------------------------------------------- joint positions (S-3.1, S-3.2)
+# ---------------------------------------------------------------- joint positions (eqs. (3.1), (3.2))
 
 
 @functools.lru_cache(maxsize=64)
 def _base_joints(r_b: float, theta_b_deg: float, z_b: float) -> np.ndarray:
     i = np.arange(1, 7)
-    # S-3.1: eta_i = 60 (i-1) + theta_b for i = 1,3,5; 60 i - theta_b for i = 2,4,6 [deg]
+    # eq. (3.1): eta_i = 60 (i-1) + theta_b for i = 1,3,5; 60 i - theta_b for i = 2,4,6 [deg]
     eta = np.radians(np.where(i % 2 == 1, 60.0 * (i - 1) + theta_b_deg, 60.0 * i - theta_b_deg))
     out = np.stack([r_b * np.cos(eta), r_b * np.sin(eta), np.full(6, z_b)], axis=1)
     out.flags.writeable = False
@@ -52,26 +53,26 @@ def _base_joints(r_b: float, theta_b_deg: float, z_b: float) -> np.ndarray:
 @functools.lru_cache(maxsize=64)
 def _top_joints(r_t: float, theta_t_deg: float, z_t: float) -> np.ndarray:
     i = np.arange(1, 7)
-    # S-3.2 with the SPEC 7 erratum (theta_t, not theta_b):
+    # eq. (3.2) corrected (theta_t, not theta_b; docs/models/index.md#corrections):
     # lam_i = 60 i - theta_t for i = 1,3,5; 60 (i-1) + theta_t for i = 2,4,6 [deg]
     lam = np.radians(np.where(i % 2 == 1, 60.0 * i - theta_t_deg, 60.0 * (i - 1) + theta_t_deg))
-    # SPEC 7: T_z = -z_t (= +0.09791 m with the seed's z_t)
+    # T_z = -z_t (= +0.09791 m with the thesis' z_t)
     out = np.stack([r_t * np.cos(lam), r_t * np.sin(lam), np.full(6, -z_t)], axis=1)
     out.flags.writeable = False
     return out
 
 
 def base_joints(p: StewartParams) -> np.ndarray:
-    """Base joints B_i in the base frame, shape (6, 3) [m] (S-3.1). Read-only array."""
+    """Base joints B_i in the base frame, shape (6, 3) [m] (eq. (3.1)). Read-only array."""
     return _base_joints(p.r_b, p.theta_b, p.z_b)
 
 
 def top_joints(p: StewartParams) -> np.ndarray:
-    """Top joints T_i in the top frame, shape (6, 3) [m], T_z = -z_t (S-3.2, SPEC 7). Read-only."""
+    """Top joints T_i in the top frame, shape (6, 3) [m], T_z = -z_t (eq. (3.2), corrected). Read-only."""
     return _top_joints(p.r_t, p.theta_t, p.z_t)
 
 
-# ---------------------------------------------------------------- rotation (S-3.5 .. S-3.9)
+# ---------------------------------------------------------------- rotation (eqs. (3.5) .. (3.9))
 #
 # Rotation matrices are handled as row-major 9-lists of entries (floats for one pose, arrays
 # for a stack), so one pose costs a few scalar operations and a stack is fully vectorised.
@@ -89,7 +90,7 @@ def _trig(alpha, beta, gamma):
 
 def _R(t):
     ca, sa, cb, sb, cg, sg = t
-    # S-3.9: R = Rx(alpha) Ry(beta) Rz(gamma)
+    # eq. (3.9): R = Rx(alpha) Ry(beta) Rz(gamma)
     return [cb * cg, -cb * sg, sb,
             ca * sg + sa * sb * cg, ca * cg - sa * sb * sg, -sa * cb,
             sa * sg - ca * sb * cg, sa * cg + ca * sb * sg, ca * cb]  # fmt: skip
@@ -131,13 +132,13 @@ def _matrices(entries, scalar: bool) -> np.ndarray:
 
 
 def rotation(alpha, beta, gamma) -> np.ndarray:
-    """R = Rx(alpha) Ry(beta) Rz(gamma) (S-3.9), shape (..., 3, 3); angles in rad."""
+    """R = Rx(alpha) Ry(beta) Rz(gamma) (eq. (3.9)), shape (..., 3, 3); angles in rad."""
     t, scalar = _trig(alpha, beta, gamma)
     return _matrices(_R(t), scalar)[..., 0, :, :]
 
 
 def rotation_partials(alpha, beta, gamma):
-    """(R, dR/dalpha, dR/dbeta, dR/dgamma), each of shape (..., 3, 3) (S-3.9, S-3.27 .. S-3.29)."""
+    """(R, dR/dalpha, dR/dbeta, dR/dgamma), each of shape (..., 3, 3) (eqs. (3.9), (3.27) .. (3.29))."""
     t, scalar = _trig(alpha, beta, gamma)
     R = _R(t)
     zero = 0.0 * t[0]
@@ -158,7 +159,7 @@ def angular_velocity_matrix(X) -> np.ndarray:
     return rows.reshape(X.shape[:-1] + (3, 3))
 
 
-# ---------------------------------------------------------------- inverse kinematics (S-3.12, S-3.13)
+# ---------------------------------------------------------------- inverse kinematics (eqs. (3.12), (3.13))
 
 
 def _check_pose(X) -> np.ndarray:
@@ -199,12 +200,12 @@ def _kin(X: np.ndarray, p: StewartParams, order: int, X_dot=None):
             Rbd = [x * ad + y * bd + z * gd for x, y, z in zip(Rb_a, Rbb, Rb_g)]
             entries = entries + _D_alpha(Rd, zero) + Rbd + _D_gamma(Rd, zero)
     W = _transform(top_joints(p), _matrices(entries, scalar))  # rows R T_i, dR_k T_i, ...
-    S = W[..., 0, :] + (X[..., None, :3] - base_joints(p))  # S-3.12
-    L = np.sqrt((S * S).sum(axis=-1))  # S-3.13
+    S = W[..., 0, :] + (X[..., None, :3] - base_joints(p))  # eq. (3.12)
+    L = np.sqrt((S * S).sum(axis=-1))  # eq. (3.13)
     if order == 0:
         return S, L
     u = S / L[..., None]
-    # S-3.32: row i = [u_i, u_i dR/dalpha T_i, u_i dR/dbeta T_i, u_i dR/dgamma T_i]
+    # eq. (3.32): row i = [u_i, u_i dR/dalpha T_i, u_i dR/dbeta T_i, u_i dR/dgamma T_i]
     Wd = W[..., 1:4, :]  # dR_k T_i
     J = np.concatenate([u, (Wd @ u[..., :, None])[..., 0]], axis=-1)
     if order == 1:
@@ -218,20 +219,20 @@ def _kin(X: np.ndarray, p: StewartParams, order: int, X_dot=None):
 
 
 def leg_vectors(X, p: StewartParams):
-    """Leg vectors S_i = R T_i + p - B_i (..., 6, 3) [m] and lengths L_i (..., 6) [m] (S-3.12, S-3.13)."""
+    """Leg vectors S_i = R T_i + p - B_i (..., 6, 3) [m] and lengths L_i (..., 6) [m] (eqs. (3.12), (3.13))."""
     return _kin(_check_pose(X), p, 0)
 
 
 def inverse_kinematics(X, p: StewartParams) -> np.ndarray:
-    """Leg lengths q = [L_1 .. L_6] (..., 6) [m] of pose X (S-3.13)."""
+    """Leg lengths q = [L_1 .. L_6] (..., 6) [m] of pose X (eq. (3.13))."""
     return _kin(_check_pose(X), p, 0)[1]
 
 
-# ---------------------------------------------------------------- Jacobian and its derivative (S-3.14 .. S-3.32)
+# ---------------------------------------------------------------- Jacobian and its derivative (eqs. (3.14) .. (3.32))
 
 
 def jacobian(X, p: StewartParams) -> np.ndarray:
-    """Jacobian J(X), q_dot = J X_dot, shape (..., 6, 6) (S-3.14 .. S-3.32).
+    """Jacobian J(X), q_dot = J X_dot, shape (..., 6, 6) (eqs. (3.14) .. (3.32)).
 
     Row i: [u_i, u_i (dR/dalpha) T_i, u_i (dR/dbeta) T_i, u_i (dR/dgamma) T_i], u_i = S_i^T / L_i.
     """
@@ -239,7 +240,7 @@ def jacobian(X, p: StewartParams) -> np.ndarray:
 
 
 def jacobian_dot(X, X_dot, p: StewartParams) -> np.ndarray:
-    """dJ/dt along the motion (X, X_dot), shape (..., 6, 6) (seed App. D); q_dd = J X_dd + J_dot X_dot."""
+    """dJ/dt along the motion (X, X_dot), shape (..., 6, 6) (Appendix D); q_dd = J X_dd + J_dot X_dot."""
     return _kin(_check_pose(X), p, 2, _check_pose(X_dot))[5]
 
 
@@ -254,7 +255,7 @@ def leg_kinematics(X, X_dot, p: StewartParams):
     return L, q_dot, J, J_dot
 
 
-# ---------------------------------------------------------------- forward kinematics (S-3.41)
+# ---------------------------------------------------------------- forward kinematics (eq. (3.41))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,7 +285,7 @@ def forward_kinematics(
     tol: float = 1e-10,
     max_iter: int = 20,
 ) -> FKResult:
-    """Pose from six measured leg lengths [m] by Newton-Raphson on f(X) = L(X) - L_measured (S-3.41).
+    """Pose from six measured leg lengths [m] by Newton-Raphson on f(X) = L(X) - L_measured (eq. (3.41)).
 
     Warm-start ``X_guess`` from the last pose.  Converged when max |f_i| < ``tol`` [m] (pass
     the position-sensor resolution to stop earlier).  Not converged -- and flagged so -- after
@@ -316,7 +317,7 @@ def forward_kinematics(
             return FKResult(X, False, it, res, J)
         if not math.isfinite(float(np.abs(dX).sum())):
             return FKResult(X, False, it, res, J)
-        X = X - dX  # Newton step on S-3.41
+        X = X - dX  # Newton step on eq. (3.41)
         it += 1
 
 

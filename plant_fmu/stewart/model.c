@@ -1,19 +1,21 @@
 /* StewartHydraulic: the rigid top of a Stewart platform driven by six valve-controlled
- * hydraulic cylinders (SPEC sections 2.1-2.3, Stewart seed chapters 3 and 4).
+ * hydraulic cylinders (docs/models/stewart-dynamics.md and stewart-hydraulics.md; equation,
+ * table and section numbers are those of Vargas (2021), chapters 3, 4 and 6).
  *
  * The top is integrated in task space, state X = [p_x, p_y, p_z, alpha, beta, gamma]
  * (base frame, m and rad, R = Rx(alpha) Ry(beta) Rz(gamma)), so no forward kinematics
- * runs inside the FMU (SPEC 2.2):
+ * runs inside the FMU (docs/models/stewart-dynamics.md#plant-ode):
  *   (M + m_p J^T J) X_dd = J^T (F_h - F_a - F_g + F_stop) - C X_d - m_p J^T (J_dot X_d) - G
- * Each leg adds two chamber pressures (S-4.12..S-4.17), with an internal leakage across the
- * piston that the thesis does not have (leak_coefficient, 0 by default), and, with
- * valve_dynamics, a second-order spool (S-4.1).  Friction: Stribeck with a regularised stick
- * region, F = F_stribeck(v) tanh(v / v_stick) (S-6.3; see plant_fmu/README.md for the choice).
+ * Each leg adds two chamber pressures (eqs. (4.12) .. (4.17)), with an internal leakage across
+ * the piston that the thesis does not have (leak_coefficient, 0 by default), and, with
+ * valve_dynamics, a second-order spool (eq. (4.1)).  Friction: Stribeck with a regularised
+ * stick region, F = F_stribeck(v) tanh(v / v_stick) (eq. (6.3); see plant_fmu/README.md for
+ * the choice).
  *
- * Test bench (test_bench_leg = N > 0, S-6.2.4, S-6.3): leg N alone is an unloaded vertical
- * piston, m_p x_dd = F_h - F_a - m_p g + F_stop; the other legs are held at rest (their valve
- * inputs are ignored: no oil passes their valves).  The top carries no load and follows
- * the legs kinematically: J X_dd = q_dd - J_dot X_d. */
+ * Test bench (test_bench_leg = N > 0, section 6.2.4, eq. (6.3)): leg N alone is an unloaded
+ * vertical piston, m_p x_dd = F_h - F_a - m_p g + F_stop; the other legs are held at rest
+ * (their valve inputs are ignored: no oil passes their valves).  The top carries no load and
+ * follows the legs kinematically: J X_dd = q_dd - J_dot X_d. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -39,7 +41,7 @@ typedef struct {
     double stick[LEGS];     /* slope of the regularised friction at zero velocity [N s/m] */
     double damping[LEGS];   /* -d(leg force)/d(rod velocity) apart from stick: viscous + end-stop [N s/m] */
     double stiffness[LEGS]; /* -d(leg force)/d(piston position): end-stop stiffness [N/m] */
-    /* chambers 1 and 2: P rate = bulk (q -+ A v -+ q_leak) (S-4.16, S-4.17 and the leak) */
+    /* chambers 1 and 2: P rate = bulk (q -+ A v -+ q_leak) (eqs. (4.16), (4.17) and the leak) */
     double bulk[2][LEGS];       /* beta_c / V [Pa/m3] */
     double flow_slope[2][LEGS]; /* d(q -+ q_leak) / d P of the chamber [m3/(s Pa)], <= 0 */
     double coupling[2][LEGS];   /* d q / d v -+ A: volume rate per rod velocity [m2] */
@@ -57,8 +59,8 @@ typedef struct {
 } StiffFactor;
 
 struct ModelData {
-    double base[LEGS][3]; /* B_i, base frame (S-3.1) */
-    double top[LEGS][3];  /* T_i, top frame (S-3.2 with erratum, SPEC 7) */
+    double base[LEGS][3]; /* B_i, base frame (eq. (3.1)) */
+    double top[LEGS][3];  /* T_i, top frame (eq. (3.2) with theta_t, see stewart-kinematics.md#geometry) */
     double stroke;        /* c = l_max - l_min */
     StiffTerms stiff;     /* of the last model_evaluate */
     StiffFactor w;        /* of the last model_stiff_prepare */
@@ -91,14 +93,14 @@ static int solve6(double a[6][6], const double b[6], double x[6]) {
     return 0;
 }
 
-/* Kinematics (S-3.1..S-3.32), the rotational inertia (S-3.67) and lu6: platform.c, shared with
- * the CT controller's compiled tick. */
+/* Kinematics (eqs. (3.1) .. (3.32)), the rotational inertia (eq. (3.67)) and lu6: platform.c,
+ * shared with the CT controller's compiled tick. */
 
-/* ---- actuator (S-4.3) ---- */
+/* ---- actuator (section 4.3) ---- */
 
 /* Sign-preserving orifice root, linear below dp_laminar so that the flow stays smooth and
- * finite when a chamber passes the supply or return pressure (SPEC 2.3); *slope is its
- * derivative with respect to dp. */
+ * finite when a chamber passes the supply or return pressure; *slope is its derivative with
+ * respect to dp. */
 static double orifice_root(double dp, double dp_laminar, double *slope) {
     const double r2 = dp * dp + dp_laminar * dp_laminar, r4 = sqrt(sqrt(r2));
     *slope = (0.5 * dp * dp + dp_laminar * dp_laminar) / (r2 * r4);
@@ -114,13 +116,13 @@ static double valve_input(const Model *m, int i) {
     return m->boolean[VB_valve_dynamics] ? AT(spool, i) : AT(valve_voltage, i);
 }
 
-static double dead_zone(const Model *m, double u) { /* S-4.3.7 */
+static double dead_zone(const Model *m, double u) { /* section 4.3.7 */
     if (u > P(zmd)) return P(md) * (u - P(zmd));
     if (u < -P(zme)) return P(me) * (u + P(zme));
     return 0.0;
 }
 
-/* Flow coefficient c_(j+1) at rod speed |v| (S-6.11..S-6.14, Table S-6.5), and its slope
+/* Flow coefficient c_(j+1) at rod speed |v| (eqs. (6.11) .. (6.14), Table 6.5), and its slope
  * d c / d|v|. */
 static double flow_coefficient(const Model *m, int j, double speed, double *slope) {
     *slope = 0.0;
@@ -129,7 +131,7 @@ static double flow_coefficient(const Model *m, int j, double speed, double *slop
     return AT(c_slope, j) * fmin(speed, AT(c_vsat, j)) + AT(c_zero, j);
 }
 
-/* Flow into a chamber through its orifice, q = c_(j+1)(|v|) ue root(dp) (S-4.9, S-4.10), with
+/* Flow into a chamber through its orifice, q = c_(j+1)(|v|) ue root(dp) (eqs. (4.9), (4.10)), with
  * ue the dead-zoned valve voltage as it opens this chamber (chamber 2 takes -ue), v the rod
  * velocity and dp the drop across the orifice, d dp / d P_chamber = dp_dchamber (+-1).
  * Also d q / d P_chamber (<= 0) and d q / d v. */
@@ -143,7 +145,7 @@ static double orifice_flow(const Model *m, int j, double ue, double v, double dp
     return cu * root;
 }
 
-/* Friction on rod i at rod velocity v (S-6.3, S-6.4).  The Stribeck level is taken at the
+/* Friction on rod i at rod velocity v (eqs. (6.3), (6.4)).  The Stribeck level is taken at the
  * remembered speed friction_speed[i], which lags |v| by tau_friction (frictional memory),
  * so that the falling branch cannot feed the 80 Hz oil-column mode.  The slope is
  * dF/dv = stick sech^2(v / v_stick) + viscous.  The Stribeck curve is friction.c's, shared with
@@ -210,8 +212,8 @@ static void setup(Model *m) {
     int i;
     for (i = 0; i < LEGS; i++) {
         const int n = i + 1; /* 1-based leg number of the seed */
-        const double eta = (n % 2) ? 60.0 * DEG * (n - 1) + tb : 60.0 * DEG * n - tb;  /* S-3.1 */
-        const double lam = (n % 2) ? 60.0 * DEG * n - tt : 60.0 * DEG * (n - 1) + tt;  /* S-3.2, SPEC 7 */
+        const double eta = (n % 2) ? 60.0 * DEG * (n - 1) + tb : 60.0 * DEG * n - tb;  /* eq. (3.1) */
+        const double lam = (n % 2) ? 60.0 * DEG * n - tt : 60.0 * DEG * (n - 1) + tt;  /* eq. (3.2) with theta_t */
         d->base[i][0] = P(r_b) * cos(eta);
         d->base[i][1] = P(r_b) * sin(eta);
         d->base[i][2] = P(z_b);
@@ -222,7 +224,7 @@ static void setup(Model *m) {
     d->stroke = P(l_max) - P(l_min);
 }
 
-/* Leg forces f that hold the top at rest in pose X: J^T (f - F_g) = G (S-5.14). */
+/* Leg forces f that hold the top at rest in pose X: J^T (f - F_g) = G (eq. (5.14)). */
 static int static_leg_forces(Model *m, const double X[6], double f[LEGS]) {
     const ModelData *d = m->data;
     const double zero[6] = {0};
@@ -365,25 +367,25 @@ int model_evaluate(Model *m) {
         const double x = k.length[i] - P(l_min), v = k.rate[i];
         const int held = is_held(m, i);
         const double ue = dead_zone(m, valve_input(m, i));
-        const double v1 = P(V_10) + x * P(A_1), v2 = P(V_20) + (c - x) * P(A_2); /* S-4.14, S-4.15 */
+        const double v1 = P(V_10) + x * P(A_1), v2 = P(V_20) + (c - x) * P(A_2); /* eqs. (4.14), (4.15) */
         /* internal leakage across the piston, chamber 1 -> 2 (docs/models/stewart-hydraulics.md#leakage) */
         const double q_leak = P(leak_coefficient) * (AT(P1, i) - AT(P2, i));
         const int contact = x < 0.0 || x > c;
         double q1, q2, dq1_dv, dq2_dv, viscous, stop = 0.0;
-        if (ue >= 0.0) { /* S-4.9, S-4.10: P_s -> chamber 1, chamber 2 -> P_r */
+        if (ue >= 0.0) { /* eqs. (4.9), (4.10): P_s -> chamber 1, chamber 2 -> P_r */
             q1 = orifice_flow(m, 0, ue, v, P(P_s) - AT(P1, i), -1.0, &st->flow_slope[0][i], &dq1_dv);
             q2 = orifice_flow(m, 2, -ue, v, AT(P2, i) - P(P_r), 1.0, &st->flow_slope[1][i], &dq2_dv);
         } else { /* chamber 1 -> P_r, P_s -> chamber 2 */
             q1 = orifice_flow(m, 1, ue, v, AT(P1, i) - P(P_r), 1.0, &st->flow_slope[0][i], &dq1_dv);
             q2 = orifice_flow(m, 3, -ue, v, P(P_s) - AT(P2, i), -1.0, &st->flow_slope[1][i], &dq2_dv);
         }
-        AT(der_P1, i) = P(beta_c) / v1 * (q1 - P(A_1) * v - q_leak);  /* S-4.12, S-4.16 */
-        AT(der_P2, i) = P(beta_c) / v2 * (q2 + P(A_2) * v + q_leak);  /* S-4.13, S-4.17 */
+        AT(der_P1, i) = P(beta_c) / v1 * (q1 - P(A_1) * v - q_leak);  /* eqs. (4.12), (4.16) */
+        AT(der_P2, i) = P(beta_c) / v2 * (q2 + P(A_2) * v + q_leak);  /* eqs. (4.13), (4.17) */
         st->flow_slope[0][i] -= P(leak_coefficient);
         st->flow_slope[1][i] -= P(leak_coefficient);
         if (x < 0.0) stop = -P(k_stop) * x - P(d_stop) * v;
         if (x > c) stop = -P(k_stop) * (x - c) - P(d_stop) * v;
-        AT(hydraulic_force, i) = AT(P1, i) * P(A_1) - AT(P2, i) * P(A_2); /* S-4.18 */
+        AT(hydraulic_force, i) = AT(P1, i) * P(A_1) - AT(P2, i) * P(A_2); /* eq. (4.18) */
         AT(friction_force, i) = friction(m, i, v, &st->stick[i], &viscous);
         AT(end_stop, i) = contact ? 1.0 : 0.0;
         st->velocity[i] = v;
@@ -397,7 +399,7 @@ int model_evaluate(Model *m) {
         AT(leg_velocity, i) = v;
         leg_force[i] = AT(hydraulic_force, i) - AT(friction_force, i) -
                        P(m_p) * P(g) * (bench_leg(m) > 0 ? 1.0 : k.up[i]) + stop;
-        if (m->boolean[VB_valve_dynamics] && !held) { /* S-4.1 with K_v = 1 V/V */
+        if (m->boolean[VB_valve_dynamics] && !held) { /* eq. (4.1) with K_v = 1 V/V */
             AT(spool_acceleration, i) = P(omega_v) * P(omega_v) * (AT(valve_voltage, i) - AT(spool, i)) -
                                         2.0 * P(xi_v) * P(omega_v) * AT(spool_rate, i);
         } else {
@@ -429,7 +431,7 @@ int model_evaluate(Model *m) {
     }
     add_leg_weights(k.jac, rod_mass, a);
     rhs[2] -= top_mass(m) * P(g);
-    /* C X_d = M_dot X_d - 1/2 d(X_d^T M X_d)/dX, from the Christoffel symbols (S-3.51, S-3.52) */
+    /* C X_d = M_dot X_d - 1/2 d(X_d^T M X_d)/dX, from the Christoffel symbols (eqs. (3.51), (3.52)) */
     mat3_vec(db, w, dbw);
     mat3_vec(dg, w, dgw);
     for (i = 0; i < 3; i++) mw[i] = dbw[i] * w[1] + dgw[i] * w[2];
@@ -449,14 +451,14 @@ int model_evaluate(Model *m) {
 /* ---- the stiff terms for the linearly implicit solver ---- */
 
 /* T, the Jacobian of the stiff terms, lives in leg space.  With the leg force f_i (rod
- * friction, end stop, hydraulic force A_1 P1 - A_2 P2, S-4.18), piston position x_i and rod
+ * friction, end stop, hydraulic force A_1 P1 - A_2 P2, eq. (4.18)), piston position x_i and rod
  * velocity v_i = (J X_d)_i of the last evaluation, and chamber k = 1, 2 with area
  * a_1 = A_1, a_2 = -A_2 in the leg force:
  *   df/dx = -stiffness, df/dv = -damping, df/dP_k = a_k,
- *   d(P_k rate)/dP_k = bulk_k flow_slope_k, d(P_k rate)/dv = bulk_k coupling_k (S-4.16, S-4.17),
+ *   d(P_k rate)/dP_k = bulk_k flow_slope_k, d(P_k rate)/dv = bulk_k coupling_k (eqs. (4.16), (4.17)),
  *   d(P_k rate)/dP_l = bulk_k leak_coefficient for the other chamber l (the leak),
  * the pose acceleration is (M + m_p J^T J)^-1 J^T f (platform) or J^-1 e_N f_N / m_p (bench
- * leg N), and the friction memory (-1 / tau_friction) and the spool (S-4.1) are linear.
+ * leg N), and the friction memory (-1 / tau_friction) and the spool (eq. (4.1)) are linear.
  * A leg's two pressures form the block W_P = [[d_1, -c_1], [-c_2, d_2]] of W, with
  * d_k = 1 - g bulk_k flow_slope_k and c_k = g bulk_k leak_coefficient; its inverse is
  * diag(gain) + mix, gain_k = 1 / d_k and mix = [[c_1 c_2 gain_1, c_1], [c_2, c_1 c_2 gain_2]]
@@ -579,7 +581,7 @@ void model_stiff_solve(const Model *m, const double r[N_STATES], double x[N_STAT
         if (m->integer[VI_friction_model] == FRICTION_STRIBECK)
             x[STATE_friction_speed + i] = r[STATE_friction_speed + i] / (1.0 + g / P(tau_friction));
     }
-    if (m->boolean[VB_valve_dynamics]) { /* spool'' = omega_v^2 (u - spool) - 2 xi_v omega_v spool' (S-4.1) */
+    if (m->boolean[VB_valve_dynamics]) { /* spool'' = omega_v^2 (u - spool) - 2 xi_v omega_v spool' (eq. (4.1)) */
         const double om = P(omega_v), denominator = 1.0 + 2.0 * g * P(xi_v) * om + g * g * om * om;
         for (i = 0; i < LEGS; i++) {
             if (bench > 0 && i != bench - 1) continue; /* a held bench leg: no spool dynamics */

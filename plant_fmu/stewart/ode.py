@@ -1,4 +1,5 @@
-"""The whole hydraulic Stewart plant as one ODE (SPEC 2.2, 2.3): a second implementation, in
+"""The whole hydraulic Stewart plant as one ODE (docs/models/stewart-dynamics.md#plant-ode,
+equation numbers of Vargas (2021)): a second implementation, in
 numpy, that the tests compare the C FMU against.
 
 State (42,) = [pose (6), pose_rate (6), P1 (6), P2 (6), spool (6), spool_rate (6),
@@ -68,13 +69,13 @@ def state_derivative(state, u, p: StewartParams, t: float = 0.0) -> np.ndarray:
     u = np.broadcast_to(np.asarray(u, dtype=float), (6,))
     S, L, _, J, _, J_dot = _kin(X, p, 2, X_dot)
     x = L - p.l_min  # piston position
-    x_d = J @ X_dot  # rod velocity = leg rate (S-3.14)
-    u_e = act.dead_zone(_valve_input(u, spool, p), p)  # S-4.3.7
-    P1_d, P2_d = act.pressure_rates(u_e, P1, P2, x, x_d, p)  # S-4.9 .. S-4.17, and the leak
-    F_h = act.hydraulic_force(P1, P2, p)  # S-4.18
-    F_a = act.friction_force(x_d, p, _remembered(fr_speed, p))  # S-6.3 / S-6.4
+    x_d = J @ X_dot  # rod velocity = leg rate (eq. (3.14))
+    u_e = act.dead_zone(_valve_input(u, spool, p), p)  # section 4.3.7
+    P1_d, P2_d = act.pressure_rates(u_e, P1, P2, x, x_d, p)  # eqs. (4.9) .. (4.17), and the leak
+    F_h = act.hydraulic_force(P1, P2, p)  # eq. (4.18)
+    F_a = act.friction_force(x_d, p, _remembered(fr_speed, p))  # eqs. (6.3) / (6.4)
     F_stop, _ = act.end_stop_force(x, x_d, p)
-    F_g = rod_gravity_of_legs(S, L, p)  # S-5.8
+    F_g = rod_gravity_of_legs(S, L, p)  # eq. (5.8)
     X_dd = task_space_acceleration(X, X_dot, F_h - F_a + F_stop, p, J=J, J_dot=J_dot, F_g=F_g)
     out = np.empty(STATE_SIZE)
     out[0:6] = X_dot
@@ -82,7 +83,7 @@ def state_derivative(state, u, p: StewartParams, t: float = 0.0) -> np.ndarray:
     out[12:18] = P1_d
     out[18:24] = P2_d
     out[24:30] = spool_rate
-    if p.valve_dynamics:  # S-4.1: spool'' = omega_v^2 (u - spool) - 2 xi_v omega_v spool'
+    if p.valve_dynamics:  # eq. (4.1): spool'' = omega_v^2 (u - spool) - 2 xi_v omega_v spool'
         out[30:36] = p.omega_v**2 * (u - spool) - 2.0 * p.xi_v * p.omega_v * spool_rate
     else:  # the spool rests where it started (centred) and is not used
         out[30:36] = 0.0

@@ -48,7 +48,7 @@ void lu6_solve(const double lu[6][6], const int pivot[6], const double b[6], dou
     }
 }
 
-/* ---- kinematics (S-3.1..S-3.32) ---- */
+/* ---- kinematics (eqs. (3.1) .. (3.32)) ---- */
 
 void platform_rotation(const double X[6], double R[3][3], double axis[3][3]) {
     const double ca = cos(X[3]), sa = sin(X[3]), cb = cos(X[4]), sb = sin(X[4]), cg = cos(X[5]), sg = sin(X[5]);
@@ -101,11 +101,11 @@ void platform_kinematics(const double base[LEGS][3], const double top[LEGS][3], 
         cross3(omega, t1, t2);
         cross3(omega_dot, rt, sdd);
         for (r = 0; r < 3; r++) {
-            s[r] = rt[r] + X[r] - base[i][r];       /* S-3.12 */
+            s[r] = rt[r] + X[r] - base[i][r];       /* eq. (3.12) */
             sd[r] = Xd[r] + t1[r];                  /* S_i dot */
             sdd[r] += t2[r];                        /* S_i ddot at X_dd = 0 */
         }
-        len = sqrt(dot3(s, s));                     /* S-3.13 */
+        len = sqrt(dot3(s, s));                     /* eq. (3.13) */
         for (r = 0; r < 3; r++) u[r] = s[r] / len;
         cross3(rt, u, lever);                       /* u . (axis x rt) = axis . (rt x u) */
         k->length[i] = len;
@@ -138,10 +138,10 @@ void platform_jacobian_dot(const double base[LEGS][3], const double top[LEGS][3]
         mat3_vec(R, top[i], rt);
         cross3(omega, rt, rt_dot);                  /* d(R T_i)/dt */
         for (r = 0; r < 3; r++) {
-            s[r] = rt[r] + X[r] - base[i][r];       /* S-3.12 */
+            s[r] = rt[r] + X[r] - base[i][r];       /* eq. (3.12) */
             sd[r] = Xd[r] + rt_dot[r];              /* S_i dot */
         }
-        len = sqrt(dot3(s, s));                     /* S-3.13 */
+        len = sqrt(dot3(s, s));                     /* eq. (3.13) */
         for (r = 0; r < 3; r++) u[r] = s[r] / len;
         ud = dot3(u, sd);
         for (r = 0; r < 3; r++) u_dot[r] = (sd[r] - u[r] * ud) / len; /* d/dt (S_i / L_i) */
@@ -161,7 +161,7 @@ void platform_jacobian_dot(const double base[LEGS][3], const double top[LEGS][3]
     }
 }
 
-/* ---- rigid body (S-3.53..S-3.75) ---- */
+/* ---- rigid body (eqs. (3.53) .. (3.75)) ---- */
 
 void platform_rotational_inertia(double Ix, double Iy, double Iz, double beta, double gamma, double mr[3][3],
                                  double db[3][3], double dg[3][3]) {
