@@ -1,5 +1,6 @@
-"""Reference trajectories: the Stewart platform's sines (SPEC 2.5, seed S-7.1) and the arm's
-step, quintic move and identification excitation (SPEC 3, arm seed A-101, A-102).
+"""Reference trajectories: the Stewart platform's sines (Vargas (2021), section 7.1;
+docs/models/stewart-control.md#trajectories) and the arm's step, quintic move and
+identification excitation (Costa (2016), eqs. (101), (102); docs/models/arm.md#identification).
 
 Each pose coordinate k of X = [p_x, p_y, p_z, alpha, beta, gamma] (m, rad) follows
 X_k(t) = A_k sin(2 pi f_k t + phi_k) + offset_k; the joint references q_d, q_d_dot, q_d_dd
@@ -51,7 +52,8 @@ class StewartSineTrajectory:
 
     @classmethod
     def from_table(cls, amplitude, frequency, phase, offset) -> "StewartSineTrajectory":
-        """Build from a SPEC 2.5 table: translations in m, angles (alpha, beta, gamma) in degrees."""
+        """Build from a trajectory table (Vargas (2021), Tables 7.1, 7.2): translations in m,
+        angles (alpha, beta, gamma) in degrees."""
         scale = np.array([1.0, 1.0, 1.0, math.pi / 180, math.pi / 180, math.pi / 180])
         return cls(
             amplitude=np.asarray(amplitude, float) * scale,
@@ -82,7 +84,7 @@ class StewartSineTrajectory:
 
 _PI = math.pi
 
-#: SPEC 2.5, Trajectory 1 (table angles in degrees, converted to rad).
+#: Trajectory 1 of Vargas (2021), section 7.1 (table angles in degrees, converted to rad).
 TRAJECTORY_1 = StewartSineTrajectory.from_table(
     amplitude=[0.04, 0.02, 0.08, 6.0, 8.0, 1.0],
     frequency=[0.1, 0.01, 0.1, 0.12, 0.2, 0.06],
@@ -90,7 +92,7 @@ TRAJECTORY_1 = StewartSineTrajectory.from_table(
     offset=[0.0, 0.0, 0.6074, 0.0, 0.0, 0.0],
 )
 
-#: SPEC 2.5, Trajectory 2 (ship deck; table angles in degrees, converted to rad).
+#: Trajectory 2 of Vargas (2021), section 7.1 (ship deck; table angles in degrees, converted to rad).
 TRAJECTORY_2 = StewartSineTrajectory.from_table(
     amplitude=[0.012, 0.055, 0.13, 0.36, 0.16, 0.085],
     frequency=[0.1576] * 6,
@@ -110,7 +112,7 @@ def quintic_blend(t, move_time: float):
     return s, s_dot, s_dd
 
 
-#: Table A-2: w1, w2 [rad/s]; per joint the amplitudes (A1, A2 | B1, B2) and the frequency
+#: Costa (2016), Table 2: w1, w2 [rad/s]; per joint the amplitudes (A1, A2 | B1, B2) and the frequency
 #: factors (a1, a2 | b1, b2) of its two cosines.
 EXCITATION_W = (25.0, 15.0)
 EXCITATION_AMPLITUDE = ((0.2, 1.7), (0.6, 1.3))
@@ -119,7 +121,7 @@ EXCITATION_FACTOR = ((1.0, 0.019), (0.4, 0.01))
 
 def arm_excitation(t, theta_max: float):
     """(theta, theta_dot, theta_dd), each (n, 2) [rad, rad/s, rad/s^2], of the identification
-    excitation (A-101, A-102, Table A-2): joint j follows
+    excitation (Costa (2016), eqs. (101), (102), Table 2): joint j follows
     sum_k amplitude_jk theta_max / 2 cos(factor_jk w_k t)."""
     t = np.asarray(t, dtype=float)[:, None, None]  # (n, joint, component)
     amp = np.asarray(EXCITATION_AMPLITUDE) * theta_max / 2.0

@@ -1,5 +1,5 @@
-"""Computed torque on the (identified) arm model plus a robust state-feedback gain (SPEC 3;
-arm seed A-49 .. A-53, A-71 .. A-75):
+"""Computed torque on the (identified) arm model plus a robust state-feedback gain (Costa
+(2016), eqs. (49) .. (53), (71) .. (75); docs/models/arm.md#error-dynamics):
 
     tau = M_hat(theta) (theta_d_dd - u) + n_hat(theta, omega),  u = -K x,
     x = [e1, e2, e1_dot, e2_dot],  e = theta_d - theta  [rad, rad/s],

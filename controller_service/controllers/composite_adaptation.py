@@ -1,7 +1,8 @@
 """Composite adaptation (Slotine and Li 1989) of the legs' Stribeck friction levels, and of the
-payload beside them, for ``stewart-ct``'s ``friction_compensation = "adaptive"``.
+payload beside them, for ``stewart-ct``'s ``friction_compensation = "adaptive"``
+(docs/results/stewart-beyond.md#adaptive-friction; equation numbers are those of Vargas (2021)).
 
-**The friction.** The rod friction of S-6.3 (the steady curve, tanh-regularised as the
+**The friction.** The rod friction of eq. (6.3) (the steady curve, tanh-regularised as the
 plant's) is linear in its four levels [F_c_pos, F_s_pos, F_c_neg, F_s_neg] [N] once its shape
 (v_stribeck, v_stick) is fixed:
 
@@ -21,7 +22,7 @@ eight pairs of gains, the estimate of 200 kg after 5 s came no closer than 182-2
 law adds a prediction error from the leg balance the rig measures, and a least-squares gain
 that scales each direction by what the motion has shown of it:
 
-  y = F_h - (Mbar0 q_dd + Cbar0 q_dot + Gbar0) = W theta,  W = [Y(q_dd), Phi(q_dot)]   (S-5.9)
+  y = F_h - (Mbar0 q_dd + Cbar0 q_dot + Gbar0) = W theta,  W = [Y(q_dd), Phi(q_dot)]   (eq. (5.9))
   theta_hat_dot = -P (Phi_c^T s + W_f^T R (W_f theta_hat - y_f))
   P^-1_dot = -lambda (P^-1 - Gamma^-1) + W_f^T R W_f
 

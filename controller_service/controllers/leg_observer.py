@@ -1,5 +1,6 @@
 """A model-based observer of the Stewart legs: an extended Kalman filter on each leg's
-hydraulic and mechanical model, for ``stewart-ct``'s ``velocity_estimator = "observer"``.
+hydraulic and mechanical model, for ``stewart-ct``'s ``velocity_estimator = "observer"``
+(docs/results/stewart-beyond.md#observer; equation numbers are those of Vargas (2021)).
 
 Per leg, state z = [L, v, P1, P2, d]: leg length [m], leg (rod) velocity [m/s], chamber
 pressures [Pa], and d [m/s^2], the leg acceleration the model does not explain (friction, an
@@ -7,20 +8,21 @@ unknown payload, sensor offsets).  Over one tick h, semi-implicit Euler (the vel
 so that the oil-column mode near 80 Hz stays stable at h = 1 ms):
 
   v'  = v + h (a + d),  a = [Mbar^-1 (F_h - Cbar q_dot - Gbar)]_i,  F_h = P1 A_1 - P2 A_2
-                                                          (S-5.14 without F_a; S-4.18)
+                                                          (eq. (5.14) without F_a; eq. (4.18))
   L'  = L + h v'
-  P1' = P1 + h beta_c / V1(L) (q1(u_e, P1, v') - A_1 v')   (S-4.12, S-4.14, S-4.16)
-  P2' = P2 + h beta_c / V2(L) (q2(u_e, P2, v') + A_2 v')   (S-4.13, S-4.15, S-4.17)
+  P1' = P1 + h beta_c / V1(L) (q1(u_e, P1, v') - A_1 v')   (eqs. (4.12), (4.14), (4.16))
+  P2' = P2 + h beta_c / V2(L) (q2(u_e, P2, v') + A_2 v')   (eqs. (4.13), (4.15), (4.17))
   d'  = d + w_d                                            (a random walk)
 
 Mbar^-1 and Cbar q_dot + Gbar come from the controller's nominal model at the tick's pose
 (:meth:`LegObserver.dynamics`; a payload estimate is not fed back, ``stewart_ct`` says why);
 the six legs are propagated together through Mbar^-1, the covariance leg by leg with its
-diagonal.  q1, q2 are the valve flows of S-4.9, S-4.10 with
-the velocity-dependent c_i (S-6.11 .. S-6.14), branching on the sign of u_e as the plant does
-(SPEC 7); u_e is the dead-zoned voltage (S-4.3.7) the rig applied over the tick: the
-controller's own command through a replica of the rig's command chain (100 rad/s filter,
-saturation, DAC; ``rig.io``), taken to act over [t_k, t_k + h) as in lockstep.  (In realtime
+diagonal.  q1, q2 are the valve flows of eqs. (4.9), (4.10) with the velocity-dependent c_i
+(eqs. (6.11) .. (6.14)), branching on the sign of u_e as the plant does (not on the rod
+velocity as the thesis' inverse model); u_e is the dead-zoned voltage (section 4.3.7) the rig
+applied over the tick: the controller's own command through a replica of the rig's command
+chain (100 rad/s filter, saturation, DAC; ``rig.io``), taken to act over [t_k, t_k + h) as in
+lockstep.  (In realtime
 the rig applies the answer to tick k - 1 at tick k; the replica is then a tick early.)
 
 Why both halves.  The chambers integrate A v: a velocity error of 1 mm/s moves P1 by about 4
@@ -170,19 +172,19 @@ class LegObserver:
         rows, entries, q = [], [], []
         for i, (L, _, P1, P2, d) in enumerate(z.tolist()):
             v, u = v_new[i], self._u_e[i]
-            # chambers at v' (S-4.9 .. S-4.17): q1 = c_a u root(d1), q2 = -c_b u root(d2)
+            # chambers at v' (eqs. (4.9) .. (4.17)): q1 = c_a u root(d1), q2 = -c_b u root(d2)
             if u >= 0.0:
                 ka, kb, d1, d2 = 0, 2, Ps - P1, P2 - Pr
             else:
                 ka, kb, d1, d2 = 1, 3, P1 - Pr, Ps - P2
             speed = -v if v < 0.0 else v
-            c_a = slope[ka] * min(speed, vsat[ka]) + zero[ka]  # S-6.11 .. S-6.14
+            c_a = slope[ka] * min(speed, vsat[ka]) + zero[ka]  # eqs. (6.11) .. (6.14)
             c_b = slope[kb] * min(speed, vsat[kb]) + zero[kb]
             e1, e2 = sqrt(sqrt(d1 * d1 + dl2)), sqrt(sqrt(d2 * d2 + dl2))
             r1, r2 = d1 / e1, d2 / e2  # signed_root
             q1, q2 = c_a * u * r1, -c_b * u * r2
             x = L - l_min
-            b1, b2 = beta / (p.V_10 + x * A1), beta / (p.V_20 + (c - x) * A2)  # S-4.14, S-4.15
+            b1, b2 = beta / (p.V_10 + x * A1), beta / (p.V_20 + (c - x) * A2)  # eqs. (4.14), (4.15)
             P1_d, P2_d = b1 * (q1 - A1 * v), b2 * (q2 + A2 * v)
             rows.append((L + h * v, v, P1 + h * P1_d, P2 + h * P2_d, d))
             # partials: dc/dv = c_slope sgn(v) below c_vsat; d root/d dp = (dp^2/2 + dl^2) / e^5

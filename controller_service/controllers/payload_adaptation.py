@@ -1,21 +1,23 @@
 """Online estimate of the Stewart platform's payload mass by the Slotine-Li adaptation law
-(Slotine and Li 1988, the seed's reference for S-5.19), for ``stewart-ct``'s
-``payload = "adaptive"``.
+(Slotine and Li 1988, Vargas (2021)'s reference for its eq. (5.19)), for ``stewart-ct``'s
+``payload = "adaptive"`` (docs/results/stewart-beyond.md#payload-adaptation; equation numbers
+are those of Vargas (2021)).
 
 The payload is a point mass m_L at the top-frame origin, as the plant's ``payload_mass``:
-it adds m_L to the translational block of M (S-3.67) and m_L g to G (S-3.66), and nothing to
-the inertias or C.  In S-5.19 it is therefore linear, Mbar nu_dot + Cbar nu + Gbar = (the
-model without payload) + Y m_L, with the regressor (leg forces per kg, [N/kg] = [m/s^2])
+it adds m_L to the translational block of M (eq. (3.67)) and m_L g to G (eq. (3.66)), and
+nothing to the inertias or C.  In eq. (5.19) it is therefore linear, Mbar nu_dot + Cbar nu +
+Gbar = (the model without payload) + Y m_L, with the regressor (leg forces per kg, [N/kg] =
+[m/s^2])
 
-  Y = J^-T [a_x, a_y, a_z + g, 0, 0, 0]^T,   a = J^-1 (nu_dot - J_dot J^-1 nu)   (S-5.11 .. S-5.13)
+  Y = J^-T [a_x, a_y, a_z + g, 0, 0, 0]^T,   a = J^-1 (nu_dot - J_dot J^-1 nu)   (eqs. (5.11) .. (5.13))
 
 a being the task-space acceleration of the reference velocity nu.  CT adds Y m_hat to tau_d,
 and the estimate follows the Slotine-Li law with projection onto [m_min, m_max]:
 
-  m_hat_dot = -gamma Y^T s,   s = q_dot - nu   (S-5.20)
+  m_hat_dot = -gamma Y^T s,   s = q_dot - nu   (eq. (5.20))
 
 which makes V = s^T Mbar s / 2 + (m_hat - m_L)^2 / (2 gamma) decrease as -s^T K_D s for the
-mechanical subsystem (the seed's Lyapunov function S-5.27, with the adaptation term added);
+mechanical subsystem (the Lyapunov function of eq. (5.27), with the adaptation term added);
 the projection only stops a step that would leave the bounds, which can only lower V.  One
 Euler step per tick; the bounds are physical (an empty top, the rig's rating).
 
@@ -24,8 +26,9 @@ h = m_L r as three more parameters, through the payload's potential m_L g p_z + 
 small angles its moments are g [h_y, -h_x, 0] plus terms in the tilt, so h_x and h_y are
 excited by gravity alone while h_z is excited only by the tilt (at most 8 deg on Trajectory 1,
 sin = 0.14).  Identifiable, then, horizontally; but the plant's payload sits at the top-frame
-origin (SPEC 2.2, the seed neglects its own 12.3 mm offset, S-3.66), so in this plant there
-is no offset to find, and its three parameters would only add noise to the mass estimate.
+origin (docs/models/stewart-dynamics.md#gravity: the thesis neglects its own 12.3 mm offset,
+eq. (3.66)), so in this plant there is no offset to find, and its three parameters would only
+add noise to the mass estimate.
 """
 
 from __future__ import annotations

@@ -1,23 +1,25 @@
-"""Computed-torque control of the hydraulic Stewart platform in joint space (SPEC 2.4, seed
-chapter 5, gains of Table S-7.5): the Slotine-Li law for the mechanical subsystem and
-McDonell's law for the hydraulic one.  Registered as ``stewart-ct``.
+"""Computed-torque control of the hydraulic Stewart platform in joint space (Vargas (2021),
+chapter 5, gains of Table 7.5; docs/models/stewart-control.md#computed-torque): the Slotine-Li
+law for the mechanical subsystem and McDonell's law for the hydraulic one.  Registered as
+``stewart-ct``.  Equation numbers below are those of Vargas (2021).
 
 Each tick uses the measured legs q, leg velocities q_dot and chamber pressures P1, P2, and
 the reference; it never reads the plant's ground truth:
 
-  pose         X = FK(q): Newton-Raphson on S-3.41 warm-started from the last pose (it usually
+  pose         X = FK(q): Newton-Raphson on eq. (3.41) warm-started from the last pose (it usually
                converges in one step); X_dot = J^-1 q_dot; J_dot (``pose_estimate``)
   errors       e = q - q_d, nu = q_d_dot - Lambda e, nu_dot = q_d_dd - Lambda (q_dot - q_d_dot),
-               s = q_dot - nu                                                (S-5.15 .. S-5.20)
-  mechanical   tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s,  F_a_hat = B q_dot  (S-5.19),
-               or with ``friction_compensation = "stribeck"`` the Stribeck curve of S-6.3 with
+               s = q_dot - nu                                                (eqs. (5.15) .. (5.20))
+  mechanical   tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s,  F_a_hat = B q_dot  (eq. (5.19)),
+               or with ``friction_compensation = "stribeck"`` the Stribeck curve of eq. (6.3) with
                the model's levels (e.g. identified by ``hil identify stewart``)
-               Mbar, Cbar, Gbar of the controller's own model (S-5.11 .. S-5.13), with J_dot
-  hydraulic    F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d),  F_h = P1 A_1 - P2 A_2 (S-5.23)
-  valve        u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min)                      (S-5.26)
-               u_hat, h_hat of S-4.24, S-4.25: the flow branch is chosen by the sign of the
-               rod velocity, with the velocity-dependent c_i (as the seed, SPEC 7); then the
-               dead-zone compensation (S-4.30, l_c) and the saturation at +-u_limit.
+               Mbar, Cbar, Gbar of the controller's own model (eqs. (5.11) .. (5.13)), with J_dot
+  hydraulic    F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d),  F_h = P1 A_1 - P2 A_2 (eq. (5.23))
+  valve        u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min)                      (eq. (5.26))
+               u_hat, h_hat of eqs. (4.24), (4.25): the flow branch is chosen by the sign of the
+               rod velocity, with the velocity-dependent c_i (as the thesis; the plant branches
+               on the valve voltage); then the
+               dead-zone compensation (eq. (4.30), l_c) and the saturation at +-u_limit.
 
 **The stages.** ``StewartCT._control`` is these functions in turn, each named for what it
 computes; native/ct.c has each under the same name (ct_ prefixed), in the same order, with the
@@ -27,19 +29,19 @@ same parameter structs (the frozen dataclasses below: ``LegRange``, ``FkSettings
 
   readings_valid          the legs within their admitted range, rates and pressures finite
   pose_estimate           X, X_dot, J, J^-1, J_dot (pose, above)
-  mass_coriolis           M (S-3.67), C (S-3.51) of the top at the pose
+  mass_coriolis           M (eq. (3.67)), C (eq. (3.51)) of the top at the pose
   unloaded_dynamics       Mbar0, Cbar0 q_dot + Gbar0: the observer's and the composite law's
   sliding_variable        nu, nu_dot, s (errors, above)
   task_motion             the top's X_dd, X_dot along nu_dot, nu
-  joint_dynamics          Mbar nu_dot + Cbar nu + Gbar (S-5.11 .. S-5.14)
+  joint_dynamics          Mbar nu_dot + Cbar nu + Gbar (eqs. (5.11) .. (5.14))
   payload_regressor       Y (payload = "adaptive", below)
   friction_compensation   F_a_hat
-  mechanical_law          tau_d (S-5.19)
+  mechanical_law          tau_d (eq. (5.19))
   tau_d_rate              tau_d_dot (below)
-  hydraulic_law           F_h, F_h_dot_des (S-5.23)
-  inverse_valve_model     u_hat, h_hat (S-4.21 .. S-4.25)
-  valve_command           u_d (S-5.26)
-  dead_zone_compensation  S-4.30
+  hydraulic_law           F_h, F_h_dot_des (eq. (5.23))
+  inverse_valve_model     u_hat, h_hat (eqs. (4.21) .. (4.25))
+  valve_command           u_d (eq. (5.26))
+  dead_zone_compensation  eq. (4.30)
   saturation              +-u_limit
 
 **tau_d_dot** is a filtered backward difference: d_k = (tau_d[k] - tau_d[k-1]) / h, then a
@@ -47,7 +49,8 @@ first-order low-pass at ``tau_d_dot_cutoff`` rad/s, discretised with the bilinea
 rule. The default is 1000 rad/s, about 1 ms of lag. With the MicroLabBox I/O it takes a third
 off the tick-to-tick jitter of the difference (measured by replaying the sensors of a
 Trajectory 1 run: 454 -> 293 N/s rms, from the velocity dead band and the sensor noise). Set
-the cutoff to 0 for the plain backward difference of SPEC 8. Measured on Trajectory 1, any
+the cutoff to 0 for the plain backward difference (that of the plain implementation of
+docs/results/stewart.md#plain-implementation). Measured on Trajectory 1, any
 cutoff from 30 rad/s to unfiltered gives the same metrics within 4 % (ideal I/O) and 1 %
 (MicroLabBox I/O): the reference moves at 0.01 to 0.2 Hz, far below every cutoff tried, so the
 filter only removes the tick-to-tick part. On the first tick, and on the first tick after a
@@ -63,7 +66,7 @@ trajectories. On Trajectory 2 with ideal I/O it raises the EMA instead (1.41 -> 
 touches its stop at l_min). See the README.
 
 **The leg velocity** (``velocity_estimator``): "rig", the default and the seed's, takes the
-sensors message as it is: the filtered legs, the three-stage velocity filter of Fig. S-7.5
+sensors message as it is: the filtered legs, the three-stage velocity filter of Fig. 7.5
 and the filtered pressures (with ideal I/O: the plant's own values).  "observer" takes legs,
 leg velocities and pressures from ``leg_observer.LegObserver``, an extended Kalman filter on
 each leg's hydraulic and mechanical model that reads the raw ADC volts of the sensors message
@@ -74,7 +77,7 @@ MicroLabBox I/O it takes the joint RMSE of Trajectory 1 from 2.33 to 0.76 mm and
 
 **The payload** (``payload``): "fixed", the default, is the model's ``payload_mass``.
 "adaptive" estimates it online (``payload_adaptation``): tau_d gets Y m_hat, the payload's
-part of S-5.19 (Y the regressor of the gravity and inertia terms of a point mass at the
+part of eq. (5.19) (Y the regressor of the gravity and inertia terms of a point mass at the
 top-frame origin), and m_hat follows the Slotine-Li law m_hat_dot = -gamma Y^T s, projected
 onto ``payload_bounds``; the model's ``payload_mass`` is then the estimate's start.  The
 estimate goes to the run log (the command's ``estimates.payload_mass``).  gamma = 200 kg
@@ -252,7 +255,7 @@ class LegRange:
 
 @dataclass(frozen=True)
 class FkSettings:
-    """Newton-Raphson on S-3.41: converged when max |L - q| < ``tol`` [m], within ``max_iter`` steps."""
+    """Newton-Raphson on eq. (3.41): converged when max |L - q| < ``tol`` [m], within ``max_iter`` steps."""
 
     tol: float
     max_iter: int
@@ -300,7 +303,7 @@ class TauDotFilter:
 
 @dataclass(frozen=True)
 class FlowCoefficient:
-    """c_i = slope min(|x_d|, v_sat) + zero [m^3/(s V Pa^0.5)] (S-6.11 .. S-6.14)."""
+    """c_i = slope min(|x_d|, v_sat) + zero [m^3/(s V Pa^0.5)] (eqs. (6.11) .. (6.14))."""
 
     slope: float
     v_sat: float
@@ -309,7 +312,7 @@ class FlowCoefficient:
 
 @dataclass(frozen=True)
 class ActuatorModel:
-    """The controller's model of each leg's cylinder and valve (S-4.14 .. S-4.25): areas ``A1``,
+    """The controller's model of each leg's cylinder and valve (eqs. (4.14) .. (4.25)): areas ``A1``,
     ``A2`` [m^2]; supply and return pressure ``Ps``, ``Pr`` [Pa]; ``dl2`` = dp_laminar^2 [Pa^2];
     ``bA1``, ``bA2`` = beta_c A_1, beta_c A_2 [N/m]; ``bA11``, ``bA22`` = beta_c A_1^2, beta_c
     A_2^2 [N m]; ``V10``, ``V20`` [m^3] such that V1 = V10 + A1 q, V2 = V20 - A2 q at leg length
@@ -346,7 +349,7 @@ class ActuatorModel:
 
 @dataclass(frozen=True)
 class DeadZoneCompensation:
-    """S-4.30 with the band ``l_c`` [V]: u = u_d ``inv_me`` - ``zme`` below -l_c, u = u_d ``inv_md``
+    """Eq. (4.30) with the band ``l_c`` [V]: u = u_d ``inv_me`` - ``zme`` below -l_c, u = u_d ``inv_md``
     + ``zmd`` above l_c, ``slope_neg`` u_d and ``slope_pos`` u_d across the band."""
 
     inv_me: float
@@ -403,8 +406,8 @@ class PoseEstimate(NamedTuple):
 
 
 class MassCoriolis(NamedTuple):
-    M: np.ndarray  # S-3.67 [kg, kg m^2]
-    C: np.ndarray  # S-3.51 [kg/s, kg m^2/s]
+    M: np.ndarray  # eq. (3.67) [kg, kg m^2]
+    C: np.ndarray  # eq. (3.51) [kg/s, kg m^2/s]
 
 
 class UnloadedDynamics(NamedTuple):
@@ -513,23 +516,23 @@ def _plausible(X) -> bool:
 
 
 def mass_coriolis(p: StewartParams, X, X_dot) -> MassCoriolis:
-    """M (S-3.67) and C (S-3.51) of the top at pose X moving at X_dot."""
+    """M (eq. (3.67)) and C (eq. (3.51)) of the top at pose X moving at X_dot."""
     return MassCoriolis(mass_matrix(X, p), coriolis_matrix(X, X_dot, p))
 
 
 def unloaded_dynamics(p: StewartParams, body: MassCoriolis, pose: PoseEstimate, q_dot) -> UnloadedDynamics:
-    """(Mbar0 [kg], Cbar0 q_dot + Gbar0 [N]) at this pose (S-5.11 .. S-5.13) of the controller's
+    """(Mbar0 [kg], Cbar0 q_dot + Gbar0 [N]) at this pose (eqs. (5.11) .. (5.13)) of the controller's
     model, without the payload estimate: for the observer's mechanics (fed back into the
     observer, the estimate closed a loop through s that drove it into its bounds: MicroLabBox,
     +200 kg; the observer's d takes up a payload instead) and the composite law's leg balance."""
     zero = np.zeros(6)
-    mass = pose.Ji.T @ body.M @ pose.Ji + p.m_p * np.eye(6)  # + M_p (S-5.11)
+    mass = pose.Ji.T @ body.M @ pose.Ji + p.m_p * np.eye(6)  # + M_p (eq. (5.11))
     load = joint_dynamics(p, body, pose.J, pose.Ji, task_motion(pose.Ji, pose.J_dot, zero, q_dot), zero)
     return UnloadedDynamics(mass, load)
 
 
 def sliding_variable(gains: CtGains, q, q_dot, ref_leg, ref_rate, ref_accel) -> SlidingVariable:
-    """Slotine-Li (S-5.15 .. S-5.20): e = q - q_d, nu = q_d_dot - Lambda e,
+    """Slotine-Li (eqs. (5.15) .. (5.20)): e = q - q_d, nu = q_d_dot - Lambda e,
     nu_dot = q_d_dd - Lambda (q_dot - q_d_dot), s = q_dot - nu."""
     nu = ref_rate - gains.lam * (q - ref_leg)
     nu_dot = ref_accel - gains.lam * (q_dot - ref_rate)
@@ -538,17 +541,17 @@ def sliding_variable(gains: CtGains, q, q_dot, ref_leg, ref_rate, ref_accel) -> 
 
 def task_motion(Ji: np.ndarray, J_dot: np.ndarray, q_dd: np.ndarray, q_d: np.ndarray) -> TaskMotion:
     """The top's X_dd = a = J^-1 (q_dd - J_dot b) and X_dot = b = J^-1 q_d for leg rates q_d [m/s]
-    and accelerations q_dd [m/s^2] (S-3.14 and its derivative)."""
+    and accelerations q_dd [m/s^2] (eq. (3.14) and its derivative)."""
     b = Ji @ q_d
     return TaskMotion(Ji @ (q_dd - J_dot @ b), b)
 
 
 def joint_dynamics(p: StewartParams, body: MassCoriolis, J, Ji, motion: TaskMotion, q_dd) -> np.ndarray:
-    """Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] for the top moving as ``motion`` (that of
+    """Mbar q_dd + Cbar q_d + Gbar (eqs. (5.11) .. (5.14)) [N] for the top moving as ``motion`` (that of
     q_dd, q_d), without forming Mbar, Cbar: J^-T (M a + C b + G) + M_p q_dd + F_g, F_g = m_p g u_z
     (u_z = J[:, 2]).  Six matrix-vector products."""
     top = body.M @ motion.a + body.C @ motion.b
-    top[2] += (p.m + p.payload_mass) * p.g  # + G (S-3.66, as gravity_vector)
+    top[2] += (p.m + p.payload_mass) * p.g  # + G (eq. (3.66), as gravity_vector)
     return top @ Ji + p.m_p * q_dd + (p.m_p * p.g) * J[:, 2]
 
 
@@ -556,7 +559,7 @@ def joint_dynamics(p: StewartParams, body: MassCoriolis, J, Ji, motion: TaskMoti
 
 
 def friction_compensation(friction: FrictionCompensation, levels, q_dot) -> np.ndarray:
-    """F_a_hat [N] at the leg rates q_dot: B q_dot, or the steady Stribeck curve (S-6.3) of
+    """F_a_hat [N] at the leg rates q_dot: B q_dot, or the steady Stribeck curve (eq. (6.3)) of
     ``levels`` (F_c_pos, F_s_pos, F_c_neg, F_s_neg) [N] (``stribeck_friction``, the plant's)."""
     if friction.stribeck:
         return stribeck_friction(q_dot, np.abs(q_dot), levels, friction.v_stribeck, friction.v_stick)
@@ -564,7 +567,7 @@ def friction_compensation(friction: FrictionCompensation, levels, q_dot) -> np.n
 
 
 def mechanical_law(gains: CtGains, dynamics, F_a, s, Y, m_hat: float) -> np.ndarray:
-    """tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s (S-5.19) [N], + Y m_hat [kg] unless
+    """tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s (eq. (5.19)) [N], + Y m_hat [kg] unless
     ``Y`` is None (the fixed payload)."""
     tau_d = dynamics + F_a - gains.k_d * s
     if Y is not None:
@@ -586,7 +589,7 @@ def tau_d_rate(tau_filter: TauDotFilter, memory: TauDotMemory, tau_d: list) -> T
 
 
 def hydraulic_law(gains: CtGains, actuator: ActuatorModel, P1, P2, s, tau_d, tau_d_dot) -> HydraulicForces:
-    """McDonell (S-5.23): F_h = P1 A_1 - P2 A_2 [N] (S-4.18),
+    """McDonell (eq. (5.23)): F_h = P1 A_1 - P2 A_2 [N] (eq. (4.18)),
     F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d) [N/s]."""
     A1, A2 = actuator.A1, actuator.A2
     F_h = [p1 * A1 - p2 * A2 for p1, p2 in zip(P1, P2)]
@@ -596,7 +599,7 @@ def hydraulic_law(gains: CtGains, actuator: ActuatorModel, P1, P2, s, tau_d, tau
 
 
 def inverse_valve_model(actuator: ActuatorModel, q, x_d, P1, P2) -> ForceRateModel:
-    """u_hat [N/(s V)] and h_hat [N/s] of F_h_dot = u_hat u + h_hat (S-4.21 .. S-4.25) at legs q
+    """u_hat [N/(s V)] and h_hat [N/s] of F_h_dot = u_hat u + h_hat (eqs. (4.21) .. (4.25)) at legs q
     [m], rod velocities x_d [m/s] and pressures P1, P2 [Pa]: the flow branch by the sign of x_d,
     velocity-dependent c_i, the signed orifice root dp / (dp^2 + dp_laminar^2)^(1/4)."""
     m = actuator
@@ -611,22 +614,22 @@ def inverse_valve_model(actuator: ActuatorModel, q, x_d, P1, P2) -> ForceRateMod
             c_a, c_b, d1, d2 = s1 * min(speed, w1) + z1, s3 * min(speed, w3) + z3, Ps - p1, p2 - Pr
         else:
             c_a, c_b, d1, d2 = s2 * min(speed, w2) + z2, s4 * min(speed, w4) + z4, p1 - Pr, Ps - p2
-        f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + dl2))  # S-4.21
-        f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + dl2))  # S-4.22
+        f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + dl2))  # eq. (4.21)
+        f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + dl2))  # eq. (4.22)
         V1 = V10 + A1 * qi  # V_10 + x A_1
         V2 = V20 - A2 * qi  # V_20 + (c - x) A_2
-        u_hat.append(bA1 * f1 / V1 - bA2 * f2 / V2)  # S-4.24
-        h_hat.append(-(bA11 / V1 + bA22 / V2) * v)  # S-4.25
+        u_hat.append(bA1 * f1 / V1 - bA2 * f2 / V2)  # eq. (4.24)
+        h_hat.append(-(bA11 / V1 + bA22 / V2) * v)  # eq. (4.25)
     return ForceRateModel(u_hat, h_hat)
 
 
 def valve_command(u_hat_min: float, F_h_dot_des, u_hat, h_hat) -> list:
-    """u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min) [V] (S-5.26)."""
+    """u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min) [V] (eq. (5.26))."""
     return [(rate - h) / (u if u > u_hat_min else u_hat_min) for rate, u, h in zip(F_h_dot_des, u_hat, h_hat)]
 
 
 def dead_zone_compensation(dz: DeadZoneCompensation, u_d) -> list:
-    """The command [V] that the valve's dead zone turns into u_d (S-4.30), linear across the
+    """The command [V] that the valve's dead zone turns into u_d (eq. (4.30)), linear across the
     band |u_d| < l_c."""
     l_c = dz.l_c
     u = []
@@ -651,7 +654,7 @@ def saturation(u_limit: float, u) -> list:
 
 
 class StewartCT:
-    """Computed-torque controller (SPEC 2.4), registered as ``stewart-ct``."""
+    """Computed-torque controller (module docstring), registered as ``stewart-ct``."""
 
     kind = "stewart"
 
@@ -799,7 +802,7 @@ class StewartCT:
     # ------------------------------------------------------------------ pieces
 
     def inverse_dynamics(self, X, X_dot, J, Ji, J_dot, q_dd, q_d):
-        """Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] (``joint_dynamics`` at pose X moving at
+        """Mbar q_dd + Cbar q_d + Gbar (eqs. (5.11) .. (5.14)) [N] (``joint_dynamics`` at pose X moving at
         X_dot).  Same numbers as ``joint_space_dynamics`` (a test checks it), at half its cost:
         six matrix-vector products instead of seven matrix products and a second leg-vector
         evaluation."""

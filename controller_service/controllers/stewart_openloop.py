@@ -1,15 +1,16 @@
-"""Open-loop valve signals for the identification experiments of the seed (S-6.2), registered
-as ``stewart-openloop``: one leg gets a signal, the other five 0 V (closed centre).
+"""Open-loop valve signals for the identification experiments of Vargas (2021), section 6.2
+(docs/models/stewart-identification.md), registered as ``stewart-openloop``: one leg gets a
+signal, the other five 0 V (closed centre).
 
 ``[controller.parameters]`` (unknown names are an error):
 
 - ``leg`` = 1: the driven leg, 1..6.
 - ``waveform`` = "sine": one of
   - "sine": u = ``offset`` + ``amplitude`` sin(``omega`` t + ``phase``) [V, V, rad/s, rad];
-    the dead-zone run (S-6.2.1: 100 s period, up to 10 V) and the flow run (S-6.2.4:
+    the dead-zone run (section 6.2.1: 100 s period, up to 10 V) and the flow run (section 6.2.4:
     1.5 V, 1 rad/s).
   - "constant": u = ``volts`` [V] for the whole run.
-  - "shuttle": constant-velocity runs at several valve openings (S-6.2.3). For each opening
+  - "shuttle": constant-velocity runs at several valve openings (section 6.2.3). For each opening
     u_k of the list ``volts`` [V] the leg extends at +u_k, then retracts at -u_k; a stroke
     ends when the measured piston position leaves ``band`` = [x_lo, x_hi] [m, from l_min]
     in its direction of motion, or after ``segment_time`` [s]. After the last opening the

@@ -1,5 +1,6 @@
-"""Joint-space PI control of the Stewart platform, one loop per leg (SPEC 2.4, Table S-7.4):
-u = K_p e + K_i int(e) dt, e = q_d - q [m], then dead-zone compensation (S-4.30) and +-10 V."""
+"""Joint-space PI control of the Stewart platform, one loop per leg (Vargas (2021), Table 7.4;
+docs/models/stewart-control.md#pi): u = K_p e + K_i int(e) dt, e = q_d - q [m], then dead-zone
+compensation (eq. (4.30)) and +-10 V."""
 
 from __future__ import annotations
 

@@ -1,1 +1,2 @@
-"""Identification of the plants' model parameters from measured run data (SPEC 2.7, 3)."""
+"""Identification of the plants' model parameters from measured run data
+(docs/models/stewart-identification.md, docs/models/arm.md#identification)."""

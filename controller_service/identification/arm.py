@@ -1,10 +1,12 @@
-"""Least-squares identification of the 2-DOF arm (SPEC 3; arm seed A-34 .. A-45, erratum A-43).
+"""Least-squares identification of the 2-DOF arm (Costa (2016), eqs. (34) .. (45), eq. (43)
+corrected; docs/models/arm.md#identification).
 
-The inverse dynamics is linear in v = [m1, m2, c1, v1, c2, v2] (A-40, A-41): tau = W v with
-the 2 x 6 regressor W(theta, theta_dot, theta_dd) of A-42, A-43 (with the SPEC 7 erratum: a
-minus before l1 l2 (2 th1_d th2_d + th2_d^2) s2 in w12, and sgn(theta1_d) in w13).  The rows
-of every sample are stacked (A-44) and solved by least squares (A-45); the residual variance
-(A-37), the covariance (A-38) and the relative standard deviation sigma% (A-39) follow.
+The inverse dynamics is linear in v = [m1, m2, c1, v1, c2, v2] (eqs. (40), (41)): tau = W v
+with the 2 x 6 regressor W(theta, theta_dot, theta_dd) of eqs. (42), (43) (corrected: a minus
+before l1 l2 (2 th1_d th2_d + th2_d^2) s2 in w12, and sgn(theta1_d) in w13).  The rows of
+every sample are stacked (eq. (44)) and solved by least squares (eq. (45)); the residual
+variance (eq. (37)), the covariance (eq. (38)) and the relative standard deviation sigma%
+(eq. (39)) follow.
 
 From measured signals (:func:`equations`):
 
@@ -34,15 +36,15 @@ from plant_fmu.params import ArmParams
 
 __all__ = ["PARAMETERS", "SEED_ESTIMATE", "ArmEstimate", "equations", "identify", "least_squares", "regressor", "true_values"]
 
-PARAMETERS = ("m1", "m2", "c1", "v1", "c2", "v2")  # A-41; kg, kg, N m, N m s, N m, N m s
+PARAMETERS = ("m1", "m2", "c1", "v1", "c2", "v2")  # eq. (41); kg, kg, N m, N m s, N m, N m s
 
-#: The seed's identification (Tables A-3, A-4): parameter -> (value, sigma %).
+#: Costa (2016)'s identification (Tables 3, 4): parameter -> (value, sigma %).
 SEED_ESTIMATE = {"m1": (0.2504, 0.0653), "c1": (0.9785, 0.2602), "v1": (1.0034, 0.0455),
                  "m2": (0.2498, 0.0291), "c2": (0.9869, 0.2611), "v2": (1.0018, 0.0385)}
 
 
 def regressor(theta, omega, alpha, l1: float, l2: float, a_g: float) -> np.ndarray:
-    """W (n, 2, 6) of A-42, A-43 (with the erratum) at angles theta [rad], velocities omega
+    """W (n, 2, 6) of eqs. (42), (43) (corrected) at angles theta [rad], velocities omega
     [rad/s] and accelerations alpha [rad/s^2], each (n, 2): row j gives tau_j [N m]."""
     t1, t2 = theta[:, 0], theta[:, 1]
     w1, w2 = omega[:, 0], omega[:, 1]
@@ -60,17 +62,17 @@ def regressor(theta, omega, alpha, l1: float, l2: float, a_g: float) -> np.ndarr
 
 @dataclasses.dataclass(frozen=True)
 class ArmEstimate:
-    """Least-squares estimate of PARAMETERS with the statistics of A-37 .. A-39.
+    """Least-squares estimate of PARAMETERS with the statistics of eqs. (37) .. (39).
 
-    ``white_covariance`` is A-38, sigma^2 (W^T W)^-1: right for independent residuals.  The
+    ``white_covariance`` is eq. (38), sigma^2 (W^T W)^-1: right for independent residuals.  The
     residuals of filtered equations are correlated over about the filter's response time, so
-    A-38 understates the spread (by 4-10x here, measured against repeated noisy runs);
+    eq. (38) understates the spread (by 4-10x here, measured against repeated noisy runs);
     ``covariance`` is the Newey-West (Bartlett kernel) estimate that allows for it."""
 
     value: np.ndarray  # (6,) in the units of PARAMETERS
     covariance: np.ndarray  # (6, 6), Newey-West
-    white_covariance: np.ndarray  # (6, 6), A-38
-    residual_variance: float  # sigma^2 of A-37 [N^2 m^2]
+    white_covariance: np.ndarray  # (6, 6), eq. (38)
+    residual_variance: float  # sigma^2 of eq. (37) [N^2 m^2]
     rows: int  # stacked equations used
     dropped_rows: int  # equations not used (slow joint, run edges)
     condition_number: float  # of the stacked W (2-norm)
@@ -78,12 +80,12 @@ class ArmEstimate:
 
     @property
     def sigma_percent(self) -> np.ndarray:
-        """A-39 with the Newey-West covariance: 100 sigma_i / |v_i|."""
+        """Eq. (39) with the Newey-West covariance: 100 sigma_i / |v_i|."""
         return 100.0 * np.sqrt(np.diag(self.covariance)) / np.abs(self.value)
 
     @property
     def white_sigma_percent(self) -> np.ndarray:
-        """A-39 with A-38 as printed in the seed."""
+        """Eq. (39) with eq. (38) as printed in the thesis."""
         return 100.0 * np.sqrt(np.diag(self.white_covariance)) / np.abs(self.value)
 
     def as_dict(self) -> dict:
@@ -97,14 +99,14 @@ class ArmEstimate:
 
 
 def least_squares(W: np.ndarray, tau: np.ndarray, keep: np.ndarray | None = None, lags: int = 0) -> ArmEstimate:
-    """Solve the stacked W v = tau (A-44, A-45) for v.  W (n, 2, 6), tau (n, 2) [N m] with the
+    """Solve the stacked W v = tau (eqs. (44), (45)) for v.  W (n, 2, 6), tau (n, 2) [N m] with the
     samples in time order; ``keep`` (n, 2) selects the equations to use (default all);
-    ``lags``: Newey-West bandwidth in samples (0: the covariance is A-38's)."""
+    ``lags``: Newey-West bandwidth in samples (0: the covariance is eq. (38)'s)."""
     keep = np.ones(tau.shape, dtype=bool) if keep is None else keep
     A, b = W[keep], tau[keep]
     v, *_ = np.linalg.lstsq(A, b, rcond=None)
     r = b - A @ v
-    variance = float(r @ r / (len(b) - len(v)))  # A-37
+    variance = float(r @ r / (len(b) - len(v)))  # eq. (37)
     bread = np.linalg.inv(A.T @ A)
     score = np.einsum("tjp,tj->tp", W, np.where(keep, tau - W @ v, 0.0))  # per sample: sum_j w_j r_j
     meat = score.T @ score

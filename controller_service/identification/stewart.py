@@ -1,12 +1,13 @@
-"""Identification of the hydraulic actuator of the Stewart platform from rig signals (seed
-section 6.2, SPEC 2.7): valve dead zone, bulk modulus and flow coefficients, friction curve.
+"""Identification of the hydraulic actuator of the Stewart platform from rig signals (Vargas
+(2021), section 6.2; docs/models/stewart-identification.md): valve dead zone, bulk modulus and
+flow coefficients, friction curve.  Equation and table numbers are those of Vargas (2021).
 
 Every function takes what the rig measures, sampled every ``dt`` seconds: the piston position
 x = L - l_min [m], the chamber pressures P1, P2 [Pa], and the voltage applied to the valve u
 [V] (the commanded volts after the rig's own command filter and DAC), with ``u[k]`` applied
 over [t_k, t_k+1] and the sensors of sample k measured at t_k.  ``p`` is a
 :class:`~plant_fmu.params.StewartParams` with the measurable parameters of
-Table S-6.4 (A_1, A_2, V_10, V_20, P_s, P_r, m_p, stroke).
+Table 6.4 (A_1, A_2, V_10, V_20, P_s, P_r, m_p, stroke).
 
 Sensor filters: when the rig low-passes its sensors (``sensor_filter`` = (b, a) of that
 filter), the valve signal is passed through the same filter before it is paired with the
@@ -59,7 +60,7 @@ def derivative(y: np.ndarray, dt: float, window: int = 31) -> np.ndarray:
     return signal.savgol_filter(y, window, 3, deriv=1, delta=dt)
 
 
-# ---------------------------------------------------------------- dead zone (S-6.2.1)
+# ---------------------------------------------------------------- dead zone (section 6.2.1)
 
 
 @dataclass
@@ -79,7 +80,7 @@ def _onset_fit(u_side: np.ndarray, pressure: np.ndarray, rod: np.ndarray | None,
     (then ``sensor_filter``), for the edge z: variable projection, z by a grid then
     ``optimize.minimize_scalar``, the coefficients by linear least squares for each z.  K2 takes
     up the slow change of the rise rate (sqrt of the pressure drop); K3 = -+beta_c A / V the
-    compression by the rod's own displacement dx = ``rod`` [m] (S-4.12, S-4.13), when given."""
+    compression by the rod's own displacement dx = ``rod`` [m] (eqs. (4.12), (4.13)), when given."""
     extra = [] if rod is None else [rod]
 
     def design(z):
@@ -107,7 +108,7 @@ def _onset_fit(u_side: np.ndarray, pressure: np.ndarray, rod: np.ndarray | None,
 
 def dead_zone_edges(u: np.ndarray, p1: np.ndarray, p2: np.ndarray, dt: float, rise: float = 1e4,
                     sensor_filter=None, z_max: float = 0.5, x: np.ndarray | None = None) -> list[DeadZoneEdge]:
-    """The dead-zone edges from the pressure jumps of a slow sine (S-6.2.1, Valdiero's method).
+    """The dead-zone edges from the pressure jumps of a slow sine (section 6.2.1, Valdiero's method).
 
     At each upward zero crossing of ``u`` chamber 1 is sealed until u passes zmd, then its
     pressure rises at a rate proportional to u - zmd; at each downward crossing the same holds
@@ -144,7 +145,7 @@ def dead_zone_edges(u: np.ndarray, p1: np.ndarray, p2: np.ndarray, dt: float, ri
     return edges
 
 
-# ---------------------------------------------------------------- flow coefficients (S-6.5 .. S-6.14)
+# ---------------------------------------------------------------- flow coefficients (eqs. (6.5) .. (6.14))
 
 
 def _sqrt(x: np.ndarray) -> np.ndarray:
@@ -152,7 +153,7 @@ def _sqrt(x: np.ndarray) -> np.ndarray:
 
 
 def regressors(ue: np.ndarray, p1: np.ndarray, p2: np.ndarray, p) -> tuple[np.ndarray, ...]:
-    """w1 .. w4 of S-6.6, S-6.7, S-6.9, S-6.10 [V Pa^0.5] from the dead-zoned voltage ue."""
+    """w1 .. w4 of eqs. (6.6), (6.7), (6.9), (6.10) [V Pa^0.5] from the dead-zoned voltage ue."""
     pos = ue >= 0
     w1 = np.where(pos, ue * _sqrt(p.P_s - p1), 0.0)
     w2 = np.where(pos, 0.0, ue * _sqrt(p1 - p.P_r))
@@ -163,7 +164,7 @@ def regressors(ue: np.ndarray, p1: np.ndarray, p2: np.ndarray, p) -> tuple[np.nd
 
 @dataclass
 class FlowLeastSquares:
-    """Result of the Sohl-Bobrow least squares of one chamber (S-6.5 or S-6.8)."""
+    """Result of the Sohl-Bobrow least squares of one chamber (eq. (6.5) or (6.8))."""
 
     chamber: int
     beta_c: float  # Pa
@@ -177,7 +178,7 @@ class FlowLeastSquares:
 
 @dataclass
 class FlowData:
-    """The signals of S-6.5 .. S-6.10, sample by sample (rows with the rod off its stops)."""
+    """The signals of eqs. (6.5) .. (6.10), sample by sample (rows with the rod off its stops)."""
 
     x_dot: np.ndarray  # m/s
     p1_dot: np.ndarray  # Pa/s
@@ -187,7 +188,7 @@ class FlowData:
     w: tuple[np.ndarray, ...]  # w1 .. w4
 
     def chamber(self, n: int, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(-P_dot V column, [w_a, w_b] columns, b) of chamber n (S-6.5 or S-6.8)."""
+        """(-P_dot V column, [w_a, w_b] columns, b) of chamber n (eq. (6.5) or (6.8))."""
         if n == 1:
             return -self.p1_dot * self.v1, np.column_stack(self.w[:2]), p.A_1 * self.x_dot
         return -self.p2_dot * self.v2, np.column_stack(self.w[2:]), -p.A_2 * self.x_dot
@@ -195,23 +196,23 @@ class FlowData:
 
 def flow_data(x: np.ndarray, p1: np.ndarray, p2: np.ndarray, u: np.ndarray, dt: float, p, zmd: float, zme: float,
               window: int = 31, stop_margin: float = 2e-3, sensor_filter=None) -> FlowData:
-    """Build the rows of S-6.5 .. S-6.10 from position x [m], pressures [Pa] and applied volts
+    """Build the rows of eqs. (6.5) .. (6.10) from position x [m], pressures [Pa] and applied volts
     [V]; rows within ``stop_margin`` [m] of an end stop are dropped (the stop force is not in
     the model).  The volts are aligned with the sensors (``align``), u[k] is put at the middle
-    of its interval, and the identified dead zone is compensated (S-6.2.4)."""
+    of its interval, and the identified dead zone is compensated (section 6.2.4)."""
     u_mid = np.concatenate(([u[0]], 0.5 * (u[:-1] + u[1:])))  # the voltage around t_k
-    # the identified dead zone with slopes 1, as the seed compensates it before forming D (S-4.3.7)
+    # the identified dead zone with slopes 1, as the thesis compensates it before forming D (section 4.3.7)
     ue = act.dead_zone(align(u_mid, sensor_filter), p.replace(zmd=zmd, zme=zme, md=1.0, me=1.0))
     keep = (x > stop_margin) & (x < p.stroke - stop_margin)
     keep[: window] = keep[-window:] = False  # savgol edges
     x_dot, p1_dot, p2_dot = (derivative(s, dt, window) for s in (x, p1, p2))
-    v1, v2 = act.chamber_volumes(x, p)  # S-4.14, S-4.15
+    v1, v2 = act.chamber_volumes(x, p)  # eqs. (4.14), (4.15)
     w = regressors(ue, p1, p2, p)
     return FlowData(x_dot[keep], p1_dot[keep], p2_dot[keep], v1[keep], v2[keep], tuple(wi[keep] for wi in w))
 
 
 def flow_least_squares(data: FlowData, p) -> list[FlowLeastSquares]:
-    """Sohl-Bobrow least squares (S-6.5 .. S-6.10): D [1/beta_c, c_a, c_b]^T = b per chamber,
+    """Sohl-Bobrow least squares (eqs. (6.5) .. (6.10)): D [1/beta_c, c_a, c_b]^T = b per chamber,
     with the condition number of D and the standard error of each estimate from the residual
     variance, sigma^2 (D^T D)^-1 (white-residual assumption, so optimistic for filtered
     signals)."""
@@ -234,7 +235,7 @@ def flow_least_squares(data: FlowData, p) -> list[FlowLeastSquares]:
 
 @dataclass
 class VelocityLaw:
-    """c_i(x_d) = slope min(|x_d|, v_sat) + c0 (S-6.11 .. S-6.14) of one coefficient."""
+    """c_i(x_d) = slope min(|x_d|, v_sat) + c0 (eqs. (6.11) .. (6.14)) of one coefficient."""
 
     slope: float  # m^2/(V Pa^0.5)
     v_sat: float  # m/s
@@ -248,14 +249,14 @@ class VelocityLaw:
 
 
 def measured_flows(data: FlowData, p, beta_c: float) -> tuple[np.ndarray, np.ndarray]:
-    """Valve flows q1, q2 [m^3/s] from the volume rates and pressure rates (S-4.12, S-4.13):
+    """Valve flows q1, q2 [m^3/s] from the volume rates and pressure rates (eqs. (4.12), (4.13)):
     q1 = A_1 x_d + V_1 P1_d / beta_c,  q2 = -A_2 x_d + V_2 P2_d / beta_c."""
     return (p.A_1 * data.x_dot + data.v1 * data.p1_dot / beta_c,
             -p.A_2 * data.x_dot + data.v2 * data.p2_dot / beta_c)
 
 
 def fit_velocity_law(data: FlowData, p, beta_c: float, min_fraction: float = 0.05) -> list[VelocityLaw]:
-    """Fit c1 .. c4 (S-6.11 .. S-6.14) to the measured flows, numerically (the seed tuned them
+    """Fit c1 .. c4 (eqs. (6.11) .. (6.14)) to the measured flows, numerically (the seed tuned them
     by hand): for each coefficient, min sum (q - c(|x_d|) w)^2 over its branch's rows with
     |w| above ``min_fraction`` of its largest value; for a fixed v_sat the law is linear in
     (slope, c0), so v_sat is searched on a grid and refined with ``optimize.minimize_scalar``
@@ -287,8 +288,8 @@ def fit_velocity_law(data: FlowData, p, beta_c: float, min_fraction: float = 0.0
 
 def flow_residuals(data: FlowData, p, beta_c: float, c_const, laws) -> dict[str, dict[str, float]]:
     """rms of measured minus modelled flow [m^3/s] per chamber, with the constant coefficients
-    ``c_const`` (c1..c4) and with the velocity law ``laws`` (the comparison of Figs. S-6.10
-    and S-6.13), at the same beta_c."""
+    ``c_const`` (c1..c4) and with the velocity law ``laws`` (the comparison of Figs. 6.10
+    and 6.13), at the same beta_c."""
     q1, q2 = measured_flows(data, p, beta_c)
     speed = np.abs(data.x_dot)
     w1, w2, w3, w4 = data.w
@@ -301,7 +302,7 @@ def flow_residuals(data: FlowData, p, beta_c: float, c_const, laws) -> dict[str,
     return out
 
 
-# ---------------------------------------------------------------- friction (S-6.2.3, S-6.3)
+# ---------------------------------------------------------------- friction (section 6.2.3, eq. (6.3))
 
 
 def constant_velocity_segments(t: np.ndarray, x: np.ndarray, force: np.ndarray, u: np.ndarray,
@@ -310,7 +311,7 @@ def constant_velocity_segments(t: np.ndarray, x: np.ndarray, force: np.ndarray, 
     velocity is the slope of a straight line through the measured positions and the friction
     the mean of ``force`` over the stroke after its first ``settle`` fraction (the transient
     of the valve switch and the frictional memory).  ``force`` is the hydraulic force minus
-    the rod's weight: at constant velocity it equals the friction (S-6.2.3)."""
+    the rod's weight: at constant velocity it equals the friction (section 6.2.3)."""
     out = []
     change = np.nonzero(np.diff(u) != 0)[0] + 1
     for a, b in zip(np.concatenate(([0], change)), np.concatenate((change, [len(u)]))):
@@ -323,7 +324,7 @@ def constant_velocity_segments(t: np.ndarray, x: np.ndarray, force: np.ndarray, 
 
 
 def stribeck(v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s) -> np.ndarray:
-    """F_a(v) of S-6.3 [N]: sgn(v) (F_c + (F_s - F_c) exp(-|v| / v_s)), levels per sign."""
+    """F_a(v) of eq. (6.3) [N]: sgn(v) (F_c + (F_s - F_c) exp(-|v| / v_s)), levels per sign."""
     v = np.asarray(v, dtype=float)
     return np.where(v >= 0, 1.0, -1.0) * act.stribeck_level(v, v, f_c_pos, f_s_pos, f_c_neg, f_s_neg, v_s)
 
@@ -333,7 +334,7 @@ STRIBECK_PARAMETERS = ("F_c_pos", "F_s_pos", "F_c_neg", "F_s_neg", "v_stribeck")
 
 @dataclass
 class StribeckFit:
-    """S-6.3 fitted to (v, F) points by ``optimize.least_squares``."""
+    """Eq. (6.3) fitted to (v, F) points by ``optimize.least_squares``."""
 
     F_c_pos: float  # N
     F_s_pos: float  # N
@@ -346,8 +347,8 @@ class StribeckFit:
 
 
 def fit_stribeck(v: np.ndarray, force: np.ndarray, min_speed: float = 0.0) -> StribeckFit:
-    """Fit S-6.3 (Coulomb and static levels per sign, one Stribeck velocity) to the points
-    with |v| >= ``min_speed`` [m/s] (below it the rig's stick region is not S-6.3)."""
+    """Fit eq. (6.3) (Coulomb and static levels per sign, one Stribeck velocity) to the points
+    with |v| >= ``min_speed`` [m/s] (below it the rig's stick region is not eq. (6.3))."""
     v, force = np.asarray(v, float), np.asarray(force, float)
     keep = np.abs(v) >= min_speed
     v, force = v[keep], force[keep]

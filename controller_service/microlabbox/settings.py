@@ -30,9 +30,9 @@ Choices made here (the seeds are silent on them), also listed in ``hil_configs/R
 - Arm velocity signal through the ADC (when ``adc`` is on) as a tachometer-like voltage,
   0.5 V per rad/s (+-10 V = +-20 rad/s; the seed's excitation peaks near 5 rad/s): lsb
   2.4 mrad/s, well under the noise.
-- Arm amplifier 2 N m per V: +-10 V = +-20 N m.  The identification trajectory (A-101,
-  A-102, Table A-2) with theta_max = pi/2 needs up to 12.8 N m at joint 1 and 8.9 N m at
-  joint 2 (inertia at 25 rad/s, 1 N m Coulomb, 1 N m s viscous, gravity); 0.5 N m/V
+- Arm amplifier 2 N m per V: +-10 V = +-20 N m.  The identification trajectory (Costa (2016),
+  eqs. (101), (102), Table 2) with theta_max = pi/2 needs up to 12.8 N m at joint 1 and 8.9 N m
+  at joint 2 (inertia at 25 rad/s, 1 N m Coulomb, 1 N m s viscous, gravity); 0.5 N m/V
   (+-5 N m) would saturate.  DAC lsb: 0.61 mN m.
 - Saturation stays on in the ``ideal`` preset: the valve (and amplifier) input range is
   physically +-10 V; it is a switch like every other element.
@@ -83,7 +83,7 @@ STEWART_SETTINGS: dict[str, Field] = {
     "filter_pressure": Field("bool", "first-order Butterworth on the 12 pressures"),
     "pressure_cutoff": Field("float", "pressure filter cutoff", unit="rad/s", gt=0),
     "velocity": Field("str", "leg velocity: 'estimator' (derivative of the filtered position, "
-                             "Fig. S-7.5) or 'plant' (the plant's true leg velocity)",
+                             "Vargas (2021), Fig. 7.5) or 'plant' (the plant's true leg velocity)",
                       choices=("estimator", "plant")),
     "filter_velocity": Field("bool", "estimator stages after the backward difference "
                                      "(low-pass, dead band, low-pass); off: plain difference"),

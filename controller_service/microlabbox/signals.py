@@ -1,4 +1,5 @@
-"""Signal elements of the MicroLabBox stand-in (SPEC 2.6, seed S-6.1.3 and S-7.2).
+"""Signal elements of the MicroLabBox stand-in (Vargas (2021), sections 6.1.3 and 7.2;
+docs/models/microlabbox.md).
 
 Small, stateful where needed, vectorised over channels with numpy: the reference of the
 compiled chain (``io_chain.c``, which runs these operations in the same order and is tested
@@ -8,12 +9,12 @@ against them bit for bit).
   -10..+10 V on the MicroLabBox).
 - :class:`LowPass`: first-order Butterworth low-pass, coefficients from
   ``scipy.signal.butter`` (bilinear transform at the loop period), applied sample by sample.
-- :class:`VelocityEstimator`: the seed's composite velocity filter (Fig. S-7.5).
+- :class:`VelocityEstimator`: the thesis' composite velocity filter (Vargas (2021), Fig. 7.5).
 - :class:`Saturation`: symmetric clamp.
 - :class:`Noise`: Gaussian white noise per channel, from its own seeded generator.
 
 Inputs are expected finite; the bridge rejects or clamps non-finite commands before they
-reach these elements (SPEC 6).
+reach these elements (docs/reference/wire-protocol.md#refused).
 """
 
 from __future__ import annotations
@@ -90,14 +91,14 @@ class Quantizer:
 
 
 class Adc(Quantizer):
-    """Analog input: 14 bit over -10..+10 V by default (MicroLabBox, S-6.1.3)."""
+    """Analog input: 14 bit over -10..+10 V by default (MicroLabBox, Vargas (2021), section 6.1.3)."""
 
     def __init__(self, bits: int = 14, span=(-10.0, 10.0)):
         super().__init__(bits, span)
 
 
 class Dac(Quantizer):
-    """Analog output: 16 bit over -10..+10 V by default (MicroLabBox, S-6.1.3)."""
+    """Analog output: 16 bit over -10..+10 V by default (MicroLabBox, Vargas (2021), section 6.1.3)."""
 
     def __init__(self, bits: int = 16, span=(-10.0, 10.0)):
         super().__init__(bits, span)
@@ -173,7 +174,8 @@ class LowPass:
 
 
 class VelocityEstimator:
-    """Velocity from a (filtered) position signal, Fig. S-7.5 / SPEC 2.6.
+    """Velocity from a (filtered) position signal, Vargas (2021), Fig. 7.5
+    (docs/models/microlabbox.md#velocity-estimator).
 
     v_raw = (x_k - x_{k-1}) / dt, then a first-order Butterworth low-pass at ``omega1``
     (10 rad/s), then a dead band that sets the output to 0 where |v| < ``deadband``

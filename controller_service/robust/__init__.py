@@ -1,4 +1,5 @@
-"""Robust control of the 2-DOF arm (SPEC 3; arm seed A-67 .. A-105, errata SPEC 7).
+"""Robust control of the 2-DOF arm (Costa (2016), eqs. (67) .. (105), with the corrections of
+docs/models/index.md#corrections; docs/models/arm.md).
 
 - :mod:`.uncertainty`: Monte Carlo bounds of eta = (M_hat^-1 M)^-1 and the polytope vertices.
 - :mod:`.lmi`: the three LMI designs (cvxpy) and their solver-independent certificate.

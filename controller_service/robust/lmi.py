@@ -1,26 +1,27 @@
-"""LMI robust designs for the arm's error dynamics (SPEC 3; A-84, A-85, A-99, A-100; SPEC 7).
+"""LMI robust designs for the arm's error dynamics (Costa (2016), eqs. (84), (85), (99), (100),
+corrected as in docs/models/arm.md#hinf-recipe).
 
-Error dynamics (A-49 .. A-53, A-71 .. A-75): x = [e1, e2, e1_dot, e2_dot],
+Error dynamics (eqs. (49) .. (53), (71) .. (75)): x = [e1, e2, e1_dot, e2_dot],
 x_dot = A x + B2 u + B1 w, A = [[0, I], [0, 0]], B2 = [0; eta], B1 = [0; I], u = -K x, with eta
 at the vertices of the polytope of :mod:`.uncertainty`.  Decision variables X = P^-1 > 0 and
 G = K X (so K = G X^-1).
 
 Designs (``method``):
 
-- ``"polytopic"``: quadratic stabilisation (A-84, A-85): A X + X A^T - B2_i G - G^T B2_i^T
+- ``"polytopic"``: quadratic stabilisation (eqs. (84), (85)): A X + X A^T - B2_i G - G^T B2_i^T
   (+ 2 alpha X) <= -eps I at every vertex, eps I <= X <= I (normalisation and conditioning: the
   strict LMI alone is homogeneous in (X, G)), minimise a bound t on |G| (G G^T <= t I) so that
-  the gain stays finite.  alpha = 0 (the default) is the seed's A-84; alpha > 0 adds the decay
-  rate of A-100, because the minimal-gain stabiliser is otherwise far too soft for the arm's
+  the gain stays finite.  alpha = 0 (the default) is the thesis' eq. (84); alpha > 0 adds the decay
+  rate of eq. (100), because the minimal-gain stabiliser is otherwise far too soft for the arm's
   friction (position gain 0.1 rad/s^2 per rad; see hil_configs/README.md).  (With X >= I alone
   the minimal-gain stabiliser has position gains ~1e-4 and a spectral abscissa of -0.003.)
 - ``"hinf-polytopic"``: bounded-real lemma from w to z = [x; rho u] at every vertex.  The
-  seed's A-99 (z = x) is ill-posed (gamma -> 0 as |K| -> inf, SPEC 7); with rho > 0 the
+  thesis' eq. (99) (z = x) is ill-posed (gamma -> 0 as |K| -> inf); with rho > 0 the
   infimum gamma* (-> rho) is not attained either, hence the two-step recipe: (1) minimise
   gamma -> gamma*; (2) fix gamma = factor * gamma* and minimise t with G G^T <= t I and
   X >= eps I.
-- ``"hinf-decay"``: the same with the decay term 2 alpha X in the (1, 1) block (A-100, with
-  alpha as in the A-105 erratum), so that every vertex's closed loop has spectral abscissa
+- ``"hinf-decay"``: the same with the decay term 2 alpha X in the (1, 1) block (eq. (100), with
+  alpha as eq. (105) corrected), so that every vertex's closed loop has spectral abscissa
   <= -alpha.
 
 Every design comes with a certificate computed from K and X alone (numpy/scipy, no solver

@@ -1,4 +1,5 @@
-"""Monte Carlo bounds of the computed-torque input matrix eta (SPEC 3; A-67 .. A-73).
+"""Monte Carlo bounds of the computed-torque input matrix eta (Costa (2016), eqs. (67) .. (73);
+docs/models/arm.md#uncertainty).
 
 Computed torque built on the identified model, tau = M_hat (theta_d_dd - u) + n_hat, applied to
 the plant M theta_dd + n = tau gives e_dd = M^-1 M_hat u + ..., so the input matrix of the
@@ -10,12 +11,12 @@ Which mass matrix is uncertain (``sample``):
 - ``"model"`` (default): the plant M has the true masses (ArmParams, 0.25 / 0.25 kg); the
   model masses of M_hat are drawn uniformly from m_hat_i +- n_sigma sigma_i (the spread of
   the identified estimate around the truth).  This is the reading that reproduces the
-  one-sided structure of Table A-5 (eta22 < 1 throughout, because m2_hat = 0.2498 < 0.25).
+  one-sided structure of Table 5 (eta22 < 1 throughout, because m2_hat = 0.2498 < 0.25).
 - ``"plant"``: M_hat is fixed at m_hat and the plant masses are drawn from
   m_hat_i +- n_sigma sigma_i; eta is then centred on I (what a controller designer who does
   not know the truth would do).
 
-Table A-5 (eta11 [1.0000, 1.0022], eta12 = 0, eta21 [-0.0065, 0], eta22 [0.9989, 0.9995]) is
+Table 5 (eta11 [1.0000, 1.0022], eta12 = 0, eta21 [-0.0065, 0], eta22 [0.9989, 0.9995]) is
 reproduced to the printed digits by ``sample="model"`` with ``n_sigma=1`` (1e5 samples:
 [0.9999, 1.0023], 0, [-0.0066, 0], [0.9989, 0.9995]); the default 3 sigma of the text gives
 [0.9990, 1.0036], 0, [-0.0103, 0.0008], [0.9983, 1.0001].  With no mass sampling at all
@@ -23,7 +24,7 @@ reproduced to the printed digits by ``sample="model"`` with ``n_sigma=1`` (1e5 s
 alone, so the table's one-sided eta21 and eta22 < 1 come from the identification bias
 m_hat - m_true, not from sigma.
 
-sigma_i is the relative standard deviation of Tables A-3/A-4 in percent: sigma_i =
+sigma_i is the relative standard deviation of Tables 3, 4 in percent: sigma_i =
 sigma_percent_i / 100 * m_hat_i.
 """
 
@@ -43,7 +44,7 @@ from plant_fmu.params import ArmParams
 __all__ = ["EtaBounds", "SEED_M_HAT", "SEED_SIGMA_PERCENT", "eta_bounds", "eta_matrix", "identified_masses",
            "polytope_vertices"]
 
-SEED_M_HAT = (SEED_ESTIMATE["m1"][0], SEED_ESTIMATE["m2"][0])  # Tables A-3, A-4 [kg]
+SEED_M_HAT = (SEED_ESTIMATE["m1"][0], SEED_ESTIMATE["m2"][0])  # Tables 3, 4 [kg]
 SEED_SIGMA_PERCENT = (SEED_ESTIMATE["m1"][1], SEED_ESTIMATE["m2"][1])  # relative standard deviations [%]
 
 
@@ -114,7 +115,7 @@ def polytope_vertices(lower, upper, tol: float = 1e-9) -> np.ndarray:
 
 def identified_masses(source) -> dict:
     """``eta_bounds`` keywords (m_hat, sigma_percent, p with the plant's true masses) from a
-    ``hil identify arm --json`` file, or from the seed's Tables A-3, A-4 for ``"seed"``."""
+    ``hil identify arm --json`` file, or from Costa (2016), Tables 3, 4 for ``"seed"``."""
     if str(source) == "seed":
         return {"m_hat": SEED_M_HAT, "sigma_percent": SEED_SIGMA_PERCENT}
     doc = json.loads(Path(source).read_text())

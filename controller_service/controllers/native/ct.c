@@ -1,23 +1,24 @@
-/* The computed-torque controller's tick compiled (SPEC 2.4).  The reference is the numpy code
+/* The computed-torque controller's tick compiled (docs/models/stewart-control.md#computed-torque;
+ * equation numbers are those of Vargas (2021)).  The reference is the numpy code
  * of controller_service/controllers/stewart_ct.py, whose docstring gives the laws.  The tick
  * is the same stages, under the same names (ct_ prefixed here), in the same order, each one
  * function that the tests call on its own:
  *
  *   readings_valid          the legs within their admitted range, rates and pressures finite
- *   pose_estimate           X by Newton-Raphson on S-3.41, X_dot = J^-1 q_dot, J, J^-1, J_dot
- *   mass_coriolis           M (S-3.67) and C (S-3.51) of the top at the pose
+ *   pose_estimate           X by Newton-Raphson on eq. (3.41), X_dot = J^-1 q_dot, J, J^-1, J_dot
+ *   mass_coriolis           M (eq. (3.67)) and C (eq. (3.51)) of the top at the pose
  *   unloaded_dynamics       Mbar0, Cbar0 q_dot + Gbar0, for the observer and the composite law
- *   sliding_variable        nu, nu_dot and s (S-5.15 .. S-5.20)
+ *   sliding_variable        nu, nu_dot and s (eqs. (5.15) .. (5.20))
  *   task_motion             the top's X_dd = a and X_dot = b along nu_dot, nu
- *   joint_dynamics          Mbar nu_dot + Cbar nu + Gbar (S-5.11 .. S-5.14), as matrix-vector products
- *   payload_regressor       Y, the payload's part of S-5.19 (payload = "adaptive")
- *   friction_compensation   F_a_hat: B q_dot, or the Stribeck curve (S-6.3)
- *   mechanical_law          tau_d (S-5.19)
+ *   joint_dynamics          Mbar nu_dot + Cbar nu + Gbar (eqs. (5.11) .. (5.14)), as matrix-vector products
+ *   payload_regressor       Y, the payload's part of eq. (5.19) (payload = "adaptive")
+ *   friction_compensation   F_a_hat: B q_dot, or the Stribeck curve (eq. (6.3))
+ *   mechanical_law          tau_d (eq. (5.19))
  *   tau_d_rate              tau_d_dot, the filtered backward difference
- *   hydraulic_law           F_h (S-4.18) and F_h_dot_des (S-5.23)
- *   inverse_valve_model     u_hat, h_hat (S-4.21 .. S-4.25)
- *   valve_command           u_d (S-5.26)
- *   dead_zone_compensation  S-4.30
+ *   hydraulic_law           F_h (eq. (4.18)) and F_h_dot_des (eq. (5.23))
+ *   inverse_valve_model     u_hat, h_hat (eqs. (4.21) .. (4.25))
+ *   valve_command           u_d (eq. (5.26))
+ *   dead_zone_compensation  eq. (4.30)
  *   saturation              +-u_limit
  *
  * The geometry, J and the inertia are plant_fmu/stewart/platform.c and the friction curve is
@@ -221,7 +222,7 @@ static int inverse6(const double J[6][6], double Ji[6][6]) {
 
 static int plausible(const double X[6]) { return X[2] > 0.0 && fabs(X[3]) < 1.5 && fabs(X[4]) < 1.5; }
 
-/* Forward kinematics (S-3.41), as kinematics.forward_kinematics: Newton-Raphson from start;
+/* Forward kinematics (eq. (3.41)), as kinematics.forward_kinematics: Newton-Raphson from start;
  * returns 1 when max |L - Lm| < tol, with X and J of the last iterate and *iterations. */
 EXPORT int ct_forward_kinematics(const CtModel *model, const double Lm[LEGS], const double start[6], double tol,
                                  int max_iter, double X[6], double J[6][6], int *iterations) {
@@ -252,7 +253,7 @@ EXPORT int ct_forward_kinematics(const CtModel *model, const double Lm[LEGS], co
         lu6_solve(lu, pivot, f, dX);
         for (i = 0; i < 6; i++) dsum += fabs(dX[i]);
         if (!isfinite(dsum)) return 0;
-        for (i = 0; i < 6; i++) X[i] -= dX[i]; /* Newton step on S-3.41 */
+        for (i = 0; i < 6; i++) X[i] -= dX[i]; /* Newton step on eq. (3.41) */
         it++;
     }
 }
@@ -320,7 +321,7 @@ EXPORT int ct_readings_valid(const LegRange *legs, const double q[LEGS], const d
     return isfinite(sum);
 }
 
-/* M (S-3.67) and C (S-3.51) of pose X moving at X_dot, full 6x6 [kg, kg m2; kg/s, kg m2/s]. */
+/* M (eq. (3.67)) and C (eq. (3.51)) of pose X moving at X_dot, full 6x6 [kg, kg m2; kg/s, kg m2/s]. */
 EXPORT void ct_mass_coriolis(const CtModel *model, const double X[6], const double X_dot[6], MassCoriolis *out) {
     double mr[3][3], db[3][3], dg[3][3], c[3][3];
     int i, j;
@@ -337,7 +338,7 @@ EXPORT void ct_mass_coriolis(const CtModel *model, const double X[6], const doub
 }
 
 /* The top's motion for leg rates q_d [m/s] and accelerations q_dd [m/s2]: b = X_dot = J^-1 q_d,
- * a = X_dd = J^-1 (q_dd - J_dot b) (S-3.14 and its rate). */
+ * a = X_dd = J^-1 (q_dd - J_dot b) (eq. (3.14) and its rate). */
 EXPORT void ct_task_motion(const double Ji[6][6], const double J_dot[6][6], const double q_dd[LEGS],
                            const double q_d[LEGS], TaskMotion *out) {
     double jb[6], r[6];
@@ -348,7 +349,7 @@ EXPORT void ct_task_motion(const double Ji[6][6], const double J_dot[6][6], cons
     mat6_vec(Ji, r, out->a);
 }
 
-/* Mbar q_dd + Cbar q_d + Gbar (S-5.11 .. S-5.14) [N] for the top moving as ``motion`` (of
+/* Mbar q_dd + Cbar q_d + Gbar (eqs. (5.11) .. (5.14)) [N] for the top moving as ``motion`` (of
  * q_dd, q_d): J^-T (M a + C b + G) + M_p q_dd + F_g, F_g = m_p g u_z (u_z = J[:, 2]). */
 EXPORT void ct_joint_dynamics(const CtModel *model, const MassCoriolis *body, const double J[6][6],
                               const double Ji[6][6], const TaskMotion *motion, const double q_dd[LEGS],
@@ -358,7 +359,7 @@ EXPORT void ct_joint_dynamics(const CtModel *model, const MassCoriolis *body, co
     mat6_vec(body->M, motion->a, ma);
     mat6_vec(body->C, motion->b, cb);
     for (i = 0; i < 6; i++) v[i] = ma[i] + cb[i];
-    v[2] += model->mass * model->g; /* G (S-3.66) */
+    v[2] += model->mass * model->g; /* G (eq. (3.66)) */
     for (j = 0; j < 6; j++) {
         double s = 0.0;
         for (i = 0; i < 6; i++) s += v[i] * Ji[i][j];
@@ -392,12 +393,12 @@ EXPORT void ct_unloaded_dynamics(const CtModel *model, const MassCoriolis *body,
     TaskMotion motion;
     int i;
     joint_inertia(body->M, pose->Ji, out->mass);
-    for (i = 0; i < 6; i++) out->mass[i][i] += model->m_p; /* + M_p (S-5.11) */
+    for (i = 0; i < 6; i++) out->mass[i][i] += model->m_p; /* + M_p (eq. (5.11)) */
     ct_task_motion(pose->Ji, pose->J_dot, zero, q_dot, &motion);
     ct_joint_dynamics(model, body, pose->J, pose->Ji, &motion, zero, out->load);
 }
 
-/* Slotine-Li (S-5.15 .. S-5.20): e = q - q_d, nu = q_d_dot - Lambda e,
+/* Slotine-Li (eqs. (5.15) .. (5.20)): e = q - q_d, nu = q_d_dot - Lambda e,
  * nu_dot = q_d_dd - Lambda (q_dot - q_d_dot), s = q_dot - nu. */
 EXPORT void ct_sliding_variable(const CtGains *gains, const double q[LEGS], const double q_dot[LEGS],
                                 const double ref_leg[LEGS], const double ref_rate[LEGS],
@@ -417,7 +418,7 @@ EXPORT void ct_payload_regressor(const double Ji[6][6], const double a[6], doubl
     for (i = 0; i < LEGS; i++) Y[i] = Ji[0][i] * a[0] + Ji[1][i] * a[1] + Ji[2][i] * (a[2] + g);
 }
 
-/* F_a_hat [N] at the leg rates q_dot: B q_dot, or the steady Stribeck curve (S-6.3) of
+/* F_a_hat [N] at the leg rates q_dot: B q_dot, or the steady Stribeck curve (eq. (6.3)) of
  * ``levels``, tanh-regularised. */
 EXPORT void ct_friction_compensation(const FrictionCompensation *friction, const StribeckLevels *levels,
                                      const double q_dot[LEGS], double F_a[LEGS]) {
@@ -428,7 +429,7 @@ EXPORT void ct_friction_compensation(const FrictionCompensation *friction, const
                                     : friction->b_friction * q_dot[i];
 }
 
-/* tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s (S-5.19) [N], + Y m_hat unless Y is
+/* tau_d = Mbar nu_dot + Cbar nu + Gbar + F_a_hat - K_D s (eq. (5.19)) [N], + Y m_hat unless Y is
  * NULL (the fixed payload). */
 EXPORT void ct_mechanical_law(const CtGains *gains, const double dynamics[LEGS], const double F_a[LEGS],
                               const double s[LEGS], const double *Y, double m_hat, double tau_d[LEGS]) {
@@ -455,7 +456,7 @@ EXPORT void ct_tau_d_rate(const TauDotFilter *filter, const TauDotMemory *memory
     }
 }
 
-/* McDonell (S-5.23): F_h = P1 A_1 - P2 A_2 [N] (S-4.18),
+/* McDonell (eq. (5.23)): F_h = P1 A_1 - P2 A_2 [N] (eq. (4.18)),
  * F_h_dot_des = tau_d_dot - K_T s - K_A (F_h - tau_d) [N/s]. */
 EXPORT void ct_hydraulic_law(const CtGains *gains, const ActuatorModel *actuator, const double P1[LEGS],
                              const double P2[LEGS], const double s[LEGS], const double tau_d[LEGS],
@@ -472,7 +473,7 @@ static double flow_coefficient(const FlowCoefficient *c, double speed) {
     return c->slope * (speed < c->v_sat ? speed : c->v_sat) + c->zero;
 }
 
-/* u_hat [N/(s V)] and h_hat [N/s] of F_h_dot = u_hat u + h_hat (S-4.21 .. S-4.25) at legs q [m],
+/* u_hat [N/(s V)] and h_hat [N/s] of F_h_dot = u_hat u + h_hat (eqs. (4.21) .. (4.25)) at legs q [m],
  * rod velocities x_d [m/s] and pressures P1, P2 [Pa]: the flow branch by the sign of x_d,
  * velocity-dependent c_i, the signed orifice root dp / (dp^2 + dp_laminar^2)^(1/4). */
 EXPORT void ct_inverse_valve_model(const ActuatorModel *actuator, const double q[LEGS], const double x_d[LEGS],
@@ -493,23 +494,23 @@ EXPORT void ct_inverse_valve_model(const ActuatorModel *actuator, const double q
             d1 = P1[i] - m->Pr;
             d2 = m->Ps - P2[i];
         }
-        f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + m->dl2));  /* S-4.21 */
-        f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + m->dl2)); /* S-4.22 */
+        f1 = c_a * d1 / sqrt(sqrt(d1 * d1 + m->dl2));  /* eq. (4.21) */
+        f2 = -c_b * d2 / sqrt(sqrt(d2 * d2 + m->dl2)); /* eq. (4.22) */
         V1 = m->V10 + m->A1 * q[i];                    /* V_10 + x A_1 */
         V2 = m->V20 - m->A2 * q[i];                    /* V_20 + (c - x) A_2 */
-        out->u_hat[i] = m->bA1 * f1 / V1 - m->bA2 * f2 / V2;  /* S-4.24 */
-        out->h_hat[i] = -(m->bA11 / V1 + m->bA22 / V2) * v;   /* S-4.25 */
+        out->u_hat[i] = m->bA1 * f1 / V1 - m->bA2 * f2 / V2;  /* eq. (4.24) */
+        out->h_hat[i] = -(m->bA11 / V1 + m->bA22 / V2) * v;   /* eq. (4.25) */
     }
 }
 
-/* u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min) [V] (S-5.26). */
+/* u_d = (F_h_dot_des - h_hat) / max(u_hat, u_hat_min) [V] (eq. (5.26)). */
 EXPORT void ct_valve_command(double u_hat_min, const double F_h_dot_des[LEGS], const double u_hat[LEGS],
                              const double h_hat[LEGS], double u_d[LEGS]) {
     int i;
     for (i = 0; i < LEGS; i++) u_d[i] = (F_h_dot_des[i] - h_hat[i]) / (u_hat[i] > u_hat_min ? u_hat[i] : u_hat_min);
 }
 
-/* The command [V] that the valve's dead zone turns into u_d (S-4.30), linear across the band
+/* The command [V] that the valve's dead zone turns into u_d (eq. (4.30)), linear across the band
  * |u_d| < l_c. */
 EXPORT void ct_dead_zone_compensation(const DeadZoneCompensation *dz, const double u_d[LEGS], double u[LEGS]) {
     int i;
@@ -595,7 +596,7 @@ EXPORT void ct_leg_kinematics(const CtModel *model, const double X[6], const dou
     platform_jacobian_dot(model->base, model->top, X, X_dot, L, J, J_dot);
 }
 
-/* The matrices Mbar, Cbar, Gbar of S-5.11 .. S-5.13 at pose X moving at X_dot, given J, J_dot
+/* The matrices Mbar, Cbar, Gbar of eqs. (5.11) .. (5.13) at pose X moving at X_dot, given J, J_dot
  * there; 1 if J is singular. */
 EXPORT int ct_joint_space(const CtModel *model, const double X[6], const double X_dot[6], const double J[6][6],
                           const double J_dot[6][6], double Mbar[6][6], double Cbar[6][6], double Gbar[6]) {

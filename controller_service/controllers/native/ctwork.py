@@ -347,7 +347,7 @@ class NativeCT:
     # ---- pieces below the stages
 
     def forward_kinematics(self, L, start, tol: float, max_iter: int):
-        """(converged, pose, J, iterations) of Newton-Raphson on S-3.41 from ``start``."""
+        """(converged, pose, J, iterations) of Newton-Raphson on Vargas (2021), eq. (3.41) from ``start``."""
         X, J, it = np.empty(6), np.empty((6, 6)), c_int(0)
         ok = self.lib.ct_forward_kinematics(byref(self.work.model), _vector(L), _vector(start), tol, max_iter, X, J,
                                             byref(it))
@@ -360,7 +360,7 @@ class NativeCT:
         return L, J, J_dot
 
     def joint_space(self, X, X_dot, J, J_dot):
-        """(Mbar, Cbar, Gbar) of S-5.11 .. S-5.13, or None if J is singular."""
+        """(Mbar, Cbar, Gbar) of Vargas (2021), eqs. (5.11) .. (5.13), or None if J is singular."""
         Mbar, Cbar, Gbar = np.empty((6, 6)), np.empty((6, 6)), np.empty(6)
         if self.lib.ct_joint_space(byref(self.work.model), _vector(X), _vector(X_dot), _vector(J), _vector(J_dot),
                                    Mbar, Cbar, Gbar):
