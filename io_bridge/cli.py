@@ -364,17 +364,18 @@ def parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", required=True, help="directory to write report.md and the figures into")
     rep.set_defaults(func=_report)
 
-    compare = sub.add_parser("compare", help="Stewart runs side by side with the seed's Table 7.6 (from their logs)")
+    compare = sub.add_parser("compare", help="Stewart runs side by side with Vargas (2021), Table 7.6 (from their logs)")
     compare.add_argument("logs", nargs="+", metavar="LOG.mcap", help="run logs, shown in this order")
     compare.set_defaults(func=_compare)
 
-    identify = sub.add_parser("identify", help="identification experiments through the bridge "
-                                                "(arm: SPEC 3, A-34 .. A-45; Stewart: SPEC 2.7)")
+    identify = sub.add_parser("identify", help="identification experiments through the bridge (arm: Costa (2016), "
+                                                "eqs. (34) .. (45); Stewart: Vargas (2021), section 6.2)")
     plants = identify.add_subparsers(dest="plant", required=True)
-    arm = plants.add_parser("arm", help="least squares of [m1, m2, c1, v1, c2, v2] from the excitation A-101, A-102")
+    arm = plants.add_parser("arm", help="least squares of [m1, m2, c1, v1, c2, v2] from the excitation of "
+                                        "Costa (2016), eqs. (101), (102)")
     arm.add_argument("--config", default=None, help="experiment run config (default: the bundled arm_identification)")
     arm.add_argument("--runs", type=int, default=1, help="repeat with noise seeds 0..N-1 and report the scatter")
-    stewart = plants.add_parser("stewart", help="dead zone, flow coefficients and beta_c, friction (S-6)")
+    stewart = plants.add_parser("stewart", help="dead zone, flow coefficients and beta_c, friction (Vargas (2021), section 6.2)")
     stewart.add_argument("--experiment", required=True, choices=["deadzone", "flow", "friction"])
     stewart.add_argument("--leg", type=int, default=1, choices=range(1, 7), metavar="N", help="leg 1..6")
     stewart.add_argument("--write-parameters", metavar="FILE",
@@ -386,7 +387,7 @@ def parser() -> argparse.ArgumentParser:
         plant.add_argument("--json", metavar="OUT", help="write the result as JSON")
         plant.set_defaults(func=_identify)
 
-    design = sub.add_parser("design", help="robust LMI designs (arm: SPEC 3, A-84 .. A-105)")
+    design = sub.add_parser("design", help="robust LMI designs (arm: Costa (2016), eqs. (84) .. (105))")
     design.add_argument("plant", choices=["arm"])
     design.add_argument("--method", required=True, choices=["polytopic", "hinf-polytopic", "hinf-decay"])
     design.add_argument("--alpha", type=float, help="decay rate [1/s] (default 0.4 for hinf-decay, 0 for polytopic; "
@@ -396,7 +397,7 @@ def parser() -> argparse.ArgumentParser:
     design.add_argument("--gamma-factor", type=float, default=1.2, help="step 2: gamma = factor * gamma*")
     design.add_argument("--identification", default=str(ARM_IDENTIFICATION),
                         help="`hil identify arm --json` output giving m_hat and sigma %% of the masses, or 'seed' "
-                             "for the seed's Tables A-3, A-4 (default: the bundled arm_identification.json)")
+                             "for Costa (2016), Tables 3, 4 (default: the bundled arm_identification.json)")
     design.add_argument("--samples", type=int, default=100_000, help="Monte Carlo samples of eta")
     design.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
     design.add_argument("--json", metavar="OUT", help="write K, gamma, weights, certificate as JSON (- for stdout)")

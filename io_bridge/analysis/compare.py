@@ -1,7 +1,7 @@
-"""``hil compare LOG.mcap [LOG.mcap ...]``: Stewart runs side by side in the layout of the
-seed's Table 7.6 (SPEC 2.5), one row per run, each preceded by the seed's row it
-reproduces; arm runs in a table of their own (joint errors, settling, torque), ranked by
-joint RMSE per reference beside the arm seed's ranking of its three designs.
+"""``hil compare LOG.mcap [LOG.mcap ...]``: Stewart runs side by side in the layout of
+Vargas (2021), Table 7.6 (docs/results/stewart.md#table), one row per run, each preceded by
+the seed's row it reproduces; arm runs in a table of their own (joint errors, settling,
+torque), ranked by joint RMSE per reference beside Costa (2016)'s ranking of its three designs.
 
 The seed row of a run is chosen from the run's own config metadata: the controller
 (``stewart-pi`` -> PI, ``stewart-ct`` -> CT), the trajectory, and the I/O preset (``ideal`` ->
@@ -27,7 +27,8 @@ SEED_CONTROLLER = {"stewart-pi": "PI", "stewart-ct": "CT"}
 SEED_TRAJECTORY = {"trajectory1": "Trajectory 1", "trajectory2": "Trajectory 2"}
 SEED_COLUMN = {"ideal": "simulation", "microlabbox": "experiment"}
 SEED_DURATION = 20.0  # s
-SEED_ARM_RANKING = "the arm seed ranks its designs hinf-decay (A-100) best, then hinf-polytopic (A-99), then polytopic (A-84)"
+SEED_ARM_RANKING = ("Costa (2016) ranks its designs hinf-decay (eq. (100)) best, then hinf-polytopic (eq. (99)), "
+                    "then polytopic (eq. (84))")
 
 
 @dataclass
@@ -97,7 +98,7 @@ def table(runs: list[ComparedRun]) -> str:
         alone = [run.name for run in stewart if run.seed_key is None]
         if alone:
             lines.append("")
-            lines.append("no seed row for: " + ", ".join(alone) + " (the seed's Table 7.6 has PI and CT on Trajectory 1, "
+            lines.append("no seed row for: " + ", ".join(alone) + " (Vargas (2021), Table 7.6, has PI and CT on Trajectory 1, "
                          "simulation and experiment, and CT on Trajectory 2, experiment)")
     channels = [run for run in runs if run.kind == "channels"]
     if channels:

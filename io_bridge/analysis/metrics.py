@@ -1,5 +1,6 @@
-"""Tracking metrics from a run's log: the built-in plants' in the layout of the Stewart seed's
-Table 7.6, any plant's per channel (:class:`ChannelMetrics`).
+"""Tracking metrics from a run's log: the built-in plants' in the layout of Vargas (2021),
+Table 7.6 (docs/models/stewart-control.md#metrics), any plant's per channel
+(:class:`ChannelMetrics`).
 
 RMSE and maximum absolute error (EMA) of the concatenated translation errors [m],
 rotation errors [deg] and joint errors [m] (the arm: joint errors [rad]) over the window
@@ -22,7 +23,7 @@ import numpy as np
 from io_bridge.errors import LogError
 from io_bridge.log.rundata import RunData, read_run
 
-SEED_TABLE_7_6 = {  # SPEC 2.5: translation, rotation, joints as (RMSE, EMA) in mm, deg, mm
+SEED_TABLE_7_6 = {  # Vargas (2021), Table 7.6: translation, rotation, joints as (RMSE, EMA) in mm, deg, mm
     "PI, Trajectory 1, simulation": ((1.83, 4.96), (0.34, 0.88), (3.57, 9.60)),
     "PI, Trajectory 1, experiment": ((2.03, 5.63), (0.29, 0.72), (3.65, 7.84)),
     "CT, Trajectory 1, simulation": ((0.34, 1.23), (0.04, 0.14), (0.23, 1.10)),
@@ -219,7 +220,8 @@ def metrics_of(run: RunData) -> dict:
 
 
 def metrics_from_log(path: str | Path) -> dict:
-    """The run's metrics (SPEC 2.5 layout), from the MCAP log alone; LogError when it has none."""
+    """The run's metrics (the layout of docs/models/stewart-control.md#metrics), from the MCAP log
+    alone; LogError when it has none."""
     return metrics_of(run_with_metrics(path, max_rows=0))
 
 

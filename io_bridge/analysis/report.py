@@ -4,8 +4,8 @@ Figures in the spirit of the Stewart seed's chapter 7: desired vs actual traject
 coordinate, errors in task and joint space, control signals and hydraulic forces (the arm:
 angles vs references, errors, torques; a user's FMU: each channel).  Lengths in mm and angles in deg for the Stewart
 platform, rad for the arm (as in the metrics tables); errors are desired - actual.  The
-metric window (SPEC 2.5) is marked in every error figure; the part before it (start-up
-transient) is shaded.
+metric window (docs/models/stewart-control.md#metrics) is marked in every error figure; the
+part before it (start-up transient) is shaded.
 
 Layout of DIR: ``report.md``, ``metrics.json`` (label -> metrics, null where a log has no
 complete tick) and one folder of figures per run, named after the log.

@@ -209,7 +209,7 @@ class Recording:
             pose, pose_d = tr["pose"][idx], ref["pose"][idx]
             index = [_time_column(rr, t3)]
             for path, X in (("world/top", pose), ("world/desired", pose_d)):
-                quat = Rotation.from_euler("XYZ", X[:, 3:]).as_quat()  # R = Rx Ry Rz (SPEC 2.1)
+                quat = Rotation.from_euler("XYZ", X[:, 3:]).as_quat()  # R = Rx Ry Rz (Vargas (2021), eq. (3.9))
                 rr.send_columns(path, indexes=index,
                                 columns=rr.Transform3D.columns(translation=X[:, :3], quaternion=quat), recording=rec)
             S, _ = leg_vectors(pose, p)  # (m, 6, 3) top joint - base joint

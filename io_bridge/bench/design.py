@@ -12,7 +12,7 @@ from io_bridge.run.machine import machine
 
 def bench_design(samples: int = 100_000, repeats: int = 3) -> dict:
     """Seconds for the Monte Carlo of eta with ``samples`` samples and for each LMI design
-    (SPEC 3), best of ``repeats``, over the bundled identification."""
+    (docs/models/arm.md), best of ``repeats``, over the bundled identification."""
     masses = identified_masses(ARM_IDENTIFICATION)
     mc = []
     for _ in range(repeats):

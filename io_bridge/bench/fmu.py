@@ -1,7 +1,7 @@
 """``hil bench fmu``: the cost of one 1 ms communication step of each plant FMU, the C
-compute alone (plant_fmu/bench/step_bench.c) and through fmpy; the Stewart FMU's solver of
-today beside itself without its stick tolerance and beside the one before issue 13, measured
-in the same run."""
+compute alone (plant_fmu/bench/step_bench.c) and through fmpy; the Stewart FMU's default solver
+(ROS34PW2 with its stick tolerance) beside itself without the stick tolerance and beside
+classical RK4 at a fixed 0.1 ms step (``STEWART_RK4``), measured in the same run."""
 
 from __future__ import annotations
 
@@ -78,8 +78,8 @@ def _fmpy_step_cost(model: str, steps: int, parameters: dict) -> tuple[float, fl
 
 def bench_fmu(steps: int = 5000) -> list[dict]:
     """Cost of one 1 ms communication step of each FMU, C alone and through fmpy, the
-    Stewart FMU's solver of today beside itself without the stick tolerance and beside the
-    one before issue 13, in the same run."""
+    Stewart FMU's default solver beside itself without the stick tolerance and beside
+    classical RK4 at a fixed 0.1 ms step (case "old"), in the same run."""
     cases = [("StewartHydraulic", "default", {}), ("StewartHydraulic", "one tolerance", STEWART_ONE_TOLERANCE),
              ("StewartHydraulic", "old", STEWART_RK4),
              ("PlanarArm2DOF", "default", {}), ("PlanarArm2DOF", "rosenbrock", {"solver": "rosenbrock", "step_size": 1e-3})]

@@ -18,7 +18,7 @@ from io_bridge.run.launch import run
 #: a reader in a fresh process: run ``hil ARGS`` and print its own peak RSS [kB] last
 READER = ("import resource, sys; from io_bridge.cli import main; code = main(sys.argv[1:]); "
           "print('PEAK_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(code)")
-BOUND_MB = 300.0  # issue 16: every process of a 1 h run and every reader within this
+BOUND_MB = 300.0  # every process of a 1 h run and every reader within this
 
 
 def _reader_peak_mb(args: list[str]) -> float:

@@ -69,15 +69,16 @@ SCHEMA = Table({
     }, "the MicroLabBox stand-in; a built-in plant takes any key of its I/O settings (below), which "
        "override the preset; a user's FMU takes its channels", extra="io"),
     "reference": Table({
-        "kind": Field("str", "reference: stewart_sine (Stewart, SPEC 2.5), arm_step, arm_quintic or "
-                              "arm_excitation (arm; the last is the identification trajectory A-101, A-102), "
+        "kind": Field("str", "reference: stewart_sine (Stewart, the sines of Vargas (2021), section 7.1), "
+                              "arm_step, arm_quintic or arm_excitation (arm; the last is the identification "
+                              "trajectory of Costa (2016), eqs. (101), (102)), "
                               "signals (a user's FMU: its [[reference.signal]] tables)",
                       _default_reference, choices=tuple(REFERENCES),
                       default_doc="stewart_sine for StewartHydraulic, arm_step for PlanarArm2DOF, signals for "
                                   "plant.fmu"),
         "signal": Field("tables", "a user FMU's reference, one [[reference.signal]] per sensor channel that "
                                   "has one (keys below)", [], when=("reference.kind", ("signals",))),
-        "trajectory": Field("str", "which sine table of SPEC 2.5", "trajectory1",
+        "trajectory": Field("str", "which sine table: Trajectory 1 or 2 of Vargas (2021), section 7.1", "trajectory1",
                             choices=("trajectory1", "trajectory2"), when=("reference.kind", ("stewart_sine",))),
         "start": Field("floats", "joint angles before the step / at the start of the move", [0.0, 0.0],
                        length=2, unit="rad", when=("reference.kind", _ARM_REFS)),
@@ -88,8 +89,9 @@ SCHEMA = Table({
                            when=("reference.kind", ("arm_step",))),
         "move_time": Field("float", "duration of the quintic move, which starts at t = 0", 2.0, gt=0,
                            unit="s", when=("reference.kind", ("arm_quintic",))),
-        "theta_max": Field("float", "theta_max of the excitation A-101, A-102 (the seed does not give it): "
-                                    "each joint swings over +-0.95 theta_max", math.pi / 2, gt=0, le=math.pi,
+        "theta_max": Field("float", "theta_max of the excitation of Costa (2016), eqs. (101), (102), which "
+                                    "does not give it: each joint swings over +-0.95 theta_max", math.pi / 2,
+                           gt=0, le=math.pi,
                            unit="rad", when=("reference.kind", ("arm_excitation",))),
     }, "the reference trajectory"),
     "controller": Table({

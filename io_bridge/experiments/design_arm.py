@@ -1,4 +1,5 @@
-"""``hil design arm``: the arm's robust LMI designs (SPEC 3, A-84 .. A-105) over the uncertainty
+"""``hil design arm``: the arm's robust LMI designs (Costa (2016), eqs. (84) .. (105);
+docs/models/arm.md#polytopic and the sections after it) over the uncertainty
 polytope of an identification, with their certificates; ``--json`` writes the result
 (``--json -``: to standard output, the report then goes to standard error) and
 ``--write-overlay`` a partial config for ``arm-robust``."""

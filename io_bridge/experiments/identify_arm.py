@@ -1,7 +1,8 @@
-"""``hil identify arm``: the arm seed's identification experiment through the bridge (SPEC 3).
+"""``hil identify arm``: the identification experiment of Costa (2016) through the bridge
+(docs/models/arm.md#identification).
 
-Each run is a real co-simulation (the bundled ``arm_identification`` config: the excitation
-A-101, A-102 tracked by computed torque with PD 400/40, MicroLabBox I/O); the estimate comes
+Each run is a real co-simulation (the bundled ``arm_identification`` config: the excitation of
+eqs. (101), (102) tracked by computed torque with PD 400/40, MicroLabBox I/O); the estimate comes
 from its MCAP log alone, from what the rig measures: encoder angles and noisy velocities
 (/sensors) and the commanded volts through the rig's own DAC and amplifier (/command) — the ground truth is
 read only to print the FMU's values beside the estimate.  ``--runs N`` repeats the run with
@@ -82,9 +83,9 @@ def arm_model(doc: dict) -> dict:
 
 
 def format_table(doc: dict) -> str:
-    """The seed's Tables A-3, A-4 side by side with ours (run 0) and the FMU's true values."""
+    """Costa (2016), Tables 3, 4 side by side with ours (run 0) and the FMU's true values."""
     scatter = doc["runs"] > 1
-    head = "| parameter | FMU true | identified | error % | sigma % | sigma % (A-38 white) | seed | seed sigma % |"
+    head = "| parameter | FMU true | identified | error % | sigma % | sigma % (eq. (38), white) | seed | seed sigma % |"
     rule = "|---|---|---|---|---|---|---|---|"
     if scatter:
         head += f" mean sigma % / scatter % over {doc['runs']} runs |"
@@ -99,7 +100,7 @@ def format_table(doc: dict) -> str:
         lines.append(line)
     lines.append(f"residual variance {doc['residual_variance']:.4g} N^2 m^2, {doc['rows']} equations "
                  f"({doc['dropped_rows']} dropped), cond(W) = {doc['condition_number']:.1f}; sigma %: Newey-West "
-                 f"over {doc['lags']} lags (the filtered residuals are correlated), A-38 assumes them white")
+                 f"over {doc['lags']} lags (the filtered residuals are correlated), Costa (2016), eq. (38) assumes them white")
     return "\n".join(lines)
 
 

@@ -1,5 +1,6 @@
-"""``hil identify stewart``: the seed's open-loop identification experiments (S-6.2, SPEC 2.7)
-run on the plant FMU through the bridge, like ``hil run`` (a real controller process,
+"""``hil identify stewart``: the open-loop identification experiments of Vargas (2021), section
+6.2 (docs/models/stewart-identification.md; the equation, table and section numbers below are
+those of Vargas (2021)), run on the plant FMU through the bridge, like ``hil run`` (a real controller process,
 ``stewart-openloop``, over zenoh), then identified from the run's MCAP log.
 
 The identification reads only what the rig measures: the ``/sensors`` channel (leg length,
@@ -10,11 +11,11 @@ and the run's ``plant.parameters``) are printed beside the estimates, with the s
 identified values.
 
 Experiments (configs in hil_configs/):
-  deadzone  stewart_ident_deadzone.toml  zmd, zme from the pressure jumps (S-6.2.1)
-  flow      stewart_ident_flow.toml      beta_c, c1..c4 by least squares (S-6.5 .. S-6.10), then
+  deadzone  stewart_ident_deadzone.toml  zmd, zme from the pressure jumps (section 6.2.1)
+  flow      stewart_ident_flow.toml      beta_c, c1..c4 by least squares (eqs. (6.5) .. (6.10)), then
                                          the velocity law c_i = k_i min(|x_d|, v_sat_i) + c0_i
-                                         (S-6.11 .. S-6.14) fitted numerically
-  friction  stewart_ident_friction.toml  F_a(v) from constant-velocity strokes, S-6.3 fitted
+                                         (eqs. (6.11) .. (6.14)) fitted numerically
+  friction  stewart_ident_friction.toml  F_a(v) from constant-velocity strokes, eq. (6.3) fitted
 
 ``main(args)``: args.experiment, args.leg (1..6), args.preset ("ideal" | "microlabbox"),
 args.duration (s or None), args.log_dir (or None: the config's), args.json (path or None),
@@ -42,8 +43,8 @@ from io_bridge.run.rig import applied_inputs
 from controller_service.microlabbox.signals import butter1
 
 
-# The seed's identified values: Table S-6.3, Table S-6.5 (one beta_c per chamber), S-6.11 ..
-# S-6.14, S-6.3, and the viscous estimate B of the CT controller (S-6.2.3).
+# The seed's identified values: Tables 6.3, 6.5 (one beta_c per chamber), eqs. (6.11) ..
+# (6.14), (6.3), and the viscous estimate B of the CT controller (section 6.2.3).
 SEED = {
     "zmd": 0.1, "zme": 0.1,
     "beta_c (chamber 1)": -2.2445e8, "beta_c (chamber 2)": 4.7143e8, "beta_c": 8e8,
@@ -53,8 +54,8 @@ SEED = {
     "F_c_pos": 115.0, "F_s_pos": 340.0, "F_c_neg": 80.0, "F_s_neg": 182.0, "v_stribeck": 0.015,
     "b_friction": 1500.0,
 }
-SEED_DEAD_ZONE = (SEED["zmd"], SEED["zme"], "Table S-6.3")  # (zmd, zme, source) compensated without our own
-B_FRICTION_SPEED = 0.08  # m/s: the seed linearises the friction here for the CT's B (S-6.2.3)
+SEED_DEAD_ZONE = (SEED["zmd"], SEED["zme"], "Vargas (2021), Table 6.3")  # (zmd, zme, source) compensated without our own
+B_FRICTION_SPEED = 0.08  # m/s: the seed linearises the friction here for the CT's B (section 6.2.3)
 
 
 class Experiment:
@@ -70,7 +71,7 @@ class Experiment:
         if n == 0 or not np.array_equal(commands["seq"][:n], np.arange(n)):
             raise LogError(f"{log_path}: the log does not hold one command per tick")
         i = leg - 1
-        # the measurable parameters (Table S-6.4) are the experimenter's, equal to the FMU's here
+        # the measurable parameters (Table 6.4) are the experimenter's, equal to the FMU's here
         self.p = StewartParams.defaults()
         self.t = sensors["time"][:n]
         self.x = act.piston_position(sensors["leg_length"][:n, i], self.p)  # m
@@ -96,7 +97,7 @@ def run_experiment(experiment: str, leg: int = 1, preset: str = "microlabbox", d
 
 
 def identify_deadzone(e: Experiment) -> dict:
-    """zmd, zme (S-6.2.1): mean over the edges found; confidence: spread over the edges (or
+    """zmd, zme (section 6.2.1): mean over the edges found; confidence: spread over the edges (or
     the fit's rms where there is one edge)."""
     rise = 1e4 if e.sensor_filter is None else 2e5  # Pa: with the rig noise (~2 kPa filtered), fit a larger rise
     edges = ident.dead_zone_edges(e.u, e.p1, e.p2, e.dt, rise=rise, sensor_filter=e.sensor_filter, x=e.x)
@@ -113,8 +114,8 @@ def identify_deadzone(e: Experiment) -> dict:
 
 
 def _previous_dead_zone(path) -> tuple[float, float, str]:
-    """The dead zone to compensate (S-6.2.4): from an earlier ``--write-parameters`` file if
-    it holds one, else the seed's Table S-6.3."""
+    """The dead zone to compensate (section 6.2.4): from an earlier ``--write-parameters`` file if
+    it holds one, else the seed's Table 6.3."""
     if path and Path(path).exists():
         plant = tomllib.loads(Path(path).read_text()).get("plant", {}).get("parameters", {})
         if "zmd" in plant and "zme" in plant:
@@ -123,8 +124,8 @@ def _previous_dead_zone(path) -> tuple[float, float, str]:
 
 
 def identify_flow(e: Experiment, dead_zone=None) -> dict:
-    """beta_c and c1..c4 by Sohl-Bobrow (S-6.5 .. S-6.10), then the velocity law (S-6.11 ..
-    S-6.14) at the combined beta_c, and the residuals of both flow models."""
+    """beta_c and c1..c4 by Sohl-Bobrow (eqs. (6.5) .. (6.10)), then the velocity law (eqs. (6.11)
+    .. (6.14)) at the combined beta_c, and the residuals of both flow models."""
     zmd, zme, dz_source = dead_zone or SEED_DEAD_ZONE
     window = 31 if e.sensor_filter is None else 101  # samples: longer against the sensor noise
     data = ident.flow_data(e.x, e.p1, e.p2, e.u, e.dt, e.p, zmd, zme, window=window, sensor_filter=e.sensor_filter)
@@ -146,7 +147,7 @@ def identify_flow(e: Experiment, dead_zone=None) -> dict:
     beta_used = beta if beta_ok else SEED["beta_c"]
     rows.append(("beta_c", beta_used, e.truth.beta_c, SEED["beta_c"],
                  "inverse-variance mean of the chambers" if beta_ok else
-                 "chamber estimates unreliable: the seed's fixed 8e8 Pa is kept (S-6.2.5)", "Pa"))
+                 "chamber estimates unreliable: the seed's fixed 8e8 Pa is kept (Vargas (2021), section 6.2.5)", "Pa"))
     laws = ident.fit_velocity_law(data, e.p, beta_used)
     for idx, law in enumerate(laws):
         n = idx + 1
@@ -167,9 +168,9 @@ def identify_flow(e: Experiment, dead_zone=None) -> dict:
 
 
 def identify_friction(e: Experiment) -> dict:
-    """F_a(v) from the constant-velocity strokes (S-6.2.3): F_a = F_h - m_p g at constant
+    """F_a(v) from the constant-velocity strokes (section 6.2.3): F_a = F_h - m_p g at constant
     velocity on the vertical bench piston, F_h = P1 A_1 - P2 A_2 from the measured pressures;
-    S-6.3 fitted to the points above 5 mm/s (below, the stick region); B for the CT controller
+    eq. (6.3) fitted to the points above 5 mm/s (below, the stick region); B for the CT controller
     as the seed's secant of the curve at 0.08 m/s."""
     force = act.hydraulic_force(e.p1, e.p2, e.p) - e.p.m_p * e.p.g
     segments = ident.constant_velocity_segments(e.t, e.x, force, e.u)
@@ -232,7 +233,8 @@ def _print_extra(experiment: str, result: dict) -> None:
     if experiment == "flow":
         print(f"dead zone compensated: zmd {result['dead_zone']['zmd']:.4g} V, zme {result['dead_zone']['zme']:.4g} V "
               f"({result['dead_zone']['source']}); derivatives: Savitzky-Golay, cubic, {result['window']} samples")
-        print("rms flow residual [cm3/s], constant c (Table S-6.5 form) vs velocity law (S-6.11 .. S-6.14):")
+        print("rms flow residual [cm3/s], constant c (form of Vargas (2021), Table 6.5) vs velocity law "
+              "(eqs. (6.11) .. (6.14)):")
         for chamber, r in result["residuals"].items():
             print(f"  {chamber}: constant {r['constant'] * 1e6:.3f}, velocity law {r['velocity_law'] * 1e6:.3f} "
                   f"(rms flow {r['flow_rms'] * 1e6:.2f})")

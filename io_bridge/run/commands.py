@@ -1,6 +1,6 @@
-"""The bridge's gate for controller commands (SPEC 6): malformed or non-finite commands are
-rejected, out-of-range ones clamped to the DAC's range, and neither ever raises, so the
-bridge runs on with its last good command."""
+"""The bridge's gate for controller commands (docs/reference/wire-protocol.md#refused):
+malformed or non-finite commands are rejected, out-of-range ones clamped to the DAC's range,
+and neither ever raises, so the bridge runs on with its last good command."""
 
 from __future__ import annotations
 

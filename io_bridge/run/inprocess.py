@@ -1,5 +1,5 @@
-"""The controller side of a run in the bridge's own process (SPEC 5: "the same controller
-called in-process"): a link whose put calls the subscribers of its key at once, in the
+"""The controller side of a run in the bridge's own process (the "in-process" runs of
+docs/performance.md#runtime): a link whose put calls the subscribers of its key at once, in the
 caller's thread, and the configured controller on a ``ControllerNode`` over it.
 
 A lockstep run gives the same data on it as with the controller in its own process over
