@@ -1,4 +1,5 @@
-"""Arm identification, the arm-robust controller and its closed-loop runs (SPEC 3; issue 5).
+"""Arm identification, the arm-robust controller and its closed-loop runs (docs/models/arm.md,
+docs/results/arm.md).
 
 Every closed-loop figure comes from real runs: the arm FMU stepped by the bridge, the
 controller in its own process over zenoh, the estimates and metrics read back from the MCAP
@@ -89,7 +90,7 @@ def test_least_squares_is_exact_on_noise_free_equations_and_its_sigma_matches_wh
     tau = W @ true_values(p)
     exact = least_squares(W, tau)
     np.testing.assert_allclose(exact.value, true_values(p), rtol=1e-10)
-    # white torque noise: the scatter over 200 draws matches A-38 and Newey-West alike
+    # white torque noise: the scatter over 200 draws matches Costa (2016), eq. (38), and Newey-West alike
     rng = np.random.default_rng(0)
     draws = [least_squares(W, tau + rng.normal(0, 0.05, tau.shape), lags=20) for _ in range(200)]
     scatter = np.std([d.value for d in draws], axis=0)
@@ -122,13 +123,13 @@ def test_sigma_percent_is_small_and_consistent_with_the_scatter_over_noisy_runs(
         assert d["sigma_percent"] < 1.0, name
         ratios.append(d["scatter_percent"] / d["mean_sigma_percent"])
         white.append(d["scatter_percent"] / d["white_sigma_percent"])
-        print(f"{name}: sigma {d['mean_sigma_percent']:.4f} % (A-38 white {d['white_sigma_percent']:.4f} %), "
+        print(f"{name}: sigma {d['mean_sigma_percent']:.4f} % (eq. (38), white {d['white_sigma_percent']:.4f} %), "
               f"scatter over {IDENT_RUNS} runs {d['scatter_percent']:.4f} %")
     ratios = np.array(ratios)
     # a standard deviation from 4 runs is itself uncertain by ~40 %: each within 3x, all within 2x on average
     assert np.all((ratios > 1 / 3) & (ratios < 3)), ratios
     assert 0.5 < np.exp(np.mean(np.log(ratios))) < 2.0, ratios
-    # A-38 alone (white residuals) understates the scatter of filtered equations
+    # Costa (2016), eq. (38) alone (white residuals) understates the scatter of filtered equations
     assert np.exp(np.mean(np.log(white))) > 2.0, white
 
 
@@ -152,7 +153,7 @@ def test_identify_refuses_a_realtime_log(tmp_path):
 
 
 def test_arm_robust_with_the_true_model_gives_the_designed_error_dynamics():
-    """tau = M (theta_d_dd - u) + n with u = -K x makes e_dd = u exactly (A-49 .. A-53)."""
+    """tau = M (theta_d_dd - u) + n with u = -K x makes e_dd = u exactly (Costa (2016), eqs. (49) .. (53))."""
     p = ArmParams.defaults()
     K = np.array([[5.0, 0.3, 9.0, 0.1], [0.2, 4.0, 0.4, 8.0]])
     ctrl = ArmRobust({"K": K.tolist()}, Rig(io={"amplifier_gain": 2.0}))

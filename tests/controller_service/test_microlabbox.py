@@ -75,7 +75,7 @@ def test_microlabbox_preset_is_the_seed_table():
     p = STEWART_PRESETS["microlabbox"]
     assert (p["adc_bits"], p["dac_bits"]) == (14, 16)
     assert p["adc_span"] == p["dac_span"] == [-10.0, 10.0]
-    # Table S-7.3 and Fig. S-7.5
+    # Vargas (2021), Table 7.3 and Fig. 7.5
     assert p["position_cutoff"] == p["pressure_cutoff"] == p["command_cutoff"] == 100.0
     assert (p["velocity_cutoff_1"], p["velocity_deadband"], p["velocity_cutoff_2"]) == (10.0, 0.005, 100.0)
 

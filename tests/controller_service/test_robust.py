@@ -1,4 +1,5 @@
-"""Monte Carlo eta bounds and the LMI robust designs of the arm (SPEC 3, SPEC 7; issue 5)."""
+"""Monte Carlo eta bounds and the LMI robust designs of the arm (docs/models/arm.md#uncertainty
+and the designs after it, with the corrections of docs/models/index.md#corrections)."""
 
 from __future__ import annotations
 
@@ -100,7 +101,7 @@ def test_hinf_certificates(designs, method):
     assert r.weights["rho"] == 1.0 and r.weights["eps"] == 0.05
     assert r.weights["gamma_factor"] == 1.2
     assert r.gamma == pytest.approx(1.2 * r.gamma_star)
-    # rho = 1 and w entering where u does: gamma* -> rho from above (SPEC 7)
+    # rho = 1 and w entering where u does: gamma* -> rho from above (docs/models/arm.md#hinf-recipe)
     assert 1.0 <= r.gamma_star < 1.05
     alpha = r.weights.get("alpha", 0.0)
     _independent_checks(r, alpha_bound=-alpha if alpha else -1e-3)
@@ -112,7 +113,7 @@ def test_hinf_certificates(designs, method):
         peak = np.linalg.svd(T, compute_uv=False)[:, 0].max()
         assert peak <= r.gamma * (1 + 1e-6)
         assert hinf_norm(Acl, B1, Cz)[0] >= peak * (1 - 1e-9)  # refinement never loses the peak
-    # gains bounded (step 2 of the recipe): no 1e4..1e6 gains as with the seed's A-99/A-100
+    # gains bounded (step 2 of the recipe): no 1e4..1e6 gains as with Costa (2016), eqs. (99), (100) as printed
     assert np.abs(r.K).max() < 100
 
 
@@ -120,7 +121,7 @@ def test_hinf_decay_is_decoupled_and_meets_alpha(designs):
     r = designs["hinf-decay"]
     assert max(r.certificate["spectral_abscissa"]) <= -0.4
     K = r.K
-    # qualitatively like A-105 / SPEC 7: nearly decoupled, equal diagonal gains per joint
+    # qualitatively like Costa (2016), eq. (105), corrected: nearly decoupled, equal diagonal gains per joint
     diag = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 3]])
     off = np.array([K[0, 1], K[1, 0], K[0, 3], K[1, 2]])
     assert np.abs(off).max() < 0.05 * np.abs(diag).min()
@@ -163,8 +164,9 @@ def test_cli_infeasible_exit_code(capsys):
 
 
 def test_table_a5_reproduced_at_one_sigma():
-    """Table A-5 is reproduced by M at the true masses, M_hat drawn from m_hat +- 1 sigma (not
-    3 sigma as the text says): eta11 [1.0000, 1.0022], eta21 [-0.0065, 0], eta22 [0.9989, 0.9995]."""
+    """Costa (2016), Table 5 is reproduced by M at the true masses, M_hat drawn from m_hat +- 1
+    sigma (not 3 sigma as the text says): eta11 [1.0000, 1.0022], eta21 [-0.0065, 0], eta22
+    [0.9989, 0.9995]."""
     b = eta_bounds(N, seed=0, n_sigma=1.0)
     table_lo = np.array([[1.0000, 0.0], [-0.0065, 0.9989]])
     table_hi = np.array([[1.0022, 0.0], [0.0, 0.9995]])

@@ -1,8 +1,8 @@
-"""The computed-torque controller (stewart-ct, SPEC 2.4): real runs (bridge, controller in its
-own process over zenoh on loopback, MCAP logs read back) against the seed's Table 7.6, the
-MicroLabBox I/O, a payload the controller does not know, its inverse dynamics on a logged PI
-run, and forward-kinematics failures.  Each run is made once and shared (the bundled configs'
-runs once per session: conftest.bundled_run)."""
+"""The computed-torque controller (stewart-ct, docs/models/stewart-control.md#computed-torque):
+real runs (bridge, controller in its own process over zenoh on loopback, MCAP logs read back)
+against Vargas (2021), Table 7.6, the MicroLabBox I/O, a payload the controller does not know,
+its inverse dynamics on a logged PI run, and forward-kinematics failures.  Each run is made
+once and shared (the bundled configs' runs once per session: conftest.bundled_run)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ from io_bridge.analysis.compare import compare
 from io_bridge.analysis.metrics import SEED_TABLE_7_6, metrics_of
 from io_bridge.log.reader import read_run_log
 
-SPEC8_CT = ((0.59, 1.63), (0.074, 0.200), (0.68, 2.24))  # SPEC 8, CT Trajectory 1: mm, deg, mm
+#: the plain implementation of docs/results/stewart.md#plain-implementation, CT Trajectory 1: mm, deg, mm
+PLAIN_CT = ((0.59, 1.63), (0.074, 0.200), (0.68, 2.24))
 
 
 def table_rows(m: dict) -> tuple:
@@ -50,28 +51,28 @@ def ct_microlabbox(bundled_run):
 
 def test_ct_trajectory1_ideal_stands_beside_the_seed(ct_ideal):
     """Tolerances.  The seed's CT simulation (Table 7.6) is the target, but no plant with
-    stiction gets there: SPEC 8's plain implementation (regularised Stribeck, no true
+    stiction gets there: the plain implementation (PLAIN_CT: regularised Stribeck, no true
     stiction) got about 3x the seed's errors (joints 0.68 mm vs 0.23 mm), and making its
     plant's friction viscous, like the controller's model, brought the joint error to 0.009
     mm.  So CT accuracy is set by the friction the controller does not model, and how the
     plant treats stiction moves the numbers (ours: regularised Stribeck with frictional
     memory, plant_fmu/README.md).  We assert (1) every RMSE and EMA within 3.5x the seed's
-    (the CT law works, and the gap is no larger than SPEC 8's), and (2) within 20 % of SPEC
-    8's plain implementation, whose set-up (ideal I/O, same gains, same controller model) is
-    the closest to ours, and with the valve range of SPEC 8's CT run."""
+    (the CT law works, and the gap is no larger than the plain implementation's), and (2)
+    within 20 % of the plain implementation, whose set-up (ideal I/O, same gains, same
+    controller model) is the closest to ours, and with the valve range of its CT run."""
     stdout, run, _ = ct_ideal
     print(stdout)
     m = metrics_of(run)
     ours = table_rows(m)
     seed = SEED_TABLE_7_6["CT, Trajectory 1, simulation"]
     for name, (rmse, ema), (seed_rmse, seed_ema), (plain_rmse, plain_ema) in zip(
-            ("translation", "rotation", "joints"), ours, seed, SPEC8_CT):
+            ("translation", "rotation", "joints"), ours, seed, PLAIN_CT):
         print(f"{name}: ours {rmse:.3f} / {ema:.3f}, seed {seed_rmse} / {seed_ema} ({rmse / seed_rmse:.1f}x / "
-              f"{ema / seed_ema:.1f}x), SPEC 8 {plain_rmse} / {plain_ema}")
+              f"{ema / seed_ema:.1f}x), plain {plain_rmse} / {plain_ema}")
         assert rmse <= 3.5 * seed_rmse and ema <= 3.5 * seed_ema, name
         assert rmse == pytest.approx(plain_rmse, rel=0.20), name
         assert ema == pytest.approx(plain_ema, rel=0.20), name
-    # SPEC 8: CT valve voltages -4.92 .. 2.69 V
+    # the plain implementation's CT valve voltages: -4.92 .. 2.69 V
     assert m["valve_min_v"] == pytest.approx(-4.92, abs=0.3) and m["valve_max_v"] == pytest.approx(2.69, abs=0.3)
     assert not events(run, "fk_failure")
     assert run.info.status == "completed"
@@ -155,7 +156,7 @@ def test_inverse_dynamics_reconstructs_the_hydraulic_forces_of_a_pi_run(pi_traj1
         q_dd = (v[k + 1] - v[k - 1]) / (2 * h)
         J, J_dot = jacobian(X[k], ct.model), jacobian_dot(X[k], X_dot[k], ct.model)
         rebuilt[j] = ct.inverse_dynamics(X[k], X_dot[k], J, np.linalg.inv(J), J_dot, q_dd, v[k]) + F_a[k]
-        if j % 500 == 0:  # and it is the model's joint-space dynamics (S-5.14)
+        if j % 500 == 0:  # and it is the model's joint-space dynamics (Vargas (2021), eq. (5.14))
             Mbar, Cbar, Gbar = joint_space_dynamics(X[k], X_dot[k], ct.model, J=J, J_dot=J_dot)
             np.testing.assert_allclose(rebuilt[j], Mbar @ q_dd + Cbar @ v[k] + Gbar + F_a[k], rtol=1e-9, atol=1e-6)
     error = rebuilt - F_h[ks]
@@ -334,7 +335,8 @@ def test_unknown_or_bad_parameters_are_refused():
 
 def test_stribeck_compensation_is_the_models_friction_curve():
     """friction_compensation = "stribeck": tau_d carries F_a(q_dot) of the model's Stribeck law
-    (S-6.3) in place of B q_dot; the difference of the two controllers' tau_d is exactly that."""
+    (Vargas (2021), eq. (6.3)) in place of B q_dot; the difference of the two controllers' tau_d
+    is exactly that."""
     from plant_fmu.stewart.actuator import friction_force
 
     p = StewartParams.defaults()

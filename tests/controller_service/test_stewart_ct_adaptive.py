@@ -55,7 +55,7 @@ def test_the_estimate_stays_bounded_at_no_payload_and_converges_on_the_step(step
 
 def test_regressor_is_the_payloads_part_of_the_joint_space_dynamics():
     """Y m equals Mbar nu_dot + Cbar nu + Gbar with m kg at the top-frame origin minus the same
-    without it (S-5.11 .. S-5.13 from stewart_dynamics), along Trajectory 1."""
+    without it (Vargas (2021), eqs. (5.11) .. (5.13), from stewart_dynamics), along Trajectory 1."""
     empty, loaded = StewartParams.defaults(), StewartParams.defaults(payload_mass=73.0)
     rng = np.random.default_rng(2)
     for t in np.linspace(0.0, 10.0, 21):

@@ -54,8 +54,9 @@ def native():
 
 
 def test_pieces_match_the_numpy_reference(native):
-    """L, J, J_dot (S-3.13 .. S-3.32, App. D), M, C (S-3.67, S-3.51), Mbar, Cbar, Gbar
-    (S-5.11 .. S-5.13) and FK (S-3.41: pose, iterations, convergence) at 2000 random motions."""
+    """L, J, J_dot (Vargas (2021), eqs. (3.13) .. (3.32), Appendix D), M, C (eqs. (3.67), (3.51)),
+    Mbar, Cbar, Gbar (eqs. (5.11) .. (5.13)) and FK (eq. (3.41): pose, iterations, convergence)
+    at 2000 random motions."""
     n, p = native
     X, X_dot = random_motion(np.random.default_rng(12), p, 2000)
     worst = {}

@@ -57,8 +57,8 @@ def estimates(run):
 
 
 def test_regressor_is_the_plants_steady_stribeck_curve():
-    """Phi(q_dot) theta equals the plant model's memoryless Stribeck friction (S-6.3) with
-    levels theta, on both sides of 0 and at 0."""
+    """Phi(q_dot) theta equals the plant model's memoryless Stribeck friction (Vargas (2021),
+    eq. (6.3)) with levels theta, on both sides of 0 and at 0."""
     rng = np.random.default_rng(4)
     for _ in range(20):
         levels = rng.uniform(10.0, 500.0, 4)
@@ -71,8 +71,8 @@ def test_regressor_is_the_plants_steady_stribeck_curve():
 
 def test_the_leg_balance_holds_on_the_plants_own_motion(loaded_run):
     """The composite law's prediction y = F_h - (Mbar0 q_dd + Cbar0 q_dot + Gbar0) = Y(q_dd) m_L +
-    F_a (S-5.9), evaluated with the controller's model on the plant's logged truth (pose, leg
-    rates, hydraulic and friction forces; q_dd by central differences): the residual is small
+    F_a (Vargas (2021), eq. (5.9)), evaluated with the controller's model on the plant's logged
+    truth (pose, leg rates, hydraulic and friction forces; q_dd by central differences): the residual is small
     against the payload's share."""
     _, run, _ = loaded_run
     ct = StewartCT({"payload": "adaptive", "friction_compensation": "adaptive"}, Rig())
@@ -100,13 +100,14 @@ def test_the_estimates_converge_to_the_plants_payload_and_friction(loaded_run):
     settled = t >= 5.0
     print(f"payload estimate from 5 s: {mass[settled].min():.1f} .. {mass[settled].max():.1f} kg for {PAYLOAD:g}; "
           f"levels at {t[-1]:.1f} s {np.round(levels[-1], 1).tolist()} N for {LEVELS.tolist()}")
-    assert np.all(np.abs(mass[settled] - PAYLOAD) < 0.05 * PAYLOAD)  # issue 15: within 5 % after 5 s
+    assert np.all(np.abs(mass[settled] - PAYLOAD) < 0.05 * PAYLOAD)  # within 5 % after 5 s
     np.testing.assert_allclose(levels[-1], LEVELS, rtol=0.10)
     assert not events(run, "fk_failure") and not run.truth["end_stop"][run.time >= 1.0].any()
 
 
 def test_tracking_at_200_kg_is_within_10_percent_of_the_same_controller_at_0_kg(loaded_run, empty_run):
-    """Issue 15's row, as ``hil metrics`` computes it (joints RMSE over 2-20 s)."""
+    """The joints RMSE at 200 kg against the same controller's at 0 kg, as ``hil metrics``
+    computes it (over 2-20 s), and the estimate at 0 kg."""
     loaded, empty = (run.metrics["joint_rmse_m"] for _, run, _ in (loaded_run, empty_run))
     _, mass, _ = estimates(empty_run[1])
     print(f"joints RMSE {loaded * 1e3:.4f} mm at {PAYLOAD:g} kg, {empty * 1e3:.4f} mm at 0 kg "

@@ -22,7 +22,7 @@ from io_bridge.log.rundata import sensors_as_sent
 from testkit import events, hil, hil_run, joint_rmse
 
 CONFIG = "stewart_ct_observer_traj1_microlabbox"
-SEED_EXPERIMENT_JOINT_RMSE = 1.01e-3  # m, Table S-7.6, CT Trajectory 1, experiment
+SEED_EXPERIMENT_JOINT_RMSE = 1.01e-3  # m, Vargas (2021), Table 7.6, CT Trajectory 1, experiment
 RIG_FILTER_JOINT_RMSE = 2.33e-3  # m, stewart_ct_traj1_microlabbox over 2..20 s (README), the rig's filter
 
 
@@ -119,8 +119,8 @@ def test_hil_run_refuses_a_bad_observer_parameter_before_starting(tmp_path):
 
 def test_prediction_is_the_actuator_model_and_its_jacobian():
     """One prediction against the model functions: the pressures move by h times
-    stewart_actuator.pressure_rates (S-4.12 .. S-4.17) at v' = v + h (Mbar^-1 (F_h - load) + d)
-    and the dead-zoned command; and the F the covariance goes through against a numerical
+    stewart_actuator.pressure_rates (Vargas (2021), eqs. (4.12) .. (4.17)) at v' = v + h (Mbar^-1
+    (F_h - load) + d) and the dead-zoned command; and the F the covariance goes through against a numerical
     Jacobian of that step (read off the covariance: F e_j e_j^T F^T = cov' - Q)."""
     p = StewartParams.defaults()
     observer = LegObserver(p, Rig(1e-3, {"preset": "ideal"}))

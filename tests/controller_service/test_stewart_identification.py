@@ -1,7 +1,8 @@
-"""Identification on the Stewart plant (issue 7, SPEC 2.7, seed S-6.2): the test-bench
-configuration of the FMU, the open-loop signal generator, and the three experiments run
-through the bridge (real controller processes over zenoh) and identified from the logged
-sensors and commands only.  True values come from plant_fmu/stewart/model.toml.
+"""Identification on the Stewart plant (Vargas (2021), section 6.2;
+docs/models/stewart-identification.md): the test-bench configuration of the FMU, the
+open-loop signal generator, and the three experiments run through the bridge (real controller
+processes over zenoh) and identified from the logged sensors and commands only.  True values
+come from plant_fmu/stewart/model.toml.
 
 Spans are shortened for CI (each shortening is stated where it is made); the full
 experiments are the configs in hil_configs/stewart_ident_*.toml.
@@ -201,7 +202,8 @@ def test_the_default_dead_zone_command_finds_the_dead_zone(tmp_path):
 
 def test_least_squares_recovers_constant_coefficients_and_beta(logs):
     """On a plant with constant coefficients (flow_model = constant) the Sohl-Bobrow least
-    squares of S-6.5 .. S-6.10 recovers c1..c4 within 2 % and beta_c, well conditioned."""
+    squares of Vargas (2021), eqs. (6.5) .. (6.10) recovers c1..c4 within 2 % and beta_c, well
+    conditioned."""
     e = experiment("flow", "ideal", logs, [*FLOW_SHORT, 'plant.parameters.flow_model="constant"'])
     data = ident.flow_data(e.x, e.p1, e.p2, e.u, e.dt, e.p, TRUE.zmd, TRUE.zme)
     (ls1, ls2) = ident.flow_least_squares(data, e.p)
@@ -240,8 +242,8 @@ def test_velocity_law_explains_the_flows_better_than_constants(preset, flow_idea
 
 
 def test_least_squares_beta_is_ill_posed_on_the_velocity_dependent_plant(flow_ideal):
-    """The seed's finding (S-6.2.5): with constant coefficients fitted to a valve whose
-    coefficients vary with the speed, beta_c comes out wrong (the seed's was negative)."""
+    """The finding of Vargas (2021), section 6.2.5: with constant coefficients fitted to a valve
+    whose coefficients vary with the speed, beta_c comes out wrong (the thesis' was negative)."""
     betas = [r["beta_c"] for r in flow_ideal["least_squares"]]
     assert any(b < 0 or abs(b / TRUE.beta_c - 1) > 0.3 for b in betas)
     assert flow_ideal["parameters"]["beta_c"] == ids.SEED["beta_c"]  # then the seed's 8e8 Pa is kept

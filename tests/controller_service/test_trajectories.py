@@ -1,4 +1,5 @@
-"""Tests of the SPEC 2.5 reference trajectories: tables, derivatives, leg ranges."""
+"""Tests of the reference trajectories (docs/models/stewart-control.md#trajectories): tables,
+derivatives, leg ranges."""
 
 import math
 

@@ -1,4 +1,5 @@
-"""The bridge's gate for controller commands (SPEC 6): rejected, clamped, never raising."""
+"""The bridge's gate for controller commands (docs/reference/wire-protocol.md#refused): rejected,
+clamped, never raising."""
 
 import math
 

@@ -11,7 +11,7 @@ from testkit import CONFIGS, HilRun, running
 
 
 def test_controller_ends_within_a_second_of_its_bridge_being_killed(tmp_path):
-    """SPEC 6: SIGKILL of the bridge ends the controller within about a second (the
+    """SIGKILL of the bridge ends the controller within about a second (the
     bridge's liveliness token goes with its session), not after its 30 s idle timeout."""
     run = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "20", "--log-dir", str(tmp_path))
     run.wait_for_time(1.0)

@@ -1,7 +1,8 @@
-"""Every way a run ends leaves a valid log (SPEC 6): SIGINT, SIGTERM and SIGKILL sent to a real
-``hil run`` at chosen points -- starting up, inside the log writer between the start and the
-end of a record, at a chunk's close, in the FMU step, waiting for the controller, in the log's
-close and fsync, while the controller shuts down and while the metrics are read back.
+"""Every way a run ends leaves a valid log (docs/reliability-security.md#run-ends): SIGINT,
+SIGTERM and SIGKILL sent to a real ``hil run`` at chosen points -- starting up, inside the log
+writer between the start and the end of a record, at a chunk's close, in the FMU step, waiting
+for the controller, in the log's close and fsync, while the controller shuts down and while the
+metrics are read back.
 
 Each signal is sent by a profile hook at the N-th call of a function (tests/support/
 interrupt_run.py), so every case lands at the same place every time.  SIGINT and SIGTERM

@@ -1,7 +1,7 @@
-"""Only the run's own controller is on the run's link (SPEC 6: any other process on the
-host can neither read it, nor get a command applied, nor end the run, nor tune or swap it:
-``hil tune`` and ``hil swap`` need the run's operator credentials), and a command that
-answers a tick ahead of the current one is counted and logged."""
+"""Only the run's own controller is on the run's link (docs/reliability-security.md#link-security:
+any other process on the host can neither read it, nor get a command applied, nor end the run,
+nor tune or swap it: ``hil tune`` and ``hil swap`` need the run's operator credentials), and a
+command that answers a tick ahead of the current one is counted and logged."""
 
 from __future__ import annotations
 

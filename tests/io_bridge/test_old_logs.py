@@ -1,5 +1,8 @@
-"""Logs written before the wire protocol moved (descriptor names io_bridge/wire.proto and
-io_bridge/log.proto, recorded at commit fcd6d10: 50 ticks each) read with today's reader."""
+"""Logs of the first hil.v1 layout, whose schemas name their descriptor files
+io_bridge/wire.proto and io_bridge/log.proto (today's logs name controller_service/protocol/
+wire.proto and io_bridge/log/log.proto) and whose channels carry the plants' own messages
+(StewartSensors, ArmCommand, ...): one Stewart and one arm run of 50 ticks each, read with
+today's reader."""
 
 
 import numpy as np

@@ -33,7 +33,7 @@ def test_pi_trajectory1_ideal_stands_beside_the_seed(pi_traj1_ideal):
     for (rmse, ema), (seed_rmse, seed_ema) in zip(ours, seed):
         assert rmse == pytest.approx(seed_rmse, rel=0.10)
         assert ema == pytest.approx(seed_ema, rel=0.15)
-    # SPEC 2.5: PI simulation valve voltages between about -4.9 V and 2.6 V
+    # the PI simulation of Vargas (2021): valve voltages between about -4.9 V and 2.6 V
     assert m["valve_min_v"] == pytest.approx(-4.9, abs=0.3) and m["valve_max_v"] == pytest.approx(2.6, abs=0.3)
 
 

@@ -1,6 +1,7 @@
-"""FMI 3.0 beside FMI 2.0, both built from the same model.toml (issue 13): fmpy's validator
-passes both, the 3.0 FMUs have array variables, both versions simulate identically (Co-
-Simulation and Model Exchange), and the bridge runs either (``[plant] fmi_version``)."""
+"""FMI 3.0 beside FMI 2.0, both built from the same model.toml (docs/models/fmus.md#fmi3):
+fmpy's validator passes both, the 3.0 FMUs have array variables, both versions simulate
+identically (Co-Simulation and Model Exchange), and the bridge runs either (``[plant]
+fmi_version``)."""
 
 from __future__ import annotations
 

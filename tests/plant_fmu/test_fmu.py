@@ -17,7 +17,7 @@ from plant_fmu.params import ArmParams, StewartParams
 from io_bridge.run.plant import PlantError, PlantFMU
 from plant_fmu import PLANTS, plant
 
-HOME_LEG = 0.683964  # SPEC 2.1 check value, m
+HOME_LEG = 0.683964  # m, every leg at the home pose (docs/models/stewart-kinematics.md#inverse-kinematics)
 N_STATES = stewart_plant.STATE_SIZE
 
 
@@ -43,14 +43,14 @@ def test_cs_and_me_agree_on_a_moving_platform():
     me = simulate_fmu(str(plant("StewartHydraulic").fmu()), fmi_type="ModelExchange", relative_tolerance=1e-8, **kwargs)
     assert abs(cs["leg_length[1]"][-1] - cs["leg_length[1]"][0]) > 5e-3  # it moved
     assert np.abs(cs["leg_length[1]"] - me["leg_length[1]"]).max() < 2e-5  # m
-    assert np.abs(cs["P1[1]"] - me["P1[1]"]).max() < 5e3  # Pa, issue 13's 0.05 bar (3.1e3 in this breakaway)
+    assert np.abs(cs["P1[1]"] - me["P1[1]"]).max() < 5e3  # Pa, the solver's 0.05 bar bound (3.1e3 in this breakaway)
 
 
 @pytest.mark.parametrize("overrides", [{}, {"valve_dynamics": True, "flow_model": 2, "friction_model": 2},
                                        {"friction_model": 3, "payload_mass": 120.0},
                                        {"leak_coefficient": 2e-11}])
 def test_model_exchange_derivatives_match_python_model(overrides):
-    """>= 1000 random states: C derivatives vs the numpy model written from the SPEC."""
+    """>= 1000 random states: C derivatives vs the numpy model written from the same equations."""
     me = ModelExchangeFMU(**overrides)
     p = StewartParams.defaults(**overrides)
     states, inputs = random_states(np.random.default_rng(7), 1000)
@@ -86,13 +86,14 @@ def test_home_pose_and_holding_with_closed_valves():
     out = run_stewart(2.0, 0.0)
     np.testing.assert_allclose(out["leg_length"][0], HOME_LEG, atol=1e-6)
     assert np.abs(out["leg_length"] - out["leg_length"][0]).max() < 1e-9  # holds at mid-stroke
-    # static leg force: SPEC 8 gives 162.8 N per leg at X0
+    # static leg force: 162.8 N per leg at X0 (docs/models/stewart-hydraulics.md#initial-state)
     np.testing.assert_allclose(out["hydraulic_force"][0], 162.8, rtol=2e-3)
 
 
 def steady_speed(voltage, load, p):
     """Rod speed at which both orifices pass the flow that a constant-speed piston needs,
-    with the chamber forces balancing ``load`` plus friction (S-4.9, S-4.10, S-4.18)."""
+    with the chamber forces balancing ``load`` plus friction (Vargas (2021), eqs. (4.9), (4.10),
+    (4.18))."""
     ue = float(act.dead_zone(np.array([voltage]), p)[0])
 
     def residual(v):

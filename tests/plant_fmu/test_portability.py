@@ -1,7 +1,8 @@
-"""What importers no one here wrote need of the plant FMUs (issue 13): a rebuild from sources/
-by fmpy's own build_platform_binary, only the FMI functions exported (two FMUs in one process,
-even loaded RTLD_GLOBAL), the glibc symbol versions, output dependencies as declared (checked
-numerically), state nominals, and saved states that reproduce a continuation bit for bit."""
+"""What importers no one here wrote need of the plant FMUs (docs/models/fmus.md#portability): a
+rebuild from sources/ by fmpy's own build_platform_binary, only the FMI functions exported (two
+FMUs in one process, even loaded RTLD_GLOBAL), the glibc symbol versions, output dependencies
+as declared (checked numerically), state nominals, and saved states that reproduce a
+continuation bit for bit."""
 
 from __future__ import annotations
 
@@ -59,7 +60,8 @@ def test_only_the_fmi_functions_are_exported(model, fmi_version, tmp_path):
 
 def test_both_plants_run_in_one_process_with_their_libraries_global(tmp_path):
     """A host that loads one FMU's library with RTLD_GLOBAL must not make the other call into
-    it (before issue 13 the arm then failed in fmi2ExitInitializationMode)."""
+    it (were the plants' internal functions exported, the arm would then fail in
+    fmi2ExitInitializationMode)."""
     script = (
         "import ctypes, sys\n"
         "from fmpy import simulate_fmu\n"

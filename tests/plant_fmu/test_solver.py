@@ -1,7 +1,7 @@
-"""The Stewart FMU's Co-Simulation solver (issue 13): the linearly implicit ROS34PW2 at the
-default parameters against a tight reference, the classical Runge-Kutta 4 of the same FMU at
-1e-5 s, over 20 s of an open-loop input, of the commands of a PI run replayed, and of the PI
-and CT runs of Trajectory 1 in closed loop; its order; ``hil bench fmu``."""
+"""The Stewart FMU's Co-Simulation solver (docs/models/fmus.md#solver): the linearly implicit
+ROS34PW2 at the default parameters against a tight reference, the classical Runge-Kutta 4 of
+the same FMU at 1e-5 s, over 20 s of an open-loop input, of the commands of a PI run replayed,
+and of the PI and CT runs of Trajectory 1 in closed loop; its order; ``hil bench fmu``."""
 
 from __future__ import annotations
 
@@ -22,8 +22,9 @@ from plant_fmu.params import STEWART_REFERENCE as REFERENCE
 from plant_fmu.params import STEWART_RK4 as OLD
 from plant_fmu.params import StewartParams
 
-LEG_TOLERANCE = 0.01e-3  # m, issue 13
-PRESSURE_TOLERANCE = 0.05e5  # Pa, issue 13
+# the solver's bound against the reference (docs/models/fmus.md#solver-accuracy): legs, pressures
+LEG_TOLERANCE = 0.01e-3  # m
+PRESSURE_TOLERANCE = 0.05e5  # Pa
 
 
 def open_loop_input(k):
@@ -164,10 +165,10 @@ TIGHT = {"tolerance": 3e-9, "stick_tolerance": 3e-10}  # the default's ratio of 
 
 
 def test_pi_closed_loop_meets_the_bound_only_at_a_tight_tolerance(pi_reference):
-    """The PI's closed-loop bound of issue 13 is well posed: the reference moves by less than a
-    quarter of it when its step is halved, and the same ROS34PW2 meets it at a tolerance 10 000
-    times tighter than the default's (measured 0.0010 mm / 0.017 bar, at 13 times the default's
-    cost: plant_fmu/README.md)."""
+    """The bound (LEG_TOLERANCE, PRESSURE_TOLERANCE) is well posed for PI in closed loop: the
+    reference moves by less than a quarter of it when its step is halved, and the same ROS34PW2
+    meets it at a tolerance 10 000 times tighter than the default's (measured 0.0010 mm / 0.017
+    bar, at 13 times the default's cost: plant_fmu/README.md)."""
     reference = pi_reference[1:]
     halved = deviation(closed_loop("pi", 20.0, {"solver": "rk4", "step_size": 5e-6})[1:], reference)
     began = time.perf_counter()

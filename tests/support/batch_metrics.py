@@ -1,5 +1,6 @@
-"""The metrics of SPEC 2.5 computed a second way, with numpy over whole per-tick arrays: the
-reference the streaming accumulators of io_bridge.analysis.metrics are held to."""
+"""The metrics of docs/models/stewart-control.md#metrics computed a second way, with numpy over
+whole per-tick arrays: the reference the streaming accumulators of io_bridge.analysis.metrics
+are held to."""
 
 import numpy as np
 

@@ -47,7 +47,7 @@ class ModelExchangeFMU:
 
 
 def random_states(rng, n):
-    """Random plant states around both SPEC trajectories' workspace, any chamber pressure."""
+    """Random plant states around both reference trajectories' workspace, any chamber pressure."""
     pose = np.column_stack([
         rng.uniform(-0.05, 0.05, n), rng.uniform(-0.06, 0.06, n), rng.uniform(0.52, 0.70, n),
         np.radians(rng.uniform(-7, 7, (n, 3))),

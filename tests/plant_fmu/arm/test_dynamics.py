@@ -1,4 +1,5 @@
-"""Tests of the Python 2-DOF arm model (SPEC 3) against invariants and independent computations."""
+"""Tests of the Python 2-DOF arm model (docs/models/arm.md) against invariants and independent
+computations."""
 
 import dataclasses
 import math

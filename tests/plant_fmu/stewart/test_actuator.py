@@ -1,5 +1,6 @@
-"""The hydraulic actuator (SPEC 2.3, 2.4): dead zone and its compensation, orifice root, flows,
-mass conservation in the chambers, the inverse model, friction and end stops."""
+"""The hydraulic actuator (docs/models/stewart-hydraulics.md): dead zone and its compensation,
+orifice root, flows, mass conservation in the chambers, the inverse model, friction and end
+stops."""
 
 import math
 
@@ -111,7 +112,7 @@ def test_inverse_actuator_model_reconstructs_voltage():
     P1 = rng.uniform(0.2e6, 4.8e6, n)
     P2 = rng.uniform(0.2e6, 4.8e6, n)
     P1_d, P2_d = act.pressure_rates(u_e, P1, P2, x, x_d, P)
-    F_h_dot = P.A_1 * P1_d - P.A_2 * P2_d  # d/dt of S-4.18
+    F_h_dot = P.A_1 * P1_d - P.A_2 * P2_d  # d/dt of Vargas (2021), eq. (4.18)
     u_rec = (F_h_dot - act.h_hat(x, x_d, P)) / act.u_hat(P1, P2, x, x_d, P)
     np.testing.assert_allclose(u_rec, u_e, rtol=1e-10)
     assert np.all(act.u_hat(P1, P2, x, x_d, P) > 0)

@@ -1,5 +1,6 @@
-"""The top's rigid-body dynamics (SPEC 2.2): M from the kinetic energy, C from the Lagrangian
-(M_dot - 2C skew), G, and the joint-space form against the task-space one."""
+"""The top's rigid-body dynamics (docs/models/stewart-dynamics.md): M from the kinetic energy,
+C from the Lagrangian (M_dot - 2C skew), G, and the joint-space form against the task-space
+one."""
 
 import math
 
@@ -12,14 +13,15 @@ from plant_fmu.stewart import kinematics as kin
 
 
 def _omega_body_seed(X):
-    """Body-frame angular velocity matrix E of S-3.63 (typed from the seed)."""
+    """Body-frame angular velocity matrix E of Vargas (2021), eq. (3.63) (typed from the thesis)."""
     b, g = X[4], X[5]
     cb, sb, cg, sg = math.cos(b), math.sin(b), math.cos(g), math.sin(g)
     return np.array([[cg * cb, sg, 0.0], [-sg * cb, cg, 0.0], [sb, 0.0, 1.0]])
 
 
 def _kinetic_energy_indep(X, Xd, p=P):
-    """Kinetic energy of the top from its body angular velocity (S-3.55 .. S-3.64)."""
+    """Kinetic energy of the top from its body angular velocity (Vargas (2021), eqs. (3.55) ..
+    (3.64))."""
     w = _omega_body_seed(X) @ Xd[3:]
     return 0.5 * p.m_total * Xd[:3] @ Xd[:3] + 0.5 * (p.I_x * w[0] ** 2 + p.I_y * w[1] ** 2 + p.I_z * w[2] ** 2)
 
@@ -80,7 +82,7 @@ def test_M_dot_minus_2C_is_skew(I_y):
 
 @pytest.mark.parametrize("I_y", [4.31, 5.5])
 def test_coriolis_against_lagrangian(I_y):
-    """C X_dot = d/dt(dT/dX_dot) - M X_dd - ... = M_dot X_dot - dT/dX (Euler-Lagrange, S-3.45)."""
+    """C X_dot = d/dt(dT/dX_dot) - M X_dd - ... = M_dot X_dot - dT/dX (Euler-Lagrange, Vargas (2021), eq. (3.45))."""
     p = P.replace(I_y=I_y)
     rng = np.random.default_rng(RNG_SEED + 9)
     h = 1e-6

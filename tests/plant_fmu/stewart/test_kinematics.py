@@ -1,5 +1,5 @@
-"""The Stewart kinematics (SPEC 2.1): geometry, rotations, IK and FK, J and J_dot against
-finite differences and the seed's check values."""
+"""The Stewart kinematics (docs/models/stewart-kinematics.md): geometry, rotations, IK and FK,
+J and J_dot against finite differences and the thesis' check values."""
 
 import math
 
@@ -17,7 +17,7 @@ def test_joint_geometry():
     np.testing.assert_allclose(np.hypot(B[:, 0], B[:, 1]), P.r_b, rtol=1e-14)
     np.testing.assert_allclose(np.hypot(T[:, 0], T[:, 1]), P.r_t, rtol=1e-14)
     np.testing.assert_allclose(B[:, 2], P.z_b)
-    np.testing.assert_allclose(T[:, 2], 0.09791)  # SPEC 7: T_z = -z_t
+    np.testing.assert_allclose(T[:, 2], 0.09791)  # T_z = -z_t (stewart-kinematics.md#geometry)
     # paired joints are 2 theta apart (base pairs 6-1, 2-3, 4-5; top pairs 1-2, 3-4, 5-6)
     ang_b = np.degrees(np.arctan2(B[:, 1], B[:, 0])) % 360
     ang_t = np.degrees(np.arctan2(T[:, 1], T[:, 0])) % 360
@@ -31,7 +31,7 @@ def test_home_pose_is_mid_stroke():
     L = kin.inverse_kinematics(X0, P)
     np.testing.assert_allclose(L, 0.683964, atol=1e-6)
     np.testing.assert_allclose(L, 0.5 * (P.l_min + P.l_max), atol=5e-5)  # mid-stroke (0.684 m)
-    # independent: plain loop over legs with the SPEC formulas
+    # independent: plain loop over legs with the formulas of stewart-kinematics.md#geometry
     for i in range(6):
         k = i + 1
         eta = math.radians(60 * (k - 1) + P.theta_b if k % 2 else 60 * k - P.theta_b)
@@ -103,7 +103,7 @@ def test_jacobian_against_finite_differences_and_definition():
             [(kin.inverse_kinematics(X + h * e, P) - kin.inverse_kinematics(X - h * e, P)) / (2 * h) for e in np.eye(6)]
         )
         np.testing.assert_allclose(J, Jfd, atol=1e-8)
-        # rows as SPEC 2.1 writes them: [u_i, u_i dR/dalpha T_i, u_i dR/dbeta T_i, u_i dR/dgamma T_i]
+        # rows as Vargas (2021), eq. (3.32), writes them: [u_i, u_i dR/dalpha T_i, u_i dR/dbeta T_i, u_i dR/dgamma T_i]
         S, L = kin.leg_vectors(X, P)
         u = S / L[:, None]
         _, Ra, Rb, Rg = kin.rotation_partials(*X[3:])

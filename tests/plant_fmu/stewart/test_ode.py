@@ -1,5 +1,6 @@
-"""The whole Stewart plant as one ODE (SPEC 2.2, 2.3): its initial equilibrium, its consistency
-with the joint-space dynamics, its state layout and outputs, end stops."""
+"""The whole Stewart plant as one ODE (docs/models/stewart-dynamics.md#plant-ode): its initial
+equilibrium, its consistency with the joint-space dynamics, its state layout and outputs, end
+stops."""
 
 import tomllib
 
@@ -27,7 +28,7 @@ def test_initial_state_is_static_equilibrium():
     assert np.max(np.abs(ds[6:12])) < 1e-10  # no acceleration
     assert np.max(np.abs(ds[12:24])) < 1e-6  # no pressure rates [Pa/s]
     assert np.all(ds[24:] == 0)
-    # SPEC 8: static leg force at X0 about 162.8 N, chamber 1 at about 13 bar
+    # static leg force at X0 about 162.8 N, chamber 1 at about 13 bar (stewart-hydraulics.md#initial-state)
     F_h = act.hydraulic_force(P1, P2, P)
     np.testing.assert_allclose(F_h, 162.8, rtol=0.01)
     np.testing.assert_allclose(P1, 13e5, rtol=0.02)
@@ -73,7 +74,7 @@ def test_plant_derivative_is_consistent_with_joint_space_dynamics():
         # friction from the remembered speed, which lags |q_d|
         np.testing.assert_allclose(out["friction_force"], act.friction_force(q_d, p, speed=s[36:42]))
         np.testing.assert_allclose(ds[36:42], (np.abs(q_d) - s[36:42]) / p.tau_friction)
-        # S-5.14 with end stops: Mbar q_dd + Cbar q_d + Gbar + F_a = F_h + F_stop
+        # Vargas (2021), eq. (5.14) with end stops: Mbar q_dd + Cbar q_d + Gbar + F_a = F_h + F_stop
         np.testing.assert_allclose(
             Mbar @ q_dd + Cbar @ q_d + Gbar + out["friction_force"], out["hydraulic_force"] + F_stop, atol=1e-8
         )
