@@ -274,7 +274,7 @@ class ArmParams(_TableParams):
 # The Stewart FMU's Co-Simulation solver set otherwise than by default (ROS34PW2 with a
 # tighter tolerance where a rod is at rest), as parameter overrides by FMU name; what the
 # solver tests and ``hil bench fmu`` hold the default against:
-#: classical Runge-Kutta 4 at a fixed 0.1 ms, the Stewart FMU's first solver
+#: classical Runge-Kutta 4 at a fixed 0.1 ms
 STEWART_RK4 = {"solver": "rk4", "step_size": 1e-4}
 #: the reference the solvers are held to: the same RK4 at 1e-5 s
 STEWART_REFERENCE = {"solver": "rk4", "step_size": 1e-5}

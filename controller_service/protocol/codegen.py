@@ -13,7 +13,8 @@ grpcio-tools is missing this raises :class:`ProtogenError` saying how to install
 A ``.proto`` is compiled with the directory above the packages on the include path, so its
 descriptor name is its path in the source tree (``controller_service/protocol/wire.proto``).
 That keeps it clear of any other library's ``wire.proto`` in protobuf's global descriptor
-pool.  Logs record their schemas, so a log written before a file moved still decodes.
+pool.  Logs record their schemas, so a log whose schemas name another path (the first hil.v1
+layout's io_bridge/wire.proto) still decodes.
 
 Gencode/runtime compatibility: protobuf's Python runtime refuses gencode from a newer
 protoc than itself.  grpcio-tools 1.85.x bundles protoc 35.x (gencode 7.35.x) and itself

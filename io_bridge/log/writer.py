@@ -12,7 +12,7 @@ project code.
   were queued, so the file is the same bytes as if they were written in place.  A
   :meth:`RunLogWriter.batch` queues a tick's records as one hand-over at its end: the thread
   then works while the loop sleeps or waits, and closing a chunk (zstd and crc32 release the
-  GIL, so does the write) no longer stalls the tick.  At most :data:`MAX_BACKLOG` hand-overs
+  GIL, so does the write) does not stall the tick.  At most :data:`MAX_BACKLOG` hand-overs
   wait; a writer further behind (a stalled disk) makes the next write wait for it rather
   than lose records.
 - No per-message index records (:data:`INDEX_TYPES`); chunks are zstd-compressed and about

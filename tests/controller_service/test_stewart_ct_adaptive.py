@@ -94,7 +94,8 @@ def test_bad_payload_parameters_are_refused_naming_the_key(bad, key, why):
                                     "stewart_ct_observer_adaptive_traj1_microlabbox_200kg",
                                     "stewart_ct_adaptive_friction_traj1_ideal_200kg"])
 def test_the_bundled_configs_load_and_their_controller_takes_them(config):
-    """The issue-15 rows' configs: valid, the plant accepts its parameters, stewart-ct its own."""
+    """The configs of docs/results/stewart-beyond.md#table: valid, the plant accepts its
+    parameters, stewart-ct its own."""
     from io_bridge.run.launch import prepare
 
     cfg, plant = prepare(CONFIGS / f"{config}.toml")

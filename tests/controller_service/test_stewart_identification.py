@@ -166,7 +166,7 @@ def friction_ideal(logs):
 
 
 def test_dead_zone_ideal_within_one_dac_step(deadzone_ideal):
-    # the issue asks for one DAC step; with the rod's displacement in the fit it is exact to
+    # one DAC step is what is asked; with the rod's displacement in the fit it is exact to
     # about 1 uV (measured), so a thirtieth of a step is asserted
     assert abs(deadzone_ideal["parameters"]["zmd"] - TRUE.zmd) < DAC_STEP / 30
     assert abs(deadzone_ideal["parameters"]["zme"] - TRUE.zme) < DAC_STEP / 30

@@ -1,7 +1,8 @@
 """``[[check]]``, ``hil test`` and ``hil check``: each check kind measured on a real run's log
 against the same figure computed here from its arrays, passing with its bound and failing with
 a bound just under the value (the message carries both); the JUnit file read back by
-junitparser; the issue's config form as written; bad checks and faults named by key."""
+junitparser; the fault and checks of docs/guides/testing.md as written; bad checks and faults
+named by key."""
 
 import json
 import re
@@ -65,7 +66,8 @@ bound = 8.0
 
 @pytest.fixture(scope="module")
 def form(tmp_path_factory, third_party_fmus):
-    """The issue's form as written (plus a 4 s duration), run with ``hil test --junit``."""
+    """motor_open_wire with the fault and checks of docs/guides/testing.md as written (plus a 4 s
+    duration), run with ``hil test --junit``."""
     folder = tmp_path_factory.mktemp("form")
     path = folder / "motor_open_wire.toml"
     path.write_text(FORM.format(fmu=third_party_fmus["DCMotor"]) + "\n[run]\nduration = 4.0\n")

@@ -31,8 +31,8 @@ def test_controller_ends_within_a_second_of_its_bridge_being_killed(tmp_path):
 def test_stop_and_continue_of_the_controller_in_realtime_leaves_no_traceback(tmp_path):
     """SIGSTOP/SIGCONT of the controller for 1 s in realtime: the bridge's watchdog aborts
     the run while the controller is stopped; resumed, the controller works through what
-    queued up, sees the end and exits without touching its closed session.  Three times
-    (before the fix, 3 of 3 printed ``zenoh.ZError: session closed``)."""
+    queued up, sees the end and exits without touching its closed session (no
+    ``zenoh.ZError: session closed``).  Three times."""
     for attempt in range(3):
         run = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--mode", "realtime", "--duration", "4",
                      "--log-dir", str(tmp_path))

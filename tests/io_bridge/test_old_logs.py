@@ -44,7 +44,7 @@ def _get(message, dotted):
 def test_a_log_of_the_first_layout_reads_completely(name):
     run = read_run(DATA / name)
     assert run.info.complete and run.ticks == len(run.time) == 50
-    assert _schema_files(DATA / name, "/sensors") == ["io_bridge/wire.proto"]  # the old descriptor name
+    assert _schema_files(DATA / name, "/sensors") == ["io_bridge/wire.proto"]  # the first layout's descriptor name
     truth = "/truth"
     if run.kind == "stewart":
         ref = _decoded_by_mcap(DATA / name, "/sensors", ["time", "reference.pose", "reference.leg"])

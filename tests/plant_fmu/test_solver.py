@@ -19,7 +19,7 @@ from controller_service.trajectories import TRAJECTORY_1
 from io_bridge.run.plant import PlantError, PlantFMU
 from plant_fmu.params import STEWART_ONE_TOLERANCE as ONE_TOLERANCE
 from plant_fmu.params import STEWART_REFERENCE as REFERENCE
-from plant_fmu.params import STEWART_RK4 as OLD
+from plant_fmu.params import STEWART_RK4 as RK4
 from plant_fmu.params import StewartParams
 
 # the solver's bound against the reference (docs/models/fmus.md#solver-accuracy): legs, pressures
@@ -94,9 +94,9 @@ def test_rosenbrock_follows_the_reference_in_open_loop():
     volts = [open_loop_input(k) for k in range(20000)]
     reference = replay(volts, REFERENCE)
     d_leg, d_p = deviation(replay(volts), reference)
-    old_leg, old_p = deviation(replay(volts, OLD), reference)
+    rk4_leg, rk4_p = deviation(replay(volts, RK4), reference)
     print(f"open loop, 20 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
-          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.2g} mm, {old_p / 1e5:.2g} bar)")
+          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {rk4_leg * 1e3:.2g} mm, {rk4_p / 1e5:.2g} bar)")
     assert np.ptp(reference[0], axis=0).min() > 0.01  # every leg really moved
     assert d_leg < LEG_TOLERANCE and d_p < PRESSURE_TOLERANCE
 
@@ -106,9 +106,9 @@ def test_rosenbrock_follows_the_reference_under_pi_commands(pi_reference):
     without the closed loop's amplification of it at stick-slip."""
     volts, *reference = pi_reference
     d_leg, d_p = deviation(replay(volts), reference)
-    old_leg, old_p = deviation(replay(volts, OLD), reference)
+    rk4_leg, rk4_p = deviation(replay(volts, RK4), reference)
     print(f"PI commands, 20 s, against RK4 at 1e-5 s: default solver legs {d_leg * 1e3:.5f} mm, pressures "
-          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {old_leg * 1e3:.5f} mm, {old_p / 1e5:.5f} bar); "
+          f"{d_p / 1e5:.5f} bar (RK4 at 1e-4 s: {rk4_leg * 1e3:.5f} mm, {rk4_p / 1e5:.5f} bar); "
           f"valves {volts.min():.1f} .. {volts.max():.1f} V")
     assert volts.min() == -10.0  # the start saturates the valves: the hardest transient of a run
     assert d_leg < LEG_TOLERANCE and d_p < PRESSURE_TOLERANCE
@@ -127,7 +127,7 @@ def joint_rmse(legs):
 
 
 # What the default achieves point by point in closed loop (max over 20 s, legs [m], pressures
-# [Pa]): PI about twice the measured 0.78 mm / 24 bar, CT the issue's (measured 0.0027 mm / 0.025 bar)
+# [Pa]): PI about twice the measured 0.78 mm / 24 bar, CT the solver's bound above (measured 0.0027 mm / 0.025 bar)
 CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, PRESSURE_TOLERANCE)}
 
 
@@ -135,25 +135,25 @@ CLOSED_LOOP_BOUND = {"pi": (1.5e-3, 50e5), "ct": (LEG_TOLERANCE, PRESSURE_TOLERA
 def test_closed_loop_trajectory1_against_the_reference(controller, pi_reference, ct_reference):
     """Point by point a closed loop drifts from the reference wherever a leg hunts in stick-slip
     (the PI on Trajectory 1, at about 15 Hz): the limit cycle's phase takes up any integration
-    error, and the discontinuous stick-slip amplifies it. Shown on the old solver, whose error
-    under the replayed commands is 100 times below the issue's 0.01 mm and which misses that
+    error, and the discontinuous stick-slip amplifies it. Shown on RK4 at 0.1 ms, whose error
+    under the replayed commands is 100 times below the bound's 0.01 mm and which misses that
     in closed loop all the same. Held: the bounds above, and the Table 7.6 joint RMSE within
     1 um (a tenth of its printed digit) of the reference's."""
     volts, *reference = {"pi": pi_reference, "ct": ct_reference}[controller]
-    today, old = closed_loop(controller, 20.0, {})[1:], closed_loop(controller, 20.0, OLD)[1:]
-    d_leg, d_p = deviation(today, reference)
-    old_leg, old_p = deviation(old, reference)
-    old_replayed = deviation(replay(volts, OLD), reference)[0]
-    rmse = [joint_rmse(legs) * 1e3 for legs in (reference[0], today[0], old[0])]
+    rosenbrock, rk4 = closed_loop(controller, 20.0, {})[1:], closed_loop(controller, 20.0, RK4)[1:]
+    d_leg, d_p = deviation(rosenbrock, reference)
+    rk4_leg, rk4_p = deviation(rk4, reference)
+    rk4_replayed = deviation(replay(volts, RK4), reference)[0]
+    rmse = [joint_rmse(legs) * 1e3 for legs in (reference[0], rosenbrock[0], rk4[0])]
     print(f"{controller.upper()}, Trajectory 1, closed loop, 20 s, against RK4 at 1e-5 s: default solver legs "
-          f"{d_leg * 1e3:.5f} mm, pressures {d_p / 1e5:.4f} bar; RK4 at 1e-4 s {old_leg * 1e3:.5f} mm, "
-          f"{old_p / 1e5:.4f} bar (under the replayed commands {old_replayed * 1e3:.5f} mm); joint RMSE reference "
+          f"{d_leg * 1e3:.5f} mm, pressures {d_p / 1e5:.4f} bar; RK4 at 1e-4 s {rk4_leg * 1e3:.5f} mm, "
+          f"{rk4_p / 1e5:.4f} bar (under the replayed commands {rk4_replayed * 1e3:.5f} mm); joint RMSE reference "
           f"{rmse[0]:.6f} mm, default {rmse[1]:.6f} mm, RK4 at 1e-4 s {rmse[2]:.6f} mm")
     bound_leg, bound_p = CLOSED_LOOP_BOUND[controller]
     assert d_leg < bound_leg and d_p < bound_p
     assert abs(rmse[1] - rmse[0]) < 1e-3 and abs(rmse[2] - rmse[0]) < 1e-3
     if controller == "pi":
-        assert old_replayed < LEG_TOLERANCE / 100 < LEG_TOLERANCE < old_leg
+        assert rk4_replayed < LEG_TOLERANCE / 100 < LEG_TOLERANCE < rk4_leg
     else:  # CT does not hunt: the breakaways of a rod at rest are what the stick tolerance is for
         one_leg, one_p = deviation(closed_loop(controller, 20.0, ONE_TOLERANCE)[1:], reference)
         print(f"CT with one tolerance ({ONE_TOLERANCE['stick_tolerance']:g}) for every state: legs "
@@ -181,10 +181,10 @@ def test_pi_closed_loop_meets_the_bound_only_at_a_tight_tolerance(pi_reference):
     assert tight[0] < LEG_TOLERANCE and tight[1] < PRESSURE_TOLERANCE
 
 
-def test_hil_bench_fmu_prints_the_new_solver_beside_the_old():
+def test_hil_bench_fmu_prints_the_default_solver_beside_rk4():
     """``hil bench fmu``: both plants, the Stewart FMU's default, the default without its stick
-    tolerance and the old RK4 at 0.1 ms measured in the same run; the default's C step at least
-    3 times cheaper than the old (measured 6x)."""
+    tolerance and RK4 at 0.1 ms measured in the same run; the default's C step at least 3 times
+    cheaper than RK4's (measured 6x)."""
     done = hil("bench", "fmu", "--steps", "1000")
     print(done.stdout)
     assert done.returncode == 0, done.stderr

@@ -1,5 +1,5 @@
 """The Table 7.6 metrics of every bundled Stewart run config, as ``hil run`` prints them, with
-the Stewart FMU's default solver and with RK4 at 0.1 ms (its first solver): the same printed
+the Stewart FMU's default solver and with RK4 at 0.1 ms: the same printed
 digits, or a changed digit explained by the reference (RK4 at 1e-5 s).
 
 Each config's default is its real ``hil run`` at its full length: the session's one run of it,
@@ -19,9 +19,9 @@ from io_bridge.config.toml import toml_literal
 from plant_fmu.params import STEWART_REFERENCE, STEWART_RK4
 from testkit import CONFIGS
 
-OLD = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_RK4.items())
+RK4 = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_RK4.items())
 REFERENCE = tuple(f"plant.parameters.{k}={toml_literal(v)}" for k, v in STEWART_REFERENCE.items())
-# the identification configs set solver = "rk4" themselves: their runs are the old method's
+# the identification configs set solver = "rk4" themselves: their runs are RK4's already
 STEWART_CONFIGS = sorted(p.stem for p in CONFIGS.glob("stewart_*.toml")
                          if not p.stem.startswith("stewart_ident") and "[run]" in p.read_text())
 # the printed metrics (io_bridge.analysis.metrics.format_stewart_row): key, scale, decimals
@@ -37,7 +37,7 @@ def printed(m):
 
 # Leg observer on MicroLabBox I/O: quantised, noisy measurements fed to a high-gain estimator,
 # so a difference far below the sensors' resolution changes the run. No solver fixes their
-# maxima (the old RK4 at 0.1 ms is up to 47 % off the reference's, measured); held: the
+# maxima (RK4 at 0.1 ms is up to 47 % off the reference's, measured); held: the
 # translation and joint RMSE within 10 % of the reference's (measured: up to 4.8 %; 8.6 % with one tolerance)
 # The composite adaptation of payload and friction integrates a prediction error of the
 # pressures' leg balance: its maxima follow the solver by up to 7 % (plant_fmu/README.md)
@@ -48,20 +48,20 @@ SENSITIVE_TOLERANCE = 0.10  # relative to the reference
 
 
 class SolverRuns:
-    """The runs of each of ``configs`` under the old solver, and under the reference for the
+    """The runs of each of ``configs`` under RK4 at 0.1 ms, and under the reference for the
     SENSITIVE ones (the others' only when a printed digit changed), submitted at once."""
 
     def __init__(self, folder, configs, workers: int):
         self.folder, self.runs, self._futures = folder, InProcessRuns(workers), {}
         for config in configs:
-            self.submit(config, "old")
+            self.submit(config, "rk4")
         for config in configs:
             if config in SENSITIVE:
                 self.submit(config, "reference")
 
     def submit(self, config: str, solver: str) -> None:
         if (config, solver) not in self._futures:
-            sets = {"old": OLD, "reference": REFERENCE}[solver]
+            sets = {"rk4": RK4, "reference": REFERENCE}[solver]
             self._futures[config, solver] = self.runs.metrics(config, sets, self.folder / config / solver)
 
     def metrics(self, config: str, solver: str) -> dict:
@@ -87,23 +87,23 @@ def solver_runs(background):
 @pytest.mark.parametrize("config", STEWART_CONFIGS)
 def test_table_7_6_digits_unchanged_by_the_solver(config, bundled_run, solver_runs):
     """A changed printed digit is accepted only when a rounding boundary was crossed by less
-    than half a unit of the last digit, and the reference is within half a unit of today's
+    than half a unit of the last digit, and the reference is within half a unit of the default's
     value too; in the SENSITIVE runs every figure is printed, the RMSEs held."""
-    today = metrics_from_log(bundled_run.log(config)[1])
-    old = solver_runs.metrics(config, "old")
-    changed = [(key, scale, decimals) for key, scale, decimals in PRINTED if printed(today)[key] != printed(old)[key]]
+    default = metrics_from_log(bundled_run.log(config)[1])
+    rk4 = solver_runs.metrics(config, "rk4")
+    changed = [(key, scale, decimals) for key, scale, decimals in PRINTED if printed(default)[key] != printed(rk4)[key]]
     print(f"{config}: {len(PRINTED) - len(changed)} of {len(PRINTED)} printed figures unchanged")
     if not changed and config not in SENSITIVE:
         return
     reference = solver_runs.metrics(config, "reference")
     for key, scale, decimals in PRINTED if config in SENSITIVE else changed:
-        now, before, ref = (m[key] * scale for m in (today, old, reference))
-        print(f"  {key}: old {before:.{decimals + 3}f} -> {now:.{decimals + 3}f} (printed {printed(old)[key]} -> "
-              f"{printed(today)[key]}), reference {ref:.{decimals + 3}f} (printed {printed(reference)[key]})")
+        value, rk4_value, ref = (m[key] * scale for m in (default, rk4, reference))
+        print(f"  {key}: RK4 at 0.1 ms {rk4_value:.{decimals + 3}f}, default {value:.{decimals + 3}f} (printed {printed(rk4)[key]}, "
+              f"{printed(default)[key]}), reference {ref:.{decimals + 3}f} (printed {printed(reference)[key]})")
     for key, scale, decimals in PRINTED if config in SENSITIVE else changed:
         unit = 10.0 ** -decimals
-        now, before, ref = (m[key] * scale for m in (today, old, reference))
+        value, rk4_value, ref = (m[key] * scale for m in (default, rk4, reference))
         if config in SENSITIVE:
-            assert key not in SENSITIVE_HELD or abs(now - ref) < SENSITIVE_TOLERANCE * ref, key
+            assert key not in SENSITIVE_HELD or abs(value - ref) < SENSITIVE_TOLERANCE * ref, key
         else:
-            assert abs(now - before) < 0.5 * unit and abs(now - ref) < 0.5 * unit, key
+            assert abs(value - rk4_value) < 0.5 * unit and abs(value - ref) < 0.5 * unit, key
