@@ -55,7 +55,7 @@ def test_the_estimate_stays_bounded_at_no_payload_and_converges_on_the_step(step
 
 def test_regressor_is_the_payloads_part_of_the_joint_space_dynamics():
     """Y m equals Mbar nu_dot + Cbar nu + Gbar with m kg at the top-frame origin minus the same
-    without it (S-5.11 .. S-5.13 from stewart_dynamics), along Trajectory 1."""
+    without it (Vargas (2021), eqs. (5.11) .. (5.13), from stewart_dynamics), along Trajectory 1."""
     empty, loaded = StewartParams.defaults(), StewartParams.defaults(payload_mass=73.0)
     rng = np.random.default_rng(2)
     for t in np.linspace(0.0, 10.0, 21):
@@ -94,7 +94,8 @@ def test_bad_payload_parameters_are_refused_naming_the_key(bad, key, why):
                                     "stewart_ct_observer_adaptive_traj1_microlabbox_200kg",
                                     "stewart_ct_adaptive_friction_traj1_ideal_200kg"])
 def test_the_bundled_configs_load_and_their_controller_takes_them(config):
-    """The issue-15 rows' configs: valid, the plant accepts its parameters, stewart-ct its own."""
+    """The configs of docs/results/stewart-beyond.md#table: valid, the plant accepts its
+    parameters, stewart-ct its own."""
     from io_bridge.run.launch import prepare
 
     cfg, plant = prepare(CONFIGS / f"{config}.toml")

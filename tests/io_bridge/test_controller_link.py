@@ -12,7 +12,7 @@ from testkit import CONFIGS, HilRun, running
 
 
 def test_controller_ends_within_a_second_of_its_bridge_being_killed(tmp_path):
-    """SPEC 6: SIGKILL of the bridge ends the controller within about a second (the
+    """SIGKILL of the bridge ends the controller within about a second (the
     bridge's liveliness token goes with its session), not after its 30 s idle timeout."""
     run = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "20", "--log-dir", str(tmp_path))
     run.wait_for_time(1.0)
@@ -33,7 +33,7 @@ def test_stop_and_continue_of_the_controller_in_realtime_leaves_no_traceback(tmp
     """SIGSTOP/SIGCONT of the controller for 1 s in realtime: the bridge's watchdog aborts
     the run while the controller is stopped; resumed (by the bridge as the run ends, or by this
     test), the controller works through what queued up, sees the end and exits without
-    touching its closed session.  Three times."""
+    touching its closed session (no ``zenoh.ZError: session closed``).  Three times."""
     for attempt in range(3):
         run = HilRun(str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--mode", "realtime", "--duration", "4",
                      "--log-dir", str(tmp_path))

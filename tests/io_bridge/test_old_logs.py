@@ -1,5 +1,8 @@
-"""Logs written before the wire protocol moved (descriptor names io_bridge/wire.proto and
-io_bridge/log.proto, recorded at commit fcd6d10: 50 ticks each) read with today's reader."""
+"""Logs of the first hil.v1 layout, whose schemas name their descriptor files
+io_bridge/wire.proto and io_bridge/log.proto (today's logs name controller_service/protocol/
+wire.proto and io_bridge/log/log.proto) and whose channels carry the plants' own messages
+(StewartSensors, ArmCommand, ...): one Stewart and one arm run of 50 ticks each, read with
+today's reader."""
 
 
 import numpy as np
@@ -41,7 +44,7 @@ def _get(message, dotted):
 def test_a_log_of_the_first_layout_reads_completely(name):
     run = read_run(DATA / name)
     assert run.info.complete and run.ticks == len(run.time) == 50
-    assert _schema_files(DATA / name, "/sensors") == ["io_bridge/wire.proto"]  # the old descriptor name
+    assert _schema_files(DATA / name, "/sensors") == ["io_bridge/wire.proto"]  # the first layout's descriptor name
     truth = "/truth"
     if run.kind == "stewart":
         ref = _decoded_by_mcap(DATA / name, "/sensors", ["time", "reference.pose", "reference.leg"])
