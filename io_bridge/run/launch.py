@@ -188,6 +188,11 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             else:
                 session = controller.start(config, rig, run_id)
                 log.write_metadata("run", {"run_id": run_id, "endpoint": controller.endpoint, "started_utc": stamp})
+                progress = None if quiet else _progress(config.run.period)
+                bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
+                                progress=progress, interrupts=interrupts, controller=controller, live=live,
+                                swap_states=swap_states)  # from here it answers hil status, tune and swap
+                log.write_metadata("layout", {"json": json_format.MessageToJson(bridge.layout, indent=None)})
                 if getattr(controller, "credentials", None) is not None:  # hil tune, swap, status, view find it
                     registry.publish(run_id, controller.endpoint, controller.credentials.operator, log.path)
                     log.tap = frames = FramePublisher(session, run_id, config.run.period)
@@ -195,11 +200,6 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
                 if out is not None:
                     out(f"run id: {run_id}")
                     sys.stdout.flush()
-                progress = None if quiet else _progress(config.run.period)
-                bridge = Bridge(config, rig, plant, log, session, run_id, controller_alive=controller.alive,
-                                progress=progress, interrupts=interrupts, controller=controller, live=live,
-                                swap_states=swap_states)
-                log.write_metadata("layout", {"json": json_format.MessageToJson(bridge.layout, indent=None)})
                 why = viewer and viewer.wait_until_watching(frames, VIEW_WAIT, lambda: interrupts.reason)
                 if why and out is not None:
                     out(f"{why}: the run starts without its view")

@@ -104,7 +104,7 @@ CTRL_C = [
     ("hil", "mcap.writer.Writer.start", 1),  # the log's file just created, its header not yet written
     ("hil", "io_bridge.run.bridge.Bridge.wait_for_controller", 1),  # the controller process just started
     ("controller", "import:zenoh", 1),  # the controller's imports
-    ("controller", "import:scipy", 1),
+    ("controller", "import:controller_service.controllers.stewart_ct", 1),  # its registry of controllers
     ("controller", "controller_service.node.ControllerNode.__init__", 1),  # connected, before its hello
     ("hil", "io_bridge.run.plant.PlantFMU.step", 300),  # mid-run
     ("hil", "io_bridge.run.launch._report", 1),  # the run over, its report
