@@ -87,6 +87,37 @@ class LogInfo:
         return "; ".join(parts)
 
 
+def _records(f, info: LogInfo, **options) -> Iterator[Any]:
+    """The records of the open log ``f`` (``options``: mcap's StreamReader's) but its header,
+    footer and metadata, which go into ``info`` with the bytes read; a cut end (``truncated``)
+    or corrupt data (``error``) ends them where it breaks.  A file that is not MCAP at all
+    raises McapError (InvalidMagic)."""
+    stream = _StrictInput(f)
+    records = StreamReader(stream, **options).records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except EndOfFile:
+            info.truncated = True
+            return
+        except Exception as exc:  # corrupt data (CRC, zstd): keep what came before
+            if info.header is None:  # not an MCAP file at all (InvalidMagic, ...)
+                raise
+            info.error = f"{type(exc).__name__}: {exc}"
+            return
+        info.bytes_read = stream.offset
+        if isinstance(record, Metadata):
+            info.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Header):
+            info.header = record
+        elif isinstance(record, Footer):
+            info.has_footer = True
+        else:
+            yield record
+
+
 def stream_log(path: str | os.PathLike, topics: Iterable[str] | None = None, info: LogInfo | None = None,
                validate_crcs: bool = True) -> Iterator[tuple[str, int, Any]]:
     """(topic, log time [ns], decoded message) of every message on ``topics`` (None: all), in
@@ -98,23 +129,7 @@ def stream_log(path: str | os.PathLike, topics: Iterable[str] | None = None, inf
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[str, Any]] = {}  # channel id -> (topic, decoder or None when not wanted)
     with open(path, "rb") as f:
-        stream = _StrictInput(f)
-        records = StreamReader(stream, validate_crcs=validate_crcs).records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except EndOfFile:
-                info.truncated = True
-                info.error = "the file ends inside a record (the run was killed, or the disk was full)"
-                break
-            except Exception as exc:  # corrupt data (CRC, zstd): keep what came before
-                if info.header is None:  # not an MCAP file at all (InvalidMagic, ...)
-                    raise
-                info.error = f"{type(exc).__name__}: {exc}"
-                break
-            info.bytes_read = stream.offset
+        for record in _records(f, info, validate_crcs=validate_crcs):
             if isinstance(record, Message):
                 channel = channels.get(record.channel_id)
                 if channel is None:
@@ -136,12 +151,8 @@ def stream_log(path: str | os.PathLike, topics: Iterable[str] | None = None, inf
                 keep = wanted is None or record.topic in wanted
                 channels[record.id] = (record.topic, (factory.decoder_for(record.message_encoding, schema)
                                                       or bytes) if keep else None)
-            elif isinstance(record, Metadata):
-                info.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Header):
-                info.header = record
-            elif isinstance(record, Footer):
-                info.has_footer = True
+    if info.truncated and info.error is None:
+        info.error = "the file ends inside a record (the run was killed, or the disk was full)"
 
 
 def read_metadata(path: str | os.PathLike) -> LogInfo:
@@ -150,28 +161,8 @@ def read_metadata(path: str | os.PathLike) -> LogInfo:
     plant, run and layout records precede tick 0); a cut end stops it as :func:`stream_log`."""
     info = LogInfo(Path(path))
     with open(path, "rb") as f:
-        stream = _StrictInput(f)
-        records = StreamReader(stream, emit_chunks=True).records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except EndOfFile:
-                info.truncated = True
-                break
-            except Exception as exc:  # corrupt data: keep what came before
-                if info.header is None:  # not an MCAP file at all
-                    raise
-                info.error = f"{type(exc).__name__}: {exc}"
-                break
-            info.bytes_read = stream.offset
-            if isinstance(record, Metadata):
-                info.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Header):
-                info.header = record
-            elif isinstance(record, Footer):
-                info.has_footer = True
+        for _ in _records(f, info, emit_chunks=True):  # the chunks, skipped unread
+            pass
     return info
 
 
