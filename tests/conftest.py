@@ -1,25 +1,77 @@
-"""The runs several test files share, each made once per session as a user makes it, and the
-long work a session starts at its beginning, beside the other tests."""
+"""The runs several test files share, each made once per session as a user makes it, and how
+the session's workers share the machine (session_workers)."""
+
+import session_workers  # first: it sets what every process the tests start inherits
 
 import pytest
 from testkit import hil_run_log
 
 from io_bridge.analysis.metrics import run_with_metrics
 
+#: The test files that take longest, started first so that no worker is left with one at the
+#: end (pytest --durations); the other files follow in their order, each on one worker.
+LONGEST_FIRST = ["controller_service/test_arm_robust.py", "controller_service/test_stewart_identification.py",
+                 "controller_service/test_compiled_io.py", "io_bridge/test_run.py", "io_bridge/test_fault_injection.py",
+                 "controller_service/test_stewart_ct.py", "plant_fmu/test_solver.py", "io_bridge/test_faults.py"]
+#: Files whose tests share no module fixture: each test goes to whichever worker is free.
+SPREAD = {"plant_fmu/test_solver_metrics.py"}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "whole_machine: the test runs alone, with every core (session_workers)")
+    session_workers.keep_to_own_core()
+
+
+def pytest_unconfigure(config):
+    session_workers.remove_shared()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """The order and the groups the workers take the tests in: the whole_machine tests first
+    (one worker runs them while the other waits), then the files in LONGEST_FIRST, then the
+    others; a file's tests on one worker, except SPREAD's."""
+    def file_of(item):
+        return item.path.relative_to(config.rootpath / "tests").as_posix()
+
+    def rank(item):
+        if item.get_closest_marker("whole_machine"):
+            return 0
+        return 1 + (LONGEST_FIRST.index(file_of(item)) if file_of(item) in LONGEST_FIRST else len(LONGEST_FIRST))
+
+    items.sort(key=rank)
+    for item in items:
+        if item.get_closest_marker("whole_machine"):
+            item.add_marker(pytest.mark.xdist_group("whole_machine"))
+        elif file_of(item) not in SPREAD:
+            item.add_marker(pytest.mark.xdist_group(file_of(item)))
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    with session_workers.turn(alone=item.get_closest_marker("whole_machine") is not None):
+        return (yield)
+
 
 class BundledRuns:
     """``hil run NAME`` of bundled configs at their defaults (full length, lockstep), each made
-    once per session by whichever test asks for it first."""
+    once per session, by the first worker to ask for it, into the workers' shared folder."""
 
-    def __init__(self, tmp_path_factory):
-        self._tmp = tmp_path_factory
+    def __init__(self):
+        self._folder = session_workers.SHARED / "bundled"
         self._logs: dict[str, tuple] = {}
         self._data: dict[str, object] = {}
 
     def log(self, name: str):
         """(stdout, log path) of the run of ``name``."""
         if name not in self._logs:
-            self._logs[name] = hil_run_log(name, self._tmp.mktemp(name))
+            folder = self._folder / name
+            with session_workers.only_one(f"bundled-{name}"):
+                if not (folder / "stdout").exists():
+                    stdout, _ = hil_run_log(name, folder)
+                    (folder / "stdout").write_text(stdout)
+            stdout = (folder / "stdout").read_text()
+            self._logs[name] = stdout, next(folder.glob("*.mcap"))
         return self._logs[name]
 
     def __call__(self, name: str):
@@ -31,9 +83,9 @@ class BundledRuns:
 
 
 @pytest.fixture(scope="session")
-def bundled_run(tmp_path_factory):
+def bundled_run():
     """The session's runs of the bundled configs as a user makes them: ``bundled_run(NAME)``."""
-    return BundledRuns(tmp_path_factory)
+    return BundledRuns()
 
 
 @pytest.fixture(scope="session")
@@ -56,12 +108,20 @@ def nothing_written_into_the_checkout():
 
 
 @pytest.fixture(scope="session")
-def third_party_fmus(tmp_path_factory):
-    """The test FMUs built by third-party exporters (testkit.build_third_party_fmus): model
-    name -> .fmu path."""
+def third_party_fmus():
+    """The test FMUs built by third-party exporters (testkit.build_third_party_fmus), once per
+    session by the first worker to ask: model name -> .fmu path."""
+    import json
+    from pathlib import Path
+
     from testkit import build_third_party_fmus
 
-    return build_third_party_fmus(tmp_path_factory.mktemp("fmus"))
+    built = session_workers.SHARED / "fmus.json"
+    with session_workers.only_one("fmus"):
+        if not built.exists():
+            fmus = build_third_party_fmus(session_workers.SHARED / "fmus")
+            built.write_text(json.dumps({model: str(path) for model, path in fmus.items()}))
+    return {model: Path(path) for model, path in json.loads(built.read_text()).items()}
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -81,44 +141,3 @@ def live_runs_dir(tmp_path_factory):
         os.environ.pop("HIL_RUNS_DIR")
     else:
         os.environ["HIL_RUNS_DIR"] = before
-
-
-class Background:
-    """Long work that tests wait for, started when the session starts, so that it runs beside
-    the session's other tests (which leave a core idle most of the time) instead of holding
-    them up.  A test module declares it as ``start_early(tmp_path_factory, items)``, which
-    starts what its selected ``items`` need and returns what they use (with a ``close()`` for
-    the session's end); it is called only when a selected test of the module asks for the
-    ``background`` fixture (itself or through another fixture), and ``background.early(NAME)``
-    gives what the start_early of module NAME returned.  Such work must leave the machine as
-    it is for the tests beside it: no ``run.scheduling`` (its poll_idle holds every core
-    awake, which tests/controller_service/test_realtime.py reads)."""
-
-    def __init__(self, modules: dict, tmp_path_factory):
-        self._early = {module.__name__: module.start_early(tmp_path_factory, items)
-                       for module, items in modules.items() if hasattr(module, "start_early")}
-
-    def early(self, module: str):
-        return self._early[module]
-
-    def stop(self) -> None:
-        for started in self._early.values():
-            started.close()
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _background_started(request, tmp_path_factory):
-    """The session's Background, started before its first test."""
-    modules: dict = {}
-    for item in request.session.items:
-        if "background" in item.fixturenames:
-            modules.setdefault(item.module, []).append(item)
-    work = Background(dict(sorted(modules.items(), key=lambda kv: kv[0].__name__)), tmp_path_factory)
-    yield work
-    work.stop()
-
-
-@pytest.fixture(scope="session")
-def background(_background_started):
-    """The session's Background (see the class)."""
-    return _background_started

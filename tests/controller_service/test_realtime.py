@@ -12,6 +12,8 @@ from testkit import ENV, ROOT, cpu_latency_limit
 
 from controller_service import realtime
 
+pytestmark = pytest.mark.whole_machine  # realtime runs, the cores' idle state
+
 
 @pytest.mark.parametrize("io_cpu", [None, realtime.CONTROLLER_CPU])  # the controller's, the bridge's
 def test_a_background_thread_is_pinned_with_the_loop_and_below_it(io_cpu):

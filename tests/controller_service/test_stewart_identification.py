@@ -38,7 +38,7 @@ DAC_STEP = 20.0 / 2**16  # V, one step of the 16-bit DAC over +-10 V
 
 # CI spans.  Dead zone: a 10 s period instead of 100 s (one period plus 0.5 s).  Measured with
 # ideal I/O and the dead zone at 0.1 V: the full 100 s run and this one both give zmd and zme
-# within 0.001 mV (0.49 and 0.26 mV low before the rod's displacement entered the fit).
+# within 0.001 mV (a fit without the rod's displacement is 0.49 and 0.26 mV low).
 DEADZONE_FAST = ["controller.parameters.omega=0.6283185307179586", "run.duration=10.5"]
 FLOW_SHORT = ["run.duration=8.0"]  # 1.3 periods of the 1 rad/s sine
 FRICTION_SHORT = ["controller.parameters.volts=[0.5, 1.0, 1.7, 3.0, 5.5]", "controller.parameters.segment_time=1.0",
@@ -184,9 +184,9 @@ def test_dead_zone_microlabbox_within_stated_bound(deadzone_microlabbox):
 
 def test_the_default_dead_zone_command_finds_the_dead_zone(tmp_path):
     """``hil identify stewart --experiment deadzone --leg 3`` as a user runs it: the seed's 100 s
-    sine with MicroLabBox I/O, the config's 210 s.  Before the crossing from rest was dropped it
-    gave zmd 0.0395 V here (true 0.1 V), from an edge at t = 0.003 s.  All six legs by hand in
-    the README."""
+    sine with MicroLabBox I/O, the config's 210 s.  An edge at the crossing from rest (t = 0.003 s)
+    would give zmd 0.0395 V here (true 0.1 V): the four edges held are the sine's.  All six legs:
+    docs/results/identification.md."""
     out = tmp_path / "deadzone.json"
     done = hil("identify", "stewart", "--experiment", "deadzone", "--leg", "3", "--log-dir", str(tmp_path),
                "--json", str(out), timeout=1800)

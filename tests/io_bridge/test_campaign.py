@@ -319,6 +319,7 @@ def test_the_cores_are_split_among_the_runs_at_once():
     assert cpulist([0, 1, 2, 5]) == "0-2,5" and cpulist([1]) == "1"
 
 
+@pytest.mark.whole_machine
 def test_a_run_claims_a_core_set_no_other_holds_and_a_dead_one_lets_go(tmp_path):
     """Each claim takes the lowest set no other holds (a lock per set); with every set held, a
     claim shares one instead of waiting; a process killed while it holds a set lets go of it."""
@@ -345,6 +346,7 @@ def test_a_run_claims_a_core_set_no_other_holds_and_a_dead_one_lets_go(tmp_path)
 
 # --------------------------------------------------------------------------- campaigns on Ray
 
+@pytest.mark.whole_machine
 @needs_strace
 def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     """Three runs on a local Ray with 2 workers: PI and CT at once, then a run whose process is

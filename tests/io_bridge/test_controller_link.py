@@ -8,6 +8,7 @@ import os
 import signal
 import time
 
+import pytest
 from testkit import CONFIGS, HilRun, running
 
 
@@ -29,6 +30,7 @@ def test_controller_ends_within_a_second_of_its_bridge_being_killed(tmp_path):
     assert "lost the bridge" in stderr
 
 
+@pytest.mark.whole_machine
 def test_stop_and_continue_of_the_controller_in_realtime_leaves_no_traceback(tmp_path):
     """SIGSTOP/SIGCONT of the controller for 1 s in realtime: the bridge's watchdog aborts
     the run while the controller is stopped; resumed (by the bridge as the run ends, or by this

@@ -37,6 +37,7 @@ def valve_steps(run, start: int, stop: int) -> np.ndarray:
     return np.abs(np.diff(v[start - 1:stop + 1], axis=0)).max(axis=1)
 
 
+@pytest.mark.whole_machine
 def test_a_realtime_run_is_tuned_read_and_swapped_from_other_processes(tmp_path):
     """The realtime PI run of the README's main job, while it runs: its status and a tune
     through the Python API in this process, ``hil tune``, ``hil swap`` and ``hil status`` as

@@ -114,6 +114,7 @@ def scene_times(rrd: Rrd) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the Python API, the gRPC relay
 
+@pytest.mark.whole_machine
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a live relay's download is cut, not closed
 def test_a_viewer_receives_frames_while_the_run_runs_and_the_relay_serves_the_recording(tmp_path):
     run = Process("run", CONFIG, "--mode", "realtime", "--duration", "3", "--log-dir", str(tmp_path), "--quiet")
@@ -196,6 +197,7 @@ def test_a_watched_run_logs_the_same_record_and_an_outsider_sees_nothing(tmp_pat
 
 # --------------------------------------------------------------------------- hil view from another shell
 
+@pytest.mark.whole_machine
 def test_hil_view_ctrl_c_prints_one_line_and_the_run_goes_on(tmp_path):
     run = Process("run", CONFIG, "--mode", "realtime", "--duration", "60", "--log-dir", str(tmp_path), "--quiet")
     try:

@@ -178,6 +178,7 @@ def test_bad_config_fails_before_any_process_starts_naming_the_key(tmp_path, ove
     assert not list(tmp_path.iterdir())  # no log: nothing was started
 
 
+@pytest.mark.whole_machine
 def test_realtime_run_holds_its_ticks(tmp_path):
     """CI timing test: 3 s of CT at 1 kHz wall clock, between two 2 s floors (a bare 1 ms
     sleep loop, io_bridge.run.machine, with idle cores polling as the run's default

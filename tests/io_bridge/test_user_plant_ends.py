@@ -67,6 +67,7 @@ def test_a_failing_dostep_ends_the_run_with_safe_inputs_and_a_whole_log(tmp_path
     assert len(truth) == 300 and truth[-1].seq == 299  # every tick before the failure, logged
 
 
+@pytest.mark.whole_machine
 def test_a_dostep_slower_than_the_period_counts_late_ticks_in_realtime(tmp_path, third_party_fmus):
     """From 0.2 s on each doStep sleeps 2 ms, twice the period: the bridge runs on behind the
     wall clock and counts the ticks that began a period or more late (the controller still

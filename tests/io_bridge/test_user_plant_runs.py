@@ -14,6 +14,8 @@ from testkit import hil
 from io_bridge.log.rundata import read_run
 from io_bridge.run.launch import run
 
+pytestmark = pytest.mark.whole_machine  # realtime runs, the cores' idle state
+
 PERIOD = 1e-3
 ADC_BITS, DAC_BITS, SPAN = 14, 16, (-10.0, 10.0)
 

@@ -4,15 +4,15 @@ digits, or a changed digit explained by the reference (RK4 at 1e-5 s).
 
 Each config's default is its real ``hil run`` at its full length: the session's one run of it,
 which the other tests of that config share (conftest.bundled_run).  The runs under the other
-two solvers are the same configs with the controller called in the bridge's process, in a
-worker process (tests/support/inprocess_runs.py): a lockstep run gives the same data on that
-link as over zenoh, so the same metrics, at about half the cost; they start with the session
-and run beside its other tests (conftest.Background)."""
+two solvers are the same configs with the controller called in the bridge's process, in the
+test's process (tests/support/inprocess_runs.py): a lockstep run gives the same data on that
+link as over zenoh, so the same metrics, at about half the cost.  Each config's test is a
+unit of its own for the session's workers (conftest.SPREAD)."""
 
 from __future__ import annotations
 
 import pytest
-from inprocess_runs import InProcessRuns
+from inprocess_runs import metrics_in_process
 
 from io_bridge.analysis.metrics import metrics_from_log
 from io_bridge.config.toml import toml_literal
@@ -49,55 +49,24 @@ SENSITIVE_HELD = ("translation_rmse_m", "joint_rmse_m")
 SENSITIVE_TOLERANCE = 0.10  # relative to the reference
 
 
-class SolverRuns:
-    """The runs of each of ``configs`` under RK4 at 0.1 ms, and under the reference for the
-    SENSITIVE ones (the others' only when a printed digit changed), submitted at once."""
-
-    def __init__(self, folder, configs, workers: int):
-        self.folder, self.runs, self._futures = folder, InProcessRuns(workers), {}
-        for config in configs:
-            self.submit(config, "rk4")
-        for config in configs:
-            if config in SENSITIVE:
-                self.submit(config, "reference")
-
-    def submit(self, config: str, solver: str) -> None:
-        if (config, solver) not in self._futures:
-            sets = {"rk4": RK4, "reference": REFERENCE}[solver]
-            self._futures[config, solver] = self.runs.metrics(config, sets, self.folder / config / solver)
-
-    def metrics(self, config: str, solver: str) -> dict:
-        self.submit(config, solver)
-        return self._futures[config, solver].result(timeout=3600)
-
-    def close(self) -> None:
-        self.runs.close()
-
-
-def start_early(tmp_path_factory, items) -> SolverRuns:
-    """The SolverRuns of the configs whose test this session runs, started with the session
-    (conftest.Background) in one worker: it has the whole session to do them beside the
-    other tests."""
-    return SolverRuns(tmp_path_factory.mktemp("solvers"), [item.callspec.params["config"] for item in items], 1)
-
-
-@pytest.fixture(scope="module")
-def solver_runs(background):
-    return background.early(__name__)
+def solver_metrics(config: str, solver: str, tmp_path) -> dict:
+    """The metrics of ``config``'s run under ``solver`` ("rk4": RK4 at 0.1 ms, "reference")."""
+    sets = {"rk4": RK4, "reference": REFERENCE}[solver]
+    return metrics_in_process(config, list(sets), str(tmp_path / solver))
 
 
 @pytest.mark.parametrize("config", STEWART_CONFIGS)
-def test_table_7_6_digits_unchanged_by_the_solver(config, bundled_run, solver_runs):
+def test_table_7_6_digits_unchanged_by_the_solver(config, bundled_run, tmp_path):
     """A changed printed digit is accepted only when a rounding boundary was crossed by less
     than half a unit of the last digit, and the reference is within half a unit of the default's
     value too; in the SENSITIVE runs every figure is printed, the RMSEs held."""
     default = metrics_from_log(bundled_run.log(config)[1])
-    rk4 = solver_runs.metrics(config, "rk4")
+    rk4 = solver_metrics(config, "rk4", tmp_path)
     changed = [(key, scale, decimals) for key, scale, decimals in PRINTED if printed(default)[key] != printed(rk4)[key]]
     print(f"{config}: {len(PRINTED) - len(changed)} of {len(PRINTED)} printed figures unchanged")
     if not changed and config not in SENSITIVE:
         return
-    reference = solver_runs.metrics(config, "reference")
+    reference = solver_metrics(config, "reference", tmp_path)
     for key, scale, decimals in PRINTED if config in SENSITIVE else changed:
         value, rk4_value, ref = (m[key] * scale for m in (default, rk4, reference))
         print(f"  {key}: RK4 at 0.1 ms {rk4_value:.{decimals + 3}f}, default {value:.{decimals + 3}f} (printed {printed(rk4)[key]}, "

@@ -1,12 +1,12 @@
 """Lockstep runs of the bundled configs with the controller called in the bridge's process
-(``io_bridge.run.inprocess``), in worker processes that stay up for many runs: the runs the
-solver tests set beside a config's real ``hil run``.
+(``io_bridge.run.inprocess``), in the test's process or in worker processes that stay up for
+many runs: the runs the solver and robustness tests set beside a config's real ``hil run``.
 
 Such a run gives the same data as ``hil run`` with the controller in its own process over
 zenoh, and ``run.scheduling`` changes none of it (tests/io_bridge/test_run.py::
 test_the_controller_called_in_process_gives_the_run_of_hil_run).  It costs about half: no
 second process to start, no zenoh.  Here ``run.scheduling = []``: with ``pin`` every worker's
-bridge would take core 0."""
+bridge would take the same core."""
 
 from __future__ import annotations
 
@@ -45,10 +45,6 @@ class InProcessRuns:
 
     def __init__(self, workers: int = WORKERS):
         self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-
-    def metrics(self, config: str, overrides, log_dir: Path) -> Future:
-        """A future of the metrics of the run (:func:`metrics_in_process`)."""
-        return self._pool.submit(metrics_in_process, config, list(overrides), str(log_dir))
 
     def log(self, config: str, overrides, log_dir: Path) -> Future:
         """A future of the log's path of the run (:func:`run_in_process`)."""
