@@ -28,16 +28,16 @@ def pytest_unconfigure(config):
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """The order and the groups the workers take the tests in: the whole_machine tests first
-    (one worker runs them while the other waits), then the files in LONGEST_FIRST, then the
-    others; a file's tests on one worker, except SPREAD's."""
+    """The order and the groups the workers take the tests in: the files in LONGEST_FIRST, then
+    the others, a file's tests on one worker (SPREAD's each on whichever is free), and last the
+    whole_machine tests, on one worker, each once the other worker's test at hand is done."""
     def file_of(item):
         return item.path.relative_to(config.rootpath / "tests").as_posix()
 
     def rank(item):
         if item.get_closest_marker("whole_machine"):
-            return 0
-        return 1 + (LONGEST_FIRST.index(file_of(item)) if file_of(item) in LONGEST_FIRST else len(LONGEST_FIRST))
+            return len(LONGEST_FIRST) + 1
+        return LONGEST_FIRST.index(file_of(item)) if file_of(item) in LONGEST_FIRST else len(LONGEST_FIRST)
 
     items.sort(key=rank)
     for item in items:

@@ -3,12 +3,13 @@ docs/results/arm.md).
 
 Every closed-loop figure comes from real runs: the arm FMU stepped by the bridge, the
 controller in its own process over zenoh, the estimates and metrics read back from the MCAP
-logs.  Runs go out two at a time (``hil run`` subprocesses) to use both cores.
+logs.  Runs go out one per core the test may use (``hil run`` subprocesses).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -42,10 +43,10 @@ DESIGNS = {"polytopic": {"alpha": 10.0, "eps": 1e-3},  # the weights the configs
 IDENT_RUNS, IDENT_SECONDS = 4, 8.0
 
 
-def _hil_runs(jobs: list[tuple[str, list[str]]], log_root: Path, parallel: int = 2) -> dict[str, Path]:
-    """Run ``hil run CONFIG --set ...`` for each (label, [config, *sets]), ``parallel`` at a
+def _hil_runs(jobs: list[tuple[str, list[str]]], log_root: Path) -> dict[str, Path]:
+    """Run ``hil run CONFIG --set ...`` for each (label, [config, *sets]), one per core at a
     time, each into its own log directory; the label -> log path of the completed runs."""
-    logs, pending = {}, list(jobs)
+    logs, pending, parallel = {}, list(jobs), len(os.sched_getaffinity(0))
     while pending:
         batch, pending = pending[:parallel], pending[parallel:]
         procs = []
@@ -268,7 +269,7 @@ def test_compare_ranks_the_designs_on_the_quintic_as_the_seed(closed_loop_logs):
 def test_robust_stability_with_plant_masses_at_the_polytope_extremes(tmp_path):
     """Each design on plants with m_i = m_hat_i +- 3 sigma_i (the corners of the mass box the
     polytope was drawn from): every run stays stable, and the error decays like the nominal.
-    The twelve lockstep runs call the controller in-process, two at a time
+    The twelve lockstep runs call the controller in-process, one per core at a time
     (tests/support/inprocess_runs.py: the same runs as hil run's, without two processes to
     start for each)."""
     ident = json.loads(DEFAULT_IDENTIFICATION.read_text())

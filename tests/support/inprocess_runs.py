@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from hil_configs import DIRECTORY as CONFIGS
-
-WORKERS = 2  # the machine's cores
-
 
 def run_in_process(config: str, overrides: list[str], log_dir: str) -> str:
     """The lockstep run of bundled ``config`` with ``overrides``, the controller called in
@@ -40,11 +38,11 @@ def metrics_in_process(config: str, overrides: list[str], log_dir: str) -> dict:
 
 
 class InProcessRuns:
-    """``workers`` worker processes (started fresh, not forked from the test process), each
-    doing one run at a time in submission order."""
+    """Worker processes (started fresh, not forked from the test process), one per core this
+    process may use, each doing one run at a time in submission order."""
 
-    def __init__(self, workers: int = WORKERS):
-        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    def __init__(self):
+        self._pool = ProcessPoolExecutor(len(os.sched_getaffinity(0)), mp_context=multiprocessing.get_context("spawn"))
 
     def log(self, config: str, overrides, log_dir: Path) -> Future:
         """A future of the log's path of the run (:func:`run_in_process`)."""
