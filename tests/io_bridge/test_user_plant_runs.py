@@ -14,8 +14,6 @@ from testkit import hil
 from io_bridge.log.rundata import read_run
 from io_bridge.run.launch import run
 
-pytestmark = pytest.mark.whole_machine  # realtime runs, the cores' idle state
-
 PERIOD = 1e-3
 ADC_BITS, DAC_BITS, SPAN = 14, 16, (-10.0, 10.0)
 
@@ -107,20 +105,28 @@ log_dir = "{tmp_path / 'logs'}"
     return str(path)
 
 
-CASES = [(model, preset, mode) for model in PLANTS for preset in ("ideal", "microlabbox")
-         for mode in ("lockstep", "realtime")]
+CASES = [(model, preset) for model in PLANTS for preset in ("ideal", "microlabbox")]
+
+
+def runs_in(mode: str, tmp_path_factory, fmus) -> dict:
+    """Every case run once in ``mode``: (model, preset) -> RunData of its log."""
+    out = {}
+    for model, preset in CASES:
+        folder = tmp_path_factory.mktemp(f"{model}_{preset}_{mode}")
+        result = run(config(folder, fmus, model, preset, mode), quiet=True, out=None)
+        assert result.ok, (model, preset, mode, result.reason)
+        out[(model, preset)] = read_run(result.log, max_rows=None)
+    return out
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory, third_party_fmus):
-    """Every case run once: (model, preset, mode) -> RunData of its log."""
-    out = {}
-    for model, preset, mode in CASES:
-        folder = tmp_path_factory.mktemp(f"{model}_{preset}_{mode}")
-        result = run(config(folder, third_party_fmus, model, preset, mode), quiet=True, out=None)
-        assert result.ok, (model, preset, mode, result.reason)
-        out[(model, preset, mode)] = read_run(result.log, max_rows=None)
-    return out
+def lockstep_runs(tmp_path_factory, third_party_fmus):
+    return runs_in("lockstep", tmp_path_factory, third_party_fmus)
+
+
+@pytest.fixture(scope="module")
+def realtime_runs(tmp_path_factory, third_party_fmus):
+    return runs_in("realtime", tmp_path_factory, third_party_fmus)
 
 
 def _sensed(model, preset, x):
@@ -134,10 +140,10 @@ def _applied(preset, u):
     return quantized(np.clip(u, -10.0, 10.0), DAC_BITS) if preset == "microlabbox" else float(np.clip(u, -10, 10))
 
 
-@pytest.mark.parametrize("model,preset", [(m, p) for m in PLANTS for p in ("ideal", "microlabbox")])
-def test_lockstep_closed_loop_is_the_discrete_loop_computed_with_scipy(runs, model, preset):
+@pytest.mark.parametrize("model,preset", CASES)
+def test_lockstep_closed_loop_is_the_discrete_loop_computed_with_scipy(lockstep_runs, model, preset):
     """Tick by tick the logged plant, sensor and command are the independent discrete loop's."""
-    data = runs[(model, preset, "lockstep")]
+    data = lockstep_runs[(model, preset)]
     Ad, Bd, C = discrete(model)
     _, _, _, value, gains, _ = PLANTS[model]
     law, x = Law(**gains), np.zeros(len(Bd))
@@ -157,9 +163,10 @@ def test_lockstep_closed_loop_is_the_discrete_loop_computed_with_scipy(runs, mod
     assert abs(data.truth_of("y")[-1] - value) < 0.02 * value  # and it tracks
 
 
-@pytest.mark.parametrize("model,preset", [(m, p) for m in PLANTS for p in ("ideal", "microlabbox")])
-def test_realtime_loop_is_the_discrete_loop_part_by_part(runs, model, preset):
-    data = runs[(model, preset, "realtime")]
+@pytest.mark.whole_machine  # realtime runs
+@pytest.mark.parametrize("model,preset", CASES)
+def test_realtime_loop_is_the_discrete_loop_part_by_part(realtime_runs, model, preset):
+    data = realtime_runs[(model, preset)]
     Ad, Bd, C = discrete(model)
     _, _, scale, value, gains, _ = PLANTS[model]
     # the plant: the inputs it got, through the zero-order-hold model, give the outputs logged
