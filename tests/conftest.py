@@ -31,20 +31,19 @@ def pytest_collection_modifyitems(config, items):
     """The order and the groups the workers take the tests in: the files in LONGEST_FIRST, then
     the others, a file's tests on one worker (SPREAD's each on whichever is free), and last the
     whole_machine tests, on one worker, each once the other worker's test at hand is done."""
-    def file_of(item):
-        return item.path.relative_to(config.rootpath / "tests").as_posix()
-
-    def rank(item):
+    def place(item) -> tuple[int, str | None]:
+        """(rank, xdist group or None)."""
         if item.get_closest_marker("whole_machine"):
-            return len(LONGEST_FIRST) + 1
-        return LONGEST_FIRST.index(file_of(item)) if file_of(item) in LONGEST_FIRST else len(LONGEST_FIRST)
+            return len(LONGEST_FIRST) + 1, "whole_machine"
+        file = item.path.relative_to(config.rootpath / "tests").as_posix()
+        rank = LONGEST_FIRST.index(file) if file in LONGEST_FIRST else len(LONGEST_FIRST)
+        return rank, None if file in SPREAD else file
 
-    items.sort(key=rank)
-    for item in items:
-        if item.get_closest_marker("whole_machine"):
-            item.add_marker(pytest.mark.xdist_group("whole_machine"))
-        elif file_of(item) not in SPREAD:
-            item.add_marker(pytest.mark.xdist_group(file_of(item)))
+    places = {item: place(item) for item in items}
+    items.sort(key=lambda item: places[item][0])
+    for item, (_, group) in places.items():
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.hookimpl(wrapper=True)
@@ -58,20 +57,15 @@ class BundledRuns:
     once per session, by the first worker to ask for it, into the workers' shared folder."""
 
     def __init__(self):
-        self._folder = session_workers.SHARED / "bundled"
         self._logs: dict[str, tuple] = {}
         self._data: dict[str, object] = {}
 
     def log(self, name: str):
         """(stdout, log path) of the run of ``name``."""
         if name not in self._logs:
-            folder = self._folder / name
-            with session_workers.only_one(f"bundled-{name}"):
-                if not (folder / "stdout").exists():
-                    stdout, _ = hil_run_log(name, folder)
-                    (folder / "stdout").write_text(stdout)
-            stdout = (folder / "stdout").read_text()
-            self._logs[name] = stdout, next(folder.glob("*.mcap"))
+            folder = session_workers.made_once(f"bundled/{name}",
+                                               lambda f: (f / "stdout").write_text(hil_run_log(name, f)[0]))
+            self._logs[name] = (folder / "stdout").read_text(), next(folder.glob("*.mcap"))
         return self._logs[name]
 
     def __call__(self, name: str):
@@ -116,11 +110,11 @@ def third_party_fmus():
 
     from testkit import build_third_party_fmus
 
-    built = session_workers.SHARED / "fmus.json"
-    with session_workers.only_one("fmus"):
-        if not built.exists():
-            fmus = build_third_party_fmus(session_workers.SHARED / "fmus")
-            built.write_text(json.dumps({model: str(path) for model, path in fmus.items()}))
+    def build(folder):
+        fmus = build_third_party_fmus(folder)
+        (folder / "fmus.json").write_text(json.dumps({model: str(path) for model, path in fmus.items()}))
+
+    built = session_workers.made_once("fmus", build) / "fmus.json"
     return {model: Path(path) for model, path in json.loads(built.read_text()).items()}
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from hil_configs import DIRECTORY as CONFIGS
 
+
 def run_in_process(config: str, overrides: list[str], log_dir: str) -> str:
     """The lockstep run of bundled ``config`` with ``overrides``, the controller called in
     this process; it must complete.  The log's path."""

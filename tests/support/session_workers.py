@@ -3,14 +3,15 @@
 The suite runs in pytest-xdist workers, one per core (``-n auto`` in pyproject.toml), as a
 campaign runs its runs (io_bridge/campaign/cores.py):
 
-- each worker keeps to a core of its own (:func:`keep_to_own_core`), and every process a test
-  starts inherits it, so two workers' lockstep runs never take turns on the same cores;
+- each worker keeps to a core of its own (:func:`keep_to_own_core`, with the campaign's
+  ``core_sets``), and every process a test starts inherits it, so two workers' lockstep runs
+  never take turns on the same cores;
 - a test marked ``whole_machine`` (it times a realtime run, reads the cores' idle state or
   splits the cores) runs alone with every core (:func:`turn`): it holds the machine lock
   alone, every other test holds it shared, and a turnstile keeps the shared takers from
   starving it;
-- the workers share one folder (:data:`SHARED`): the lock, the bundled runs
-  (tests/conftest.py), and the session's compiled bytecode (``PYTHONPYCACHEPREFIX``), so that
+- the workers share one folder (:data:`SHARED`): the lock, what the first worker to need it
+  makes for all (:func:`made_once`: the bundled runs and test FMUs of tests/conftest.py), and the session's compiled bytecode (``PYTHONPYCACHEPREFIX``), so that
   the hundreds of Python processes the tests start compile the project's modules once, not
   once each (``PYTHONDONTWRITEBYTECODE`` is dropped for the session's processes).
 
@@ -25,7 +26,8 @@ import os
 import shutil
 import sys
 import tempfile
-from contextlib import contextmanager
+from collections.abc import Callable
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 _OWNER = "HIL_TESTS_SHARED" not in os.environ
@@ -36,14 +38,18 @@ os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 os.environ["PYTHONPYCACHEPREFIX"] = sys.pycache_prefix = str(SHARED / "pycache")
 sys.dont_write_bytecode = False
 
+from io_bridge.campaign.cores import confined, core_sets  # noqa: E402  (after the bytecode cache is set)
+
 WORKER = os.environ.get("PYTEST_XDIST_WORKER")  # "gw0", "gw1", ... in a worker; None without
 MACHINE = sorted(os.sched_getaffinity(0))
 
 
 def keep_to_own_core() -> None:
-    """A worker's process (and what it starts) on core ``MACHINE[index % cores]``."""
+    """A worker's process (and what it starts) on its set of the machine's cores, split among
+    the workers as a campaign splits them among its runs (one core each, one worker per core)."""
     if WORKER is not None:
-        os.sched_setaffinity(0, {MACHINE[int(WORKER.removeprefix("gw")) % len(MACHINE)]})
+        workers = int(os.environ["PYTEST_XDIST_WORKER_COUNT"])
+        os.sched_setaffinity(0, core_sets(MACHINE, workers)[int(WORKER.removeprefix("gw"))])
 
 
 @contextmanager
@@ -54,25 +60,27 @@ def turn(alone: bool):
         fcntl.flock(turnstile, fcntl.LOCK_EX)
         fcntl.flock(machine, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
         fcntl.flock(turnstile, fcntl.LOCK_UN)
-        own = os.sched_getaffinity(0)
-        if alone:
-            os.sched_setaffinity(0, MACHINE)
         try:
-            yield
+            with confined(MACHINE) if alone else nullcontext():
+                yield
         finally:
-            os.sched_setaffinity(0, own)
             fcntl.flock(machine, fcntl.LOCK_UN)
 
 
-@contextmanager
-def only_one(name: str):
-    """Held by one worker at a time: for work the first worker to need it does for all."""
-    with open(SHARED / f"{name}.lock", "a") as lock:
+def made_once(name: str, make: Callable[[Path], None]) -> Path:
+    """The folder ``SHARED/name``, filled by ``make(folder)`` once per session: by the first
+    worker to ask, while the others wait for it."""
+    folder, done = SHARED / name, SHARED / f"{name}.done"
+    with open(SHARED / f"{name.replace('/', '-')}.lock", "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            yield
+            if not done.exists():
+                folder.mkdir(parents=True, exist_ok=True)
+                make(folder)
+                done.touch()
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+    return folder
 
 
 def remove_shared() -> None:
