@@ -13,7 +13,10 @@ it fills says what it could not read, and ``complete`` is True only for a whole 
 from __future__ import annotations
 
 import os
+import struct
 from collections import Counter
+from io import BytesIO
+from operator import attrgetter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -21,9 +24,11 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 from google.protobuf.message import DecodeError
 from google.protobuf.message import Message as _PbMessage
-from mcap.exceptions import EndOfFile
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap_protobuf.decoder import DecoderFactory
 
 from io_bridge.log.writer import RUN_STATUS
@@ -87,16 +92,48 @@ class LogInfo:
         return "; ".join(parts)
 
 
-def _records(f, info: LogInfo, **options) -> Iterator[Any]:
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length [bytes] of the record that follows
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time [ns], publish time [ns]
+_CHUNK_RECORDS = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel}
+
+
+def _chunk_records(chunk: Chunk, validate_crc: bool) -> list[Any]:
+    """The records of a chunk: a Message as (channel id, log time [ns], data), a Schema or
+    Channel as mcap's record.  mcap decompresses the chunk and checks its CRC; the walk over
+    the records reads each message's head with one struct unpack (mcap's own walk makes one
+    call per field, half the time of reading a log back)."""
+    stream, size = get_chunk_data_stream(chunk, validate_crc=validate_crc)
+    data = stream.read(size) if size else b""
+    records, offset = [], 0
+    while offset < size:
+        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+        offset += _RECORD_HEAD.size
+        end = offset + length
+        if end > size:
+            raise McapError(f"a record of {length} bytes runs past the end of its chunk")
+        if opcode == Opcode.MESSAGE:
+            channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, offset)
+            records.append((channel_id, log_time, data[offset + _MESSAGE_HEAD.size:end]))
+        elif opcode in _CHUNK_RECORDS:
+            records.append(_CHUNK_RECORDS[opcode].read(ReadDataStream(BytesIO(data[offset:end]))))
+        offset = end
+    return records
+
+
+def _records(f, info: LogInfo, chunks: bool = True, **options) -> Iterator[Any]:
     """The records of the open log ``f`` (``options``: mcap's StreamReader's) but its header,
-    footer and metadata, which go into ``info`` with the bytes read; a cut end (``truncated``)
-    or corrupt data (``error``) ends them where it breaks.  A file that is not MCAP at all
-    raises McapError (InvalidMagic)."""
+    footer and metadata, which go into ``info`` with the bytes read, and with ``chunks`` the
+    records inside each chunk (:func:`_chunk_records`) in its place; a cut end
+    (``truncated``) or corrupt data (``error``) ends them where it breaks.  A file that is not
+    MCAP at all raises McapError (InvalidMagic)."""
     stream = _StrictInput(f)
-    records = StreamReader(stream, **options).records
+    records = StreamReader(stream, emit_chunks=True, **options).records
+    validate_crc = options.get("validate_crcs", False)
     while True:
         try:
             record = next(records)
+            if chunks and isinstance(record, Chunk):
+                inside = _chunk_records(record, validate_crc)
         except StopIteration:
             return
         except EndOfFile:
@@ -114,6 +151,10 @@ def _records(f, info: LogInfo, **options) -> Iterator[Any]:
             info.header = record
         elif isinstance(record, Footer):
             info.has_footer = True
+        elif chunks and isinstance(record, Chunk):
+            yield from inside
+        elif isinstance(record, Message):  # outside a chunk
+            yield record.channel_id, record.log_time, record.data
         else:
             yield record
 
@@ -130,19 +171,20 @@ def stream_log(path: str | os.PathLike, topics: Iterable[str] | None = None, inf
     channels: dict[int, tuple[str, Any]] = {}  # channel id -> (topic, decoder or None when not wanted)
     with open(path, "rb") as f:
         for record in _records(f, info, validate_crcs=validate_crcs):
-            if isinstance(record, Message):
-                channel = channels.get(record.channel_id)
+            if isinstance(record, tuple):  # a message: (channel id, log time, data)
+                channel_id, log_time, data = record
+                channel = channels.get(channel_id)
                 if channel is None:
-                    info.error = f"a message on the unknown channel {record.channel_id}"
+                    info.error = f"a message on the unknown channel {channel_id}"
                     break
                 topic, decoder = channel
                 if decoder is not None:
                     try:
-                        message = decoder(record.data)
+                        message = decoder(data)
                     except (DecodeError, ValueError):
                         info.undecodable[topic] += 1
                         continue
-                    yield topic, record.log_time, message
+                    yield topic, log_time, message
             elif isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
@@ -161,7 +203,7 @@ def read_metadata(path: str | os.PathLike) -> LogInfo:
     plant, run and layout records precede tick 0); a cut end stops it as :func:`stream_log`."""
     info = LogInfo(Path(path))
     with open(path, "rb") as f:
-        for _ in _records(f, info, emit_chunks=True):  # the chunks, skipped unread
+        for _ in _records(f, info, chunks=False):  # the chunks, skipped unread
             pass
     return info
 
@@ -191,29 +233,22 @@ class RunLog(LogInfo):
         return out[names[0]] if single else out
 
 
-def field_value(msg: Any, dotted: str) -> Any:
-    """The field ``dotted`` ("reference.pose") of a message."""
-    value = msg
-    for part in dotted.split("."):
-        value = getattr(value, part)
-    return value
-
-
 def _stack(msgs: list[Any], name: str, topic: str) -> np.ndarray:
     if not msgs:
         return np.zeros((0,))
+    value = attrgetter(name)  # a dotted name reads a nested field
     try:
-        first = field_value(msgs[0], name)
+        first = value(msgs[0])
     except AttributeError:
         raise KeyError(f"{msgs[0].DESCRIPTOR.full_name} on {topic!r} has no field "
                        f"{name!r}") from None
     if isinstance(first, (int, float, bool)) and not isinstance(first, _PbMessage):
         dtype = (np.bool_ if isinstance(first, bool) else
                  np.int64 if isinstance(first, int) else np.float64)
-        if dtype is np.int64 and any(field_value(m, name) >= 2**63 for m in msgs):
+        if dtype is np.int64 and any(value(m) >= 2**63 for m in msgs):
             dtype = np.uint64
-        return np.fromiter((field_value(m, name) for m in msgs), dtype=dtype, count=len(msgs))
-    rows = [field_value(m, name) for m in msgs]
+        return np.fromiter(map(value, msgs), dtype=dtype, count=len(msgs))
+    rows = list(map(value, msgs))
     lengths = {len(r) for r in rows}
     if len(lengths) != 1:
         raise ValueError(f"{topic!r}.{name}: lengths differ between messages "

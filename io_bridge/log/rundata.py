@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ from controller_service.microlabbox.channels import ChannelMap
 from controller_service.protocol.measurement import set_reference
 from io_bridge.config.plant import channel_map_of, plant_kind
 from io_bridge.errors import LogError
-from io_bridge.log.reader import LogInfo, RunLog, field_value, read_run_log, stream_log
+from io_bridge.log.reader import LogInfo, RunLog, read_run_log, stream_log
 from io_bridge.reference import reference_blocks
 
 TRUTH_FIELDS = {
@@ -45,6 +46,9 @@ COMMAND_FIELD = {"stewart": "valve_voltage", "arm": "voltage", "channels": "valu
 TIMING_FIELDS = {"compute": "controller_compute", "latency": "latency", "jitter": "tick_jitter",
                  "step": "step_duration", "late": "late"}
 MAX_EVENTS = 10_000  # events kept; the others are counted
+#: the topics a read without rows decodes (the ticks, the events and the states), not the
+#: commands and timing that only fill rows
+TICK_TOPICS = ("/sensors", "/truth", "/shadow/command", "/events", "/status")
 
 
 @dataclass
@@ -133,18 +137,22 @@ class _Rows:
     ``capacity`` rows (scalar fields: one column, repeated fields: one per element)."""
 
     def __init__(self, names, capacity: int, prefix: str = ""):
-        self.names, self.capacity, self.prefix = list(names), capacity, prefix
+        self.names, self.capacity = list(names), capacity
+        values = attrgetter(*(prefix + n for n in self.names))  # a dotted name reads a nested field
+        self._values = values if len(self.names) > 1 else lambda message: (values(message),)
         self._arrays: dict[str, np.ndarray] = {}
-        self._scalar: dict[str, bool] = {}
+        self._columns: list[tuple[np.ndarray, bool]] = []  # (array, scalar) in the order of names
         self.count = 0
 
     def add(self, message) -> None:
-        values = {n: field_value(message, self.prefix + n) for n in self.names}
+        values = self._values(message)
         if not self._arrays:
-            self._scalar = {n: isinstance(v, (int, float)) for n, v in values.items()}
-            self._arrays = {n: np.empty((self.capacity, 1 if self._scalar[n] else len(v))) for n, v in values.items()}
-        for n, v in values.items():
-            self._arrays[n][self.count] = v if isinstance(v, (int, float)) else v[:]
+            self._columns = [(np.empty((self.capacity, 1 if isinstance(v, (int, float)) else len(v))),
+                              isinstance(v, (int, float))) for v in values]
+            self._arrays = {n: a for n, (a, _) in zip(self.names, self._columns)}
+        row = self.count
+        for (a, scalar), v in zip(self._columns, values):
+            a[row] = v if scalar else v[:]
         self.count += 1
 
     def add_missing(self) -> None:
@@ -158,7 +166,7 @@ class _Rows:
         """The rows gathered: (rows, elements) per repeated field, (rows,) per scalar one."""
         if not self._arrays:  # no row at all
             return {n: np.zeros(0) for n in self.names}
-        return {n: a[:self.count, 0] if self._scalar[n] else a[:self.count] for n, a in self._arrays.items()}
+        return {n: a[:self.count, 0] if scalar else a[:self.count] for n, (a, scalar) in zip(self.names, self._columns)}
 
 
 def sensors_as_sent(path: str | Path) -> list:
@@ -177,7 +185,7 @@ def read_run(path: str | Path, *, max_rows: int | None = 50_000, on_tick_of=None
     info = LogInfo(Path(path))
     reader = None
     try:
-        for topic, _, msg in stream_log(path, None, info):
+        for topic, _, msg in stream_log(path, None if max_rows != 0 else TICK_TOPICS, info):
             if reader is None:
                 run = _start(info, path, max_rows)
                 capacity = int(round(run.config["run"]["duration"] / run.period)) // run.stride + 1
