@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from hil_configs import bundled
-from io_bridge.bench.machine import machine
+from io_bridge.run.machine import machine
 from io_bridge.log.writer import RunLogWriter
 from io_bridge.run.launch import run
 
@@ -82,7 +82,7 @@ def writer_cost(duration: float = 5.0, rounds: int = 3) -> dict[str, list[float]
 
     from controller_service.protocol.keys import keys
     from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session
-    from io_bridge.bench.inprocess import InProcessController
+    from io_bridge.run.inprocess import InProcessController
     from io_bridge.bench.log import ticks_of
     from io_bridge.live.frames import OCCASIONAL, FramePublisher
 
