@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +48,7 @@ from io_bridge.live.control import Control, Worker
 from io_bridge.live.tuning import LiveState
 from io_bridge.run.commands import decode_command
 from io_bridge.run.faults import FaultSchedule
+from io_bridge.run.hello import AwaitedHello
 from io_bridge.run.plant import PlantError, PlantFMU
 from io_bridge.run.swap import Swap, Swaps
 from io_bridge.run.ticks import RING, RecentTicks, StageClock, TimingStat
@@ -128,9 +128,7 @@ class Bridge:
         self.keys = keys(run_id)
         self.counters = dict(rejected_commands=0, clamped_commands=0, late_commands=0, missing_commands=0,
                              ahead_commands=0, overrun_ticks=0)
-        self._hello = threading.Event()
-        self._hello_msg = None
-        self._refused = None  # why a hello was refused (another protocol major version)
+        self._hello = AwaitedHello()  # the first controller's, before tick 0
         self.session = session
         self.layout = rig.layout(run_id)
         self._layout = self.layout.SerializeToString()
@@ -172,16 +170,10 @@ class Bridge:
             hello = messages.decode(messages.ControllerHello, sample.payload.to_bytes())
         except messages.WireError:
             return
-        if self._hello.is_set():
+        if self._hello.ready.is_set():
             self.swaps.on_hello("controller", hello)
-            return
-        verdict = self.hello_verdict(hello)
-        if verdict == "ok":
-            self._hello_msg = hello
-            self._hello.set()
-        elif verdict != "layout":
-            self._refused = verdict
-            self._hello.set()
+        else:
+            self._hello.take(hello, self.hello_verdict(hello))
 
     def _on_swap_hello(self, sample) -> None:
         try:
@@ -269,7 +261,7 @@ class Bridge:
     def wait_for_controller(self) -> messages.ControllerHello:
         deadline = time.monotonic() + self.config.run.start_timeout
         self._layout_pub.put(self._layout)
-        while not self._hello.wait(0.1):
+        while not self._hello.ready.wait(0.1):
             self.check_interrupts()
             self._layout_pub.put(self._layout)
             self._status(Status.STARTING, 0)
@@ -277,9 +269,9 @@ class Bridge:
                 raise Aborted("the controller process exited before saying hello")
             if time.monotonic() > deadline:
                 raise Aborted(f"no controller hello within run.start_timeout = {self.config.run.start_timeout} s")
-        if self._refused:
-            raise Aborted(self._refused)
-        return self._hello_msg
+        if self._hello.failure:
+            raise Aborted(self._hello.failure)
+        return self._hello.hello
 
     def _accept(self, received: float, payload: bytes, tick: int):
         """Decode one command payload, counting and logging what is wrong with it.

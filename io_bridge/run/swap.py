@@ -35,13 +35,13 @@ Every phase change is an event (``swap_start``, ``swap_shadow``, ``swap``, ``swa
 
 from __future__ import annotations
 
-import threading
 import time
 
 from controller_service.protocol.mailbox import CallbackInbox, Mailbox
 from io_bridge.config.load import RunConfig
 from io_bridge.config.schedule import SwapSpec
 from io_bridge.run.commands import decode_command
+from io_bridge.run.hello import AwaitedHello
 
 #: realtime: ticks a shadow may last beyond its ``shadow_ticks`` before the swap fails
 SHADOW_LIMIT = 2000
@@ -61,9 +61,7 @@ class Swap:
         self.slot = ""
         self.process = None
         self.inbox = None
-        self.hello = None  # its ControllerHello, once it said one that names the run's layout
-        self.ready = threading.Event()  # its hello came, or it failed to start (``failure``)
-        self.failure = ""
+        self.greeting = AwaitedHello()  # its hello, or why it failed to start
         self.shadow_start = self.blend_start = None  # ticks
         self.answered = 0  # ticks answered in shadow
         self.answered_seq = -1  # the newest of them
@@ -113,28 +111,20 @@ class Swaps:
     def on_hello(self, slot: str, hello) -> None:
         """A hello on ``slot``'s key (zenoh's thread), for the active swap."""
         swap = self.active
-        if swap is None or swap.slot != slot or swap.ready.is_set():
-            return
-        verdict = self.bridge.hello_verdict(hello)
-        if verdict == "ok":
-            swap.hello = hello
-            swap.ready.set()
-        elif verdict != "layout":
-            swap.failure = verdict
-            swap.ready.set()
+        if swap is not None and swap.slot == slot and not swap.greeting.ready.is_set():
+            swap.greeting.take(hello, self.bridge.hello_verdict(hello))
 
     def wait_ready(self, timeout: float) -> None:
         """Block until the active swap's controller said hello (or failed), ``timeout`` s at most."""
         swap = self.active
         deadline = time.monotonic() + timeout
-        while swap is not None and not swap.ready.wait(0.1):
+        while swap is not None and not swap.greeting.ready.wait(0.1):
             if swap.process.poll() is not None:
-                swap.failure = "its process ended before its hello"
-                break
-            if time.monotonic() > deadline:
-                swap.failure = f"no hello within run.start_timeout = {timeout} s"
-                break
-            self.bridge.check_interrupts()
+                swap.greeting.fail("its process ended before its hello")
+            elif time.monotonic() > deadline:
+                swap.greeting.fail(f"no hello within run.start_timeout = {timeout} s")
+            else:
+                self.bridge.check_interrupts()
 
     # ---- the loop's thread ----
 
@@ -143,15 +133,16 @@ class Swaps:
         swap = self.active
         if swap.phase == "starting":
             due = swap.shadow_from is not None and k >= swap.shadow_from
-            if due and not self.bridge.realtime and not swap.ready.is_set():  # lockstep: the shadow waits for it
+            greeting = swap.greeting
+            if due and not self.bridge.realtime and not greeting.ready.is_set():  # lockstep: the shadow waits for it
                 self.wait_ready(self.bridge.config.run.start_timeout)
-            if not swap.ready.is_set() and swap.process.poll() is not None:
-                swap.failure = "its process ended before its hello"
-            if swap.failure:
-                return self._fail(k, swap.failure)
-            if swap.ready.is_set() and (swap.shadow_from is None or due):
+            if swap.process.poll() is not None:
+                greeting.fail("its process ended before its hello")
+            if greeting.failure:
+                return self._fail(k, greeting.failure)
+            if greeting.ready.is_set() and (swap.shadow_from is None or due):
                 swap.phase, swap.shadow_start = "shadow", k
-                self.bridge.welcome(swap.hello.pid)
+                self.bridge.welcome(greeting.hello.pid)
                 self.bridge.event(k, "swap_shadow", f"{swap.name} in shadow from tick {k}: its commands logged on "
                                                     f"/shadow/command, not applied")
         elif swap.phase == "shadow":
@@ -241,7 +232,7 @@ class Swaps:
         swap.inbox = b.swap_inbox(swap.inbox)
         old = self.controller.take_over(swap.process)
         swap.process, swap.old_pid = old, b.controller_pid
-        b.controller_pid = swap.hello.pid
+        b.controller_pid = swap.greeting.hello.pid
         self.in_control = swap.slot
         b.control.state = swap.state  # what hil tune changes from now on
         swap.phase, swap.blend_start = "blend", k
@@ -260,7 +251,8 @@ class Swaps:
         swap.phase = "failed"
         self.bridge.event(k, "swap_failed", f"{swap.name} not switched in ({why}); "
                                             f"{self.bridge.control.state.controller} keeps control")
-        self._finish(swap, swap.hello.pid if swap.hello is not None else 0, f"{swap.name} not switched in: {why}")
+        hello = swap.greeting.hello
+        self._finish(swap, hello.pid if hello is not None else 0, f"{swap.name} not switched in: {why}")
 
     def _finish(self, swap: Swap, retired_pid: int, outcome: str) -> None:
         """The active swap is over: the controller it leaves out retired, its subscriber and

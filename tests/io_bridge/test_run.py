@@ -269,7 +269,7 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
             os.kill(controller, signal.SIGSTOP)
             time.sleep(0.05)  # the bridge now waits for the stopped controller's answer
             os.kill(bridge.pid, signal.SIGSTOP)
-            time.sleep(3.0)  # past the stall timeout: old code counted it and tripped
+            time.sleep(3.0)  # past the stall timeout: a wait that counted the stopped time would trip
             os.kill(bridge.pid, signal.SIGCONT)
             time.sleep(0.01)
             os.kill(controller, signal.SIGCONT)
