@@ -202,7 +202,7 @@ def _result(run: RunData, accumulator) -> dict | None:
     covers; None when no tick of the window is in the log (``run.metrics_problem`` says why)."""
     if accumulator is None or accumulator.ticks == 0:
         run.metrics_problem = ("the log holds no complete tick" if run.ticks == 0 else
-                               f"the log ends at {run.duration:.3f} s, before the metric window starts at "
+                               f"the log's ticks end at {run.last_time + run.period:.3f} s, before the metric window starts at "
                                f"{window(float(run.config['run']['duration']))[0]:g} s")
         return None
     out = accumulator.result(run.duration) if run.kind == "arm" else accumulator.result()

@@ -124,7 +124,8 @@ class ControllerProcess:
     @staticmethod
     def end(process: subprocess.Popen, timeout: float = 5.0) -> None:
         """Wait up to ``timeout`` s for ``process`` to end (it does when the bridge reports the
-        run's end, or retires it), then terminate or kill it."""
+        run's end, or retires it), then terminate it, and kill it if it is still there
+        5 s later."""
         if process.poll() is None:
             process.send_signal(signal.SIGCONT)  # a controller a fault stopped ends like the others
         try:
@@ -132,14 +133,17 @@ class ControllerProcess:
         except subprocess.TimeoutExpired:
             process.terminate()
             try:
-                process.wait(timeout=timeout)
+                process.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
 
-    def stop(self) -> None:
-        """End every process (:meth:`end`); close the session."""
+    def stop(self, ran: bool = True) -> None:
+        """End every process (:meth:`end`); close the session.  ``ran`` False: the run ended
+        before its first tick, and the controller in control, which may still be starting
+        (its imports, its subscriptions) and then never sees the run's end, is terminated at
+        once rather than waited for."""
         for process in [p for p in (self._process, *self._others) if p is not None]:
-            self.end(process)
+            self.end(process, 5.0 if ran or process is not self._process else 0.0)
         if self._session is not None:
             self._session.close()

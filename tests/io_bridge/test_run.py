@@ -120,6 +120,16 @@ def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
     assert np.abs(legs - legs[0]).max() < 1e-3
 
 
+def test_a_run_aborted_before_the_metric_window_says_where_its_ticks_end(tmp_path):
+    """A 10 s run (metric window from 1 s) whose controller dies at FAULT_TIME: no metrics, and
+    the line says the ticks end at the abort, not at the configured 10 s."""
+    done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "10", "--log-dir", str(tmp_path),
+               "--quiet", "--set", 'controller.name="fault_controllers:DiesMidRun"')
+    assert done.returncode == 1
+    assert (f"no metrics: the log's ticks end at {FAULT_TIME:.3f} s, before the metric window starts at 1 s"
+            in done.stdout), done.stdout
+
+
 def test_controller_dying_before_hello_aborts_the_run_with_a_complete_log(tmp_path):
     done = hil("run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "1", "--log-dir", str(tmp_path),
                "--quiet", "--set", 'controller.name="fault_controllers:DiesAtStart"')
