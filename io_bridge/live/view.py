@@ -64,6 +64,9 @@ VIEWER_PORT = 9876  # the native viewer's (rerun's default: an open viewer is re
 SERVER_MEMORY = "1GiB"  # the web relay's buffer for browsers that connect late; beyond, the oldest data go
 SERVER_START = 30.0  # s for rerun's web viewer to listen
 CLOSE_WAIT = 5.0  # s that close() waits for the watch's thread
+#: s that close() waits for the recording to reach the viewer (rerun's own flush waits without
+#: end for a gRPC sink that does not drain; its disconnect then waits 5 s at most)
+FLUSH_WAIT = 10.0
 VIEWER_NICE = 10  # the nice value of the viewer hil run --view starts
 FINAL = ("COMPLETED", "ABORTED", "FAILED")
 MAGIC = b"\x89MCAP0\r\n"  # a closed MCAP file ends with it
@@ -127,11 +130,18 @@ def _until_listening(server: subprocess.Popen, ports, timeout: float = SERVER_ST
 
 
 def _end(server: subprocess.Popen) -> None:
-    """End ``rerun --serve-web`` (the ``rerun`` command and the binary it runs: its process group)."""
-    try:
-        os.killpg(server.pid, signal.SIGTERM)
-    except ProcessLookupError:
-        pass
+    """End ``rerun --serve-web`` (the ``rerun`` command and the binary it runs: its process group):
+    SIGTERM, and SIGKILL if it is still there ``CLOSE_WAIT`` s later."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(server.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            server.wait(timeout=CLOSE_WAIT)
+            return
+        except subprocess.TimeoutExpired:
+            continue
     server.wait()
 
 
@@ -337,7 +347,7 @@ class Watch:
         for handle in (*self._handles, self._frames):
             handle.undeclare()
         self._session.close()
-        self.rec.flush()
+        self.rec.flush(timeout_sec=FLUSH_WAIT)
         self.rec.disconnect()
         if self._server is not None:
             _end(self._server)
@@ -445,12 +455,16 @@ class ViewerProcess:
             time.sleep(0.02)
         return None
 
-    def finish(self, linger: bool = True) -> None:
+    def finish(self, linger: bool = True, interrupted: bool = False) -> None:
         """After the run's report: the viewer logs the run's summary (a spawning one then ends);
         a web viewer then stays up until Ctrl-C (``linger``), which it answers with its one
-        line, or is ended at once."""
+        line, or is ended at once.  ``interrupted``: a Ctrl-C came after the run's last tick,
+        while the run still took signals as a flag (its report): it ends the viewer now, with
+        its one line."""
         try:
-            if linger:
+            if interrupted:
+                self.stop()
+            elif linger:
                 self.process.wait()
             else:
                 self._done.wait(WHOLE_TIMEOUT + 30)

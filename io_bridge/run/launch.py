@@ -219,8 +219,8 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
         result.log = log.path
         if out is not None:
             _report(result, log, config, out)
-    if viewer is not None:
-        viewer.finish(view_linger)
+    if viewer is not None:  # a signal after the last tick (the report) was the run's flag: it ends the viewer
+        viewer.finish(view_linger, interrupted=interrupts.reason is not None and result.status == "completed")
     return result
 
 

@@ -220,3 +220,19 @@ def test_hil_view_ctrl_c_prints_one_line_and_the_run_goes_on(tmp_path):
         run.interrupt()
         run.finish()
     assert "run aborted: interrupted (Ctrl-C, SIGINT)" in run.stdout
+
+
+def test_a_ctrl_c_during_the_report_ends_the_web_viewer_too(tmp_path):
+    """SIGINT as the report of a watched run begins (the run still takes signals as a flag
+    there): the run stays completed, and the web viewer, which would otherwise stay up for a
+    Ctrl-C that already came, ends at once with its one line."""
+    cmd = [sys.executable, str(SUPPORT / "interrupt_run.py"), "io_bridge.run.launch._report", "1", "INT",
+           "run", "stewart_pi_traj1_ideal", "--duration", "1", "--log-dir", str(tmp_path), "--quiet", "--view", "web"]
+    with open(tmp_path / "stdout", "w") as out, open(tmp_path / "stderr", "w") as err:
+        code = subprocess.run(cmd, stdout=out, stderr=err, timeout=120, env=env(), cwd=ROOT).returncode
+    stderr = (tmp_path / "stderr").read_text()
+    assert code == 0, stderr
+    viewer_lines = [line for line in stderr.splitlines() if line.startswith("hil view:")]
+    assert len(viewer_lines) == 1 and "Traceback" not in stderr, stderr  # closed, or stopped before its summary
+    (log,) = tmp_path.glob("*.mcap")
+    assert read_run_log(log).status == "completed"
