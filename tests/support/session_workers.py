@@ -13,7 +13,11 @@ campaign runs its runs (io_bridge/campaign/cores.py):
 - the workers share one folder (:data:`SHARED`): the lock, what the first worker to need it
   makes for all (:func:`made_once`: the bundled runs and test FMUs of tests/conftest.py), and the session's compiled bytecode (``PYTHONPYCACHEPREFIX``), so that
   the hundreds of Python processes the tests start compile the project's modules once, not
-  once each (``PYTHONDONTWRITEBYTECODE`` is dropped for the session's processes).
+  once each (``PYTHONDONTWRITEBYTECODE`` is dropped for the session's processes);
+- a SIGINT reaches the processes the tests start as a terminal's Ctrl-C reaches a user's: a
+  shell ignores SIGINT in what it starts in the background, every process inherits that, and
+  the tests that send one (Ctrl-C at any moment, a web viewer's Ctrl-C) would wait on
+  processes deaf to it; the session takes SIGINT as Python does by default.
 
 The first process of the session (xdist's controller, or pytest without workers) makes the
 folder and removes it at the end (:func:`remove_shared`).
@@ -24,6 +28,7 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
+import signal
 import sys
 import tempfile
 from collections.abc import Callable
@@ -34,6 +39,8 @@ _OWNER = "HIL_TESTS_SHARED" not in os.environ
 if _OWNER:
     os.environ["HIL_TESTS_SHARED"] = tempfile.mkdtemp(prefix="hil-tests-")
 SHARED = Path(os.environ["HIL_TESTS_SHARED"])
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # inherited from a shell's background job
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 os.environ["PYTHONPYCACHEPREFIX"] = sys.pycache_prefix = str(SHARED / "pycache")
 sys.dont_write_bytecode = False
