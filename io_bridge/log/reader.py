@@ -132,8 +132,7 @@ def _records(f, info: LogInfo, chunks: bool = True, **options) -> Iterator[Any]:
     while True:
         try:
             record = next(records)
-            if chunks and isinstance(record, Chunk):
-                inside = _chunk_records(record, validate_crc)
+            inside = _chunk_records(record, validate_crc) if chunks and isinstance(record, Chunk) else None
         except StopIteration:
             return
         except EndOfFile:
@@ -151,7 +150,7 @@ def _records(f, info: LogInfo, chunks: bool = True, **options) -> Iterator[Any]:
             info.header = record
         elif isinstance(record, Footer):
             info.has_footer = True
-        elif chunks and isinstance(record, Chunk):
+        elif inside is not None:
             yield from inside
         elif isinstance(record, Message):  # outside a chunk
             yield record.channel_id, record.log_time, record.data

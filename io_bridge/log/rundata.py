@@ -140,16 +140,15 @@ class _Rows:
         self.names, self.capacity = list(names), capacity
         values = attrgetter(*(prefix + n for n in self.names))  # a dotted name reads a nested field
         self._values = values if len(self.names) > 1 else lambda message: (values(message),)
-        self._arrays: dict[str, np.ndarray] = {}
         self._columns: list[tuple[np.ndarray, bool]] = []  # (array, scalar) in the order of names
         self.count = 0
 
     def add(self, message) -> None:
         values = self._values(message)
-        if not self._arrays:
-            self._columns = [(np.empty((self.capacity, 1 if isinstance(v, (int, float)) else len(v))),
-                              isinstance(v, (int, float))) for v in values]
-            self._arrays = {n: a for n, (a, _) in zip(self.names, self._columns)}
+        if not self._columns:  # the first row gives the shapes
+            scalars = [isinstance(v, (int, float)) for v in values]
+            self._columns = [(np.empty((self.capacity, 1 if scalar else len(v))), scalar)
+                             for v, scalar in zip(values, scalars)]
         row = self.count
         for (a, scalar), v in zip(self._columns, values):
             a[row] = v if scalar else v[:]
@@ -157,14 +156,14 @@ class _Rows:
 
     def add_missing(self) -> None:
         """A row of NaN (a tick with no such message), once the first row gave the shapes."""
-        if self._arrays:
-            for a in self._arrays.values():
+        if self._columns:
+            for a, _ in self._columns:
                 a[self.count] = np.nan
             self.count += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows gathered: (rows, elements) per repeated field, (rows,) per scalar one."""
-        if not self._arrays:  # no row at all
+        if not self._columns:  # no row at all
             return {n: np.zeros(0) for n in self.names}
         return {n: a[:self.count, 0] if scalar else a[:self.count] for n, (a, scalar) in zip(self.names, self._columns)}
 

@@ -24,6 +24,9 @@ from controller_service.protocol.access import RunCredentials, bridge_settings, 
 from controller_service.protocol.keys import keys
 from controller_service.protocol.session import free_tcp_port, loopback_endpoint, open_session, zenoh_config
 
+#: s a controller process is given to end by itself at the end of a run, and again after SIGTERM
+END_GRACE = 5.0
+
 
 def controller_command(config, rig, run_id: str, endpoint: str, slot: str = "controller",
                        from_seq: int = 0) -> list[str]:
@@ -122,10 +125,10 @@ class ControllerProcess:
             self._process.send_signal(sig)
 
     @staticmethod
-    def end(process: subprocess.Popen, timeout: float = 5.0) -> None:
+    def end(process: subprocess.Popen, timeout: float = END_GRACE) -> None:
         """Wait up to ``timeout`` s for ``process`` to end (it does when the bridge reports the
         run's end, or retires it), then terminate it, and kill it if it is still there
-        5 s later."""
+        END_GRACE s later."""
         if process.poll() is None:
             process.send_signal(signal.SIGCONT)  # a controller a fault stopped ends like the others
         try:
@@ -133,7 +136,7 @@ class ControllerProcess:
         except subprocess.TimeoutExpired:
             process.terminate()
             try:
-                process.wait(timeout=5.0)
+                process.wait(timeout=END_GRACE)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
@@ -144,6 +147,6 @@ class ControllerProcess:
         (its imports, its subscriptions) and then never sees the run's end, is terminated at
         once rather than waited for."""
         for process in [p for p in (self._process, *self._others) if p is not None]:
-            self.end(process, 5.0 if ran or process is not self._process else 0.0)
+            self.end(process, END_GRACE if ran or process is not self._process else 0.0)
         if self._session is not None:
             self._session.close()

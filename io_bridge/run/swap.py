@@ -111,7 +111,7 @@ class Swaps:
     def on_hello(self, slot: str, hello) -> None:
         """A hello on ``slot``'s key (zenoh's thread), for the active swap."""
         swap = self.active
-        if swap is not None and swap.slot == slot and not swap.greeting.ready.is_set():
+        if swap is not None and swap.slot == slot:
             swap.greeting.take(hello, self.bridge.hello_verdict(hello))
 
     def wait_ready(self, timeout: float) -> None:

@@ -11,9 +11,9 @@ campaign runs its runs (io_bridge/campaign/cores.py):
   alone, every other test holds it shared, and a turnstile keeps the shared takers from
   starving it;
 - the workers share one folder (:data:`SHARED`): the lock, what the first worker to need it
-  makes for all (:func:`made_once`: the bundled runs and test FMUs of tests/conftest.py), and the session's compiled bytecode (``PYTHONPYCACHEPREFIX``), so that
-  the hundreds of Python processes the tests start compile the project's modules once, not
-  once each (``PYTHONDONTWRITEBYTECODE`` is dropped for the session's processes);
+  makes for all (:func:`made_once`: the bundled runs and test FMUs of tests/conftest.py), and
+  the session's compiled bytecode (``PYTHONPYCACHEPREFIX``), so that the hundreds of Python
+  processes the tests start compile the project's modules once, not once each (``PYTHONDONTWRITEBYTECODE`` is dropped for the session's processes);
 - a SIGINT reaches the processes the tests start as a terminal's Ctrl-C reaches a user's: a
   shell ignores SIGINT in what it starts in the background, every process inherits that, and
   the tests that send one (Ctrl-C at any moment, a web viewer's Ctrl-C) would wait on
