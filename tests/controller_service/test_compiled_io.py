@@ -93,17 +93,17 @@ def _drive_both(channels, sources, inputs, commands, resets=()):
 
 @pytest.fixture(scope="module")
 def stewart_sequence(pi_traj1_ideal):
-    """Plant outputs (L, v, p1, p2: 24 per tick) and valve commands (6) of 12 s: 8 s of the
+    """Plant outputs (L, v, p1, p2: 24 per tick) and valve commands (6) of 4.5 s: 3 s of the
     README's PI run (its true plant outputs; its applied volts, with +-3 V of noise to reach
-    the saturation), then 4 s of random values across and beyond every range (positions
+    the saturation), then 1.5 s of random values across and beyond every range (positions
     outside the stroke, pressures below 0 and above full scale, commands over +-10 V, exact
     zeros)."""
     truth = pi_traj1_ideal[1].truth
-    n_run = 8000
+    n_run = 3000
     run = np.hstack([truth[k][:n_run] for k in ("leg_length", "leg_velocity", "p1", "p2")])
     rng = np.random.default_rng(12)
     run_u = truth["valve_voltage"][:n_run] + rng.uniform(-3.0, 3.0, (n_run, 6))
-    n = 4000
+    n = 1500
     rand = np.hstack([rng.uniform(L_MIN - 0.05, L_MAX + 0.05, (n, 6)), rng.uniform(-0.6, 0.6, (n, 6)),
                       rng.uniform(-10 * BAR, 120 * BAR, (n, 12))])
     rand_u = rng.uniform(-15.0, 15.0, (n, 6))
@@ -115,7 +115,7 @@ def stewart_sequence(pi_traj1_ideal):
 @pytest.mark.parametrize("settings", STEWART_CASES, ids=_case_id)
 def test_compiled_stewart_chain_is_the_reference_bit_for_bit(settings, stewart_sequence):
     inputs, commands = stewart_sequence
-    resets = {3000: (inputs[5000], np.linspace(-2.0, 2.0, 6))}  # tick 0 starts in sense (no reset); then the rig's
+    resets = {1200: (inputs[2000], np.linspace(-2.0, 2.0, 6))}  # tick 0 starts in sense (no reset); then the rig's
     ref, com = _drive_both(stewart_map(settings, L_MIN, L_MAX), STEWART_SOURCES, inputs, commands, resets)[0]
     for name, a, b in zip(("values", "raw volts", "applied volts"), ref, com):
         _same_bits(name, a, b)

@@ -25,6 +25,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 import pytest
 from scipy import stats
+from inprocess_runs import run_in_process
 from testkit import (ENV, HIL, ROOT, STRACE, connected_addresses, hil, on_loopback, process_tree, sockets_of,
                      traced)
 
@@ -75,11 +76,6 @@ def ray_env(tmp_path):
 
 def by_case(rows: list[dict]) -> dict[str, dict]:
     return {r["case"]: r for r in rows}
-
-
-def metric_columns(rows: list[dict]) -> dict[str, dict]:
-    columns = results.metric_columns(rows, ["case", "base", "controller.name", "plant.parameters.payload_mass"])
-    return {r["point"]: {m: r[m] for m in columns} for r in rows}
 
 
 def assert_loopback(sockets: set, trace: Path) -> None:
@@ -352,10 +348,10 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     """Three runs on a local Ray with 2 workers: PI and CT at once, then a run whose process is
     killed; every socket and every connect() of the campaign's processes on loopback; PI and CT
     each on a core set of its own, read live from /proc (bridge and controller threads alike),
-    as their rows say; the table read back; the same campaign on 1 worker gives the same
-    metrics, every run on every core; --resume runs only the failed point."""
+    as their rows say; the table read back; PI's and CT's metrics those of the same runs made
+    alone, one after the other (no cross-talk)."""
     path = campaign_file(tmp_path, SMALL)
-    first, second = tmp_path / "first", tmp_path / "second"
+    first = tmp_path / "first"
     trace = tmp_path / "connects.strace"
     campaign = subprocess.Popen(traced([*HIL, "campaign", str(path), "--out", str(first), "--workers", "2"], trace),
                                 cwd=ROOT, env={**ENV, **ray_env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -426,19 +422,33 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     assert "| pi | 1/1 |" in report and "| killed | 0/1 |" in report and "| 2 | " + killed["point"] in report
     assert (first / "plots" / "against_case.png").read_bytes()[:4] == b"\x89PNG"
 
-    done = hil("campaign", str(path), "--out", str(second), "--workers", "1", env=ray_env)
-    assert done.returncode == 1, done.stderr
-    assert metric_columns(results.read(second)) == metric_columns(rows)
-    assert [r["cpus"] for r in results.read(second)] == [cpulist(machine)] * 2 + [None]  # 1 worker: every core
+    points = {p.params["case"]: p for p in load_campaign(path).points}
+    for label in ("pi", "ct"):
+        point = points[label]
+        alone = run_in_process(point.base, point.run_overrides(label), str(tmp_path / f"alone_{label}"))
+        assert metrics_from_log(alone) == {k: case[label][k] for k in metrics_from_log(alone)}, label
 
-    again = hil("campaign", str(path), "--out", str(first))
+
+def test_a_campaign_on_one_ray_worker_runs_on_every_core_and_resumes_its_failed_point(tmp_path, ray_env):
+    """The campaign above on 1 worker: every run on every core the campaign may use; run again
+    into the same folder it is refused without --resume (nothing lost), and --resume runs only
+    the failed point, the others' rows kept."""
+    path = campaign_file(tmp_path, SMALL)
+    out = tmp_path / "out"
+    done = hil("campaign", str(path), "--out", str(out), "--workers", "1", env=ray_env)
+    assert done.returncode == 1, done.stderr
+    rows = results.read(out)
+    assert [r["cpus"] for r in rows] == [cpulist(sorted(os.sched_getaffinity(0)))] * 2 + [None]
+    case = by_case(rows)
+
+    again = hil("campaign", str(path), "--out", str(out))
     assert again.returncode == 2 and "pass --resume" in again.stderr
-    assert results.read(first) == rows  # nothing lost
-    resumed = hil("campaign", str(path), "--out", str(first), "--resume", "--workers", "1", env=ray_env)
+    assert results.read(out) == rows  # nothing lost
+    resumed = hil("campaign", str(path), "--out", str(out), "--resume", "--workers", "1", env=ray_env)
     assert "3 points, 2 already in" in resumed.stdout and "1 to run" in resumed.stdout, resumed.stdout + resumed.stderr
-    after = by_case(results.read(first))
-    assert after["pi"] == pi and after["ct"] == ct
-    assert after["killed"]["status"] == "failed" and after["killed"]["started_at"] > killed["started_at"]
+    after = by_case(results.read(out))
+    assert after["pi"] == case["pi"] and after["ct"] == case["ct"]
+    assert after["killed"]["status"] == "failed" and after["killed"]["started_at"] > case["killed"]["started_at"]
 
 
 @needs_strace

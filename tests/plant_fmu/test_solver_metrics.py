@@ -1,12 +1,13 @@
 """The Table 7.6 metrics of every bundled Stewart run config, as ``hil run`` prints them, with
 the Stewart FMU's default solver and with RK4 at 0.1 ms: the same printed
-digits, or a changed digit explained by the reference (RK4 at 1e-5 s).
+digits, or a changed digit explained by the reference (RK4 at 1e-5 s); the runs that follow
+the solver beyond their printed digits (SENSITIVE) with their RMSEs near the reference's.
 
 Each config's default is its real ``hil run`` at its full length: the session's one run of it,
 which the other tests of that config share (conftest.bundled_run).  The runs under the other
 two solvers are the same configs with the controller called in the bridge's process, in the
 test's process (tests/support/inprocess_runs.py): a lockstep run gives the same data on that
-link as over zenoh, so the same metrics, at about half the cost.  Each config's test is a
+link as over zenoh, so the same metrics, for less CPU (tests/support/inprocess_runs.py).  Each config's test is a
 unit of its own for the session's workers (conftest.SPREAD)."""
 
 from __future__ import annotations
@@ -59,22 +60,28 @@ def solver_metrics(config: str, solver: str, tmp_path) -> dict:
 def test_table_7_6_digits_unchanged_by_the_solver(config, bundled_run, tmp_path):
     """A changed printed digit is accepted only when a rounding boundary was crossed by less
     than half a unit of the last digit, and the reference is within half a unit of the default's
-    value too; in the SENSITIVE runs every figure is printed, the RMSEs held."""
+    value too.  A SENSITIVE run is held to the reference alone (no RK4 at 0.1 ms run): every
+    figure printed, the RMSEs held."""
     default = metrics_from_log(bundled_run.log(config)[1])
+    if config in SENSITIVE:
+        reference = solver_metrics(config, "reference", tmp_path)
+        print(f"{config}: the default solver beside the reference")
+        for key, scale, decimals in PRINTED:
+            value, ref = default[key] * scale, reference[key] * scale
+            print(f"  {key}: default {value:.{decimals + 3}f}, reference {ref:.{decimals + 3}f} "
+                  f"({(value - ref) / ref:+.1%})")
+        for key in SENSITIVE_HELD:
+            assert abs(default[key] - reference[key]) < SENSITIVE_TOLERANCE * reference[key], key
+        return
     rk4 = solver_metrics(config, "rk4", tmp_path)
     changed = [(key, scale, decimals) for key, scale, decimals in PRINTED if printed(default)[key] != printed(rk4)[key]]
     print(f"{config}: {len(PRINTED) - len(changed)} of {len(PRINTED)} printed figures unchanged")
-    if not changed and config not in SENSITIVE:
+    if not changed:
         return
     reference = solver_metrics(config, "reference", tmp_path)
-    for key, scale, decimals in PRINTED if config in SENSITIVE else changed:
+    for key, scale, decimals in changed:
+        unit = 10.0 ** -decimals
         value, rk4_value, ref = (m[key] * scale for m in (default, rk4, reference))
         print(f"  {key}: RK4 at 0.1 ms {rk4_value:.{decimals + 3}f}, default {value:.{decimals + 3}f} (printed {printed(rk4)[key]}, "
               f"{printed(default)[key]}), reference {ref:.{decimals + 3}f} (printed {printed(reference)[key]})")
-    for key, scale, decimals in PRINTED if config in SENSITIVE else changed:
-        unit = 10.0 ** -decimals
-        value, rk4_value, ref = (m[key] * scale for m in (default, rk4, reference))
-        if config in SENSITIVE:
-            assert key not in SENSITIVE_HELD or abs(value - ref) < SENSITIVE_TOLERANCE * ref, key
-        else:
-            assert abs(value - rk4_value) < 0.5 * unit and abs(value - ref) < 0.5 * unit, key
+        assert abs(value - rk4_value) < 0.5 * unit and abs(value - ref) < 0.5 * unit, key

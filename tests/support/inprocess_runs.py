@@ -4,8 +4,9 @@ many runs: the runs the solver and robustness tests set beside a config's real `
 
 Such a run gives the same data as ``hil run`` with the controller in its own process over
 zenoh, and ``run.scheduling`` changes none of it (tests/io_bridge/test_run.py::
-test_the_controller_called_in_process_gives_the_run_of_hil_run).  It costs about half: no
-second process to start, no zenoh.  Here ``run.scheduling = []``: with ``pin`` every worker's
+test_the_controller_called_in_process_gives_the_run_of_hil_run).  It costs less: no second
+process to start, no zenoh (20 s of ``stewart_ct_traj1_ideal``: 10.0 s of CPU, where ``hil
+run`` takes 11.5 s).  Here ``run.scheduling = []``: with ``pin`` every worker's
 bridge would take the same core."""
 
 from __future__ import annotations
