@@ -89,6 +89,7 @@ class RunResult:
     stages: dict[str, TimingStat] = field(default_factory=dict)  # STAGES and work (outside the wait) [s]
     scheduling: list[str] = field(default_factory=list)  # what the bridge got of run.scheduling
     log: Path | None = None  # the run's MCAP log (set by io_bridge.run.launch)
+    controller_hung: bool = False  # aborted by a controller alive that answered nothing
 
     @property
     def ok(self) -> bool:
@@ -96,7 +97,12 @@ class RunResult:
 
 
 class Aborted(Exception):
-    """The run must stop: watchdog, lost controller, a signal (reason in args[0])."""
+    """The run must stop: watchdog, lost controller, a signal (reason in args[0]); ``hung``:
+    the controller in control is alive but answers nothing."""
+
+    def __init__(self, reason: str, hung: bool = False):
+        super().__init__(reason)
+        self.hung = hung
 
 
 class _NoInterrupts:
@@ -349,6 +355,7 @@ class Bridge:
         began, self._start = time.perf_counter(), None
         normal = realtime.current()
         got, notes = realtime.apply(self.scheduling, "bridge", background=(self.log.thread_id, self.worker.thread_id))
+        hung = False
         try:
             hello = self.wait_for_controller()
             self.controller_pid = hello.pid
@@ -362,7 +369,7 @@ class Bridge:
             status, reason = "completed", f"{self.n_ticks} ticks"
             self._status(Status.COMPLETED, self._tick, reason)
         except (Aborted, LogWriteError) as exc:
-            status = "aborted"
+            status, hung = "aborted", isinstance(exc, Aborted) and exc.hung
             reason = str(exc.args[0]) if isinstance(exc, Aborted) else (
                 f"the log could not be written ({exc}); valves set to 0 V at tick {self._tick}, the log ends "
                 "at its last complete record")
@@ -389,7 +396,7 @@ class Bridge:
         self._clock.fold()
         loop_start = end if self._start is None else self._start  # None: no hello, the loop never ran
         return RunResult(status, reason, self._tick, end - loop_start, loop_start - began, dict(self.counters),
-                         self.timing, self._clock.stats, got)
+                         self.timing, self._clock.stats, got, controller_hung=hung)
 
     def _loop(self, gc_loop: realtime.Loop) -> None:
         plant, rig, h, clock, faults = self.plant, self.rig, self.period, self._clock, self.faults
@@ -457,7 +464,7 @@ class Bridge:
                 clock.stamp(now())
                 answer = self._await_answer(k)
                 if answer is None:
-                    raise Aborted(self._stall_reason(k))
+                    raise Aborted(self._stall_reason(k), hung=self.controller_alive())
                 clock.stamp(answer[2])  # the wait ends as the answer arrives; then its decoding
             clock.stamp(now())
             volts = answer[1] if answer is not None else None

@@ -141,12 +141,13 @@ class ControllerProcess:
                 process.kill()
                 process.wait()
 
-    def stop(self, ran: bool = True) -> None:
-        """End every process (:meth:`end`); close the session.  ``ran`` False: the run ended
-        before its first tick, and the controller in control, which may still be starting
-        (its imports, its subscriptions) and then never sees the run's end, is terminated at
-        once rather than waited for."""
+    def stop(self, wait: bool = True) -> None:
+        """End every process (:meth:`end`); close the session.  ``wait`` False: the controller
+        in control is terminated at once rather than given END_GRACE s to end on its own, for a
+        run that ended before its first tick (it may still be starting, its imports, its
+        subscriptions, and then never sees the run's end) or one it stalled (hung, it sees
+        nothing)."""
         for process in [p for p in (self._process, *self._others) if p is not None]:
-            self.end(process, END_GRACE if ran or process is not self._process else 0.0)
+            self.end(process, END_GRACE if wait or process is not self._process else 0.0)
         if self._session is not None:
             self._session.close()

@@ -105,7 +105,7 @@ class InProcessController:
     def alive(self) -> bool:
         return True
 
-    def stop(self, ran: bool = True) -> None:
-        """Close the node (it ends with the bridge's call: nothing to wait for, ``ran`` or not)."""
+    def stop(self, wait: bool = True) -> None:
+        """Close the node (it ends with the bridge's call: nothing to wait for, ``wait`` or not)."""
         if self._node is not None:
             self._node.close()

@@ -210,7 +210,7 @@ def run(config_path: str | Path, overrides=(), quiet: bool = False, out=print, c
             result = RunResult("aborted", f"the log could not be written ({exc})", 0, 0.0, 0.0)
         finally:
             registry.withdraw(run_id)
-            controller.stop(ran=result is None or result.ticks > 0)
+            controller.stop(wait=result is None or (result.ticks > 0 and not result.controller_hung))
             plant.close()
             if result is None:  # the bridge itself failed: the exception goes on after the log is closed
                 log.close("failed", reason="bridge error")
