@@ -33,6 +33,9 @@ RUN_ID = "bench-link"
 SECURITY = ("open", "auth", "auth+acl")  # no authentication; user/password; and the run's access control
 
 
+WARM_UP = 200  # answers each link gets before its round trips are timed
+
+
 @dataclass(frozen=True)
 class Way:
     """How one link runs (``security`` one of :data:`SECURITY`)."""
@@ -108,7 +111,7 @@ class Link:
         sample = self.subscriber.try_recv() if timeout < 1.0 else self.subscriber.recv()
         return None if sample is None else sample.payload.to_bytes()
 
-    def warm_up(self, n: int = 200, timeout: float = 30.0) -> None:
+    def warm_up(self, n: int = WARM_UP, timeout: float = 30.0) -> None:
         """Until ``n`` answers came back (the first sensors go out before the responder listens)."""
         began, got = time.monotonic(), 0
         while got < n:
@@ -147,7 +150,7 @@ def take_turns(ways: dict[str, Way], round_trips: int) -> dict[str, np.ndarray]:
     normal = realtime.current()
     try:
         for link in links.values():
-            link.warm_up()
+            link.warm_up(min(WARM_UP, round_trips))  # 5 ms apart: a short bench warms up as long as it measures
         times = {name: np.empty(round_trips) for name in names}
         for turn in range(round_trips):
             for name in names[turn % len(names):] + names[:turn % len(names)]:
