@@ -8,7 +8,6 @@ FMI 2.0 and FMI 3.0.
 from __future__ import annotations
 
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -17,13 +16,10 @@ import zipfile
 from pathlib import Path
 
 from plant_fmu.descriptions import build_description3, model_description2, model_description3
-from plant_fmu.plants import BUILD_DIR, FMI_VERSIONS, PLANTS, Plant, fmu_dir
+from plant_fmu.plants import BUILD_DIR, FMI_VERSIONS, PLANTS, SHARED_LIBRARY_SUFFIX, Plant, fmu_dir
 from plant_fmu.variables import PACKAGE_DIR, ModelTable, Variable, load
 
 COMMON_DIR = PACKAGE_DIR / "common"
-SHARED_LIBRARY_SUFFIX = {"Linux": ".so", "Darwin": ".dylib", "Windows": ".dll"}[platform.system()]
-
-
 def fmi_headers_dir() -> Path:
     """The FMI 2.0 and 3.0 headers (2-clause BSD) that FMPy ships."""
     import fmpy

@@ -9,6 +9,7 @@ name it).  Its sources live in ``plant_fmu/<folder>/``: ``model.toml`` (the vari
 
 from __future__ import annotations
 
+import platform
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from plant_fmu.variables import PACKAGE_DIR
 
 BUILD_DIR = PACKAGE_DIR / "build"
 FMI_VERSIONS = (2, 3)
+SHARED_LIBRARY_SUFFIX = {"Linux": ".so", "Darwin": ".dylib", "Windows": ".dll"}[platform.system()]
 
 
 def fmu_dir(root: Path, fmi_version: int) -> Path:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from plant_fmu.build import SHARED_LIBRARY_SUFFIX, install_shared_library
+from plant_fmu.plants import SHARED_LIBRARY_SUFFIX
 
 SOURCE = Path(__file__).parent / "io_chain.c"
 LIBRARY_NAME = f"libio_chain{SHARED_LIBRARY_SUFFIX}"
@@ -22,6 +22,8 @@ def build(out_dir: Path = BUILD_DIR) -> Path:
 
     ``-ffp-contract=off``: no fused multiply-adds, so that every operation rounds as numpy's
     does and the chain equals the numpy reference bit for bit."""
+    from plant_fmu.build import install_shared_library  # the compiler's machinery: not for compiled.py's import
+
     return install_shared_library(SOURCE.parent, out_dir / LIBRARY_NAME, [SOURCE.name], flags=("-ffp-contract=off",))
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from plant_fmu.build import SHARED_LIBRARY_SUFFIX, install_shared_library
+from plant_fmu.plants import SHARED_LIBRARY_SUFFIX
 from plant_fmu.variables import PACKAGE_DIR
 
 HERE = Path(__file__).parent
@@ -21,6 +21,8 @@ BUILD_DIR = HERE / "build"
 
 def build(out_dir: Path = BUILD_DIR) -> Path:
     """Compile the library into ``out_dir`` and return its path."""
+    from plant_fmu.build import install_shared_library  # the compiler's machinery: not for ctwork.py's import
+
     return install_shared_library(PLATFORM_DIR, out_dir / LIBRARY, ["platform.c", "friction.c", str(HERE / "ct.c")],
                                   flags=("-ffp-contract=off",))
 
