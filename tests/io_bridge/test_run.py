@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from io_bridge.run.machine import machine, machine_floor
 from io_bridge.log.reader import read_run_log
 from controller_service.controllers.base import Rig
 from controller_service.controllers.registry import CONTROLLERS
-from io_bridge.run.controller import ControllerProcess
+from io_bridge.run.controller import END_GRACE, ControllerProcess
 from io_bridge.run.launch import run
 from fault_controllers import FAULT_TIME
 
@@ -118,6 +119,35 @@ def test_lost_controller_trips_watchdog_and_log_is_complete(tmp_path, fault):
     assert all(list(t.valve_voltage) == [0.0] * 6 for t in hold)
     legs = np.array([t.leg_length for t in hold])
     assert np.abs(legs - legs[0]).max() < 1e-3
+
+
+class _TimedStop(ControllerProcess):
+    """The real controller process; how long its stop took [s], and whether it waited."""
+
+    def stop(self, wait: bool = True) -> None:
+        began = time.perf_counter()
+        super().stop(wait)
+        self.waited, self.stop_seconds = wait, time.perf_counter() - began
+
+
+@pytest.mark.parametrize("fault, hung", [("StallsMidRun", True), ("SendsOnlyBadValues", False)])
+def test_a_hung_controller_is_terminated_at_once_and_an_answering_one_ends_on_its_own(tmp_path, monkeypatch,
+                                                                                    fault, hung):
+    """A controller alive that stopped answering never sees the run's end: the run says it hung
+    and terminates it without the END_GRACE s an answering one is given (it would sleep through
+    them); one that answers, with unusable commands, ends on its own when the run ends.  The
+    stall timeout as in test_lost_controller_trips_watchdog_and_log_is_complete."""
+    monkeypatch.setenv("PYTHONPATH", ENV["PYTHONPATH"])  # the controller process imports fault_controllers
+    controller = _TimedStop()
+    result = run(CONFIGS / "stewart_pi_traj1_ideal.toml",
+                 ["run.duration=1.5", f'controller.name="fault_controllers:{fault}"', "run.watchdog_timeout=0.3",
+                  f"run.stall_timeout={2.0 if hung else 10.0}", f"run.log_dir={json.dumps(str(tmp_path))}"],
+                 quiet=True, out=None, controller=controller)
+    print(f"{fault}: {result.reason}; stop took {controller.stop_seconds:.3f} s")
+    assert result.status == "aborted" and result.controller_hung is hung
+    assert controller.waited is not hung
+    assert controller.stop_seconds < END_GRACE
+    assert read_run_log(result.log).complete
 
 
 def test_a_run_aborted_before_the_metric_window_says_where_its_ticks_end(tmp_path):
@@ -229,7 +259,6 @@ LATE_MARGIN = 0.10
 
 def test_ctrl_c_finalises_the_log(tmp_path):
     import signal
-    import time
 
     proc = subprocess.Popen([sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"),
                              "--log-dir", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -265,7 +294,6 @@ def test_a_machine_that_stops_both_processes_is_not_a_hung_controller(tmp_path):
     for that long is a hung one (test_lost_controller_trips_watchdog_and_log_is_complete)."""
     import os
     import signal
-    import time
 
     cmd = [sys.executable, "-m", "io_bridge.cli", "run", str(CONFIGS / "stewart_pi_traj1_ideal.toml"), "--duration", "6",
            "--quiet", "--set", "run.stall_timeout=2"]
