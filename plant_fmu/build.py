@@ -20,6 +20,8 @@ from plant_fmu.plants import BUILD_DIR, FMI_VERSIONS, PLANTS, SHARED_LIBRARY_SUF
 from plant_fmu.variables import PACKAGE_DIR, ModelTable, Variable, load
 
 COMMON_DIR = PACKAGE_DIR / "common"
+
+
 def fmi_headers_dir() -> Path:
     """The FMI 2.0 and 3.0 headers (2-clause BSD) that FMPy ships."""
     import fmpy

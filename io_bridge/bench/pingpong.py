@@ -31,8 +31,6 @@ from controller_service.protocol.session import free_tcp_port, loopback_endpoint
 
 RUN_ID = "bench-link"
 SECURITY = ("open", "auth", "auth+acl")  # no authentication; user/password; and the run's access control
-
-
 WARM_UP = 200  # answers each link gets before its round trips are timed
 
 

@@ -425,8 +425,9 @@ def test_a_campaign_on_a_local_ray(tmp_path, ray_env):
     points = {p.params["case"]: p for p in load_campaign(path).points}
     for label in ("pi", "ct"):
         point = points[label]
-        alone = run_in_process(point.base, point.run_overrides(label), str(tmp_path / f"alone_{label}"))
-        assert metrics_from_log(alone) == {k: case[label][k] for k in metrics_from_log(alone)}, label
+        log = run_in_process(point.base, point.run_overrides(label), str(tmp_path / f"alone_{label}"))
+        alone = metrics_from_log(log)
+        assert alone == {k: case[label][k] for k in alone}, label
 
 
 def test_a_campaign_on_one_ray_worker_runs_on_every_core_and_resumes_its_failed_point(tmp_path, ray_env):
