@@ -464,7 +464,7 @@ class Bridge:
                 clock.stamp(now())
                 answer = self._await_answer(k)
                 if answer is None:
-                    raise Aborted(self._stall_reason(k), hung=self.controller_alive())
+                    raise self._stalled(k)
                 clock.stamp(answer[2])  # the wait ends as the answer arrives; then its decoding
             clock.stamp(now())
             volts = answer[1] if answer is not None else None
@@ -519,11 +519,13 @@ class Bridge:
             return f"watchdog: controller process exited; outputs set to safe values at tick {k}"
         return f"watchdog: no valid command for {self.watchdog} s; outputs set to safe values at tick {k}"
 
-    def _stall_reason(self, k: int) -> str:
+    def _stalled(self, k: int) -> Aborted:
+        """The abort of a lockstep tick whose answer never came: the controller exited, or it
+        is alive and hung."""
         if not self.controller_alive():
-            return self._watchdog_reason(k)
-        return (f"watchdog: no answer to tick {k} within run.stall_timeout = {self.stall_timeout} s (wall clock); "
-                f"outputs set to safe values")
+            return Aborted(self._watchdog_reason(k))
+        return Aborted(f"watchdog: no answer to tick {k} within run.stall_timeout = {self.stall_timeout} s (wall "
+                       f"clock); outputs set to safe values", hung=True)
 
     def _log_tick(self, k, t, sensors, command, outputs, applied, shadow) -> None:
         """Records of tick k, built on the log's thread (:meth:`_records`) from what is taken
