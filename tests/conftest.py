@@ -11,8 +11,9 @@ from io_bridge.analysis.metrics import run_with_metrics
 #: The test files that take longest, started first so that no worker is left with one at the
 #: end (pytest --durations); the other files follow in their order, each on one worker.
 LONGEST_FIRST = ["controller_service/test_arm_robust.py", "controller_service/test_stewart_identification.py",
-                 "controller_service/test_compiled_io.py", "io_bridge/test_run.py", "io_bridge/test_fault_injection.py",
-                 "controller_service/test_stewart_ct.py", "plant_fmu/test_solver.py", "io_bridge/test_faults.py"]
+                 "plant_fmu/test_solver_metrics.py", "controller_service/test_compiled_io.py", "io_bridge/test_run.py",
+                 "io_bridge/test_fault_injection.py", "controller_service/test_stewart_ct.py",
+                 "plant_fmu/test_solver.py", "io_bridge/test_faults.py"]
 #: Files whose tests share no module fixture: each test goes to whichever worker is free.
 SPREAD = {"plant_fmu/test_solver_metrics.py"}
 
