@@ -358,7 +358,10 @@ class PlantFMU:
                     self._fmu.terminate()
             except FMICallException:
                 pass
-            self._fmu.freeInstance()
+            free = self._fmu.fmi2FreeInstance if self.fmi_version == 2 else self._fmu.fmi3FreeInstance
+            free(self._fmu.component)
+            _release_python_state(self._fmu.dll)
+            self._fmu.freeLibrary()
             self._fmu = None
         shutil.rmtree(self._unzipped, ignore_errors=True)
 
@@ -367,6 +370,19 @@ class PlantFMU:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _release_python_state(library) -> None:
+    """Reset the Python state an FMU exported by pythonfmu or pythonfmu3 keeps, once its
+    instance is freed.  The state is a static shared pointer that the library's unload hook
+    resets; the library cannot be unloaded (its unique C++ symbols make it permanent), so that
+    hook runs only at process exit, after the pointer's destructor has freed the state, and
+    writes into the freed heap: a completed run may then abort with "corrupted double-linked
+    list".  Reset here, the pointer is empty when the hook runs.  Other FMUs lack the
+    function."""
+    release = getattr(library, "finalizePythonInterpreter", None)
+    if release is not None:
+        release()
 
 
 def parameter_names(model: str) -> set[str]:

@@ -197,11 +197,13 @@ def test_the_logged_config_is_complete_and_reads_back(motor, tmp_path):
 
 
 def test_the_test_fmus_build_whole_after_a_pythonfmu_fmu_ran_in_the_process(third_party_fmus, tmp_path):
-    """A pythonfmu FMU simulated in a process before pythonfmu is imported leaves the FMU's own
+    """A pythonfmu FMU stepped in a process before pythonfmu is imported leaves the FMU's own
     pythonfmu, which carries no binaries, first on sys.path; the session's FMUs are built by
     the exporters' own commands and carry this platform's binary even so."""
-    script = (f"import fmpy, sys; fmpy.simulate_fmu({str(third_party_fmus['DCMotor'])!r}, stop_time=0.01); "
-              f"from testkit import build_third_party_fmus; from pathlib import Path; "
+    script = (f"from io_bridge.run.plant import PlantFMU\n"
+              f"with PlantFMU(path={str(third_party_fmus['DCMotor'])!r}) as fmu:\n"
+              f"    fmu.initialize(); fmu.step(0.0, 1e-3)\n"
+              f"from testkit import build_third_party_fmus; from pathlib import Path\n"
               f"print('\\n'.join(map(str, build_third_party_fmus(Path({str(tmp_path)!r})).values())))")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path,
                           env={**os.environ, "PYTHONPATH": str(SUPPORT)}, timeout=300)

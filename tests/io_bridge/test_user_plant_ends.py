@@ -1,8 +1,12 @@
 """How a run on a user's FMU ends when the FMU misbehaves (an FMU built by pythonfmu that fails
-on purpose, tests/support/fmus/faulty.py), and a controller in another language that learns
-the run's channels from the hello exchange alone."""
+on purpose, tests/support/fmus/faulty.py), how a process that freed a third-party FMU exits,
+and a controller in another language that learns the run's channels from the hello exchange
+alone."""
 
 import json
+import os
+import re
+import subprocess
 import sys
 
 import numpy as np
@@ -93,6 +97,33 @@ def test_an_fmu_that_crashes_the_process_leaves_a_log_readable_to_its_last_chunk
     assert not data.info.complete and data.info.problem
     assert 100 < data.ticks <= 500
     assert np.all(np.diff(data.time) > 0)
+
+
+FREED_AND_EXITED = """
+import sys
+from io_bridge.run.plant import PlantFMU
+for path in sys.argv[1:]:
+    with PlantFMU(path=path) as fmu:
+        fmu.initialize()
+        fmu.step(0.0, 1e-3)
+"""
+
+
+def test_a_pythonfmu_fmu_freed_leaves_no_memory_error_at_process_exit(tmp_path, third_party_fmus):
+    """A process that loads, steps and frees an FMU of each exporter (pythonfmu's DC motor, FMI
+    2.0; pythonfmu3's mass-spring-damper, FMI 3.0), then exits, under valgrind: no error whose
+    stack passes through the FMU's library.  Their libraries stay loaded to the end, and their
+    unload hook reset a Python state already freed at exit unless PlantFMU.close resets it."""
+    fmus = [third_party_fmus["DCMotor"], third_party_fmus["MassSpringDamper"]]
+    report = tmp_path / "valgrind.txt"
+    done = subprocess.run(["valgrind", f"--log-file={report}", sys.executable, "-c", FREED_AND_EXITED,
+                           *map(str, fmus)], capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONMALLOC": "malloc"})
+    assert done.returncode == 0, done.stderr
+    text = report.read_text()
+    records = re.split(r"\n==\d+== \n", text)  # valgrind ends each error record with an empty line
+    in_the_fmus = [r for r in records if any(f"/{fmu.stem}.so" in r for fmu in fmus)]
+    assert "ERROR SUMMARY" in text and not in_the_fmus, "\n\n".join(in_the_fmus)
 
 
 def _motor_for_the_peer(tmp_path, fmus):
