@@ -112,8 +112,8 @@ for path in sys.argv[1:]:
 def test_a_pythonfmu_fmu_freed_leaves_no_memory_error_at_process_exit(tmp_path, third_party_fmus):
     """A process that loads, steps and frees an FMU of each exporter (pythonfmu's DC motor, FMI
     2.0; pythonfmu3's mass-spring-damper, FMI 3.0), then exits, under valgrind: no error whose
-    stack passes through the FMU's library.  Their libraries stay loaded to the end, and their
-    unload hook reset a Python state already freed at exit unless PlantFMU.close resets it."""
+    stack passes through the FMU's library.  Their libraries stay loaded to the end, and at exit
+    their unload hook resets a Python state already freed, unless PlantFMU.close has reset it."""
     fmus = [third_party_fmus["DCMotor"], third_party_fmus["MassSpringDamper"]]
     report = tmp_path / "valgrind.txt"
     done = subprocess.run(["valgrind", f"--log-file={report}", sys.executable, "-c", FREED_AND_EXITED,
