@@ -358,10 +358,8 @@ class PlantFMU:
                     self._fmu.terminate()
             except FMICallException:
                 pass
-            free = self._fmu.fmi2FreeInstance if self.fmi_version == 2 else self._fmu.fmi3FreeInstance
-            free(self._fmu.component)
             _release_python_state(self._fmu.dll)
-            self._fmu.freeLibrary()
+            self._fmu.freeInstance()
             self._fmu = None
         shutil.rmtree(self._unzipped, ignore_errors=True)
 
@@ -373,13 +371,13 @@ class PlantFMU:
 
 
 def _release_python_state(library) -> None:
-    """Reset the Python state an FMU exported by pythonfmu or pythonfmu3 keeps, once its
-    instance is freed.  The state is a static shared pointer that the library's unload hook
-    resets; the library cannot be unloaded (its unique C++ symbols make it permanent), so that
-    hook runs only at process exit, after the pointer's destructor has freed the state, and
-    writes into the freed heap: a completed run may then abort with "corrupted double-linked
-    list".  Reset here, the pointer is empty when the hook runs.  Other FMUs lack the
-    function."""
+    """Reset the Python state an FMU exported by pythonfmu or pythonfmu3 keeps, before its
+    instance is freed (in a Python host the state holds no interpreter of its own).  The state
+    is a static shared pointer that the library's unload hook resets; the library cannot be
+    unloaded (its unique C++ symbols make it permanent), so that hook runs only at process
+    exit, after the pointer's destructor has freed the state, and writes into the freed heap:
+    a completed run may then abort with "corrupted double-linked list".  Reset here, the
+    pointer is empty when the hook runs.  Other FMUs lack the function."""
     release = getattr(library, "finalizePythonInterpreter", None)
     if release is not None:
         release()
